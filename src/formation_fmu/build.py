@@ -1,0 +1,241 @@
+"""Build the FMUs of ``fmu_sources/`` with pythonfmu and complete their model description.
+
+What pythonfmu 0.7.0 leaves out, this module adds (../shared/notes/toolchain-facts.md):
+
+* ``UnitDefinitions`` and a ``unit`` on every Real variable;
+* ``ModelStructure`` with ``Outputs`` and their true ``dependencies`` (none of
+  the project's outputs depends directly on an input) and ``InitialUnknowns``;
+* ``documentation/index.html`` with the model's equations and a variable table.
+
+Bundling: pythonfmu copies project files into ``resources/`` and modules are
+shared by name inside one process, so the core package is bundled as
+``_formation_fmu_core_<hash>`` and the slave module as ``<model>_<hash>``, where
+``<hash>`` is a digest of the sources.  FMUs from different versions of the
+package can then be loaded side by side, and an installed ``formation_fmu`` in
+the host Python is never used by an FMU.
+"""
+import hashlib
+import html
+import importlib.util
+import re
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from . import __version__
+
+MODELS = ("RobotPlant", "FormationController", "LeaderTrajectory")
+CORE_DIR = Path(__file__).parent / "core"
+
+
+class BuildError(RuntimeError):
+    """The FMU could not be built or does not validate."""
+
+
+def find_sources(start=None):
+    """Locate the ``fmu_sources`` folder: beside the working tree of the package."""
+    candidates = []
+    if start is not None:
+        candidates.append(Path(start))
+    here = Path(__file__).resolve()
+    candidates += [p / "fmu_sources" for p in here.parents]
+    candidates.append(Path.cwd() / "fmu_sources")
+    for c in candidates:
+        if (c / "RobotPlant" / "RobotPlant.py").is_file():
+            return c
+    raise BuildError("fmu_sources/ not found (looked beside the package and in the "
+                     "working directory); run from a checkout of formation-fmu")
+
+
+def source_digest(sources):
+    """Digest of the core package and the FMU sources (10 hex digits)."""
+    h = hashlib.sha256(__version__.encode())
+    for f in sorted(CORE_DIR.glob("*.py")) + sorted(Path(sources).glob("*/*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:10]
+
+
+def _stage(model, sources, digest, tmp):
+    """Copy the core package and the model's script under version-specific names."""
+    core_name = f"_formation_fmu_core_{digest}"
+    core_dst = tmp / core_name
+    core_dst.mkdir()
+    for f in CORE_DIR.glob("*.py"):
+        shutil.copy2(f, core_dst / f.name)
+    text = (Path(sources) / model / f"{model}.py").read_text()
+    if "formation_fmu.core" not in text:
+        raise BuildError(f"{model}.py does not import formation_fmu.core")
+    text = text.replace("formation_fmu.core", core_name)
+    script = tmp / f"{model.lower()}_{digest}.py"
+    script.write_text(text)
+    return script, core_dst
+
+
+def _load_variables(script, core_dst):
+    """Import the staged script to read its ``VARIABLES`` table."""
+    sys.path.insert(0, str(core_dst.parent))
+    try:
+        spec = importlib.util.spec_from_file_location(script.stem, script)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(str(core_dst.parent))
+    return mod.VARIABLES
+
+
+def _forget(prefixes):
+    """Drop staged modules from sys.modules (their folder is temporary)."""
+    for name in [n for n in sys.modules if n.startswith(prefixes)]:
+        del sys.modules[name]
+
+
+def _units_xml(units):
+    el = ET.Element("UnitDefinitions")
+    for name, exps in units.items():
+        u = ET.SubElement(el, "Unit", name=name)
+        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in exps.items()})
+    return el
+
+
+def complete_model_description(xml_bytes, variables, units):
+    """Add units, dependencies and InitialUnknowns to pythonfmu's modelDescription.xml."""
+    root = ET.fromstring(xml_bytes)
+    by_name = {v.name: v for v in variables}
+    used = {v.unit for v in variables if v.type == "Real"}
+    missing = used - set(units)
+    if missing:
+        raise BuildError(f"units {sorted(missing)} are not in UNITS")
+    # UnitDefinitions must come before LogCategories (fmpy's schema check)
+    children = list(root)
+    pos = next(i for i, c in enumerate(children) if c.tag not in ("CoSimulation", "ModelExchange"))
+    root.insert(pos, _units_xml({k: units[k] for k in units if k in used}))
+    outputs = []
+    for index, sv in enumerate(root.find("ModelVariables"), start=1):
+        v = by_name[sv.get("name")]
+        real = sv.find("Real")
+        if real is not None:
+            real.set("unit", v.unit)
+        if v.kind == "output":
+            outputs.append(index)
+    ms = root.find("ModelStructure")
+    for child in list(ms):
+        ms.remove(child)
+    out_el = ET.SubElement(ms, "Outputs")
+    for i in outputs:
+        # No output depends directly on an input: empty dependency list.
+        ET.SubElement(out_el, "Unknown", index=str(i), dependencies="")
+    init_el = ET.SubElement(ms, "InitialUnknowns")
+    for i in outputs:
+        ET.SubElement(init_el, "Unknown", index=str(i), dependencies="")
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def documentation_html(model, readme_text, variables):
+    """index.html: the model's README (equations) and a table of its variables."""
+    rows = "\n".join(
+        f"<tr><td><code>{html.escape(v.name)}</code></td><td>{v.kind}</td>"
+        f"<td>{html.escape(v.unit) or '-'}</td><td>{v.start!r}</td>"
+        f"<td>{html.escape(v.description)}</td></tr>" for v in variables)
+    return f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>{model}</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}
+pre{{white-space:pre-wrap;background:#f6f6f6;padding:1em}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 6px}}</style>
+</head><body>
+<h1>{model}</h1>
+<pre>{html.escape(readme_text)}</pre>
+<h2>Variables</h2>
+<table><tr><th>name</th><th>kind</th><th>unit</th><th>start</th><th>description</th></tr>
+{rows}
+</table>
+<p>Built by formation-fmu {__version__} with pythonfmu.</p>
+</body></html>
+"""
+
+
+def build_fmu(model, out_dir, sources=None, validate=True):
+    """Build one FMU into *out_dir* and return its path.
+
+    Parameters
+    ----------
+    model : str
+        One of :data:`MODELS`.
+    out_dir : path
+        Destination folder (created).
+    sources : path, optional
+        The ``fmu_sources`` folder (found automatically).
+    validate : bool
+        Run :func:`fmpy.validation.validate_fmu` and raise BuildError on problems.
+    """
+    from pythonfmu.builder import FmuBuilder
+
+    from .core.fmi import UNITS
+
+    sources = find_sources(sources)
+    if model not in MODELS:
+        raise BuildError(f"unknown model {model!r}; known: {', '.join(MODELS)}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    digest = source_digest(sources)
+    with tempfile.TemporaryDirectory(prefix="formation_build_") as tmpd:
+        tmp = Path(tmpd)
+        script, core_dst = _stage(model, sources, digest, tmp)
+        _forget((core_dst.name, script.stem))
+        variables = _load_variables(script, core_dst)
+        doc = tmp / "doc"
+        doc.mkdir()
+        readme = (Path(sources) / model / "README.md")
+        (doc / "index.html").write_text(documentation_html(
+            model, readme.read_text() if readme.is_file() else "", variables))
+        raw = tmp / "raw" / f"{model}.fmu"
+        raw.parent.mkdir()
+        import logging
+        logging.getLogger("pythonfmu").setLevel(logging.WARNING)
+        FmuBuilder.build_FMU(script, dest=raw, project_files=[core_dst],
+                             documentation_folder=doc,
+                             canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+        _forget((core_dst.name, script.stem))
+        target = out_dir / f"{model}.fmu"
+        with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
+            for item in zin.infolist():
+                data = zin.read(item.filename)
+                if item.filename == "modelDescription.xml":
+                    data = complete_model_description(data, variables, UNITS)
+                zout.writestr(item, data)
+    if validate:
+        problems = validate_fmu_file(target)
+        if problems:
+            raise BuildError(f"{target}: fmpy validate reports:\n  " + "\n  ".join(problems))
+    return target
+
+
+def validate_fmu_file(path):
+    """fmpy's validation problems of an FMU (an empty list when it is valid)."""
+    from fmpy.validation import validate_fmu
+    return list(validate_fmu(str(path)))
+
+
+def build_all(out_dir="build/fmus", sources=None, models=MODELS, validate=True, echo=print):
+    """Build every FMU; return the list of paths."""
+    paths = []
+    for model in models:
+        p = build_fmu(model, out_dir, sources, validate)
+        if echo:
+            echo(f"built {p}")
+        paths.append(p)
+    return paths
+
+
+def bundled_digest(fmu_path):
+    """The source digest an FMU was built from (read from its resources)."""
+    with zipfile.ZipFile(fmu_path) as z:
+        for n in z.namelist():
+            m = re.match(r"resources/_formation_fmu_core_([0-9a-f]+)/", n)
+            if m:
+                return m.group(1)
+    return None

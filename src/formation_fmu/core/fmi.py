@@ -1,0 +1,211 @@
+"""Thin pythonfmu glue shared by the FMU classes in ``fmu_sources/``.
+
+An FMU class declares its interface once, as a tuple of :class:`V`; this module
+registers the variables with pythonfmu, gives fast ``get_real``/``set_real``,
+range checks for parameters, complete FMU state (registered variables plus
+whatever the class adds in :meth:`Fmi2Slave.extra_state`), and a one-shot
+warning helper.  The build (``formation_fmu.build``) reads the same tuple to
+write units, descriptions and dependencies into modelDescription.xml.
+
+pythonfmu's loader finds the model class with the regular expression
+``^class (\\w+)\\(\\s*Fmi2Slave\\s*\\)\\s*:``, so this base class is named
+``Fmi2Slave`` and the FMU classes write ``class RobotPlant(Fmi2Slave):``.
+
+Status codes (pythonfmu 0.7.0, measured): a Python exception raised from any
+callback becomes fmi2Fatal with the exception's text in the log; ``do_step``
+returning False becomes fmi2Discard.  fmi2Error cannot be produced from Python.
+"""
+import math
+from collections import namedtuple
+
+from pythonfmu import Fmi2Slave as _PythonFmuSlave
+from pythonfmu import Fmi2Causality, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from .params import ParameterError
+
+#: One variable: ``kind`` is parameter, tunable, input or output; ``unit`` a
+#: unit name of :data:`UNITS` ("" for Integer); ``check`` a function
+#: ``check(name, value)`` raising ParameterError, or None.
+V = namedtuple("V", "name kind unit start description type check")
+V.__new__.__defaults__ = ("Real", None)
+
+#: Unit definitions: name -> SI base-unit exponents (kg, m, s, rad).
+UNITS = {
+    "m": {"m": 1},
+    "rad": {"rad": 1},
+    "s": {"s": 1},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "m/s": {"m": 1, "s": -1},
+    "rad/s": {"rad": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "rad/s2": {"rad": 1, "s": -2},
+    "1/s": {"s": -1},
+    "1": {},
+}
+
+_CAUSALITY = {
+    "parameter": (Fmi2Causality.parameter, Fmi2Variability.fixed),
+    "tunable": (Fmi2Causality.parameter, Fmi2Variability.tunable),
+    "input": (Fmi2Causality.input, Fmi2Variability.continuous),
+    "output": (Fmi2Causality.output, Fmi2Variability.continuous),
+}
+
+
+class Fmi2Slave(_PythonFmuSlave):
+    """Base of the project's FMU classes (abstract: subclasses add ``do_step``).
+
+    Subclasses set ``VARIABLES`` (a tuple of :class:`V`), ``default_experiment``
+    and ``description``, and may override :meth:`validate`, :meth:`start`,
+    :meth:`extra_state` and :meth:`set_extra_state`.
+    """
+
+    VARIABLES = ()
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        names = []
+        real = {}
+        integer = {}
+        checks = {}
+        tunable = set()
+        fixed = set()
+        for vr, v in enumerate(self.VARIABLES):
+            causality, variability = _CAUSALITY[v.kind]
+            if v.type == "Integer":
+                setattr(self, v.name, int(v.start))
+                var = Integer(v.name, causality=causality, variability=variability,
+                              description=v.description)
+                integer[vr] = v.name
+            else:
+                setattr(self, v.name, float(v.start))
+                var = Real(v.name, causality=causality, variability=variability,
+                           description=v.description)
+                real[vr] = v.name
+            self.register_variable(var)
+            assert var.value_reference == vr
+            names.append(v.name)
+            if v.check is not None:
+                checks[v.name] = v.check
+            if v.kind == "tunable":
+                tunable.add(vr)
+            elif v.kind == "parameter":
+                fixed.add(vr)
+        self._names = names
+        self._real = real
+        self._integer = integer
+        self._checks = checks
+        self._tunable = tunable
+        self._fixed = fixed
+        self._inputs = tuple(v.name for v in self.VARIABLES if v.kind == "input")
+        self._initialized = False
+        self._warned = []
+        self.time = 0.0
+
+    # -- values ------------------------------------------------------------
+    def get_real(self, vrs):
+        names = self._real
+        return [getattr(self, names[vr]) for vr in vrs]
+
+    def set_real(self, vrs, values):
+        names = self._real
+        if self._initialized:
+            for vr, value in zip(vrs, values):
+                name = names[vr]
+                if vr in self._tunable:
+                    self._check(name, value)
+                elif vr in self._fixed:
+                    raise ParameterError(
+                        f"{self.instance_name}: {name} is a fixed parameter and cannot be "
+                        f"set after initialization (value {value!r})")
+                setattr(self, name, value)
+        else:
+            for vr, value in zip(vrs, values):
+                setattr(self, names[vr], value)
+
+    def get_integer(self, vrs):
+        names = self._integer
+        return [getattr(self, names[vr]) for vr in vrs]
+
+    def set_integer(self, vrs, values):
+        names = self._integer
+        for vr, value in zip(vrs, values):
+            if self._initialized and vr in self._fixed:
+                raise ParameterError(
+                    f"{self.instance_name}: {names[vr]} is a fixed parameter and cannot be "
+                    f"set after initialization (value {value!r})")
+            setattr(self, names[vr], int(value))
+
+    # -- life cycle ----------------------------------------------------------
+    def _check(self, name, value):
+        check = self._checks.get(name)
+        try:
+            if check is not None:
+                check(name, value)
+            elif not math.isfinite(value):
+                raise ParameterError(f"{name} = {value!r} is not a finite number")
+        except ParameterError as exc:
+            raise ParameterError(f"{self.instance_name}: {exc}") from None
+
+    def validate(self):
+        """Check every parameter; raise ParameterError naming variable and value."""
+        for v in self.VARIABLES:
+            if v.kind in ("parameter", "tunable") and v.type == "Real":
+                self._check(v.name, getattr(self, v.name))
+
+    def start(self, start_time):
+        """Compute initial outputs; called once at exitInitializationMode."""
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.time = float(start_time)
+
+    def exit_initialization_mode(self):
+        self.validate()
+        self.start(getattr(self, "time", 0.0))
+        self._initialized = True
+
+    def bad_inputs(self):
+        """Log and return True if an input is NaN or infinite (caller discards the step)."""
+        for name in self._inputs:
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                self.error(f"input {name} = {value!r} at t = {self.time!r} s is not finite; "
+                           "step discarded")
+                return True
+        return False
+
+    def error(self, message):
+        """Log *message* with status error (the caller then discards the step)."""
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+
+    def warn_once(self, key, message):
+        """Log *message* as a warning the first time *key* is seen."""
+        if key not in self._warned:
+            self._warned.append(key)
+            self.log(f"{self.instance_name}: {message}", Fmi2Status.warning)
+
+    # -- FMU state -----------------------------------------------------------
+    def extra_state(self):
+        """JSON-friendly internal state that is not an FMI variable."""
+        return None
+
+    def set_extra_state(self, state):
+        """Restore what :meth:`extra_state` returned."""
+
+    def _get_fmu_state(self):
+        return {"values": [getattr(self, n) for n in self._names],
+                "time": self.time,
+                "initialized": self._initialized,
+                "warned": list(self._warned),
+                "extra": self.extra_state() if self._initialized else None}
+
+    def _set_fmu_state(self, state):
+        for name, value in zip(self._names, state["values"]):
+            setattr(self, name, value)
+        self.time = state["time"]
+        self._initialized = state["initialized"]
+        self._warned = list(state["warned"])
+        if state["extra"] is not None:
+            self.set_extra_state(state["extra"])
