@@ -78,10 +78,7 @@ class FormationController(Fmi2Slave):
                             self.kappa1, self.epsilon)
         self._robot = RobotParams(self.m, self.I, self.r, self.b, self.d)
 
-    def do_step(self, current_time, step_size):
-        self.time = current_time
-        if self.bad_inputs():
-            return False
+    def step(self, current_time, step_size):
         out = formation.control(
             self.x_l, self.y_l, self.theta_l, self.v_l, self.omega_l, self.v_dot_l,
             self.omega_dot_l, self.x_f, self.y_f, self.theta_f, self.v_f, self.omega_f,
@@ -97,5 +94,4 @@ class FormationController(Fmi2Slave):
                 f"(v_l = {self.v_l!r} m/s, D_f = {self.rho_d * math.cos(self.phi_d)!r} m): the "
                 "leader is stopped or |D_f| is small; the solve is regularized and the "
                 "torques stay bounded (reported once)"))
-        self.time = current_time + step_size
         return True

@@ -67,11 +67,12 @@ class LeaderTrajectory(Fmi2Slave):
             self.profile, t - self._t0, self.x0, self.y0, self.theta0, self.v_ref, self.radius,
             self.amplitude, self.wavelength, self.size, self.period, self.theta)
 
-    def do_step(self, current_time, step_size):
-        self.time = current_time
+    def bad_inputs(self):
+        # v_in and omega_in are read only in the input profile
+        return self.profile == 4 and super().bad_inputs()
+
+    def step(self, current_time, step_size):
         if self.profile == 4:
-            if self.bad_inputs():
-                return False
             v, w = self.v_in, self.omega_in
             self.x, self.y, self.theta = trajectory.unicycle_step(
                 self.x, self.y, self.theta, v, w, step_size)
@@ -80,7 +81,6 @@ class LeaderTrajectory(Fmi2Slave):
             self.v, self.omega = v, w
         else:
             self._set(current_time + step_size)
-        self.time = current_time + step_size
         return True
 
     def extra_state(self):

@@ -67,18 +67,14 @@ class RobotPlant(Fmi2Slave):
             v, w, self.tau_l, self.tau_r, self.f1, self.f2, self.m, self.I, self.r, self.b, self.d)
         self.omega_wl, self.omega_wr = plant.wheel_speeds(v, w, self.r, self.b)
 
-    def do_step(self, current_time, step_size):
-        self.time = current_time
-        if self.bad_inputs():
-            return False
+    def step(self, current_time, step_size):
         f1, f2 = self._dist.sample()
         self.f1, self.f2 = f1 + self.f1_ext, f2 + self.f2_ext
         self._state = plant.integrate(self._state, step_size, self.h_max, self.tau_l, self.tau_r,
                                       self.f1, self.f2, self.m, self.I, self.r, self.b, self.d)
-        self.time = current_time + step_size
         self._outputs()
         if not all(map(math.isfinite, self._state)):
-            self.error(f"state became non-finite at t = {self.time!r} s "
+            self.error(f"state became non-finite at t = {current_time + step_size!r} s "
                        f"(tau_l = {self.tau_l!r}, tau_r = {self.tau_r!r}); step discarded")
             return False
         return True

@@ -17,6 +17,7 @@ returning False becomes fmi2Discard.  fmi2Error cannot be produced from Python.
 """
 import math
 from collections import namedtuple
+from operator import attrgetter
 
 from pythonfmu import Fmi2Slave as _PythonFmuSlave
 from pythonfmu import Fmi2Causality, Fmi2Variability, Integer, Real
@@ -100,30 +101,53 @@ class Fmi2Slave(_PythonFmuSlave):
         self._tunable = tunable
         self._fixed = fixed
         self._inputs = tuple(v.name for v in self.VARIABLES if v.kind == "input")
+        self._input_values = attrgetter(*self._inputs) if len(self._inputs) > 1 else None
+        # value references that may be set at any time without a check
+        self._free = frozenset(vr for vr, v in enumerate(self.VARIABLES) if v.kind == "input")
+        self._output_vrs = frozenset(vr for vr, v in enumerate(self.VARIABLES) if v.kind == "output")
+        self._getters = {}
+        self._setters = {}
         self._initialized = False
         self._warned = []
         self.time = 0.0
 
     # -- values ------------------------------------------------------------
     def get_real(self, vrs):
-        names = self._real
-        return [getattr(self, names[vr]) for vr in vrs]
+        key = tuple(vrs)
+        getter = self._getters.get(key)
+        if getter is None:
+            names = self._real
+            getter = attrgetter(*[names[vr] for vr in key]) if key else (lambda obj: ())
+            if len(key) == 1:
+                single = getter
+                getter = lambda obj: (single(obj),)  # noqa: E731
+            self._getters[key] = getter
+        return list(getter(self))
 
     def set_real(self, vrs, values):
-        names = self._real
-        if self._initialized:
-            for vr, value in zip(vrs, values):
-                name = names[vr]
+        key = tuple(vrs)
+        names = self._setters.get(key)
+        if names is None:
+            real = self._real
+            names = tuple(real[vr] for vr in key)
+            free = self._free.issuperset(key)
+            self._setters[key] = names if free else False
+        if names is False and self._initialized:
+            for vr, value in zip(key, values):
+                name = self._real[vr]
                 if vr in self._tunable:
                     self._check(name, value)
                 elif vr in self._fixed:
-                    raise ParameterError(
-                        f"{self.instance_name}: {name} is a fixed parameter and cannot be "
-                        f"set after initialization (value {value!r})")
+                    self._refuse(f"{name} is a fixed parameter and cannot be set after "
+                                 f"initialization (value {value!r})")
+                elif vr in self._output_vrs:
+                    self._refuse(f"{name} is an output and cannot be set (value {value!r})")
                 setattr(self, name, value)
         else:
-            for vr, value in zip(vrs, values):
-                setattr(self, names[vr], value)
+            if names is False:
+                names = tuple(self._real[vr] for vr in key)
+            # every registered variable is a plain instance attribute
+            self.__dict__.update(zip(names, values))
 
     def get_integer(self, vrs):
         names = self._integer
@@ -133,10 +157,13 @@ class Fmi2Slave(_PythonFmuSlave):
         names = self._integer
         for vr, value in zip(vrs, values):
             if self._initialized and vr in self._fixed:
-                raise ParameterError(
-                    f"{self.instance_name}: {names[vr]} is a fixed parameter and cannot be "
-                    f"set after initialization (value {value!r})")
+                self._refuse(f"{names[vr]} is a fixed parameter and cannot be set after "
+                             f"initialization (value {value!r})")
             setattr(self, names[vr], int(value))
+
+    def _refuse(self, message):
+        self.error(message)
+        raise ParameterError(f"{self.instance_name}: {message}")
 
     # -- life cycle ----------------------------------------------------------
     def _check(self, name, value):
@@ -147,6 +174,7 @@ class Fmi2Slave(_PythonFmuSlave):
             elif not math.isfinite(value):
                 raise ParameterError(f"{name} = {value!r} is not a finite number")
         except ParameterError as exc:
+            self.error(str(exc))
             raise ParameterError(f"{self.instance_name}: {exc}") from None
 
     def validate(self):
@@ -162,12 +190,49 @@ class Fmi2Slave(_PythonFmuSlave):
         self.time = float(start_time)
 
     def exit_initialization_mode(self):
-        self.validate()
-        self.start(getattr(self, "time", 0.0))
+        try:
+            self.validate()
+            self.start(self.time)
+        except ParameterError:
+            raise                       # already logged by _check
+        except Exception as exc:
+            # pythonfmu turns the exception into fmi2Fatal but may lose its text:
+            # log it first so the host sees what failed.
+            self.error(f"exitInitializationMode failed: {type(exc).__name__}: {exc}")
+            raise
         self._initialized = True
+
+    def step(self, current_time, step_size):
+        """Advance from *current_time* by *step_size*; return False to discard."""
+        raise NotImplementedError
+
+    def do_step(self, current_time, step_size):
+        """Check inputs, call :meth:`step`, turn any exception into a logged discard.
+
+        A Python exception leaving ``do_step`` would be fmi2Fatal in pythonfmu
+        (and crashes some hosts); a discarded step lets the master stop cleanly.
+        """
+        self.time = current_time
+        try:
+            if self.bad_inputs():
+                return False
+            ok = self.step(current_time, step_size)
+        except Exception as exc:
+            self.error(f"doStep at t = {current_time!r} s failed: {type(exc).__name__}: "
+                       f"{exc}; step discarded")
+            return False
+        if ok:
+            self.time = current_time + step_size
+        return ok
 
     def bad_inputs(self):
         """Log and return True if an input is NaN or infinite (caller discards the step)."""
+        if self._input_values is not None:
+            # fast path: a sum is finite when every term is (an overflow to inf
+            # falls through to the exact check below)
+            total = sum(self._input_values(self))
+            if total - total == 0.0:
+                return False
         for name in self._inputs:
             value = getattr(self, name)
             if not math.isfinite(value):
