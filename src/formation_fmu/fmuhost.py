@@ -1,0 +1,116 @@
+"""Open one FMI 2.0 co-simulation FMU with fmpy and collect its log messages.
+
+A small convenience over :class:`fmpy.fmi2.FMU2Slave` used by the tests and
+benchmarks: it extracts the FMU, instantiates it with a logger that keeps every
+message (status, text) and gives name-based access to variables.
+
+Examples
+--------
+>>> from formation_fmu.fmuhost import Slave          # doctest: +SKIP
+>>> s = Slave("build/fmus/RobotPlant.fmu", "robot")  # doctest: +SKIP
+>>> s.initialize(start_time=0.0, parameters={"x0": 1.0})  # doctest: +SKIP
+>>> s.get("x")                                        # doctest: +SKIP
+1.0
+"""
+import ctypes
+from ctypes import byref
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.logging import addLoggerProxy
+
+STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+_libc = ctypes.CDLL(None)
+_libc.calloc.restype = ctypes.c_void_p
+_libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
+_libc.free.argtypes = [ctypes.c_void_p]
+_calloc = fmi2CallbackAllocateMemoryTYPE(lambda n, size: _libc.calloc(n, size))
+_free = fmi2CallbackFreeMemoryTYPE(lambda p: _libc.free(p))
+
+# fmpy's variadic logger proxy keeps one Python logger per process (the last one
+# installed wins), so one logger serves every instance and files each message
+# under its instance name.
+_logs = {}
+
+
+def _log(component, name, status, category, message):
+    key = name.decode("utf-8", "replace") if name else ""
+    _logs.setdefault(key, []).append((STATUS[status], message.decode("utf-8", "replace")))
+
+
+_callbacks = fmi2CallbackFunctions()
+_callbacks.logger = fmi2CallbackLoggerTYPE(_log)
+_callbacks.allocateMemory = _calloc
+_callbacks.freeMemory = _free
+addLoggerProxy(byref(_callbacks))
+
+
+class Slave:
+    """An instantiated FMU with a message log.
+
+    Parameters
+    ----------
+    path : str or Path
+        The .fmu file or an extracted folder.
+    instance_name : str
+        FMI instance name; messages are filed by it, so keep it unique.
+    unzip_dir : str, optional
+        Reuse an extracted folder.
+
+    Attributes
+    ----------
+    fmu : fmpy.fmi2.FMU2Slave
+    md : fmpy.model_description.ModelDescription
+    vr : dict
+        variable name -> value reference.
+    messages : list of (status, text)
+        Everything the FMU logged, status as in :data:`STATUS`.
+    """
+
+    def __init__(self, path, instance_name="instance", unzip_dir=None):
+        path = str(path)
+        self.md = read_model_description(path)
+        self.unzip_dir = unzip_dir or (path if not path.endswith(".fmu") else extract(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.types = {v.name: v.type for v in self.md.modelVariables}
+        self.messages = _logs[instance_name] = []
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=instance_name)
+        self.fmu.instantiate(callbacks=_callbacks, loggingOn=True)
+
+    def names(self, causality):
+        """Names of the variables of one causality, in model-description order."""
+        return [v.name for v in self.md.modelVariables if v.causality == causality]
+
+    def set(self, **values):
+        """Set variables by name (Real or Integer)."""
+        for name, value in values.items():
+            if self.types[name] == "Integer":
+                self.fmu.setInteger([self.vr[name]], [int(value)])
+            else:
+                self.fmu.setReal([self.vr[name]], [float(value)])
+
+    def get(self, *names):
+        """Real values by name: one float for one name, else a list."""
+        values = self.fmu.getReal([self.vr[n] for n in names])
+        return values[0] if len(names) == 1 else values
+
+    def initialize(self, start_time=0.0, stop_time=None, parameters=None):
+        """setupExperiment, start values, enter and exit initialization mode."""
+        self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+        if parameters:
+            self.set(**parameters)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+
+    def texts(self, status=None):
+        """The logged texts, optionally only those of one status."""
+        return [t for s, t in self.messages if status is None or s == status]
+
+    def close(self):
+        """terminate and freeInstance (only after OK, warning or discard)."""
+        self.fmu.terminate()
+        self.fmu.freeInstance()
