@@ -1,0 +1,212 @@
+"""Scenario descriptions: which FMU instances, their parameters, connections, experiment.
+
+A :class:`Scenario` is the project's own, tool-independent description of a
+co-simulation.  The SSP writer (:mod:`formation_fmu.ssp.writer`) turns one into
+``SystemStructure.ssd`` and ``.ssv`` parameter sets.  :data:`PAPER` is the
+paper's system (Table 1 and section 4): a leader on a straight line, two
+followers holding rho_d = 2 m at phi_d = +pi/4 and -pi/4.
+
+The classes are plain frozen dataclasses built from dicts and tuples, so a
+scenario file (JSON, TOML) can later be loaded with :meth:`Scenario.from_dict`.
+
+Examples
+--------
+>>> PAPER.component("controller2").parameters["phi_d"]
+-0.7853981633974483
+>>> [c.name for c in PAPER.components]
+['leader', 'follower1', 'follower2', 'controller1', 'controller2']
+>>> len(PAPER.connections)
+28
+"""
+import math
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Mapping, Tuple, Union
+
+from .core.params import PAPER_F_MAX, PAPER_GAINS, PIONEER
+
+Value = Union[float, int, bool, str]
+
+
+def _frozen(mapping):
+    return MappingProxyType(dict(mapping))
+
+
+@dataclass(frozen=True)
+class ComponentSpec:
+    """One FMU instance.
+
+    Parameters
+    ----------
+    name : str
+        Instance name (SSD ``Component/@name``), e.g. ``"follower1"``.
+    model : str
+        FMU model name; the SSD source is ``resources/<model>.fmu``.
+    parameters : mapping
+        Parameter (or input start) values by FMU variable name, SI units.
+        Written in this order to the component's .ssv file.
+    """
+    name: str
+    model: str
+    parameters: Mapping[str, Value] = field(default_factory=dict)
+
+    def __post_init__(self):
+        object.__setattr__(self, "parameters", _frozen(self.parameters))
+
+
+@dataclass(frozen=True)
+class ConnectionSpec:
+    """A connection ``start_element.start_connector -> end_element.end_connector``."""
+    start_element: str
+    start_connector: str
+    end_element: str
+    end_connector: str
+
+    @classmethod
+    def parse(cls, start, end):
+        """Build from dotted names, ``parse("leader.x", "controller1.x_l")``."""
+        a, _, b = start.partition(".")
+        c, _, d = end.partition(".")
+        if not (a and b and c and d):
+            raise ValueError(f"connection {start!r} -> {end!r}: expected 'element.connector'")
+        return cls(a, b, c, d)
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """Default experiment: start and stop time [s] and communication step [s]."""
+    start_time: float = 0.0
+    stop_time: float = 20.0
+    step_size: float = 1e-3
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole co-simulation: components, connections and the default experiment.
+
+    Parameters
+    ----------
+    name : str
+        Name of the system and of its parameter set (``ssv:ParameterSet/@name``).
+    components : tuple of ComponentSpec
+    connections : tuple of ConnectionSpec
+    experiment : ExperimentSpec
+    description : str
+    """
+    name: str
+    components: Tuple[ComponentSpec, ...]
+    connections: Tuple[ConnectionSpec, ...]
+    experiment: ExperimentSpec = ExperimentSpec()
+    description: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "components", tuple(self.components))
+        object.__setattr__(self, "connections", tuple(self.connections))
+        names = [c.name for c in self.components]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"scenario {self.name!r}: duplicate component names {dup}")
+        for con in self.connections:
+            for element in (con.start_element, con.end_element):
+                if element not in names:
+                    raise ValueError(f"scenario {self.name!r}: connection {con} names "
+                                     f"unknown component {element!r}")
+
+    def component(self, name):
+        """The component called *name* (KeyError if there is none)."""
+        for c in self.components:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+    @classmethod
+    def from_dict(cls, data):
+        """Build a scenario from plain data (e.g. a parsed JSON or TOML file).
+
+        ``{"name": ..., "components": [{"name", "model", "parameters"}],
+        "connections": [["a.x", "b.y"], ...], "experiment": {"start_time",
+        "stop_time", "step_size"}, "description": ...}``
+        """
+        return cls(
+            name=data["name"],
+            components=tuple(ComponentSpec(c["name"], c["model"], c.get("parameters", {}))
+                             for c in data["components"]),
+            connections=tuple(ConnectionSpec.parse(a, b) for a, b in data.get("connections", ())),
+            experiment=ExperimentSpec(**data.get("experiment", {})),
+            description=data.get("description", ""),
+        )
+
+    def to_dict(self):
+        """Plain-data form, the inverse of :meth:`from_dict`."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "components": [{"name": c.name, "model": c.model, "parameters": dict(c.parameters)}
+                           for c in self.components],
+            "connections": [[f"{c.start_element}.{c.start_connector}",
+                             f"{c.end_element}.{c.end_connector}"] for c in self.connections],
+            "experiment": {"start_time": self.experiment.start_time,
+                           "stop_time": self.experiment.stop_time,
+                           "step_size": self.experiment.step_size},
+        }
+
+
+#: Leader outputs and the controller inputs they feed.
+LEADER_TO_CONTROLLER = (("x", "x_l"), ("y", "y_l"), ("theta", "theta_l"), ("v", "v_l"),
+                        ("omega", "omega_l"), ("v_dot", "v_dot_l"), ("omega_dot", "omega_dot_l"))
+#: Follower (plant) outputs and the controller inputs they feed.
+FOLLOWER_TO_CONTROLLER = (("x", "x_f"), ("y", "y_f"), ("theta", "theta_f"), ("v", "v_f"),
+                          ("omega", "omega_f"))
+#: Controller outputs and the plant inputs they feed.
+CONTROLLER_TO_FOLLOWER = (("tau_l", "tau_l"), ("tau_r", "tau_r"))
+
+
+def _robot():
+    return {"m": PIONEER.m, "I": PIONEER.I, "r": PIONEER.r, "b": PIONEER.b, "d": PIONEER.d}
+
+
+def follower(name, x0, y0, theta0, seed, f_max=PAPER_F_MAX):
+    """A RobotPlant instance at pose (x0, y0, theta0) with disturbance bound *f_max*."""
+    return ComponentSpec(name, "RobotPlant", {
+        **_robot(), "x0": float(x0), "y0": float(y0), "theta0": float(theta0),
+        "f_m1": float(f_max), "f_m2": float(f_max), "seed": int(seed)})
+
+
+def controller(name, rho_d, phi_d, gains=PAPER_GAINS):
+    """A FormationController instance holding (rho_d, phi_d) with the given gains."""
+    return ComponentSpec(name, "FormationController", {
+        "rho_d": float(rho_d), "phi_d": float(phi_d), **gains._asdict(), **_robot()})
+
+
+def leader_follower_connections(leader_name, pairs):
+    """Connections of a leader and (follower, controller) pairs as in the paper."""
+    cons = []
+    for fol, ctl in pairs:
+        cons += [ConnectionSpec(leader_name, a, ctl, b) for a, b in LEADER_TO_CONTROLLER]
+        cons += [ConnectionSpec(fol, a, ctl, b) for a, b in FOLLOWER_TO_CONTROLLER]
+        cons += [ConnectionSpec(ctl, a, fol, b) for a, b in CONTROLLER_TO_FOLLOWER]
+    return tuple(cons)
+
+
+#: The paper's system: Table 1 poses, rho_d = 2 m, phi_d = +-pi/4, the gains
+#: and disturbance bounds of section 4, 0 to 20 s at 1 ms.
+PAPER = Scenario(
+    name="paper",
+    description=("Leader-follower formation of the paper: a leader on a straight line at "
+                 "1 m/s and two followers at rho_d = 2 m, phi_d = +pi/4 and -pi/4, "
+                 "with bounded random disturbances"),
+    components=(
+        ComponentSpec("leader", "LeaderTrajectory", {
+            "profile": 0, "x0": 0.0, "y0": 0.0, "theta0": 0.0, "v_ref": 1.0}),
+        follower("follower1", 0.0, -0.5, 0.0, seed=1),
+        follower("follower2", 1.0, 0.5, 0.0, seed=2),
+        controller("controller1", 2.0, math.pi / 4),
+        controller("controller2", 2.0, -math.pi / 4),
+    ),
+    connections=leader_follower_connections(
+        "leader", (("follower1", "controller1"), ("follower2", "controller2"))),
+    experiment=ExperimentSpec(0.0, 20.0, 1e-3),
+)
+
+#: Scenarios known by name (``formation write-ssp``, ``formation build``).
+SCENARIOS = {PAPER.name: PAPER}

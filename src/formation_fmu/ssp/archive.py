@@ -1,0 +1,79 @@
+"""Pack an SSP archive: ``<name>.ssp`` = zip of SystemStructure.ssd, .ssv files, resources/*.fmu.
+
+The archive is reproducible: entries in a fixed order with a fixed time stamp,
+so two builds from the same FMUs give the same bytes.
+"""
+import zipfile
+from pathlib import Path
+
+from .errors import SSPError
+from .writer import SSD_NAME, system_files
+
+#: Time stamp of every zip entry (the zip format's earliest date).
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+
+def _entry(name):
+    info = zipfile.ZipInfo(name, date_time=ZIP_DATE)
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.external_attr = 0o644 << 16
+    return info
+
+
+def pack(files, fmus, out_path):
+    """Write the archive *out_path*.
+
+    Parameters
+    ----------
+    files : dict
+        ``{name: bytes}`` of the SSP files (must hold ``SystemStructure.ssd``).
+    fmus : dict
+        ``{model: path}`` of the FMU files, stored as ``resources/<model>.fmu``.
+    out_path : path
+        The .ssp file to write (its folder is created).
+
+    Returns
+    -------
+    Path
+    """
+    if SSD_NAME not in files:
+        raise SSPError(f"no {SSD_NAME} among the files to pack", out_path)
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".part")
+    with zipfile.ZipFile(tmp, "w") as z:
+        for name, data in files.items():
+            z.writestr(_entry(name), data)
+        for model in sorted(fmus):
+            z.writestr(_entry(f"resources/{model}.fmu"), Path(fmus[model]).read_bytes())
+    tmp.replace(out)
+    return out
+
+
+def build_ssp(scenario, out_dir="build/ssp", fmu_dir="build/fmus", interfaces=None):
+    """Write ``<out_dir>/<scenario.name>.ssp`` from the writer's files and built FMUs.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    out_dir : path
+        Destination folder of the archive.
+    fmu_dir : path
+        Folder holding ``<Model>.fmu`` for every model of the scenario.
+    interfaces : dict, optional
+        Passed to :func:`formation_fmu.ssp.writer.system_files`.
+
+    Returns
+    -------
+    Path
+        The archive.
+    """
+    fmus = {}
+    for comp in scenario.components:
+        p = Path(fmu_dir) / f"{comp.model}.fmu"
+        if not p.is_file():
+            raise SSPError(f"component {comp.name!r} needs {p}, which does not exist "
+                           "(run `formation build`)", fmu_dir)
+        fmus[comp.model] = p
+    files = system_files(scenario, interfaces)
+    return pack(files, fmus, Path(out_dir) / f"{scenario.name}.ssp")
