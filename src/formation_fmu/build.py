@@ -220,14 +220,30 @@ def validate_fmu_file(path):
     return list(validate_fmu(str(path)))
 
 
-def build_all(out_dir="build/fmus", sources=None, models=MODELS, validate=True, echo=print):
-    """Build every FMU; return the list of paths."""
+def build_all(out_dir="build/fmus", sources=None, models=MODELS, validate=True, echo=print,
+              ssp_dir=None):
+    """Build every FMU; return the list of paths.
+
+    With *ssp_dir* (e.g. ``"build/ssp"``), also pack ``<ssp_dir>/<name>.ssp`` for
+    every scenario of :data:`formation_fmu.scenario.SCENARIOS` whose models were
+    built (SystemStructure.ssd, .ssv files and resources/*.fmu); those paths
+    are appended to the list.
+    """
     paths = []
     for model in models:
         p = build_fmu(model, out_dir, sources, validate)
         if echo:
             echo(f"built {p}")
         paths.append(p)
+    if ssp_dir is not None:
+        from .scenario import SCENARIOS
+        from .ssp.archive import build_ssp
+        for scenario in SCENARIOS.values():
+            if {c.model for c in scenario.components} <= set(models):
+                p = build_ssp(scenario, ssp_dir, out_dir)
+                if echo:
+                    echo(f"built {p}")
+                paths.append(p)
     return paths
 
 

@@ -5,16 +5,37 @@ import sys
 
 def _cmd_build(args):
     from .build import build_all
-    build_all(f"{args.out}/fmus")
+    build_all(f"{args.out}/fmus", ssp_dir=f"{args.out}/ssp")
+    return 0
+
+
+def _cmd_write_ssp(args):
+    from .scenario import SCENARIOS
+    from .ssp import SSPError
+    from .ssp.writer import write_ssp_folder
+    if args.scenario not in SCENARIOS:
+        print(f"formation write-ssp: unknown scenario {args.scenario!r}; known: "
+              f"{', '.join(SCENARIOS)}", file=sys.stderr)
+        return 2
+    try:
+        for p in write_ssp_folder(SCENARIOS[args.scenario], args.folder):
+            print(f"wrote {p}")
+    except SSPError as exc:
+        print(f"formation write-ssp: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="formation", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("build", help="build build/fmus/*.fmu")
+    p = sub.add_parser("build", help="build build/fmus/*.fmu and build/ssp/*.ssp")
     p.add_argument("--out", default="build", help="output folder (default: build)")
     p.set_defaults(func=_cmd_build)
+    p = sub.add_parser("write-ssp", help="write SystemStructure.ssd and .ssv files of a scenario")
+    p.add_argument("folder", nargs="?", default="ssp", help="output folder (default: ssp)")
+    p.add_argument("--scenario", default="paper", help="scenario name (default: paper)")
+    p.set_defaults(func=_cmd_write_ssp)
     args = parser.parse_args(argv)
     return args.func(args)
 
