@@ -49,8 +49,8 @@ class LeaderTrajectory(Fmi2Slave):
     def validate(self):
         super().validate()
         if self.profile not in (0, 1, 2, 3, 4):
-            raise ParameterError(f"{self.instance_name}: profile = {self.profile!r} must be "
-                                 "0 (line), 1 (circle), 2 (sinusoid), 3 (eight) or 4 (input)")
+            self._refuse(f"profile = {self.profile!r} must be 0 (line), 1 (circle), "
+                         "2 (sinusoid), 3 (eight) or 4 (input)")
 
     def start(self, start_time):
         self._t0 = start_time

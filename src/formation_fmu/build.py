@@ -50,21 +50,21 @@ def find_sources(start=None):
                      "working directory); run from a checkout of formation-fmu")
 
 
-def source_digest(sources):
+def source_digest(sources, core_dir=CORE_DIR):
     """Digest of the core package and the FMU sources (10 hex digits)."""
     h = hashlib.sha256(__version__.encode())
-    for f in sorted(CORE_DIR.glob("*.py")) + sorted(Path(sources).glob("*/*.py")):
+    for f in sorted(Path(core_dir).glob("*.py")) + sorted(Path(sources).glob("*/*.py")):
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:10]
 
 
-def _stage(model, sources, digest, tmp):
+def _stage(model, sources, digest, tmp, core_dir=CORE_DIR):
     """Copy the core package and the model's script under version-specific names."""
     core_name = f"_formation_fmu_core_{digest}"
     core_dst = tmp / core_name
     core_dst.mkdir()
-    for f in CORE_DIR.glob("*.py"):
+    for f in Path(core_dir).glob("*.py"):
         shutil.copy2(f, core_dst / f.name)
     text = (Path(sources) / model / f"{model}.py").read_text()
     if "formation_fmu.core" not in text:
@@ -158,7 +158,7 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 6px}}<
 """
 
 
-def build_fmu(model, out_dir, sources=None, validate=True):
+def build_fmu(model, out_dir, sources=None, validate=True, core_dir=CORE_DIR):
     """Build one FMU into *out_dir* and return its path.
 
     Parameters
@@ -171,6 +171,9 @@ def build_fmu(model, out_dir, sources=None, validate=True):
         The ``fmu_sources`` folder (found automatically).
     validate : bool
         Run :func:`fmpy.validation.validate_fmu` and raise BuildError on problems.
+    core_dir : path
+        The core package to bundle (default: this package's ``core``); another
+        folder builds an FMU of another version, as the bundling test does.
     """
     from pythonfmu.builder import FmuBuilder
 
@@ -181,17 +184,18 @@ def build_fmu(model, out_dir, sources=None, validate=True):
         raise BuildError(f"unknown model {model!r}; known: {', '.join(MODELS)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    digest = source_digest(sources)
+    digest = source_digest(sources, core_dir)
     with tempfile.TemporaryDirectory(prefix="formation_build_") as tmpd:
         tmp = Path(tmpd)
-        script, core_dst = _stage(model, sources, digest, tmp)
+        script, core_dst = _stage(model, sources, digest, tmp, core_dir)
         _forget((core_dst.name, script.stem))
         variables = _load_variables(script, core_dst)
         doc = tmp / "doc"
         doc.mkdir()
-        readme = (Path(sources) / model / "README.md")
-        (doc / "index.html").write_text(documentation_html(
-            model, readme.read_text() if readme.is_file() else "", variables))
+        readme = Path(sources) / model / "README.md"
+        if not readme.is_file():
+            raise BuildError(f"{readme} is missing: every model states its equations there")
+        (doc / "index.html").write_text(documentation_html(model, readme.read_text(), variables))
         raw = tmp / "raw" / f"{model}.fmu"
         raw.parent.mkdir()
         import logging

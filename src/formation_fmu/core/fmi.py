@@ -130,8 +130,9 @@ class Fmi2Slave(_PythonFmuSlave):
         if names is None:
             real = self._real
             names = tuple(real[vr] for vr in key)
-            free = self._free.issuperset(key)
-            self._setters[key] = names if free else False
+            if not self._free.issuperset(key):
+                names = False          # checked on every call once initialized
+            self._setters[key] = names
         if names is False and self._initialized:
             for vr, value in zip(key, values):
                 name = self._real[vr]

@@ -1,0 +1,326 @@
+"""The three FMUs through fmpy: model description, validation, simulation, state, bad input."""
+import json
+import math
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.fmi1 import FMICallException
+
+from formation_fmu.build import MODELS, validate_fmu_file
+from formation_fmu.core import formation as fm
+from formation_fmu.core import plant
+from formation_fmu.core.params import PAPER_GAINS, PIONEER
+from formation_fmu.fmuhost import Slave
+
+_count = iter(range(10**6))
+
+
+def slave(fmus, model, **parameters):
+    """A fresh, initialized instance with a unique name."""
+    s = Slave(fmus[model], f"{model}_{next(_count)}")
+    s.initialize(parameters=parameters)
+    return s
+
+
+def md_root(path):
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+# ---------------------------------------------------------------- model description
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_validate_reports_no_problems(fmus, model):
+    assert validate_fmu_file(fmus[model]) == []
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_every_real_has_a_description_and_a_defined_unit(fmus, model):
+    root = md_root(fmus[model])
+    defined = {u.get("name") for u in root.find("UnitDefinitions")}
+    for sv in root.find("ModelVariables"):
+        assert sv.get("description"), sv.get("name")
+        real = sv.find("Real")
+        if real is not None:
+            assert real.get("unit") in defined, sv.get("name")
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_model_structure_declares_outputs_without_direct_feedthrough(fmus, model):
+    root = md_root(fmus[model])
+    variables = list(root.find("ModelVariables"))
+    outputs = {str(i) for i, sv in enumerate(variables, 1) if sv.get("causality") == "output"}
+    ms = root.find("ModelStructure")
+    listed = {u.get("index"): u.get("dependencies") for u in ms.find("Outputs")}
+    assert set(listed) == outputs
+    assert set(listed.values()) == {""}          # no output depends directly on an input
+    assert {u.get("index") for u in ms.find("InitialUnknowns")} == outputs
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_default_experiment_state_flags_and_documentation(fmus, model):
+    root = md_root(fmus[model])
+    de = root.find("DefaultExperiment")
+    assert (float(de.get("startTime")), float(de.get("stopTime")), float(de.get("stepSize"))) == (0, 20, 1e-3)
+    cs = root.find("CoSimulation")
+    assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
+    with zipfile.ZipFile(fmus[model]) as z:
+        doc = z.read("documentation/index.html").decode()
+    for sv in root.find("ModelVariables"):
+        assert f"<code>{sv.get('name')}</code>" in doc
+    assert "Equations" in doc
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_command_line_info_and_simulate(fmus, model, tmp_path):
+    fmpy_cli = str(Path(sys.executable).parent / "fmpy")
+    info = subprocess.run([fmpy_cli, "info", str(fmus[model])],
+                          capture_output=True, text=True, timeout=120)
+    assert info.returncode == 0 and "Co-Simulation" in info.stdout
+    out = tmp_path / "out.csv"
+    sim = subprocess.run([fmpy_cli, "simulate", str(fmus[model]),
+                          "--output-file", str(out)], capture_output=True, text=True, timeout=300)
+    assert sim.returncode == 0, sim.stderr
+    data = np.genfromtxt(out, delimiter=",", names=True)
+    assert data["time"][-1] == pytest.approx(20.0)
+    assert all(np.all(np.isfinite(data[n])) for n in data.dtype.names)
+
+
+# ---------------------------------------------------------------- behaviour = core functions
+def test_plant_fmu_equals_the_core_functions_bit_for_bit(fmus):
+    s = slave(fmus, "RobotPlant", x0=1.0, y0=0.5, seed=3)
+    ref_state = (1.0, 0.5, 0.0, 0.0, 0.0)
+    dist = plant.Disturbance(3, (0.5, 0.5), (0.25, 0.25))
+    t, h = 0.0, 1e-3
+    for k in range(300):
+        tau = (0.3 * math.sin(k / 30), 0.2 + 0.1 * math.cos(k / 20))
+        s.set(tau_l=tau[0], tau_r=tau[1])
+        s.fmu.doStep(t, h)
+        t += h
+        f = dist.sample()
+        ref_state = plant.integrate(ref_state, h, 1e-3, *tau, *f, *PIONEER)
+        assert s.get("x", "y", "theta", "v", "omega") == list(ref_state)
+        assert s.get("f1", "f2") == list(f)
+    s.close()
+
+
+def test_controller_fmu_equals_the_core_law_and_holds_one_step(fmus):
+    s = slave(fmus, "FormationController", rho_d=2.0, phi_d=-math.pi / 4)
+    assert s.get("tau_l", "tau_r") == [0.0, 0.0]          # initial torques
+    inputs = dict(x_l=0.1, y_l=0.0, theta_l=0.0, v_l=1.0, omega_l=0.0, v_dot_l=0.0, omega_dot_l=0.0,
+                  x_f=0.7, y_f=0.4, theta_f=0.1, v_f=0.2, omega_f=-0.1)
+    s.set(**inputs)
+    assert s.get("tau_l") == 0.0                          # no direct feedthrough
+    s.fmu.doStep(0.0, 1e-3)
+    ref = fm.control(*inputs.values(), 2.0, -math.pi / 4, PAPER_GAINS, PIONEER, 1e-3, 50.0)
+    assert s.get("tau_l", "tau_r", "s1", "s2", "x_e", "y_e", "theta_e", "det_G") == [
+        ref.tau_l, ref.tau_r, ref.s1, ref.s2, ref.x_e, ref.y_e, ref.theta_e, ref.det_G]
+    assert s.get("rho", "phi") == list(fm.formation_measures(0.1, 0.0, 0.0, 0.7, 0.4))
+    s.close()
+
+
+@pytest.mark.parametrize("profile", [0, 1, 2, 3])
+def test_leader_fmu_equals_the_closed_form_profile(fmus, profile):
+    from formation_fmu.core import trajectory
+    s = slave(fmus, "LeaderTrajectory", profile=profile, x0=1.0, y0=2.0, theta0=0.5)
+    th = None
+    for k in range(1, 101):
+        s.fmu.doStep((k - 1) * 0.01, 0.01)
+        want = trajectory.leader_state(profile, k * 0.01, 1.0, 2.0, 0.5, theta_prev=th)
+        th = want[2]
+        got = s.get("x", "y", "theta", "v", "omega", "v_dot", "omega_dot")
+        assert got == pytest.approx(want, abs=1e-12)
+    s.close()
+
+
+def test_leader_input_mode_integrates_v_and_omega(fmus):
+    s = slave(fmus, "LeaderTrajectory", profile=4)
+    s.set(v_in=1.0, omega_in=0.5)
+    t = 0.0
+    for _ in range(1000):
+        s.fmu.doStep(t, 1e-3)
+        t += 1e-3
+    x, y, th = s.get("x", "y", "theta")
+    # exact arc of radius 2 m over 1 s
+    assert (x, y, th) == pytest.approx((2 * math.sin(0.5), 2 * (1 - math.cos(0.5)), 0.5), abs=1e-12)
+    s.close()
+
+
+def test_plant_accepts_any_communication_step(fmus):
+    """10 ms steps use 10 RK4 sub-steps of 1 ms: the same result as ten 1 ms steps, no disturbance."""
+    a = slave(fmus, "RobotPlant", f_m1=0.0, f_m2=0.0)
+    b = slave(fmus, "RobotPlant", f_m1=0.0, f_m2=0.0)
+    for s in (a, b):
+        s.set(tau_l=0.2, tau_r=0.3)
+    a.fmu.doStep(0.0, 0.01)
+    for k in range(10):
+        b.fmu.doStep(k * 1e-3, 1e-3)
+    assert a.get("x", "y", "theta", "v", "omega") == pytest.approx(b.get("x", "y", "theta", "v", "omega"), abs=1e-15)
+    c = slave(fmus, "RobotPlant", f_m1=0.0, f_m2=0.0)
+    c.set(tau_l=0.2, tau_r=0.3)
+    c.fmu.doStep(0.0, 0.0123)                     # not a multiple of h_max
+    assert np.all(np.isfinite(c.get("x", "v")))
+    for s in (a, b, c):
+        s.close()
+
+
+def test_two_instances_keep_independent_state(fmus):
+    a = slave(fmus, "RobotPlant", seed=1)
+    b = slave(fmus, "RobotPlant", seed=2, x0=5.0)
+    solo = slave(fmus, "RobotPlant", seed=1)
+    for k in range(200):
+        a.set(tau_l=0.4, tau_r=0.1)
+        solo.set(tau_l=0.4, tau_r=0.1)
+        b.set(tau_l=-0.3, tau_r=0.3)
+        for s in (a, b, solo):
+            s.fmu.doStep(k * 1e-3, 1e-3)
+    assert a.get("x", "y", "theta", "v", "omega") == solo.get("x", "y", "theta", "v", "omega")
+    assert b.get("x") != a.get("x")
+    for s in (a, b, solo):
+        s.close()
+
+
+# ---------------------------------------------------------------- FMU state
+STEP_INPUTS = {
+    "RobotPlant": dict(tau_l=0.3, tau_r=0.5, f1_ext=0.01),
+    "FormationController": dict(x_l=0.1, v_l=1.0, x_f=-1.0, y_f=-1.0, v_f=0.5, omega_f=0.1),
+    "LeaderTrajectory": {},
+}
+STEP_PARAMS = {"RobotPlant": {}, "FormationController": {}, "LeaderTrajectory": {"profile": 3}}
+
+
+def _run(s, model, k0, n):
+    rows = []
+    outs = s.names("output")
+    for k in range(k0, k0 + n):
+        s.set(**{name: value * (1 + 0.01 * k) for name, value in STEP_INPUTS[model].items()})
+        s.fmu.doStep(k * 1e-3, 1e-3)
+        rows.append(s.get(*outs))
+    return rows
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_save_step_restore_step_is_bit_identical(fmus, model):
+    s = slave(fmus, model, **STEP_PARAMS[model])
+    _run(s, model, 0, 100)
+    state = s.fmu.getFMUstate()
+    first = _run(s, model, 100, 50)
+    s.fmu.setFMUstate(state)
+    again = _run(s, model, 100, 50)
+    assert again == first
+    s.fmu.freeFMUstate(state)
+    s.close()
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_serialized_state_restores_into_another_instance(fmus, model):
+    s = slave(fmus, model, **STEP_PARAMS[model])
+    _run(s, model, 0, 100)
+    state = s.fmu.getFMUstate()
+    data = s.fmu.serializeFMUstate(state)
+    json.loads(bytes(data).decode())                     # a JSON document
+    first = _run(s, model, 100, 50)
+    other = slave(fmus, model, **STEP_PARAMS[model])
+    restored = other.fmu.deSerializeFMUstate(data)
+    other.fmu.setFMUstate(restored)
+    assert _run(other, model, 100, 50) == first
+    for x in (s, other):
+        x.close()
+
+
+# ---------------------------------------------------------------- bad input
+BAD_PARAMETERS = [
+    ("RobotPlant", "m", 0.0), ("RobotPlant", "I", -1.0), ("RobotPlant", "r", math.nan),
+    ("RobotPlant", "b", math.inf), ("RobotPlant", "h_max", 0.0), ("RobotPlant", "f_m1", -0.1),
+    ("RobotPlant", "d", math.nan),
+    ("FormationController", "k1", 0.0), ("FormationController", "k3", -0.002),
+    ("FormationController", "kappa1", -1.0), ("FormationController", "p2", math.nan),
+    ("FormationController", "l1", 0.0), ("FormationController", "rho_d", 0.0),
+    ("FormationController", "phi_d", math.inf), ("FormationController", "m", -10.0),
+    ("LeaderTrajectory", "wavelength", 0.0), ("LeaderTrajectory", "radius", 0.0),
+    ("LeaderTrajectory", "profile", 7),
+]
+
+
+@pytest.mark.parametrize("model,name,value", BAD_PARAMETERS)
+def test_bad_parameter_fails_initialization_naming_variable_and_value(fmus, model, name, value):
+    s = Slave(fmus[model], f"bad_{next(_count)}")
+    s.fmu.setupExperiment(startTime=0.0)
+    s.set(**{name: value})
+    s.fmu.enterInitializationMode()
+    with pytest.raises(FMICallException) as err:
+        s.fmu.exitInitializationMode()
+    # pythonfmu 0.7.0 reports every Python exception as fmi2Fatal (fmi2Error is not reachable)
+    assert err.value.status == 4
+    logged = " ".join(s.texts("error"))
+    assert f"{name} = {value!r}" in logged
+    # nothing more is called on a fatal instance (the standard forbids it)
+
+
+def test_bad_tunable_fails_the_set_and_keeps_the_old_value(fmus):
+    s = slave(fmus, "FormationController")
+    s.set(rho_d=3.0)                                       # a valid change is accepted
+    assert s.get("rho_d") == 3.0
+    with pytest.raises(FMICallException) as err:
+        s.set(rho_d=-1.0)
+    assert err.value.status == 4
+    assert "rho_d = -1.0 must be > 0" in " ".join(s.texts("error"))
+
+
+def test_fixed_parameter_cannot_change_after_initialization(fmus):
+    s = slave(fmus, "RobotPlant")
+    with pytest.raises(FMICallException):
+        s.set(m=12.0)
+    assert "m is a fixed parameter" in " ".join(s.texts("error"))
+
+
+@pytest.mark.parametrize("model,name", [("RobotPlant", "tau_l"), ("RobotPlant", "f2_ext"),
+                                        ("FormationController", "x_l"),
+                                        ("FormationController", "omega_f"),
+                                        ("LeaderTrajectory", "v_in")])
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_non_finite_input_discards_the_step_with_a_message(fmus, model, name, value):
+    s = slave(fmus, model, **({"profile": 4} if model == "LeaderTrajectory" else {}))
+    s.fmu.doStep(0.0, 1e-3)
+    before = s.get(*s.names("output"))
+    s.set(**{name: value})
+    with pytest.raises(FMICallException) as err:
+        s.fmu.doStep(1e-3, 1e-3)
+    assert err.value.status == 2                            # fmi2Discard
+    assert f"input {name} = {value!r}" in " ".join(s.texts("error"))
+    after = s.get(*s.names("output"))
+    assert after == before and all(math.isfinite(v) for v in after)
+    s.close()
+
+
+def test_leader_ignores_inputs_outside_input_mode(fmus):
+    s = slave(fmus, "LeaderTrajectory", profile=0)
+    s.set(v_in=math.nan)
+    s.fmu.doStep(0.0, 1e-3)                                 # no exception: v_in unused
+    assert s.get("x") == pytest.approx(1e-3)
+    s.close()
+
+
+def test_singular_G_warns_once_and_keeps_torques_bounded(fmus):
+    s = slave(fmus, "FormationController", tau_max=5.0)
+    s.set(x_l=0.0, v_l=0.0, x_f=-1.0, y_f=-1.0, v_f=0.3, omega_f=0.2)   # leader stopped
+    for k in range(20):
+        s.fmu.doStep(k * 1e-3, 1e-3)
+        tl, tr = s.get("tau_l", "tau_r")
+        assert math.isfinite(tl) and math.isfinite(tr) and abs(tl) <= 5 and abs(tr) <= 5
+    warnings = s.texts("warning")
+    assert len(warnings) == 1 and "det G" in warnings[0] and "v_l = 0.0" in warnings[0]
+    s.close()
+
+
+def test_fmpy_simulate_fmu_runs_each_model_as_built(fmus):
+    res = simulate_fmu(str(fmus["RobotPlant"]), stop_time=1.0,
+                       start_values={"f_m1": 0.0, "f_m2": 0.0, "v0": 1.0})
+    assert res["time"][-1] == pytest.approx(1.0)
+    # no torque, no disturbance, d omega^2 = 0: constant speed on a straight line
+    assert res["x"][-1] == pytest.approx(1.0, abs=1e-9)
