@@ -28,6 +28,7 @@ class Component:
     fmu: Path                 # the resolved local .fmu file (or extracted folder)
     connectors: List[Connector] = field(default_factory=list)
     parameters: Dict[str, Value] = field(default_factory=dict)   # name -> value, bindings applied
+    model: Optional[str] = None   # the FMU's co-simulation modelIdentifier (None if not read)
 
 
 @dataclass
@@ -55,3 +56,6 @@ class System:
     connections: List[Connection]
     experiment: Experiment = field(default_factory=Experiment)
     path: Optional[Path] = None           # the file it was read from
+    # the temporary folder an .ssp was extracted to (removed when the System is
+    # garbage collected): keeps Component.fmu paths valid while the System lives
+    workdir: Optional[object] = field(default=None, repr=False, compare=False)
