@@ -343,8 +343,9 @@ def build(scenario, step_size, start_time=0.0):
         fields += [f"{name}.{var}" for var in OUTPUTS[kind]]
     connections = [[f"{c.end_element}.{c.end_connector}",
                     f"{c.start_element}.{c.start_connector}"] for c in scenario.connections]
+    # an empty list would be read as one empty connection (python-control 0.10.2)
     system = control.interconnect(
-        systems, connections=connections, inplist=inplist, outlist=list(fields),
+        systems, connections=connections or False, inplist=inplist, outlist=list(fields),
         inputs=inputs, outputs=[f.replace(".", "_") for f in fields], dt=step_size,
         check_unused=False, name="reference")
     return system, np.array(x0, dtype=float), fields, resolved
