@@ -138,8 +138,9 @@ def _connectors(scenario, interfaces):
                        else f"{con.end_element}.{con.end_connector}")
             raise SSPError(f"scenario {scenario.name!r}: {text}: no variable {missing}")
         if start.kind != "output" or end.kind != "input":
-            raise SSPError(f"scenario {scenario.name!r}: {text}: goes from a {start.kind} "
-                           f"to a {end.kind} (must be output -> input)")
+            raise SSPError(f"scenario {scenario.name!r}: {text}: the start is of kind "
+                           f"{start.kind!r}, the end of kind {end.kind!r} (a connection goes "
+                           "from an output to an input)")
         if start.type != end.type:
             raise SSPError(f"scenario {scenario.name!r}: {text}: {start.type} into {end.type}")
         connected_inputs.setdefault(con.end_element, set()).add(con.end_connector)
@@ -191,7 +192,8 @@ def ssv_bytes(scenario, component, interface):
         v = variables[name]
         p = etree.SubElement(params, _q("ssv", "Parameter"), name=name)
         el = etree.SubElement(p, _q("ssv", v.type),
-                              value=format_value(value, v.type, f"{component.name}.{name}"))
+                              value=format_value(value, v.type, f"scenario {scenario.name!r}: "
+                                                 f"parameter {component.name}.{name}"))
         if v.type == "Real" and v.unit:
             el.set("unit", v.unit)
             if v.unit not in units:
