@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Install the package with its test dependencies and run the whole test suite.
+# Fresh machine to passing tests: system packages, a venv (.venv unless one is active),
+# the package with its test extras, then the whole test suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python -m pip install -q --upgrade pip
+. scripts/setup-env.sh
 python -m pip install -q -e '.[test]'
-python -m pytest -q
+python -m pytest -q "$@"
