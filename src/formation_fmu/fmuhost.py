@@ -4,13 +4,12 @@ A small convenience over :class:`fmpy.fmi2.FMU2Slave` used by the tests and
 benchmarks: it extracts the FMU, instantiates it with a logger that keeps every
 message (status, text) and gives name-based access to variables.
 
-Examples
---------
->>> from formation_fmu.fmuhost import Slave          # doctest: +SKIP
->>> s = Slave("build/fmus/RobotPlant.fmu", "robot")  # doctest: +SKIP
->>> s.initialize(start_time=0.0, parameters={"x0": 1.0})  # doctest: +SKIP
->>> s.get("x")                                        # doctest: +SKIP
-1.0
+Example (needs a built FMU)::
+
+    from formation_fmu.fmuhost import Slave
+    s = Slave("build/fmus/RobotPlant.fmu", "robot")
+    s.initialize(start_time=0.0, parameters={"x0": 1.0})
+    s.get("x")        # 1.0
 """
 import ctypes
 from ctypes import byref
