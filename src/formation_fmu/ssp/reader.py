@@ -28,6 +28,7 @@ import shutil
 import stat
 import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from urllib.parse import unquote, urlparse
@@ -191,7 +192,8 @@ def safe_extract(zip_path, dest, display=None):
             try:
                 with zf.open(info) as src, open(target, "wb") as out:
                     shutil.copyfileobj(src, out, 2**20)
-            except (zipfile.BadZipFile, OSError, EOFError, NotImplementedError) as exc:
+            except (zipfile.BadZipFile, zlib.error, OSError, EOFError,
+                    NotImplementedError) as exc:
                 raise SSPError(f"corrupt zip entry {info.filename!r}: {exc}", display) from None
 
 
@@ -398,12 +400,12 @@ def _bindings(el, owner, src, display, report):
     return params
 
 
-def _convert(p, var_type, report):
+def _convert(p, var_type, component, report):
     """The Python value of a parameter for a variable of type *var_type*, or None."""
     text = p.text
-    where = f"Parameter {p.name!r}"
+    where = f"Parameter {p.name!r} for component {component!r}"
     if p.type != var_type:
-        report(f"{where}: {p.type} value {text!r} for a {var_type} variable "
+        report(f"{where}: {p.type} value {text!r} for a variable of type {var_type} "
                "(type mismatch)", p.file, p.line)
         return None
     try:
@@ -544,7 +546,7 @@ def _read_source(path, src, fmu_search, report, check_fmus):
         mvars = variables[name]
         for p in params[name]:
             if mvars is None:
-                value = _convert(p, p.type, report)
+                value = _convert(p, p.type, name, report)
             else:
                 var = mvars.get(p.name)
                 if var is None:
@@ -563,7 +565,7 @@ def _read_source(path, src, fmu_search, report, check_fmus):
                            f"but the FMU variable has unit {var.unit!r} (unit conversion "
                            "is not supported)", p.file, p.line)
                     continue
-                value = _convert(p, var.type, report)
+                value = _convert(p, var.type, name, report)
             if value is not None:
                 comp.parameters[p.name] = value
 
