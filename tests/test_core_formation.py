@@ -116,21 +116,23 @@ def test_law_gives_the_reaching_law_on_the_nominal_model(seed):
     assert dS == pytest.approx(want, rel=1e-8, abs=1e-8)
 
 
-def test_virtual_follower_and_leader_velocities_are_eqs_6_and_8():
-    h = 1e-6
-    for c in CASES[:20]:
-        vf_ = fm.virtual_follower(c["x_f"], c["y_f"], c["theta_f"], c["v_f"], c["omega_f"], c["D_f"])
-        th1 = c["theta_f"] + h * c["omega_f"]
-        x1 = c["x_f"] + h * c["v_f"] * math.cos(c["theta_f"] + 0.5 * h * c["omega_f"])
-        y1 = c["y_f"] + h * c["v_f"] * math.sin(c["theta_f"] + 0.5 * h * c["omega_f"])
-        nxt = fm.virtual_follower(x1, y1, th1, 0, 0, c["D_f"])
-        assert ((nxt[0] - vf_[0]) / h, (nxt[1] - vf_[1]) / h) == pytest.approx(vf_[3:5], abs=1e-5)
-        vl_ = fm.virtual_leader(c["x_l"], c["y_l"], c["theta_l"], c["v_l"], c["omega_l"], c["D_l"])
-        th1 = c["theta_l"] + h * c["omega_l"]
-        x1 = c["x_l"] + h * c["v_l"] * math.cos(c["theta_l"] + 0.5 * h * c["omega_l"])
-        y1 = c["y_l"] + h * c["v_l"] * math.sin(c["theta_l"] + 0.5 * h * c["omega_l"])
-        nxt = fm.virtual_leader(x1, y1, th1, 0, 0, c["D_l"])
-        assert ((nxt[0] - vl_[0]) / h, (nxt[1] - vl_[1]) / h) == pytest.approx(vl_[3:5], abs=1e-5)
+def _velocity_by_finite_difference(point, x, y, th, v, w, D, h=1e-6):
+    """d/dt of the virtual point's position, moving the robot along (1) for h seconds."""
+    now = point(x, y, th, v, w, D)
+    mid = th + 0.5 * h * w
+    nxt = point(x + h * v * math.cos(mid), y + h * v * math.sin(mid), th + h * w, 0, 0, D)
+    return ((nxt[0] - now[0]) / h, (nxt[1] - now[1]) / h), now[3:5]
+
+
+@pytest.mark.parametrize("i", range(20))
+def test_virtual_follower_and_leader_velocities_are_eqs_6_and_8(i):
+    c = CASES[i]
+    fd, formula = _velocity_by_finite_difference(
+        fm.virtual_follower, c["x_f"], c["y_f"], c["theta_f"], c["v_f"], c["omega_f"], c["D_f"])
+    assert fd == pytest.approx(formula, abs=1e-5)
+    fd, formula = _velocity_by_finite_difference(
+        fm.virtual_leader, c["x_l"], c["y_l"], c["theta_l"], c["v_l"], c["omega_l"], c["D_l"])
+    assert fd == pytest.approx(formula, abs=1e-5)
 
 
 @pytest.mark.parametrize("phi_d", [math.pi / 4, -math.pi / 4, 0.0, 2.0, -2.8])
