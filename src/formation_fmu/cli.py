@@ -26,6 +26,23 @@ def _cmd_write_ssp(args):
     return 0
 
 
+def _cmd_convergence(args):
+    from .convergence import study
+    from .core.params import ParameterError
+    steps = sorted({h * 1e-3 for h in args.steps}, reverse=True)
+    bad = [h for h in steps if not h > 0.0 or abs(steps[0] / h - round(steps[0] / h)) > 1e-9]
+    if len(steps) < 3 or bad:
+        print(f"formation convergence: --steps {' '.join(f'{h:g}' for h in args.steps)}: need "
+              "at least three steps > 0 [ms], each dividing the largest", file=sys.stderr)
+        return 2
+    try:
+        study(args.out, steps, args.stop_time)
+    except ParameterError as exc:
+        print(f"formation convergence: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="formation", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -36,6 +53,15 @@ def main(argv=None):
     p.add_argument("folder", nargs="?", default="ssp", help="output folder (default: ssp)")
     p.add_argument("--scenario", default="paper", help="scenario name (default: paper)")
     p.set_defaults(func=_cmd_write_ssp)
+    p = sub.add_parser("convergence", help="convergence study in the communication step "
+                       "(reference model, paper scenario, disturbance off)")
+    p.add_argument("--out", default="results/convergence",
+                   help="output folder (default: results/convergence)")
+    p.add_argument("--steps", type=float, nargs="+", default=[10, 5, 2, 1, 0.5],
+                   help="communication steps [ms] (default: 10 5 2 1 0.5; the smallest is "
+                   "the 'exact' run)")
+    p.add_argument("--stop-time", type=float, default=20.0, help="[s] (default: 20)")
+    p.set_defaults(func=_cmd_convergence)
     args = parser.parse_args(argv)
     return args.func(args)
 
