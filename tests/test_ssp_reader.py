@@ -101,6 +101,21 @@ def test_extraction_folder_lives_as_long_as_the_system(paper_ssp):
     assert not folder.exists()
 
 
+def test_default_fmu_search_is_build_fmus_for_folders_only(paper_dir, fmu_dir, tmp_path,
+                                                          monkeypatch):
+    (tmp_path / "build").mkdir()
+    shutil.copytree(fmu_dir, tmp_path / "build" / "fmus")
+    monkeypatch.chdir(tmp_path)
+    system = read_system(ROOT / "ssp")
+    assert Path(system.components["leader"].fmu) == Path("build/fmus/LeaderTrajectory.fmu")
+    with pytest.raises(SSPError, match="not found"):
+        read_system(ROOT / "ssp", fmu_search=())
+    # an archive without its FMUs does not silently pick up build/fmus
+    ssp = pack({SSD: (ROOT / "ssp" / SSD).read_bytes()}, {}, tmp_path / "bare.ssp")
+    with pytest.raises(SSPError, match="not found"):
+        read_system(ssp)
+
+
 def test_without_fmu_checks_names_come_from_the_ssd(paper_dir):
     system = read_system(paper_dir, check_fmus=False)
     assert system.components["controller1"].parameters["rho_d"] == 2.0
@@ -271,7 +286,8 @@ FOLDER_CASES = [
      ["'y0'", "'rad'"]),
     ("missing-ssv", lambda d: (d / "controller2.ssv").unlink(), {}, SSD,
      ["'controller2.ssv'", "not found"]),
-    ("missing-fmu", lambda d: (d / "resources" / "RobotPlant.fmu").unlink(), {}, SSD,
+    ("missing-fmu", lambda d: (d / "resources" / "RobotPlant.fmu").unlink(),
+     {"fmu_search": ()}, SSD,
      ["'resources/RobotPlant.fmu'", "not found", "follower1"]),
     ("corrupt-fmu", lambda d: (d / "resources" / "LeaderTrajectory.fmu").write_bytes(b"junk" * 9),
      {}, SSD, ["leader", "corrupt"]),

@@ -437,10 +437,17 @@ def _connector_type(c):
     return _local(t), t.get("unit")
 
 
+#: Where a folder's or an .ssd's FMUs are looked for when their source does not
+#: exist (relative to the working directory): what ``formation build`` makes.
+DEFAULT_FMU_SEARCH = ("build/fmus",)
+
+
 def _read(path, fmu_search, report, check_fmus=True):
     src = _open(path)
+    if fmu_search is None:
+        fmu_search = () if src.archive is not None else DEFAULT_FMU_SEARCH
     try:
-        return _read_source(path, src, tuple(fmu_search or ()), report, check_fmus)
+        return _read_source(path, src, tuple(fmu_search), report, check_fmus)
     except BaseException:
         if src.archive is not None:
             src.archive.cleanup()
@@ -661,7 +668,7 @@ def _experiment(root, display, report):
     return exp
 
 
-def read_system(path, fmu_search=(), check_fmus=True):
+def read_system(path, fmu_search=None, check_fmus=True):
     """Read an SSP 1.0 system into a :class:`~formation_fmu.ssp.model.System`.
 
     This is the stable interface of the SSP package; the runner uses only this.
@@ -674,8 +681,11 @@ def read_system(path, fmu_search=(), check_fmus=True):
         folder that lives as long as the returned System (``System.workdir``).
     fmu_search : sequence of path, optional
         Folders searched, by file name, for a component's FMU when its
-        ``source`` does not exist relative to the .ssd (e.g. ``["build/fmus"]``
-        for the committed ``ssp/`` folder, which holds no FMUs).
+        ``source`` does not exist relative to the .ssd.  Default: for a folder
+        or an .ssd, :data:`DEFAULT_FMU_SEARCH` (``build/fmus`` of the working
+        directory, so the committed ``ssp/`` folder, which holds no FMUs, runs
+        after ``formation build``); for an .ssp, nothing (an archive carries
+        its FMUs).  ``()`` turns the search off.
     check_fmus : bool
         Read every FMU's modelDescription.xml and check connectors and
         parameters against it (default).  With False, names and types are
@@ -704,7 +714,7 @@ def read_system(path, fmu_search=(), check_fmus=True):
     return _read(path, fmu_search, _Report(strict=True), check_fmus)
 
 
-def validate_system(path, fmu_search=(), check_fmus=True):
+def validate_system(path, fmu_search=None, check_fmus=True):
     """Every problem of an SSP system, as readable strings (empty if it is fine).
 
     Same checks as :func:`read_system` but collecting the problems instead of
