@@ -1021,12 +1021,8 @@ class _Run:
 
 
 def _read(path):
-    """Read a system from a path with the project's SSP reader."""
-    try:
-        from .ssp.reader import read_system
-    except ImportError:
-        raise SetupError("the SSP reader (formation_fmu.ssp.reader) is not available; "
-                         "pass a System object") from None
+    """Read a system from a path with the project's SSP reader (raises SSPError)."""
+    from .ssp.reader import read_system
     return read_system(path)
 
 
@@ -1039,7 +1035,8 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
     ----------
     system : System or path
         A :class:`formation_fmu.ssp.model.System`, or a .ssp, .ssd or folder
-        read with :func:`formation_fmu.ssp.reader.read_system`.
+        read with :func:`formation_fmu.ssp.reader.read_system` (which raises
+        :class:`formation_fmu.ssp.SSPError` for a bad file).
     start_time, stop_time, step_size : float, optional
         [s]; default: the system's DefaultExperiment and step size annotation.
         ``(stop_time - start_time) / step_size`` must be an integer.
