@@ -43,6 +43,12 @@ def _cmd_convergence(args):
     return 0
 
 
+def _cmd_run(args):
+    """``formation run PATH|paper``: exit 0, 1 (an FMU failed, or a build failed), 2 (bad input)."""
+    from .report import run_command
+    return run_command(args)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="formation", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -62,6 +68,19 @@ def main(argv=None):
                    "the 'exact' run)")
     p.add_argument("--stop-time", type=float, default=20.0, help="[s] (default: 20)")
     p.set_defaults(func=_cmd_convergence)
+    p = sub.add_parser("run", help="run an SSP system (.ssp, folder or .ssd), or 'paper': "
+                       "build what is missing, run the paper's scenario, write results/paper/")
+    p.add_argument("path", metavar="PATH|paper", help="the system, or 'paper' for the main job")
+    p.add_argument("--stop-time", type=float, help="[s] (default: the DefaultExperiment's)")
+    p.add_argument("--step-size", type=float, help="[s] (default: the system's)")
+    p.add_argument("--algorithm", default="jacobi", choices=("jacobi", "gauss-seidel"))
+    p.add_argument("--output-interval", type=float, help="[s] record every ... (default: every step)")
+    p.add_argument("--outputs", nargs="+", metavar="COMPONENT.VARIABLE",
+                   help="variables to record (default: every output)")
+    p.add_argument("--csv", help="CSV file (default: OUT/results.csv)")
+    p.add_argument("--out", help="output folder (default: results/<system name>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
     args = parser.parse_args(argv)
     return args.func(args)
 
