@@ -169,6 +169,14 @@ def test_inline_and_system_level_bindings_in_ssp_order(work):
     assert (p["x0"], p["y0"], p["seed"]) == (3.5, -4.0, 2)
 
 
+def test_input_start_value_from_a_binding(work):
+    # SSP 1.0 connectors have no start attribute: an input's start value is a binding
+    _edit(work, "follower1.ssv", "  </ssv:Parameters>",
+          '    <ssv:Parameter name="f1_ext"><ssv:Real value="0.25" unit="m/s2"/></ssv:Parameter>\n'
+          "  </ssv:Parameters>")
+    assert read_system(work).components["follower1"].parameters["f1_ext"] == 0.25
+
+
 def test_osp_step_is_used_without_the_projects_annotation(work):
     _edit(work, "SystemStructure.ssd", 'type="org.formation-fmu.experiment"',
           'type="org.example.other"')

@@ -700,7 +700,9 @@ def read_system(path, fmu_search=None, check_fmus=True):
         (float, int, bool or str) after applying every ParameterBinding in SSP
         order (component-level bindings in document order, later ones winning,
         then system-level bindings ``component.variable``, which take
-        precedence).  ``connections``: output -> input, in document order.
+        precedence).  Start values of inputs are bindings too (an SSP 1.0
+        connector has no start attribute); variables no binding names keep
+        the FMU's own start values and are not listed.  ``connections``: output -> input, in document order.
         ``experiment``: DefaultExperiment startTime (default 0.0) and stopTime
         (None if absent); step_size from the ``org.formation-fmu.experiment``
         annotation, else from libcosim's ``osp:FixedStepAlgorithm``, else None.
