@@ -1,4 +1,5 @@
 """The python-control reference model against the co-simulation and against the paper."""
+import csv
 import functools
 import math
 from dataclasses import replace
@@ -234,3 +235,75 @@ def test_bad_scenarios_are_refused_with_a_clear_message(scenario, words):
 def test_bad_experiment_is_refused(step_size, stop_time):
     with pytest.raises(ParameterError):
         reference.simulate(PAPER, step_size, stop_time)
+
+
+# -- convergence study ------------------------------------------------------------------
+
+from formation_fmu import convergence  # noqa: E402
+from formation_fmu.cli import main  # noqa: E402
+
+
+@pytest.mark.parametrize("p", [0.5, 1.0, 2.0])
+def test_orders_are_recovered_from_synthetic_errors(p):
+    hf, steps = 0.5e-3, (10e-3, 5e-3, 2e-3, 1e-3)
+    e = [3.0 * (h ** p - hf ** p) for h in steps]
+    for (h1, e1), (h2, e2) in zip(zip(steps, e), zip(steps[1:], e[1:])):
+        assert convergence.corrected_order(h1, h2, hf, e1, e2) == pytest.approx(p, abs=1e-6)
+        plain = [3.0 * h ** p for h in (h1, h2)]
+        assert convergence.observed_order(h1, h2, *plain) == pytest.approx(p, abs=1e-12)
+    fit_p, fit_c, spread = convergence.fitted_order(steps, e, hf)
+    assert (fit_p, fit_c) == (pytest.approx(p, abs=1e-5), pytest.approx(3.0, rel=1e-4))
+    assert spread < 1e-5
+
+
+def _fake_run(h, stop_time, offset):
+    """A result whose follower1 position is off by *offset(t)* in x."""
+    t = np.arange(int(round(stop_time / h)) + 1) * h
+    names = ["time"] + [f"{c}.{v}" for c in ("leader", "follower1", "follower2")
+                        for v in ("x", "y", "theta", "v")]
+    out = np.zeros(len(t), dtype=[(n, "f8") for n in names])
+    out["time"] = out["leader.x"] = t
+    out["follower1.x"] = t - 1.4 + offset(t)
+    out["follower1.y"] = out["follower2.y"] = -1.4
+    out["follower2.x"] = t - 1.4
+    return out
+
+
+def test_table_measures_against_the_finest_on_the_coarse_grid():
+    steps = (0.04, 0.02, 0.01, 0.005)
+    runs = {h: _fake_run(h, 1.0, lambda t, h=h: 0.1 * h * np.sin(3 * t)) for h in steps}
+    tab = convergence.table(runs)
+    assert list(tab["h"]) == list(steps[:-1])
+    t = np.arange(26) * 0.04
+    for row in tab:
+        expect = np.max(np.abs(0.1 * (row["h"] - 0.005) * np.sin(3 * t)))
+        assert row["e_pos"] == pytest.approx(expect, rel=1e-9)
+    assert np.all(np.abs(tab["pstar_pos"][1:] - 1.0) < 1e-6)
+    assert np.all(tab["e_theta"] == 0.0) and np.all(np.isnan(tab["p_theta"]))
+
+
+def test_convergence_command_writes_table_and_plot(tmp_path, capsys):
+    out = tmp_path / "conv"
+    assert main(["convergence", "--out", str(out), "--steps", "8", "4", "2", "0.5",
+                 "--stop-time", "2"]) == 0
+    for name in ("convergence.csv", "convergence.md", "convergence.png"):
+        assert (out / name).stat().st_size > 0
+    with open(out / "convergence.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    h = [float(r["h_s"]) for r in rows]
+    assert h == [8e-3, 4e-3, 2e-3]
+    # the claim of docs/verification.md: first order in the pose, once the
+    # finest run's own error is accounted for
+    for metric in ("pos", "theta"):
+        e = [float(r[f"e_{metric}"]) for r in rows]
+        assert e[0] > e[1] > e[2] > 0.0
+        p, _, _ = convergence.fitted_order(h, e, 0.5e-3)
+        assert 0.8 < p < 1.2, (metric, p)
+    assert "| h [ms] |" in (out / "convergence.md").read_text()
+
+
+@pytest.mark.parametrize("steps", [["4", "2"], ["4", "3", "1"], ["4", "0", "1"]])
+def test_convergence_command_refuses_bad_steps(tmp_path, capsys, steps):
+    assert main(["convergence", "--out", str(tmp_path), "--steps", *steps]) == 2
+    assert "--steps" in capsys.readouterr().err
+    assert not (tmp_path / "convergence.csv").exists()
