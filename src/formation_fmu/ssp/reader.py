@@ -247,7 +247,7 @@ def _resolve_source(source, src, fmu_search, where, report):
     if len(parsed.scheme) > 1:
         if parsed.scheme != "file":
             report(f"{where}: source {source!r}: only relative paths and file: URIs are "
-                   "supported (no network access)", *where_loc(where))
+                   "supported (no network access)", *_where_loc(where))
             return None
         rel = Path(unquote(parsed.path))
     else:
@@ -257,7 +257,7 @@ def _resolve_source(source, src, fmu_search, where, report):
         root = src.base.resolve()
         if root not in cand.resolve().parents:
             report(f"{where}: source {source!r} points outside the archive",
-                   *where_loc(where))
+                   *_where_loc(where))
             return None
     if cand.exists():
         return cand
@@ -267,11 +267,11 @@ def _resolve_source(source, src, fmu_search, where, report):
             return c
     looked = [str(cand)] + [str(Path(d) / rel.name) for d in fmu_search]
     report(f"{where}: FMU {source!r} not found (looked for {', '.join(looked)}; "
-           "run `formation build`)", *where_loc(where))
+           "run `formation build`)", *_where_loc(where))
     return None
 
 
-def where_loc(where):
+def _where_loc(where):
     """(file, line) carried by a :class:`_Where`, else (None, None)."""
     return (where.file, where.line) if isinstance(where, _Where) else (None, None)
 
@@ -301,17 +301,17 @@ def _model_description(fmu, where, report, cache):
         parse_xml(data, f"{fmu}[modelDescription.xml]")
         md = read_model_description(str(fmu), validate=False)
     except SSPError as exc:
-        report(f"{where}: {exc}", *where_loc(where))
+        report(f"{where}: {exc}", *_where_loc(where))
     except (zipfile.BadZipFile, KeyError, OSError, EOFError) as exc:
         report(f"{where}: FMU {fmu} is corrupt or has no modelDescription.xml ({exc})",
-               *where_loc(where))
+               *_where_loc(where))
     except Exception as exc:   # fmpy raises plain Exception for a bad modelDescription
         report(f"{where}: fmpy cannot read the model description of {fmu}: {exc}",
-               *where_loc(where))
+               *_where_loc(where))
     if md is not None and (md.fmiVersion != "2.0" or md.coSimulation is None):
         report(f"{where}: {fmu} is not an FMI 2.0 co-simulation FMU "
                f"(fmiVersion {md.fmiVersion}, co-simulation "
-               f"{'yes' if md.coSimulation else 'no'})", *where_loc(where))
+               f"{'yes' if md.coSimulation else 'no'})", *_where_loc(where))
         md = None
     cache[key] = md
     return md
