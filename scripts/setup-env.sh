@@ -13,4 +13,16 @@ if [ -z "${VIRTUAL_ENV:-}" ]; then
   [ -x .venv/bin/python ] || python3 -m venv .venv
   . .venv/bin/activate
 fi
+# ecos's command-line program (a non-Python host) runs our FMUs only with libpython
+# preloaded: the venv Python's own shared library, else Debian's libpythonX.Y.
+PYV=$(python -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+HAS_LIBPY=$(python -c 'import os, sysconfig as s; p = os.path.join(s.get_config_var("LIBDIR") or "", s.get_config_var("LDLIBRARY") or ""); print(int(bool(s.get_config_var("Py_ENABLE_SHARED")) and os.path.isfile(p)))')
+if [ "$HAS_LIBPY" != 1 ] && ! ldconfig -p 2>/dev/null | grep -q "libpython$PYV\.so"; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    (apt-get update -qq && apt-get install -y -qq "libpython$PYV" >/dev/null) \
+      || echo "warning: could not install libpython$PYV (the ecos command-line test will fail)" >&2
+  else
+    echo "warning: no libpython$PYV shared library; install it with: sudo apt-get install -y libpython$PYV" >&2
+  fi
+fi
 python -m pip install -q --upgrade pip

@@ -250,10 +250,10 @@ def simulate_cli(ssp, stop_time=None, step_size=None, variables=None, parameter_
 
 
 def _signal(rc):
+    if rc in (-11, 139):
+        return " (segmentation fault, signal 11: is libpython preloaded?)"
     if rc < 0:
         return f" (killed by signal {-rc})"
-    if rc == 139:
-        return " (segmentation fault: is libpython preloaded?)"
     return ""
 
 
