@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Build the project's FMUs (build/fmus/*.fmu) and, once the SSP writer exists, the .ssp archives.
+"""Build the project's FMUs (build/fmus/*.fmu) and the SSP archives (build/ssp/*.ssp).
 
 Usage: python build_fmus.py [--out build]
 """
