@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from formation_fmu import reference
+from formation_fmu import reference, simulate
 from formation_fmu.core import formation, plant, trajectory
 from formation_fmu.core.params import Gains, ParameterError, RobotParams
-from formation_fmu.fmuhost import Slave
 from formation_fmu.scenario import PAPER, ComponentSpec, ConnectionSpec, Scenario
+from formation_fmu.ssp.reader import read_system
+from formation_fmu.ssp.writer import write_ssp_folder
 
 H = 1e-3
 
@@ -26,37 +27,12 @@ def _paper(disturbance):
     return PAPER if disturbance else reference.without_disturbance(PAPER)
 
 
-def _run_fmus(scenario, fmus, h, stop_time):
-    """A minimal Jacobi master on fmpy: every input set from the outputs after step k-1."""
-    slaves = {c.name: Slave(fmus[c.model], f"ref_{c.name}") for c in scenario.components}
-    try:
-        for c in scenario.components:
-            slaves[c.name].initialize(0.0, stop_time, dict(c.parameters))
-        outs = {name: s.names("output") for name, s in slaves.items()}
-        links = [(slaves[c.start_element], c.start_connector, slaves[c.end_element],
-                  c.end_connector) for c in scenario.connections]
-        n = int(round(stop_time / h))
-        fields = [f"{name}.{v}" for name in slaves for v in outs[name]]
-        res = np.zeros(n + 1, dtype=[("time", "f8")] + [(f, "f8") for f in fields])
-
-        def record(k):
-            res["time"][k] = k * h
-            for name, s in slaves.items():
-                for v, value in zip(outs[name], np.atleast_1d(s.get(*outs[name]))):
-                    res[f"{name}.{v}"][k] = value
-
-        record(0)
-        for k in range(n):
-            values = [(dst, var, src.get(sv)) for src, sv, dst, var in links]
-            for dst, var, value in values:
-                dst.set(**{var: value})
-            for s in slaves.values():
-                s.fmu.doStep(k * h, h)       # fmpy raises on a status above warning
-            record(k + 1)
-    finally:
-        for s in slaves.values():
-            s.close()
-    return res
+def _run_fmus(scenario, fmu_dir, folder, h, stop_time):
+    """The project's runner (Jacobi) on *scenario*, written as SSP and read back."""
+    write_ssp_folder(scenario, folder)
+    system = read_system(folder, fmu_search=[fmu_dir])
+    return simulate(system, start_time=0.0, stop_time=stop_time, step_size=h,
+                    algorithm="jacobi", echo=None)
 
 
 def _max_abs_difference(a, b, fields):
@@ -81,9 +57,9 @@ def test_defaults_inputs_outputs_are_those_of_the_fmu(fmus, model):
 
 @pytest.mark.parametrize("stop_time", [2.0, pytest.param(20.0, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("disturbance", [False, True], ids=["f_m=0", "f_m=0.5"])
-def test_runner_agrees_with_reference(fmus, disturbance, stop_time):
+def test_runner_agrees_with_reference(fmu_dir, tmp_path, disturbance, stop_time):
     ref = _reference(disturbance, stop_time)
-    run = _run_fmus(_paper(disturbance), fmus, H, stop_time)
+    run = _run_fmus(_paper(disturbance), fmu_dir, tmp_path, H, stop_time)
     assert run.dtype.names == ref.dtype.names
     np.testing.assert_allclose(run["time"], ref["time"], rtol=0, atol=1e-12)
     checked = [f"{r}.{v}" for r in ("follower1", "follower2")
@@ -112,22 +88,22 @@ def _leader_only(profile, **params):
     (2, {"amplitude": 3.0, "wavelength": 4.0}, 10.0, 0.01),
     (3, {"size": 5.0, "period": 30.0}, 30.0, 0.01),
 ])
-def test_leader_profiles_agree_with_the_fmu(fmus, profile, params, stop_time, h):
+def test_leader_profiles_agree_with_the_fmu(fmu_dir, tmp_path, profile, params, stop_time, h):
     scenario = _leader_only(profile, **params)
     ref = reference.simulate(scenario, h, stop_time, 0.0)
-    run = _run_fmus(scenario, fmus, h, stop_time)
+    run = _run_fmus(scenario, fmu_dir, tmp_path, h, stop_time)
     worst, field = _max_abs_difference(run, ref, ref.dtype.names)
     assert worst <= 1e-9, f"{field} differs by {worst:.3e}"
     if profile == 3:          # the heading leaves (-pi, pi]: continuity is exercised
         assert ref["leader.theta"].min() < -math.pi - 1.0
 
 
-def test_circle_leader_closed_loop_agrees_with_the_fmus(fmus):
+def test_circle_leader_closed_loop_agrees_with_the_fmus(fmu_dir, tmp_path):
     comps = tuple(replace(c, parameters={**c.parameters, "profile": 1, "radius": 8.0})
                   if c.model == "LeaderTrajectory" else c for c in PAPER.components)
     scenario = replace(PAPER, components=comps)
     ref = reference.simulate(scenario, 2e-3, 2.0, 0.0)
-    run = _run_fmus(scenario, fmus, 2e-3, 2.0)
+    run = _run_fmus(scenario, fmu_dir, tmp_path, 2e-3, 2.0)
     assert ref["leader.omega"][-1] == pytest.approx(1.0 / 8.0)
     worst, field = _max_abs_difference(run, ref, ref.dtype.names)
     assert worst <= 1e-9, f"{field} differs by {worst:.3e}"
