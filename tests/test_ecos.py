@@ -11,7 +11,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from formation_fmu.external import ExternalToolError, ecos, run_isolated
+from formation_fmu.external import ExternalToolError, differences, ecos, run_isolated
 from formation_fmu.master import simulate
 from formation_fmu.scenario import PAPER
 from formation_fmu.ssp.archive import build_ssp
@@ -44,11 +44,8 @@ def edited_ssp(src, dst, entry, old, new):
 
 
 def assert_close(tool_result, runner_result, tol):
-    assert tool_result.dtype.names == runner_result.dtype.names
-    assert len(tool_result) == len(runner_result)
-    worst = {n: float(np.max(np.abs(tool_result[n] - runner_result[n])))
-             for n in runner_result.dtype.names}
-    bad = {n: d for n, d in worst.items() if not d <= tol}
+    """Same fields and rows, every variable (and the time) within *tol*."""
+    bad = {n: d for n, d in differences(tool_result, runner_result).items() if not d <= tol}
     assert not bad, f"differences above {tol}: {bad}"
 
 

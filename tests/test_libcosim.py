@@ -6,7 +6,7 @@ so a crash in the tool fails one test instead of killing pytest.
 import numpy as np
 import pytest
 
-from formation_fmu.external import ExternalToolError, libcosim, run_isolated
+from formation_fmu.external import ExternalToolError, differences, libcosim, run_isolated
 from formation_fmu.master import simulate
 from formation_fmu.scenario import PAPER
 from formation_fmu.ssp.archive import build_ssp
@@ -20,12 +20,8 @@ def paper_ssp(fmu_dir, tmp_path_factory):
 
 
 def assert_same_run(tool_result, runner_result, tol=TOL):
-    """Same fields, same time grid, every variable within *tol*."""
-    assert tool_result.dtype.names == runner_result.dtype.names
-    assert len(tool_result) == len(runner_result)
-    worst = {n: float(np.max(np.abs(tool_result[n] - runner_result[n])))
-             for n in runner_result.dtype.names}
-    bad = {n: d for n, d in worst.items() if not d <= tol}
+    """Same fields and rows, every variable (and the time) within *tol*."""
+    bad = {n: d for n, d in differences(tool_result, runner_result).items() if not d <= tol}
     assert not bad, f"differences above {tol}: {bad}"
 
 

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import ExternalToolError, SspSummary, summary
+from .common import ExternalToolError, SspSummary, differences, summary
 
-__all__ = ["ExternalToolError", "SspSummary", "run_isolated", "summary", "TOOLS"]
+__all__ = ["ExternalToolError", "SspSummary", "differences", "run_isolated", "summary", "TOOLS"]
 
 #: Adapter modules :func:`run_isolated` knows; "ecos-cli" is ecos's command-line program.
 TOOLS = ("libcosim", "ecos", "ecos-cli")

@@ -211,3 +211,29 @@ def module_main(tool, simulate, argv=None, extra=None):
         return 1
     np.save(a.out, res)
     return 0
+
+
+def differences(result, reference):
+    """Largest absolute difference of every field of two results of the same run.
+
+    Parameters
+    ----------
+    result, reference : numpy.ndarray
+        Structured arrays in the runner's layout.
+
+    Returns
+    -------
+    dict
+        Field name -> max |result - reference| (``time`` included).
+
+    Raises
+    ------
+    ValueError
+        If the fields or the number of rows differ.
+    """
+    if result.dtype.names != reference.dtype.names:
+        only = sorted(set(result.dtype.names) ^ set(reference.dtype.names))
+        raise ValueError(f"the results have different fields (or order); not in both: {only}")
+    if len(result) != len(reference):
+        raise ValueError(f"the results have {len(result)} and {len(reference)} rows")
+    return {n: float(np.max(np.abs(result[n] - reference[n]))) for n in reference.dtype.names}
