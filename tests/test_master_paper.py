@@ -94,3 +94,26 @@ def test_bad_parameter_value_is_fatal_with_message(fmus):
                                        r"fatal at t = 0.0 s: .*m = -1.0"):
         simulate(paper_system(fmus), stop_time=0.01, echo=None,
                  parameters={"follower1.m": -1.0})
+
+
+_TWO_RUNS = """
+import sys
+from formation_fmu.master import simulate
+from formation_fmu.ssp.model import Component, Experiment, System
+plant, leader = sys.argv[1:3]
+for name, fmu in (("robot", plant), ("leader", leader)):
+    simulate(System(name, {name: Component(name, "", fmu)}, [], Experiment(0.0, 0.01, 1e-3)),
+             echo=None)
+print("ok")
+"""
+
+
+def test_consecutive_runs_in_one_process(fmus):
+    """A RobotPlant run first imports the bundled core package without ``trajectory``;
+    a later LeaderTrajectory run needs it from the same (still existing) folder."""
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, "-c", _TWO_RUNS, str(fmus["RobotPlant"]),
+                           str(fmus["LeaderTrajectory"])], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr

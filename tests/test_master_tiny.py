@@ -174,7 +174,6 @@ def test_algebraic_loop(tiny):
         Simulation(sys_, algorithm="gauss-seidel")
     sim = Simulation(sys_, algorithm="jacobi")
     assert any("algebraic loop between g1, g2" in n for n in sim.notices)
-    sim.cleanup()
 
 
 # -- grid and recording ------------------------------------------------------------------------

@@ -94,7 +94,7 @@ class FMUError(RuntimeError):
 
     def __init__(self, instance, function, status, time, messages=(), result=None):
         self.instance, self.function, self.status, self.time = instance, function, status, time
-        self.messages = list(messages)
+        self.messages = [" ".join(m.split()) for m in messages]     # one line each
         self.result = result
         self.summary = None
         text = f"{instance}: {function} returned status {status} at t = {time!r} s"
@@ -248,7 +248,7 @@ def _kind(var):
 class _Unit:
     """One FMU file: model description, extracted folder, direct feedthrough."""
 
-    def __init__(self, path, tmpdir):
+    def __init__(self, path):
         from fmpy import extract, read_model_description
         path = Path(path)
         if not path.exists():
@@ -261,8 +261,7 @@ class _Unit:
             raise SetupError(f"{path}: FMI {self.md.fmiVersion} FMU without FMI 2.0 co-simulation; "
                              "the runner needs FMI 2.0 co-simulation FMUs")
         self.path = path
-        self.unzipdir = str(path) if path.is_dir() else extract(
-            str(path), unzipdir=tempfile.mkdtemp(prefix=path.stem + "_", dir=tmpdir))
+        self.unzipdir = str(path) if path.is_dir() else _extracted(path, extract)
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.feedthrough = self._dependencies()
 
@@ -287,6 +286,36 @@ class _Unit:
             if v.causality == "output" and v.name not in deps:
                 deps[v.name] = set(inputs)
         return deps
+
+
+_EXTRACTED = {}          # sha256 of an .fmu file -> its extracted folder (for the process)
+_EXTRACT_ROOT = []
+
+
+def _extracted(path, extract):
+    """The folder an .fmu is extracted to, kept until the process ends.
+
+    pythonfmu FMUs import their bundled modules into the host interpreter by
+    name; a module stays in ``sys.modules`` after its instance is freed and
+    later instances of any FMU bundling the same name import its submodules
+    from the folder it was first loaded from.  Removing that folder after a run
+    makes the next run fail (seen: ``cannot import name 'trajectory'``), so
+    extractions are cached by content and removed at exit.
+    """
+    import atexit
+    import hashlib
+    key = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    if key not in _EXTRACTED or not os.path.isdir(_EXTRACTED[key]):
+        if not _EXTRACT_ROOT:
+            _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="formation_fmus_"))
+            atexit.register(shutil.rmtree, _EXTRACT_ROOT[0], True)
+        dest = tempfile.mkdtemp(prefix=Path(path).stem + "_", dir=_EXTRACT_ROOT[0])
+        try:
+            extract(str(path), unzipdir=dest)
+        except Exception as exc:
+            raise SetupError(f"{path}: cannot extract the FMU: {exc}") from None
+        _EXTRACTED[key] = dest
+    return _EXTRACTED[key]
 
 
 class _Instance:
@@ -481,12 +510,7 @@ class Simulation:
             self.every = _grid(0.0, output_interval, self.h, "output_interval")
         if not system.components:
             raise SetupError(f"{self._where()}: the system has no components")
-        self._tmp = tempfile.mkdtemp(prefix="formation_run_")
-        try:
-            self._plan(outputs, parameters or {})
-        except BaseException:
-            self.cleanup()
-            raise
+        self._plan(outputs, parameters or {})
 
     def _where(self):
         return str(self.system.path) if self.system.path else f"system {self.system.name!r}"
@@ -501,7 +525,7 @@ class Simulation:
             comp = sysm.components[name]
             key = Path(comp.fmu).resolve()
             if key not in units:
-                units[key] = _Unit(comp.fmu, self._tmp)
+                units[key] = _Unit(comp.fmu)
             self.instances.append(_Instance(name, units[key]))
         by_name = {inst.name: inst for inst in self.instances}
 
@@ -677,12 +701,6 @@ class Simulation:
                                          if (c, i) in self.src_of), default=-1)
         return 1 + max(level.values(), default=0), []
 
-    def cleanup(self):
-        """Remove the extracted FMUs."""
-        if self._tmp:
-            shutil.rmtree(self._tmp, ignore_errors=True)
-            self._tmp = None
-
     # -- running ---------------------------------------------------------------------
     def run(self, csv_path=None, progress=None):
         """Instantiate, initialize, step and free every FMU; return a :class:`RunResult`.
@@ -692,10 +710,7 @@ class Simulation:
         FMUError
             an FMU failed; ``.result`` holds the rows computed before.
         """
-        try:
-            return _Run(self, csv_path, progress).execute()
-        finally:
-            self.cleanup()
+        return _Run(self, csv_path, progress).execute()
 
 
 class _Run:
