@@ -161,7 +161,14 @@ def leader_system(name, params, dt, start_time=0.0):
     dt : float
         Communication step [s].
     start_time : float
-        t_0 [s]; the profile is evaluated at ``t - t_0``.
+        t_0 [s].
+
+    Notes
+    -----
+    The profile is evaluated at the time the FMU computes: ``doStep(t_(k-1), h)``
+    sets the outputs at ``(t_(k-1) + h) - t_0`` with ``t_(k-1) = t_0 + (k-1) h``
+    (the runner's grid), which can differ from ``t_k - t_0`` in the last bit.
+    Doing the same floating-point operations keeps the reference bit-identical.
     """
     p = params
     args = (p["x0"], p["y0"], p["theta0"], p["v_ref"], p["radius"], p["amplitude"],
@@ -169,7 +176,9 @@ def leader_system(name, params, dt, start_time=0.0):
     profile = int(p["profile"])
 
     def state(t, x):
-        return trajectory.leader_state(profile, float(t) - start_time, *args,
+        k = int(round((float(t) - start_time) / dt))
+        t_fmu = start_time + (k - 1) * dt + dt if k > 0 else start_time
+        return trajectory.leader_state(profile, t_fmu - start_time, *args,
                                        theta_prev=float(x[0]))
 
     def outfcn(t, x, u, params):
