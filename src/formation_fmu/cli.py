@@ -49,6 +49,27 @@ def _cmd_run(args):
     return run_command(args)
 
 
+def _cmd_export_container(args):
+    """``formation export-container [PATH|paper]``: exit 0, 1 (the container failed), 2 (bad input)."""
+    from .container import ContainerError, export_container
+    from .ssp import SSPError
+    try:
+        if args.path == "paper":
+            from .report import ensure_built
+            path = ensure_built(args.build_dir)
+        else:
+            path = args.path
+        out = export_container(path, args.out, name=args.name)
+    except SSPError as exc:
+        print(f"formation export-container: {exc}", file=sys.stderr)
+        return 2
+    except ContainerError as exc:
+        print(f"formation export-container: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {out}")
+    return 0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="formation", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -81,6 +102,15 @@ def main(argv=None):
     p.add_argument("--out", help="output folder (default: results/<system name>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("export-container", help="the system (default: the paper's) as one "
+                       "FMI 2.0 co-simulation FMU (fmpy container)")
+    p.add_argument("path", nargs="?", default="paper", metavar="PATH|paper",
+                   help="the system (.ssp, folder or .ssd), or 'paper' (built when missing)")
+    p.add_argument("--out", default="build/container/FormationSystem.fmu",
+                   help="the FMU to write (default: build/container/FormationSystem.fmu)")
+    p.add_argument("--name", default="FormationSystem", help="modelName (default: FormationSystem)")
+    p.add_argument("--build-dir", default="build", help="where 'paper' is built (default: build)")
+    p.set_defaults(func=_cmd_export_container)
     args = parser.parse_args(argv)
     return args.func(args)
 
