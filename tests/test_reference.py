@@ -207,7 +207,8 @@ def test_bad_scenarios_are_refused_with_a_clear_message(scenario, words):
         assert word in str(err.value)
 
 
-@pytest.mark.parametrize("step_size,stop_time", [(0.0, 1.0), (1e-3, 0.0)])
+@pytest.mark.parametrize("step_size,stop_time", [(0.0, 1.0), (1e-3, 0.0), (1e-3, 0.0105),
+                                                 (float("nan"), 1.0), (1e-3, float("inf"))])
 def test_bad_experiment_is_refused(step_size, stop_time):
     with pytest.raises(ParameterError):
         reference.simulate(PAPER, step_size, stop_time)
@@ -278,8 +279,16 @@ def test_convergence_command_writes_table_and_plot(tmp_path, capsys):
     assert "| h [ms] |" in (out / "convergence.md").read_text()
 
 
-@pytest.mark.parametrize("steps", [["4", "2"], ["4", "3", "1"], ["4", "0", "1"]])
-def test_convergence_command_refuses_bad_steps(tmp_path, capsys, steps):
-    assert main(["convergence", "--out", str(tmp_path), "--steps", *steps]) == 2
-    assert "--steps" in capsys.readouterr().err
+@pytest.mark.parametrize("args,word", [
+    (["--steps", "4", "2"], "--steps"),
+    (["--steps", "4", "3", "1"], "--steps"),
+    (["--steps", "4", "0", "1"], "--steps"),
+    (["--steps", "4", "2", "1", "--stop-time", "0.0105"], "stop_time"),
+    (["--steps", "4", "2", "1", "--stop-time", "-1"], "stop_time"),
+])
+def test_convergence_command_refuses_bad_input(tmp_path, capsys, args, word):
+    assert main(["convergence", "--out", str(tmp_path), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("formation convergence: ") and word in err
+    assert "Traceback" not in err
     assert not (tmp_path / "convergence.csv").exists()

@@ -32,6 +32,8 @@ component           state ``x[k]``                         ``y[k]`` / ``x[k+1]``
 ==================  =====================================  ==========================================
 LeaderTrajectory    heading output at ``t_(k-1)``          ``y[k] = leader_state(t_k - t_0,
                     (0, the output's start value, at k=0)  theta_prev=x[k])``, ``x[k+1] = theta(y[k])``
+                                                           (``t_k`` computed as the FMU does,
+                                                           ``t_(k-1) + h``)
 RobotPlant          pose and velocities at ``t_k`` and     ``y[k]`` = pose, velocities, accelerations
                     the torques and disturbance of step    of (4) with the held inputs, wheel speeds,
                     ``k-1`` (zero at k=0)                  disturbance; ``x[k+1] = integrate(x[k], h,
@@ -361,12 +363,23 @@ def build(scenario, step_size, start_time=0.0):
 
 
 def time_grid(step_size, stop_time, start_time=0.0):
-    """Communication points ``t_k = t_0 + k h``, k = 0..N, N = round((stop - t_0)/h)."""
-    n = int(round((stop_time - start_time) / step_size))
-    if n < 1:
-        raise ParameterError(f"stop_time = {stop_time!r} s must be at least one step "
-                             f"(step_size = {step_size!r} s) after start_time = "
-                             f"{start_time!r} s")
+    """Communication points ``t_k = t_0 + k h``, k = 0..N, ``N = (stop - t_0) / h``.
+
+    Raises
+    ------
+    ParameterError
+        Unless N is an integer >= 1 (relative tolerance 1e-9, as the runner).
+    """
+    for name, value in (("start_time", start_time), ("stop_time", stop_time)):
+        if not math.isfinite(value):
+            raise ParameterError(f"{name} = {value!r} is not a finite number")
+    check_positive("step_size", step_size)
+    ratio = (stop_time - start_time) / step_size
+    n = int(round(ratio))
+    if n < 1 or abs(ratio - n) > 1e-9 * ratio:
+        raise ParameterError(f"(stop_time - start_time) / step_size = ({stop_time!r} - "
+                             f"{start_time!r}) / {step_size!r} = {ratio!r} must be an "
+                             "integer >= 1")
     return start_time + step_size * np.arange(n + 1)
 
 
