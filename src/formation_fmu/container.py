@@ -56,12 +56,15 @@ def _fmpy_md():
     return CoSimulation, DefaultExperiment, ModelDescription, ModelVariable, Unknown
 
 
-def plan(system):
+def plan(system, inputs=None):
     """What the container exposes: parameters, inputs and outputs of the system.
 
     Parameters
     ----------
     system : formation_fmu.ssp.model.System
+    inputs : dict, optional
+        Component name -> every input of its FMU (default: the SSD's input
+        connectors); those no connection feeds become container inputs.
 
     Returns
     -------
@@ -74,11 +77,11 @@ def plan(system):
     for comp in system.components.values():
         for name, value in comp.parameters.items():
             out["parameters"].append((comp.name, name, value))
-        for con in comp.connectors:
-            if con.kind == "output":
-                out["outputs"].append((comp.name, con.name))
-            elif con.kind == "input" and (comp.name, con.name) not in fed:
-                out["inputs"].append((comp.name, con.name))
+        names = (inputs or {}).get(comp.name)
+        if names is None:
+            names = [c.name for c in comp.connectors if c.kind == "input"]
+        out["inputs"] += [(comp.name, n) for n in names if (comp.name, n) not in fed]
+        out["outputs"] += [(comp.name, c.name) for c in comp.connectors if c.kind == "output"]
     return out
 
 
@@ -113,7 +116,8 @@ def configuration(system, name="FormationSystem", parallel=False):
         variables[c.name] = {v.name: v for v in md.modelVariables}
         for u in md.unitDefinitions:
             units.setdefault(u.name, u)
-    what = plan(system)
+    what = plan(system, {c: [n for n, v in vs.items() if v.causality == "input"]
+                         for c, vs in variables.items()})
     # value reference 0 is the container's clock: the library answers getReal(0)
     # with its time and maps value reference i > 0 onto container.json's variable i - 1
     clock = ModelVariable(name="time", type="Real", causality="independent",

@@ -12,6 +12,8 @@ libcosim
     libcosim (Open Simulation Platform) through libcosimpy.
 ecos
     ecos through ecospy, and ecos's command-line program (a non-Python host).
+fmpy_ssp
+    fmpy's own minimal SSP master, the parameters passed by hand.
 
 :func:`run_isolated` runs an adapter in a child process, so that a tool that
 crashes (ecos segfaults on a Python exception inside an FMU) fails the call
@@ -28,8 +30,9 @@ from .common import ExternalToolError, SspSummary, differences, summary
 
 __all__ = ["ExternalToolError", "SspSummary", "differences", "run_isolated", "summary", "TOOLS"]
 
-#: Adapter modules :func:`run_isolated` knows; "ecos-cli" is ecos's command-line program.
-TOOLS = ("libcosim", "ecos", "ecos-cli")
+#: Adapter modules :func:`run_isolated` knows; "ecos-cli" is ecos's command-line program,
+#: "fmpy-ssp" fmpy's own SSP master (:mod:`formation_fmu.external.fmpy_ssp`).
+TOOLS = ("libcosim", "ecos", "ecos-cli", "fmpy-ssp")
 
 
 def run_isolated(tool, ssp, stop_time=None, step_size=None, variables=None, timeout=None):
@@ -37,7 +40,7 @@ def run_isolated(tool, ssp, stop_time=None, step_size=None, variables=None, time
 
     Parameters
     ----------
-    tool : {"libcosim", "ecos", "ecos-cli"}
+    tool : {"libcosim", "ecos", "ecos-cli", "fmpy-ssp"}
     ssp : path
     stop_time, step_size : float, optional
         As for the adapters' ``simulate``.
@@ -54,7 +57,7 @@ def run_isolated(tool, ssp, stop_time=None, step_size=None, variables=None, time
     """
     if tool not in TOOLS:
         raise ExternalToolError(f"unknown tool {tool!r}; known: {', '.join(TOOLS)}")
-    module = "ecos" if tool == "ecos-cli" else tool
+    module = {"ecos-cli": "ecos", "fmpy-ssp": "fmpy_ssp"}.get(tool, tool)
     with tempfile.TemporaryDirectory(prefix=f"formation_{module}_") as tmp:
         out = Path(tmp) / "result.npy"
         cmd = [sys.executable, "-m", f"formation_fmu.external.{module}", str(ssp), "--out", str(out)]
