@@ -21,6 +21,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+# Imported before any FMU runs: a pythonfmu FMU puts its bundled copy of pythonfmu (without
+# the builder's binaries) into sys.modules if pythonfmu is not imported yet.
+from pythonfmu.builder import FmuBuilder
 
 from formation_fmu.master import (FMUError, SetupError, Simulation, _Instance, simulate)
 from formation_fmu.ssp.model import Component, Connection, Experiment, System
@@ -89,7 +92,6 @@ MOORE = {"MtRamp", "MtHold"}      # outputs get dependencies="" (no direct feedt
 
 
 def _build(name, out):
-    from pythonfmu.builder import FmuBuilder
     script = out / "src" / f"{name}.py"
     script.parent.mkdir(exist_ok=True)
     script.write_text(textwrap.dedent(SOURCES[name]))
