@@ -79,8 +79,11 @@ def _reader(path):
         raise ExternalToolError(f"{path}: no such .ssp file or folder")
     if not zipfile.is_zipfile(path):
         raise ExternalToolError(f"{path}: not an .ssp archive (not a zip file)")
-    z = zipfile.ZipFile(path)
-    return lambda name: z.read(name)
+
+    def read(name):
+        with zipfile.ZipFile(path) as z:
+            return z.read(name)
+    return read
 
 
 def summary(path):
