@@ -35,8 +35,12 @@ _logs = {}
 
 
 def _log(component, name, status, category, message):
-    key = name.decode("utf-8", "replace") if name else ""
-    _logs.setdefault(key, []).append((STATUS[status], message.decode("utf-8", "replace")))
+    try:
+        key = name.decode("utf-8", "replace") if name else ""
+        text = message.decode("utf-8", "replace") if message else ""
+        _logs.setdefault(key, []).append((status, text))
+    except Exception:            # never let an exception cross the C boundary
+        pass
 
 
 _callbacks = fmi2CallbackFunctions()
@@ -44,6 +48,26 @@ _callbacks.logger = fmi2CallbackLoggerTYPE(_log)
 _callbacks.allocateMemory = _calloc
 _callbacks.freeMemory = _free
 addLoggerProxy(byref(_callbacks))
+
+
+def callbacks():
+    """The process-wide fmi2CallbackFunctions to pass to ``instantiate``.
+
+    fmpy's logger proxy (``fmpy.logging.addLoggerProxy``) stores one Python
+    logger for the whole process; installing another one and letting it be
+    garbage collected makes the next FMU log message crash the process.  Every
+    FMU instance in this package therefore uses this one struct.
+    """
+    return _callbacks
+
+
+def message_log(instance_name):
+    """A fresh list that receives (status, text) for every message of *instance_name*.
+
+    status is the fmi2Status number (see :data:`STATUS`).
+    """
+    log = _logs[instance_name] = []
+    return log
 
 
 class Slave:
@@ -65,7 +89,7 @@ class Slave:
     vr : dict
         variable name -> value reference.
     messages : list of (status, text)
-        Everything the FMU logged, status as in :data:`STATUS`.
+        Everything the FMU logged; status is the fmi2Status number.
     """
 
     def __init__(self, path, instance_name="instance", unzip_dir=None):
@@ -74,7 +98,7 @@ class Slave:
         self.unzip_dir = unzip_dir or (path if not path.endswith(".fmu") else extract(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.types = {v.name: v.type for v in self.md.modelVariables}
-        self.messages = _logs[instance_name] = []
+        self.messages = message_log(instance_name)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=instance_name)
@@ -107,7 +131,7 @@ class Slave:
 
     def texts(self, status=None):
         """The logged texts, optionally only those of one status."""
-        return [t for s, t in self.messages if status is None or s == status]
+        return [t for s, t in self.messages if status is None or STATUS[s] == status]
 
     def close(self):
         """terminate and freeInstance (only after OK, warning or discard)."""

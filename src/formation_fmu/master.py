@@ -730,26 +730,12 @@ class _Run:
         self.data = np.zeros((rows, len(names)))
         self.csv = None
 
-    # FMU log messages
-    def _logger(self, env, instance, status, category, message):
-        try:
-            name = instance.decode("utf-8", "replace") if instance else "?"
-            text = message.decode("utf-8", "replace") if message else ""
-            self.messages[name].append((status, text))
-        except Exception:       # never let an exception cross the C boundary
-            pass
-
+    # FMU log messages: one process-wide logger (fmpy's proxy is global), see fmuhost
     def _callbacks(self):
-        from fmpy.fmi1 import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        from fmpy.logging import addLoggerProxy
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(self._logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(cb))
-        return cb
+        from .fmuhost import callbacks, message_log
+        for inst in self.sim.instances:
+            self.messages[inst.name] = message_log(inst.name)
+        return callbacks()
 
     def _fail(self, inst, function, status):
         inst.failed(status)
