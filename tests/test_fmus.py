@@ -324,3 +324,20 @@ def test_fmpy_simulate_fmu_runs_each_model_as_built(fmus):
     assert res["time"][-1] == pytest.approx(1.0)
     # no torque, no disturbance, d omega^2 = 0: constant speed on a straight line
     assert res["x"][-1] == pytest.approx(1.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("model,params,want", [
+    ("RobotPlant", {"x0": 1.5, "theta0": 0.3, "v0": 0.2}, {"x": 1.5, "theta": 0.3, "v": 0.2}),
+    ("LeaderTrajectory", {"x0": -2.0, "y0": 4.0, "v_ref": 0.7}, {"x": -2.0, "y": 4.0, "v": 0.7}),
+    ("FormationController", {"rho_d": 3.0}, {"tau_l": 0.0, "tau_r": 0.0}),
+])
+def test_outputs_read_in_initialization_mode_are_the_initial_outputs(fmus, model, params, want):
+    """FMI 2.0 hosts (fmpy's container) may read outputs between enter- and exitInitializationMode."""
+    s = Slave(fmus[model], f"init_{next(_count)}")
+    s.fmu.setupExperiment(startTime=0.0)
+    s.fmu.enterInitializationMode()
+    s.set(**params)
+    assert s.get(*want) == list(want.values())
+    s.fmu.exitInitializationMode()
+    assert s.get(*want) == list(want.values())
+    s.close()

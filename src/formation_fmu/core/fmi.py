@@ -107,12 +107,16 @@ class Fmi2Slave(_PythonFmuSlave):
         self._output_vrs = frozenset(vr for vr, v in enumerate(self.VARIABLES) if v.kind == "output")
         self._getters = {}
         self._setters = {}
+        self._in_init = False
+        self._init_pending = False
         self._initialized = False
         self._warned = []
         self.time = 0.0
 
     # -- values ------------------------------------------------------------
     def get_real(self, vrs):
+        if self._init_pending:
+            self._initial_outputs()
         key = tuple(vrs)
         getter = self._getters.get(key)
         if getter is None:
@@ -149,6 +153,8 @@ class Fmi2Slave(_PythonFmuSlave):
                 names = tuple(self._real[vr] for vr in key)
             # every registered variable is a plain instance attribute
             self.__dict__.update(zip(names, values))
+            if self._in_init:
+                self._init_pending = True
 
     def get_integer(self, vrs):
         names = self._integer
@@ -161,6 +167,8 @@ class Fmi2Slave(_PythonFmuSlave):
                 self._refuse(f"{names[vr]} is a fixed parameter and cannot be set after "
                              f"initialization (value {value!r})")
             setattr(self, names[vr], int(value))
+        if self._in_init:
+            self._init_pending = True
 
     def _refuse(self, message):
         self.error(message)
@@ -190,7 +198,26 @@ class Fmi2Slave(_PythonFmuSlave):
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.time = float(start_time)
 
+    def enter_initialization_mode(self):
+        self._in_init = True
+        self._init_pending = True
+
+    def _initial_outputs(self):
+        """Outputs asked for in initialization mode: computed from the values set so far.
+
+        FMI 2.0 lets a host read outputs between enter- and exitInitializationMode
+        (fmpy's container does its only exchange before the first step there).
+        Errors are not reported here: exitInitializationMode validates and reports.
+        """
+        self._init_pending = False
+        try:
+            self.start(self.time)
+        except Exception:
+            pass
+
     def exit_initialization_mode(self):
+        self._in_init = False
+        self._init_pending = False
         try:
             self.validate()
             self.start(self.time)
