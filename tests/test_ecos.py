@@ -95,7 +95,8 @@ def test_ecos_does_not_see_an_fmu_failure(paper_ssp, tmp_path):
     """A known limit, pinned: ecos ignores the status of exitInitializationMode and doStep.
 
     With a negative mass the RobotPlant is fatal at initialization; ecos
-    carries on, follower1 never moves, and the run "succeeds".  The runner
+    carries on, the plant refuses every step (discard), follower1 stays at its
+    initial pose (0, -0.5), and the run "succeeds".  The runner
     refuses the same file.  (If this test fails, ecos started checking:
     update docs/importing.md.)
     """
@@ -103,7 +104,7 @@ def test_ecos_does_not_see_an_fmu_failure(paper_ssp, tmp_path):
     bad = edited_ssp(paper_ssp, tmp_path / "bad.ssp", "follower1.ssv",
                      b'<ssv:Real value="10.0" unit="kg"/>', b'<ssv:Real value="-1.0" unit="kg"/>')
     res = run_isolated("ecos", bad, stop_time=0.01, variables=["follower1.x", "follower1.y"])
-    assert np.all(res["follower1.x"] == 0.0) and np.all(res["follower1.y"] == 0.0)
+    assert np.all(res["follower1.x"] == 0.0) and np.all(res["follower1.y"] == -0.5)
     with pytest.raises(FMUError, match="m = -1.0 must be > 0"):
         simulate(bad, stop_time=0.01, echo=None)
 

@@ -341,3 +341,16 @@ def test_outputs_read_in_initialization_mode_are_the_initial_outputs(fmus, model
     s.fmu.exitInitializationMode()
     assert s.get(*want) == list(want.values())
     s.close()
+
+
+def test_a_step_without_initialization_is_refused(fmus):
+    """A host that ignores a failed exitInitializationMode (ecos does) gets discards, no motion."""
+    s = Slave(fmus["RobotPlant"], f"noinit_{next(_count)}")
+    s.fmu.setupExperiment(startTime=0.0)
+    s.fmu.enterInitializationMode()
+    s.set(x0=2.0, v0=1.0)
+    with pytest.raises(FMICallException) as err:
+        s.fmu.doStep(0.0, 1e-3)
+    assert err.value.status == 2
+    assert "not initialized" in " ".join(s.texts("error"))
+    assert s.get("x") == 2.0

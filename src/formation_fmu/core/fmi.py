@@ -241,6 +241,12 @@ class Fmi2Slave(_PythonFmuSlave):
         (and crashes some hosts); a discarded step lets the master stop cleanly.
         """
         self.time = current_time
+        if not self._initialized:
+            # exitInitializationMode failed (or was never called) and the host
+            # steps anyway (ecos ignores status codes): refuse every step
+            self.error(f"doStep at t = {current_time!r} s refused: the instance is not "
+                       "initialized (exitInitializationMode failed or was not called)")
+            return False
         try:
             if self.bad_inputs():
                 return False
