@@ -12,7 +12,6 @@ Target (issue 2): median <= 30 us for the controller and for the plant.
 Usage: python benchmarks/bench_fmus.py [--steps 20000] [--repeat 3]
 """
 import argparse
-import statistics
 import sys
 import tempfile
 import textwrap

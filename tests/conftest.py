@@ -20,3 +20,23 @@ def fmu_dir(tmp_path_factory):
 def fmus(fmu_dir):
     """Model name -> path of the freshly built FMU."""
     return {m: fmu_dir / f"{m}.fmu" for m in MODELS}
+
+
+@pytest.fixture(scope="session")
+def paper_ssp(fmu_dir, tmp_path_factory):
+    """build/ssp/paper.ssp made from the paper scenario and the freshly built FMUs (read only)."""
+    from formation_fmu.scenario import PAPER
+    from formation_fmu.ssp.archive import build_ssp
+    return build_ssp(PAPER, tmp_path_factory.mktemp("ssp"), fmu_dir)
+
+
+@pytest.fixture(scope="session")
+def ssp_folder(fmus, tmp_path_factory):
+    """The committed ssp/ folder with the freshly built FMUs in its resources/ (read only)."""
+    import shutil
+    d = tmp_path_factory.mktemp("ssp_folder") / "paper"
+    shutil.copytree(ROOT / "ssp", d)
+    (d / "resources").mkdir()
+    for p in fmus.values():
+        shutil.copy(p, d / "resources" / p.name)
+    return d

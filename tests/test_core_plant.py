@@ -1,5 +1,4 @@
 """The plant (1)-(4), its integrator, the computed torque and the disturbance."""
-import math
 import random
 
 import numpy as np

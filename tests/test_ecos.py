@@ -13,17 +13,10 @@ import pytest
 
 from formation_fmu.external import ExternalToolError, differences, ecos, run_isolated
 from formation_fmu.master import simulate
-from formation_fmu.scenario import PAPER
-from formation_fmu.ssp.archive import build_ssp
 
 TOL = 1e-9
 #: ecos's CSV prints six decimals: half a unit of the last digit, plus rounding of the run.
 CSV_TOL = 5e-7 + 1e-9
-
-
-@pytest.fixture(scope="module")
-def paper_ssp(fmu_dir, tmp_path_factory):
-    return build_ssp(PAPER, tmp_path_factory.mktemp("ssp"), fmu_dir)
 
 
 @pytest.fixture(scope="module")

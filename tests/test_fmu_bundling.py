@@ -15,7 +15,6 @@ import sys
 import textwrap
 import zipfile
 
-import pytest
 
 from formation_fmu.build import CORE_DIR, build_fmu, bundled_digest
 

@@ -8,15 +8,8 @@ import pytest
 
 from formation_fmu.external import ExternalToolError, differences, libcosim, run_isolated
 from formation_fmu.master import simulate
-from formation_fmu.scenario import PAPER
-from formation_fmu.ssp.archive import build_ssp
 
 TOL = 1e-9
-
-
-@pytest.fixture(scope="module")
-def paper_ssp(fmu_dir, tmp_path_factory):
-    return build_ssp(PAPER, tmp_path_factory.mktemp("ssp"), fmu_dir)
 
 
 def assert_same_run(tool_result, runner_result, tol=TOL):

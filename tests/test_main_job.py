@@ -94,17 +94,6 @@ def test_settling_time(error, expected):
 
 # -- command line errors -------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def ssp_copy(tmp_path_factory, fmus):
-    """A copy of the committed ssp/ folder with the FMUs in resources/."""
-    d = tmp_path_factory.mktemp("cli") / "sys"
-    shutil.copytree(ROOT / "ssp", d)
-    (d / "resources").mkdir()
-    for p in fmus.values():
-        shutil.copy(p, d / "resources" / p.name)
-    return d
-
-
 def _one_line_error(proc, code, *parts):
     assert proc.returncode == code, (proc.stdout, proc.stderr)
     err = proc.stderr.strip().splitlines()
@@ -120,8 +109,8 @@ def _one_line_error(proc, code, *parts):
     (["{ssp}", "--outputs", "leader.nope"], ["leader.nope", "has no variable 'nope'"]),
     (["{ssp}", "--output-interval", "0.0015", "--stop-time", "0.01"], ["output_interval"]),
 ])
-def test_cli_user_errors(ssp_copy, tmp_path, args, parts):
-    args = [a.format(ssp=ssp_copy) for a in args]
+def test_cli_user_errors(ssp_folder, tmp_path, args, parts):
+    args = [a.format(ssp=ssp_folder) for a in args]
     _one_line_error(_formation(tmp_path, "run", *args, "--no-progress"), 2, *parts)
 
 
@@ -131,10 +120,10 @@ def test_cli_corrupt_ssp(tmp_path):
     _one_line_error(_formation(tmp_path, "run", str(bad)), 2, "bad.ssp")
 
 
-def test_cli_fmu_failure_keeps_rows(ssp_copy, tmp_path):
+def test_cli_fmu_failure_keeps_rows(ssp_folder, tmp_path):
     """A follower whose SSV gives m = -1 kg: the FMU's range check fails (status fatal)."""
     d = tmp_path / "sys"
-    shutil.copytree(ssp_copy, d)
+    shutil.copytree(ssp_folder, d)
     ssv = d / "follower1.ssv"
     text = ssv.read_text()
     start = text.index('name="m"')
@@ -148,8 +137,8 @@ def test_cli_fmu_failure_keeps_rows(ssp_copy, tmp_path):
     assert len(rows) == 1 and rows[0].startswith("time,leader.x,")     # the header only
 
 
-def test_cli_runs_a_folder(ssp_copy, tmp_path):
-    proc = _formation(tmp_path, "run", str(ssp_copy), "--stop-time", "0.1",
+def test_cli_runs_a_folder(ssp_folder, tmp_path):
+    proc = _formation(tmp_path, "run", str(ssp_folder), "--stop-time", "0.1",
                       "--output-interval", "0.01", "--outputs", "leader.x", "follower1.x",
                       "--algorithm", "gauss-seidel", "--out", "res", "--no-progress")
     assert proc.returncode == 0, proc.stderr

@@ -1,6 +1,4 @@
 """The runner on the paper's system: against the reference model, SSP input, Gauss-Seidel order."""
-import math
-import shutil
 
 import numpy as np
 import pytest
@@ -28,17 +26,6 @@ def paper_system(fmus, scenario=PAPER):
 @pytest.fixture(scope="module")
 def ref_1s():
     return reference.simulate(PAPER, stop_time=1.0)
-
-
-@pytest.fixture(scope="module")
-def ssp_folder(tmp_path_factory, fmus):
-    """The committed ssp/ folder with the freshly built FMUs in its resources/."""
-    d = tmp_path_factory.mktemp("ssp") / "paper"
-    shutil.copytree(ROOT / "ssp", d)
-    (d / "resources").mkdir()
-    for p in fmus.values():
-        shutil.copy(p, d / "resources" / p.name)
-    return d
 
 
 @pytest.mark.parametrize("source", ["hand-built", "ssp folder"])

@@ -11,13 +11,11 @@ The FMUs are built into a temporary folder with pythonfmu's FmuBuilder:
   ``dependencies`` attribute, which FMI 2.0 reads as "every input").
 """
 import json
-import math
 import re
 import subprocess
 import sys
 import textwrap
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest

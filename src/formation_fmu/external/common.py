@@ -8,7 +8,7 @@ to record (every output connector) and which parameter set to name.
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional
 
 import numpy as np
 from defusedxml import ElementTree as ET
