@@ -62,6 +62,7 @@ from typing import List, Optional
 
 import numpy as np
 
+from .hil import HookError
 from .ssp.model import System
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
@@ -71,6 +72,8 @@ _OK, _WARNING, _DISCARD, _ERROR, _FATAL = 0, 1, 2, 3, 4
 GRID_TOLERANCE = 1e-9
 #: Rows buffered before they are written to the CSV file and the progress bar moves.
 _CHUNK_ROWS = 1000
+#: Rows written at once while a real-time run waits for a target.
+_IDLE_ROWS = 5
 
 
 class SetupError(ValueError):
@@ -371,7 +374,13 @@ class _Instance:
 
 @dataclass
 class RunSummary:
-    """What a run did.  ``wall_time`` [s] covers loading, initialization, stepping and output."""
+    """What a run did.  ``wall_time`` [s] covers loading, initialization, stepping and output.
+
+    A real-time run (``real_time``: the target factor) also holds ``steps_late``
+    (communication points computed after their wall-clock target),
+    ``max_lateness`` [s] and ``paced_wall_time`` [s] (from the start of stepping
+    to the last point); ``hook`` names the ``on_step`` hook, if any.
+    """
     system: str
     algorithm: str
     start_time: float
@@ -389,12 +398,25 @@ class RunSummary:
     order: List[str] = field(default_factory=list)
     csv_path: Optional[str] = None
     failure: Optional[str] = None
+    real_time: Optional[float] = None
+    steps_late: int = 0
+    max_lateness: float = 0.0
+    paced_wall_time: Optional[float] = None
+    hook: Optional[str] = None
 
     @property
     def real_time_factor(self):
         """Simulated time over wall time (> 1: faster than real time)."""
         simulated = self.steps_done * self.step_size
         return simulated / self.wall_time if self.wall_time > 0 else math.inf
+
+    @property
+    def achieved_real_time_factor(self):
+        """Simulated time over paced wall time (real-time runs; else None)."""
+        if self.paced_wall_time is None:
+            return None
+        simulated = self.steps_done * self.step_size
+        return simulated / self.paced_wall_time if self.paced_wall_time > 0 else math.inf
 
     def format(self):
         """A few lines for the terminal."""
@@ -405,6 +427,15 @@ class RunSummary:
             f"{self.wall_time:.3f} s (stepping {self.step_wall_time:.3f} s), "
             f"real-time factor {self.real_time_factor:.1f}",
         ]
+        if self.real_time is not None:
+            achieved = self.achieved_real_time_factor
+            lines.append(
+                f"  real time: target factor {self.real_time:g}, achieved "
+                f"{'-' if achieved is None else format(achieved, '.4g')}; steps late "
+                f"{self.steps_late}/{self.steps_done}, max lateness "
+                f"{self.max_lateness * 1e3:.3f} ms")
+        if self.hook is not None:
+            lines.append(f"  on_step hook: {self.hook}")
         if self.algorithm == "gauss-seidel":
             lines.append("  order: " + ", ".join(self.order))
         for loop in self.loops:
@@ -603,14 +634,8 @@ class Simulation:
                 k = _kind(inst.unit.variables[v])
                 self.slot[(inst.name, v)] = (k, counts[k])
                 counts[k] += 1
-        self.in_slot = {}       # (comp, input) -> (kind, index into the kind's input buffer)
-        in_counts = dict.fromkeys(_TYPES, 0)
-        for inst in self.instances:
-            for (c, v) in src_of:
-                if c == inst.name:
-                    k = _kind(inst.unit.variables[v])
-                    self.in_slot[(c, v)] = (k, in_counts[k])
-                    in_counts[k] += 1
+        # (comp, input) -> (kind, index into the kind's input buffer)
+        self.in_slot, in_counts = self.input_slots()
         self.counts, self.in_counts = counts, in_counts
 
         # loops and feedthrough
@@ -626,6 +651,26 @@ class Simulation:
                                  "cannot solve it")
             self.notices.append(f"{text}: Jacobi delays it by one step; initial outputs after "
                                 f"{self.passes} propagation passes may be inconsistent")
+
+    def input_slots(self, unconnected=False):
+        """Slots of the inputs the runner sets: ``({(comp, input): (kind, index)}, counts)``.
+
+        Every connected input; with *unconnected*, every other Real, Integer or
+        Boolean input too (the ``on_step`` hook may override any input).  The
+        slots of one instance and type are contiguous, instances in SSD order.
+        """
+        slots, counts = {}, dict.fromkeys(_TYPES, 0)
+        for inst in self.instances:
+            names = [v for (c, v) in self.src_of if c == inst.name]
+            if unconnected:
+                names += [v.name for v in inst.unit.md.modelVariables
+                          if v.causality == "input" and _kind(v) in _TYPES
+                          and (inst.name, v.name) not in self.src_of]
+            for v in names:
+                k = _kind(inst.unit.variables[v])
+                slots[(inst.name, v)] = (k, counts[k])
+                counts[k] += 1
+        return slots, counts
 
     def _param(self, inst, name, value):
         """Check one parameter or start value; return (kind, vr, converted value)."""
@@ -702,24 +747,46 @@ class Simulation:
         return 1 + max(level.values(), default=0), []
 
     # -- running ---------------------------------------------------------------------
-    def run(self, csv_path=None, progress=None):
+    def run(self, csv_path=None, progress=None, real_time=None, on_step=None):
         """Instantiate, initialize, step and free every FMU; return a :class:`RunResult`.
+
+        Parameters
+        ----------
+        csv_path, progress, real_time, on_step
+            See :func:`simulate`.
 
         Raises
         ------
+        SetupError
+            a bad *real_time* or *on_step* (nothing was run).
         FMUError
             an FMU failed; ``.result`` holds the rows computed before.
+        formation_fmu.hil.HookError
+            *on_step* raised; ``.result`` holds the rows computed before.
         """
-        return _Run(self, csv_path, progress).execute()
+        if real_time is not None or on_step is not None:
+            from .hil import check_real_time
+            try:
+                real_time = check_real_time(real_time)
+            except ValueError as exc:
+                raise SetupError(str(exc)) from None
+            if on_step is not None and not callable(on_step):
+                raise SetupError(f"on_step = {on_step!r} is not callable")
+        return _Run(self, csv_path, progress, real_time, on_step).execute()
 
 
 class _Run:
     """The state of one run (buffers, instances, rows)."""
 
-    def __init__(self, sim, csv_path, progress):
+    def __init__(self, sim, csv_path, progress, real_time=None, on_step=None):
         self.sim = sim
         self.csv_path = csv_path
         self.progress = progress
+        self.real_time, self.hook = real_time, on_step
+        self.pacer = self.view = None
+        # the hook may override any input: unconnected ones get slots too
+        self.in_slot, self.in_counts = (sim.input_slots(unconnected=True) if on_step else
+                                        (sim.in_slot, sim.in_counts))
         self.messages = defaultdict(list)      # instance -> [(status, text)]
         self.t = sim.start
         self.row = 0
@@ -779,9 +846,18 @@ class _Run:
     def _buffers(self):
         """Typed buffers and per-instance (function, component, vr, n, values) call tuples."""
         sim = self.sim
-        self.out = {k: np.zeros(max(sim.counts[k], 1), _NPTYPE[k]) for k in _TYPES}
-        self.inp = {k: np.zeros(max(sim.in_counts[k], 1), _NPTYPE[k]) for k in _TYPES}
+        in_slot, in_counts = self.in_slot, self.in_counts
+        # an unconnected input (only with a hook) is fed from a slot after the outputs,
+        # which holds its value: read from the FMU after initialization, then the hook's
+        held, n_held = {}, dict.fromkeys(_TYPES, 0)
+        for key, (kind, _) in in_slot.items():
+            if key not in sim.src_of:
+                held[key] = sim.counts[kind] + n_held[kind]
+                n_held[kind] += 1
+        self.out = {k: np.zeros(max(sim.counts[k] + n_held[k], 1), _NPTYPE[k]) for k in _TYPES}
+        self.inp = {k: np.zeros(max(in_counts[k], 1), _NPTYPE[k]) for k in _TYPES}
         self.gets, self.sets = [], []      # per instance: list of (fn, c, vr, n, ptr, kind)
+        self.held_gets = []
         for inst in sim.instances:
             g, s = [], []
             for kind in _TYPES:
@@ -789,21 +865,26 @@ class _Run:
                       for v in sim.read[inst.name] if sim.slot[(inst.name, v)][0] == kind]
                 if rv:
                     g.append(self._call(inst, _GET[kind], kind, rv, self.out[kind]))
-                iv = [(inst.unit.variables[v].valueReference, sim.in_slot[(c, v)][1])
-                      for (c, v) in sim.in_slot if c == inst.name and sim.in_slot[(c, v)][0] == kind]
+                iv = [(inst.unit.variables[v].valueReference, in_slot[(c, v)][1])
+                      for (c, v) in in_slot if c == inst.name and in_slot[(c, v)][0] == kind]
                 if iv:
                     s.append(self._call(inst, _SET[kind], kind, iv, self.inp[kind]))
+                hv = [(inst.unit.variables[v].valueReference, j) for (c, v), j in held.items()
+                      if c == inst.name and in_slot[(c, v)][0] == kind]
+                if hv:
+                    self.held_gets.append(self._call(inst, _GET[kind], kind, hv, self.out[kind]))
             self.gets.append(g)
             self.sets.append(s)
         # propagation: input buffer <- output buffer at the sources' slots
         self.src_idx = {}
         for kind in _TYPES:
-            idx = np.zeros(sim.in_counts[kind], np.intp)
-            for (c, v), (k, j) in sim.in_slot.items():
+            idx = np.zeros(in_counts[kind], np.intp)
+            for (c, v), (k, j) in in_slot.items():
                 if k == kind:
-                    idx[j] = sim.slot[sim.src_of[(c, v)]][1]
+                    idx[j] = held[(c, v)] if (c, v) in held else sim.slot[sim.src_of[(c, v)]][1]
             self.src_idx[kind] = idx
-        self.kinds_in = [k for k in _TYPES if sim.in_counts[k]]
+        self.kinds_in = [k for k in _TYPES if in_counts[k]]
+        self.held = held
         # recording
         self.rec = {}
         for kind in _TYPES:
@@ -851,12 +932,66 @@ class _Run:
                 r[cols] = self.out[kind][idx]
         self.row += 1
 
-    def _exchange(self):
-        """Read every output and set every connected input, as many passes as needed."""
+    def _exchange(self, reapply=None):
+        """Read every output and set every connected input, as many passes as needed.
+
+        *reapply* (the hook's overrides) is called after each propagation.
+        """
         for _ in range(self.sim.passes):
             self._transfer(self.gets)
             self._propagate()
+            if reapply is not None:
+                reapply()
             self._transfer(self.sets)
+
+    # -- hardware in the loop (formation_fmu.hil) ------------------------------------------
+    def _hil_setup(self):
+        """The pacer and the hook's view of the buffers, after :meth:`_buffers`."""
+        from .hil import Pacer, Step
+        sim = self.sim
+        if self.real_time is not None:
+            self.pacer = Pacer(self.real_time, sim.start,
+                               idle=self._csv_idle if self.csv is not None else None)
+            self._batch_cost = 1e-3
+        if self.hook is not None:
+            self._transfer([self.held_gets])
+            read = {f"{c}.{v}": (self.out[k], i) for (c, v), (k, i) in sim.slot.items()}
+            write = {}
+            for (c, v), (k, j) in self.in_slot.items():
+                targets = [(self.inp[k], j)]
+                if (c, v) in self.held:
+                    targets.append((self.out[k], self.held[(c, v)]))
+                write[f"{c}.{v}"] = (k, targets)
+            where = {inst.name: (inst.unit.path.name,
+                                 {v.name: v.causality for v in inst.unit.md.modelVariables})
+                     for inst in sim.instances}
+            self.view = Step(read, write, where)
+
+    def _point(self, t, k, last):
+        """At communication point *t* (after step *k*): wait for its target, call the hook."""
+        if self.pacer is not None and k:
+            self.pacer.wait(t)
+        if self.hook is not None:
+            self.view._arm(t, k, last)
+            try:
+                self.hook(self.view)
+            except Exception as exc:
+                from .hil import HookError, hook_name
+                raise HookError(hook_name(self.hook), t, exc) from exc
+
+    def _csv_idle(self, deadline):
+        """Write pending CSV rows in small batches while there is time before *deadline*."""
+        clock = _time.perf_counter
+        csv, data = self.csv, self.data
+        self._batch_cost *= 0.99         # forget an old slow batch slowly
+        while self.row > csv.written:
+            t = clock()
+            if t + 1.5 * self._batch_cost > deadline:
+                break
+            csv.write(data[csv.written:min(self.row, csv.written + _IDLE_ROWS)])
+            cost = clock() - t
+            if cost > self._batch_cost:
+                self._batch_cost = cost
 
     # -- the loop ------------------------------------------------------------------------
     def execute(self):
@@ -875,6 +1010,13 @@ class _Run:
             self._record(sim.start)
             bar = self._bar()
             t_step0 = _time.perf_counter()
+            if self.real_time is not None or self.hook is not None:
+                self._hil_setup()
+                if self.pacer is not None:
+                    self.pacer.start()
+                self._point(sim.start, 0, False)
+                if self.hook is not None:
+                    self._transfer(self.sets)
             try:
                 if sim.algorithm == "jacobi":
                     self._loop_jacobi(bar)
@@ -882,7 +1024,7 @@ class _Run:
                     self._loop_gauss_seidel(bar)
             finally:
                 step_wall = _time.perf_counter() - t_step0
-        except FMUError as exc:
+        except (FMUError, HookError) as exc:
             failure = exc
         finally:
             if bar is not None:
@@ -905,6 +1047,14 @@ class _Run:
             [i.name for i in sim.instances],
             csv_path=str(self.csv_path) if self.csv_path is not None else None,
             failure=str(failure) if failure else None)
+        if self.hook is not None:
+            from .hil import hook_name
+            summary.hook = hook_name(self.hook)
+        if self.pacer is not None:
+            p = self.pacer
+            summary.real_time = p.factor
+            summary.steps_late, summary.max_lateness = p.late, p.max_lateness
+            summary.paced_wall_time = p.wall_time if p.wall0 is not None else None
         if failure is not None:
             failure.result = result
             failure.summary = summary
@@ -928,7 +1078,8 @@ class _Run:
                     file=sys.stderr, mininterval=0.25)
 
     def _chunk_done(self, bar, k_end):
-        if self.csv is not None and self.row - self.csv.written >= _CHUNK_ROWS:
+        if self.csv is not None and self.pacer is None and \
+                self.row - self.csv.written >= _CHUNK_ROWS:
             self.csv.write(self.data[self.csv.written:self.row])
         if bar is not None:
             bar.update(k_end - bar.n)
@@ -951,6 +1102,8 @@ class _Run:
         row_is_out = self.row_is_out
         real = out["Real"]
         ncols = data.shape[1] - 1
+        point = self._point if self.pacer is not None or self.hook is not None else None
+        reapply = self.view._reapply if self.view is not None else None
         for k0, k1 in self._chunks():
             for k in range(k0, k1):
                 t = t0 + k * h
@@ -968,10 +1121,6 @@ class _Run:
                             raise self._fail(inst, fname, st)
                     for src, idx, dst in props:
                         take(src, idx, out=dst)
-                    for fn, c, vr, n, ptr, inst, fname in sets:
-                        st = fn(c, vr, n, ptr)
-                        if st > _WARNING:
-                            raise self._fail(inst, fname, st)
                 else:
                     self._exchange()
                 if (k + 1) % every == 0 or k + 1 == last:
@@ -982,6 +1131,15 @@ class _Run:
                         self.row += 1
                     else:
                         self._record(t_next)
+                if point is not None:
+                    point(t_next, k + 1, k + 1 == last)
+                    if not simple and reapply is not None:
+                        self._exchange(reapply)
+                if simple:
+                    for fn, c, vr, n, ptr, inst, fname in sets:
+                        st = fn(c, vr, n, ptr)
+                        if st > _WARNING:
+                            raise self._fail(inst, fname, st)
             self._chunk_done(bar, k1)
 
     def _loop_gauss_seidel(self, bar):
@@ -994,13 +1152,15 @@ class _Run:
             inst = sim.instances[i]
             props = []
             for kind in self.kinds_in:
-                js = [j for (c, v), (kk, j) in sim.in_slot.items() if c == name and kk == kind]
+                js = [j for (c, v), (kk, j) in self.in_slot.items() if c == name and kk == kind]
                 if js:
                     js.sort()
                     sl = slice(js[0], js[-1] + 1)
                     props.append((self.out[kind], self.src_idx[kind][sl], self.inp[kind][sl]))
             plan.append((inst.fn["fmi2DoStep"], inst.c, inst, props, self.sets[i], self.gets[i]))
         take, transfer = np.take, self._transfer
+        point = self._point if self.pacer is not None or self.hook is not None else None
+        reapply = self.view._reapply if self.view is not None else None
         for k0, k1 in self._chunks():
             for k in range(k0, k1):
                 t = t0 + k * h
@@ -1009,6 +1169,8 @@ class _Run:
                     self.t = t
                     for src, idx, dst in props:
                         take(src, idx, out=dst)
+                    if reapply is not None:
+                        reapply()
                     transfer((sets,))
                     st = dostep(c, t, h, 1)
                     if st > _WARNING:
@@ -1018,6 +1180,8 @@ class _Run:
                 self.steps_done = k + 1
                 if (k + 1) % every == 0 or k + 1 == last:
                     self._record(t_next)
+                if point is not None:
+                    point(t_next, k + 1, k + 1 == last)
             self._chunk_done(bar, k1)
 
 
@@ -1029,7 +1193,7 @@ def _read(path):
 
 def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm="jacobi",
              outputs=None, output_interval=None, csv_path=None, progress=None, parameters=None,
-             echo=print):
+             echo=print, real_time=None, on_step=None):
     """Run an SSP system of FMI 2.0 co-simulation FMUs with a fixed-step master.
 
     Parameters
@@ -1057,6 +1221,16 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
         system's parameter bindings.
     echo : callable or None
         Called with the run summary's text at the end (default print; None: quiet).
+    real_time : float, optional
+        Real-time factor (1.0 = wall clock, 2.0 = twice as fast): each
+        communication point is reached no earlier than its wall-clock target;
+        late points are counted in the summary (see :mod:`formation_fmu.hil`).
+        Default: as fast as possible.
+    on_step : callable, optional
+        ``on_step(step)`` with a :class:`formation_fmu.hil.Step` at the start
+        time and after every communication step: ``step.time``,
+        ``step.get("comp.var")`` (outputs), ``step.set("comp.var", value)``
+        (override an input for the next step).
 
     Returns
     -------
@@ -1070,12 +1244,16 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
         bad system or options (nothing was run).
     FMUError
         an FMU failed; ``.result`` holds the rows computed before.
+    formation_fmu.hil.HookError
+        *on_step* raised (its exception is the ``__cause__``); ``.result``
+        holds the rows computed before; every FMU was terminated and freed.
     """
     sim = Simulation(system, start_time, stop_time, step_size, algorithm, outputs,
                      output_interval, parameters)
     try:
-        res = sim.run(csv_path=csv_path, progress=progress)
-    except FMUError as exc:
+        res = sim.run(csv_path=csv_path, progress=progress, real_time=real_time,
+                      on_step=on_step)
+    except (FMUError, HookError) as exc:
         if echo is not None:
             echo(exc.summary.format())
         raise

@@ -1,0 +1,240 @@
+"""Hardware (or an operator) in the loop: real-time pacing and the step hook of the runner.
+
+:func:`formation_fmu.master.simulate` takes two options for this:
+
+``real_time=FACTOR``
+    each communication point ``t_k`` is reached no earlier than its wall-clock
+    target ``w_0 + (t_k - t_0) / FACTOR`` (1.0: wall clock, 2.0: twice as
+    fast), ``w_0`` being the wall time at which stepping starts.  The runner
+    sleeps (:func:`time.sleep`) until shortly before the target and spins on
+    :func:`time.perf_counter` for the last :data:`SPIN` seconds.  A
+    communication point computed after its target is *late*; it is counted,
+    its lateness kept, and the runner goes on at once: later targets do not
+    move (the run catches up when it can).  See :class:`Pacer`.
+``on_step=callable``
+    called with a :class:`Step` at ``t_0`` (after initialization, before the
+    first step) and after every communication step, once the row of that point
+    is recorded and (in real time) its target reached.  It reads outputs and
+    overrides inputs for the next step by ``"component.variable"``.  An
+    exception in it stops the run: :class:`HookError`, with the rows computed
+    so far and every FMU terminated and freed.
+
+The runner's normal path (neither option) does not use this module.
+"""
+import math
+import time
+
+#: [s] of wall time before a target spent spinning on perf_counter instead of sleeping.
+SPIN = 2e-4
+
+
+class HookError(RuntimeError):
+    """The ``on_step`` hook raised an exception; the run stopped.
+
+    Attributes
+    ----------
+    hook : str
+        The hook's name (its ``__qualname__``, else its ``repr``).
+    time : float
+        The communication point [s] at which it was called.
+    result : numpy.ndarray or None
+        The rows computed before (structured, like :func:`formation_fmu.simulate`'s).
+    summary : formation_fmu.master.RunSummary or None
+    """
+
+    def __init__(self, hook, time, exc):
+        self.hook, self.time = hook, time
+        self.result = None
+        self.summary = None
+        super().__init__(f"on_step hook {hook} raised {type(exc).__name__} at t = {time!r} s: "
+                         f"{exc}")
+
+
+class OverrideError(ValueError):
+    """:meth:`Step.set` was given a name that is not an input, or a bad value."""
+
+
+def hook_name(hook):
+    """How messages name a hook: its ``__qualname__`` (else ``__name__``, else ``repr``)."""
+    return getattr(hook, "__qualname__", None) or getattr(hook, "__name__", None) or repr(hook)
+
+
+def check_real_time(factor):
+    """The real-time factor, checked: None, or a finite number > 0.
+
+    Raises
+    ------
+    ValueError
+        naming the value.
+    """
+    if factor is None:
+        return None
+    if isinstance(factor, bool) or not isinstance(factor, (int, float)) \
+            or not math.isfinite(factor) or factor <= 0:
+        raise ValueError(f"real_time (--real-time) = {factor!r}: the real-time factor must be "
+                         "a finite number > 0 (1.0 = wall clock, 2.0 = twice as fast)")
+    return float(factor)
+
+
+class Pacer:
+    """Holds each communication point back to its wall-clock target, counting overruns.
+
+    Parameters
+    ----------
+    factor : float
+        Real-time factor (> 0): simulated seconds per wall-clock second.
+    t0 : float
+        Simulated start time [s].
+    idle : callable, optional
+        ``idle(deadline)`` is called while there is time to spare before a
+        target (the runner writes CSV rows there); it must return well before
+        *deadline* (a perf_counter value).
+
+    Attributes
+    ----------
+    late : int
+        Communication points computed after their target.
+    max_lateness : float
+        [s] the largest amount by which one was late (0 when none was).
+    """
+
+    def __init__(self, factor, t0, idle=None):
+        self.factor, self.t0, self.idle = factor, t0, idle
+        self.late = 0
+        self.max_lateness = 0.0
+        self.wall0 = None
+        self.wall_end = None
+
+    def start(self):
+        """Take the wall-clock reference: ``t0`` is now."""
+        self.wall0 = self.wall_end = time.perf_counter()
+
+    def wait(self, t):
+        """Return once the wall clock has reached the target of simulated time *t* [s]."""
+        clock = time.perf_counter
+        target = self.wall0 + (t - self.t0) / self.factor
+        now = clock()
+        if now > target:
+            self.late += 1
+            if now - target > self.max_lateness:
+                self.max_lateness = now - target
+        else:
+            if self.idle is not None and target - now > 4 * SPIN:
+                self.idle(target - 2 * SPIN)
+                now = clock()
+            if target - now > SPIN:
+                time.sleep(target - now - SPIN)
+            while clock() < target:
+                pass
+        self.wall_end = clock()
+
+    @property
+    def wall_time(self):
+        """[s] from :meth:`start` to the end of the last :meth:`wait`."""
+        return self.wall_end - self.wall0
+
+
+class Step:
+    """What the ``on_step`` hook sees at one communication point.
+
+    Attributes
+    ----------
+    time : float
+        The communication point ``t_k`` [s].
+    index : int
+        ``k`` (0 at the start time; the number of steps done).
+    last : bool
+        True at the stop time (inputs set then reach no further step).
+    outputs : tuple of str
+        Names :meth:`get` can read: every output of every component, and the
+        recorded variables.
+    inputs : tuple of str
+        Names :meth:`set` can override: every input of every component.
+
+    Notes
+    -----
+    :meth:`set` writes into the runner's preallocated input buffer, which is
+    sent to the FMUs right after the hook returns; the override holds for the
+    step from ``t_k`` to ``t_(k+1)``.  A connected input takes its
+    connection's value again at the next step unless the hook sets it again; an
+    unconnected input keeps the value last set (as an FMU keeps any input
+    nobody sets).  Values read are those after the step that ended at
+    ``t_k``, before any override.
+    """
+
+    __slots__ = ("time", "index", "last", "_read", "_write", "_where", "_pending", "outputs",
+                 "inputs")
+
+    def __init__(self, read, write, where):
+        """*read*: ``{name: (array, index)}``; *write*: ``{name: (kind, [(array, index), ...])}``;
+        *where*: ``{component: (fmu file name, {variable: causality})}`` for messages."""
+        self._read, self._write, self._where = read, write, where
+        self._pending = []
+        self.outputs = tuple(read)
+        self.inputs = tuple(write)
+        self.time, self.index, self.last = math.nan, 0, False
+
+    def get(self, name):
+        """The value of output (or recorded variable) *name* = ``"component.variable"``."""
+        try:
+            buf, i = self._read[name]
+        except KeyError:
+            raise OverrideError(self._unknown(name, "read", "an output or recorded variable")) \
+                from None
+        return buf[i].item()
+
+    __getitem__ = get
+
+    def set(self, name, value):
+        """Override input *name* = ``"component.variable"`` with *value* for the next step.
+
+        Raises
+        ------
+        OverrideError
+            *name* is no input of the system (unknown component or variable, an
+            output, a parameter), or *value* is not a number of the input's type.
+        """
+        try:
+            kind, targets = self._write[name]
+        except KeyError:
+            raise OverrideError(self._unknown(name, "override", "an input")) from None
+        try:
+            if isinstance(value, (str, bytes)):
+                raise TypeError
+            if kind == "Real":
+                v = float(value)
+            else:
+                v = int(value)
+                if v != value:
+                    raise ValueError
+        except (TypeError, ValueError, OverflowError):
+            raise OverrideError(f"{name} = {value!r}: not a valid {kind} value") from None
+        for buf, i in targets:
+            buf[i] = v
+        self._pending.append((targets, v))
+
+    __setitem__ = set
+
+    def _unknown(self, name, verb, what):
+        comp = name.partition(".")[0]
+        best = max((c for c in self._where if name.startswith(c + ".")), key=len, default=None)
+        if best is None:
+            return (f"cannot {verb} {name!r}: no component {comp!r} "
+                    f"(components: {', '.join(self._where)})")
+        fmu, causality = self._where[best]
+        var = name[len(best) + 1:]
+        if var not in causality:
+            return f"cannot {verb} {name!r}: {best} ({fmu}) has no variable {var!r}"
+        article = "an" if causality[var][0] in "aeiou" else "a"
+        return (f"cannot {verb} {name!r}: {best}.{var} is {article} {causality[var]}, not "
+                f"{what} of {best} ({fmu})")
+
+    def _arm(self, t, k, last):
+        self.time, self.index, self.last = t, k, last
+        self._pending.clear()
+
+    def _reapply(self):
+        """Write this point's overrides again (after a propagation overwrote the buffer)."""
+        for targets, v in self._pending:
+            for buf, i in targets:
+                buf[i] = v
