@@ -101,6 +101,9 @@ def main(argv=None):
     p.add_argument("--csv", help="CSV file (default: OUT/results.csv)")
     p.add_argument("--out", help="output folder (default: results/<system name>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--real-time", type=float, nargs="?", const=1.0, metavar="FACTOR",
+                   help="pace the run to the wall clock (FACTOR 1 = real time, the default; "
+                   "2 = twice as fast); the summary counts late steps (docs/hil.md)")
     p.set_defaults(func=_cmd_run)
     p = sub.add_parser("export-container", help="the system (default: the paper's) as one "
                        "FMI 2.0 co-simulation FMU (fmpy container)")

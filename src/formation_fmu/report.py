@@ -247,6 +247,10 @@ def summary_dict(run_summary, metrics):
         "rows": s.rows, "components": s.components, "wall_time": s.wall_time,
         "step_wall_time": s.step_wall_time, "real_time_factor": s.real_time_factor,
         "loops": s.loops, "fmu_warnings": s.warnings,
+        **({"real_time": {"target_factor": s.real_time,
+                          "achieved_factor": s.achieved_real_time_factor,
+                          "steps_late": s.steps_late, "max_lateness": s.max_lateness}}
+           if s.real_time is not None else {}),
         "requirement": {"rho_tolerance": RHO_TOLERANCE, "phi_tolerance": PHI_TOLERANCE,
                         "from_time": T_REQUIREMENT,
                         "met": (all(m["requirement_met"] for m in metrics.values())
@@ -340,7 +344,8 @@ def ensure_built(build_dir="build", echo=print):
     return ssp
 
 
-def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=print, **options):
+def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=print,
+              real_time=None, **options):
     """The main job: build what is missing, run the paper's scenario, write the report.
 
     Parameters
@@ -352,6 +357,8 @@ def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=pr
     progress : bool, optional
         Progress bar (default: on a terminal).
     echo : callable or None
+    real_time : float, optional
+        Real-time factor (see :func:`formation_fmu.simulate`); default: as fast as possible.
     **options
         Passed to :class:`formation_fmu.master.Simulation` (``stop_time``,
         ``step_size``, ``algorithm``, ``output_interval``, ``outputs``,
@@ -368,7 +375,8 @@ def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=pr
     ssp = ensure_built(build_dir, echo=echo)
     system = read_system(ssp)
     out = Path(out_dir)
-    result = Simulation(system, **options).run(csv_path=out / "results.csv", progress=progress)
+    result = Simulation(system, **options).run(csv_path=out / "results.csv", progress=progress,
+                                               real_time=real_time)
     if echo is not None:
         echo(result.summary.format())
     return result, write_report(system, result, out, echo=echo)
@@ -396,19 +404,21 @@ def run_command(args):
     options = {k: getattr(args, k) for k in ("stop_time", "step_size", "algorithm",
                                              "output_interval", "outputs")}
     progress = False if args.no_progress else None
+    real_time = getattr(args, "real_time", None)
     try:
         if args.path == "paper" and not Path(args.path).exists():
             out = Path(args.out or "results/paper")
             if args.csv:
                 return fail(2, "--csv: the main job writes OUT/results.csv; use --out")
-            result, summary = run_paper(out, progress=progress, **options)
+            result, summary = run_paper(out, progress=progress, real_time=real_time, **options)
         else:
             from .ssp.reader import read_system
             # a folder such as the committed ssp/ holds no FMUs: look in build/fmus too
             system = read_system(args.path, fmu_search=(Path("build/fmus"),))
             out = Path(args.out or Path("results") / system.name)
             csv = Path(args.csv) if args.csv else out / "results.csv"
-            result = Simulation(system, **options).run(csv_path=csv, progress=progress)
+            result = Simulation(system, **options).run(csv_path=csv, progress=progress,
+                                                       real_time=real_time)
             print(result.summary.format())
             summary = write_report(system, result, out)
         print(f"wrote {out}/ (results.csv, summary.json"
