@@ -1,17 +1,14 @@
 """``formation export-container``: the paper's system as one FMI 2.0 co-simulation FMU.
 
 The container's master (fmpy's Rust container library) is Jacobi like the
-runner, but its one exchange before the first step happens inside
-exitInitializationMode, before the components leave initialization mode,
-when our components still show their outputs' start values (0).  So:
-
-* the container agrees with fmpy's own SSP master, which also starts every
-  connection at 0 (to 1e-9, its rows shifted: fmpy stamps a row with the
-  start of the step);
-* against the runner, the only difference is the controllers' first sample:
-  the torques shown at t1 are the law at all-zero inputs instead of at the
-  initial outputs (checked against formation_fmu.core), and everything after
-  follows from those torques.
+runner.  Its one exchange before the first step happens inside
+exitInitializationMode, before the components leave initialization mode; the
+components answer fmi2GetReal there with their initial outputs
+(formation_fmu.core.fmi), so the container passes the initial outputs as the
+runner does and computes the runner's sequence: run by ``fmpy simulate`` with
+an output interval of one communication step, its rows are the runner's.
+(fmpy's own SSP master does not read the initial outputs:
+tests/test_fmpy_ssp.py.)
 """
 import math
 import subprocess
@@ -22,9 +19,6 @@ import pytest
 from fmpy import read_csv, read_model_description
 
 from formation_fmu.container import export_container, plan
-from formation_fmu.core import formation
-from formation_fmu.core.params import Gains, RobotParams
-from formation_fmu.external import differences, run_isolated
 from formation_fmu.master import simulate
 from formation_fmu.scenario import PAPER
 from formation_fmu.ssp import read_system
@@ -47,6 +41,17 @@ def fmpy_simulate(fmu, out, *args):
                            "--output-file", str(out), *args], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return read_csv(out)
+
+
+def max_differences(ours, runner):
+    """Field -> max |container - runner| over every row, for every field of the runner.
+
+    Both runs must have the same rows and the container every field of the runner.
+    """
+    assert len(ours) == len(runner)
+    missing = set(runner.dtype.names) - set(ours.dtype.names)
+    assert not missing, f"the container has no output {sorted(missing)}"
+    return {n: float(np.max(np.abs(ours[n] - runner[n]))) for n in runner.dtype.names}
 
 
 def test_fmpy_validate_finds_no_problem(container):
@@ -80,55 +85,45 @@ def test_interface_exposes_errors_poses_and_the_papers_parameters(container, pap
     assert md.defaultExperiment.stopTime == "20.0" and md.defaultExperiment.stepSize == "0.001"
 
 
-@pytest.mark.slow
-def test_agrees_with_fmpys_ssp_master_over_the_paper_run(container, paper_ssp, tmp_path):
-    """20 s: ``fmpy simulate`` of the container vs fmpy.ssp.simulate_ssp, both zero-started."""
-    ours = fmpy_simulate(container, tmp_path / "out.csv", "--output-interval", "0.001")
-    theirs = run_isolated("fmpy-ssp", paper_ssp)
-    assert len(ours) == 20001 and ours["time"][-1] == 20.0
-    n = min(len(theirs), len(ours) - 1)
-    assert n == 20000
-    for name in theirs.dtype.names[1:]:
-        assert np.max(np.abs(ours[name][1:n + 1] - theirs[name][:n])) <= 1e-9, name
-    assert np.max(np.abs(ours["time"][1:n + 1] - (theirs["time"][:n] + 1e-3))) <= 1e-9
+def test_short_run_equals_the_runner_exactly(container, paper_ssp, tmp_path):
+    """50 ms: every output of every component, every row, bit for bit.
 
-
-def test_the_difference_from_the_runner_is_the_first_exchange(container, paper_ssp, fmus, tmp_path):
-    """Rows 0 and 1 of the plants and all leader rows agree; the controllers' row 1 differs exactly so."""
-    ours = fmpy_simulate(container, tmp_path / "out.csv", "--stop-time", "0.01",
+    Row 1 is where a master that did not pass the initial outputs would differ:
+    the controllers' first sample (tests/test_fmpy_ssp.py).
+    """
+    ours = fmpy_simulate(container, tmp_path / "out.csv", "--stop-time", "0.05",
                          "--output-interval", "0.001")
-    runner = simulate(paper_ssp, stop_time=0.01, echo=None)
-    names = runner.dtype.names[1:]
-    assert all(ours[n][0] == runner[n][0] for n in names)              # initial outputs
-    leader = [n for n in names if n.startswith("leader.")]
-    assert max(differences(ours[["time", *leader]], runner[["time", *leader]]).values()) < 1e-12
-    for n in names:
-        if n.startswith("follower"):       # zero torques over [t0, t1] in both
-            assert ours[n][1] == pytest.approx(runner[n][1], abs=1e-15), n
-    # the controller's torques shown at t1: the law at all-zero inputs (container) and at
-    # the initial outputs (runner)
-    ctl = PAPER.component("controller1").parameters
-    md = {v.name: v for v in read_model_description(str(fmus["FormationController"])).modelVariables}
-    gains = Gains(*(ctl[k] for k in Gains._fields))
-    robot = RobotParams(*(ctl[k] for k in RobotParams._fields))
-    extra = dict(g_min=float(md["g_min"].start), tau_max=float(md["tau_max"].start))
-    at_zero = formation.control(*[0.0] * 12, ctl["rho_d"], ctl["phi_d"], gains, robot, **extra)
-    f1 = PAPER.component("follower1").parameters
-    at_init = formation.control(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, f1["x0"], f1["y0"], f1["theta0"],
-                                0.0, 0.0, ctl["rho_d"], ctl["phi_d"], gains, robot, **extra)
-    assert ours["controller1.tau_l"][1] == pytest.approx(at_zero.tau_l, abs=1e-12)
-    assert ours["controller1.tau_r"][1] == pytest.approx(at_zero.tau_r, abs=1e-12)
-    assert runner["controller1.tau_l"][1] == pytest.approx(at_init.tau_l, abs=1e-12)
-    assert abs(at_zero.tau_l - at_init.tau_l) > 0.1
-    assert ours["controller1.rho"][1] == 0.0 and runner["controller1.rho"][1] == 0.5
-    # from the second sample on the controller sees the true inputs again
-    assert ours["controller1.rho"][2] == pytest.approx(runner["controller1.rho"][2], abs=1e-5)
+    runner = simulate(paper_ssp, stop_time=0.05, echo=None)
+    assert len(runner) == 51 and len(runner.dtype.names) == 50
+    assert max_differences(ours, runner) == dict.fromkeys(runner.dtype.names, 0.0)
+    # the first sample saw the initial outputs: follower1 starts 0.5 m from the leader
+    assert ours["controller1.rho"][1] == 0.5
+    assert ours["controller1.tau_l"][1] != 0.0
 
 
-def test_start_values_reach_the_components(container, tmp_path):
-    res = fmpy_simulate(container, tmp_path / "out.csv", "--stop-time", "0.005",
-                        "--output-interval", "0.001", "--start-values", "follower2.x0", "3.0")
-    assert res["follower2.x"][0] == 3.0 and res["follower1.x"][0] == 0.0
+@pytest.mark.slow
+def test_matches_the_runner_over_the_paper_run(container, paper_ssp, tmp_path):
+    """20 s, disturbances on, output interval 1 ms: within 1e-9 of the runner (measured 0.0)."""
+    ours = fmpy_simulate(container, tmp_path / "out.csv", "--output-interval", "0.001")
+    runner = simulate(paper_ssp, echo=None)
+    assert len(runner) == 20001 and ours["time"][-1] == 20.0
+    assert np.max(np.abs(runner["follower1.f1"])) > 0.1    # the disturbance acts
+    diff = max_differences(ours, runner)
+    worst = max(diff, key=diff.get)
+    assert diff[worst] <= 1e-9, (worst, diff[worst])
+
+
+def test_start_values_reach_the_components(container, paper_ssp, tmp_path):
+    """Changed start values act as the runner's parameter overrides, initial exchange included."""
+    changed = {"follower2.x0": 3.0, "controller1.rho_d": 1.5}
+    args = [str(a) for kv in changed.items() for a in kv]
+    ours = fmpy_simulate(container, tmp_path / "out.csv", "--stop-time", "0.01",
+                         "--output-interval", "0.001", "--start-values", *args)
+    assert ours["follower2.x"][0] == 3.0 and ours["follower1.x"][0] == 0.0
+    runner = simulate(paper_ssp, stop_time=0.01, parameters=changed, echo=None)
+    assert max_differences(ours, runner) == dict.fromkeys(runner.dtype.names, 0.0)
+    default = simulate(paper_ssp, stop_time=0.01, echo=None)
+    assert ours["controller1.tau_l"][1] != default["controller1.tau_l"][1]
 
 
 def test_command_line(paper_ssp, tmp_path):

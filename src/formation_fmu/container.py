@@ -27,12 +27,13 @@ What fmpy 0.3.32 leaves to fix (../shared/notes/toolchain-facts.md):
   maps its outputs straight onto theirs.
 
 Coupling semantics of the container (read in fmpy's ``native/container-fmu``
-sources and measured; docs/importing.md): Jacobi steps like the runner, but
-the only exchange before the first step happens in ``exitInitializationMode``
-*before* the components leave initialization mode, when our pythonfmu
-components still show their outputs' start values (0) instead of their
-initial outputs.  So over the first step every connected input is 0, not the
-initial output; from the second step on the container is Jacobi.
+sources and measured; docs/importing.md): Jacobi steps like the runner; the
+only exchange before the first step happens in ``exitInitializationMode``
+*before* the components leave initialization mode.  Our components answer
+fmi2GetReal there with their initial outputs (formation_fmu.core.fmi, as FMI
+2.0 allows), so the container passes the initial outputs before the first
+step, as the runner does, and computes the runner's sequence (measured: no
+difference in any output over the 20 s paper run; tests/test_container.py).
 """
 import json
 import uuid
