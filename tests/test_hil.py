@@ -18,7 +18,7 @@ from fmpy import read_model_description
 from formation_fmu.core.formation import control
 from formation_fmu.core.params import Gains, RobotParams
 from formation_fmu.hil import HookError, OverrideError, Pacer
-from formation_fmu.master import SetupError, _Instance, simulate
+from formation_fmu.master import FMUError, SetupError, _Instance, simulate
 from formation_fmu.scenario import PAPER
 from formation_fmu.ssp.archive import build_ssp
 
@@ -247,6 +247,53 @@ def test_a_measured_pose_changes_the_torque_as_the_control_law_says(paper_ssp, f
                                                             else K + 2]
 
 
+def test_tuning_rho_d_during_the_run(paper_ssp, fmus):
+    """controller1.rho_d = 3 m from t_K on: its torques at t_(K+1) are the law's with 3 m."""
+    K = 100
+
+    def operator(step):
+        if step.index == K:
+            step.tune("controller1.rho_d", 3.0)
+
+    recorded = [f"controller1.{v}" for v in CONTROLLER_INPUTS] + ["controller1.tau_l",
+                                                                  "controller1.tau_r"]
+    d = simulate(paper_ssp, stop_time=0.2, outputs=recorded, on_step=operator, echo=None)
+    rho_d, phi_d, gains, robot_p, g_min, tau_max = _controller_setup(fmus["FormationController"])
+    for k, rho in ((K, rho_d), (K + 1, 3.0), (K + 50, 3.0)):
+        row = d[k]
+        want = control(*(float(row[f"controller1.{v}"]) for v in CONTROLLER_INPUTS),
+                       rho, phi_d, gains, robot_p, g_min, tau_max)
+        assert (row["controller1.tau_l"], row["controller1.tau_r"]) == (want.tau_l, want.tau_r)
+
+
+@pytest.mark.parametrize("name, value, words", [
+    ("follower1.m", 3.0, "follower1.m is a fixed parameter, not a tunable parameter"),
+    ("leader.v_in", 1.0, "leader.v_in is an input, not a tunable parameter"),
+    ("controller1.rho", 1.0, "controller1.rho is an output, not a tunable parameter"),
+    ("controller1.rho_d", "far", "controller1.rho_d = 'far': not a valid Real value"),
+])
+def test_a_bad_tune_names_it(paper_ssp, name, value, words):
+    def tune(step):
+        step.tune(name, value)
+
+    with pytest.raises(HookError, match="cannot tune|not a valid") as info:
+        simulate(paper_ssp, stop_time=0.01, on_step=tune, echo=None)
+    assert words in str(info.value)
+
+
+def test_a_value_the_fmu_refuses_is_the_fmus_error(paper_ssp):
+    """rho_d = -1 m: controller1 answers fatal; the run stops, rows kept, nothing more called."""
+    def neg(step):
+        if step.index == 5:
+            step.tune("controller1.rho_d", -1.0)
+
+    with pytest.raises(FMUError, match=r"controller1: fmi2SetReal returned status fatal at "
+                                       r"t = 0.005 s: controller1: rho_d = -1.0 must be > 0") \
+            as info:
+        simulate(paper_ssp, stop_time=0.1, on_step=neg, echo=None)
+    assert len(info.value.result) == 6
+
+
 def test_a_do_nothing_hook_changes_nothing(paper_ssp, free_run):
     calls = []
     d = simulate(paper_ssp, stop_time=0.2, on_step=calls.append, echo=None)
@@ -262,6 +309,8 @@ def test_the_step_object(paper_ssp):
         seen.append((step.time, step.index, step.last, step.get("follower1.x")))
         if step.index == 0:
             seen.append((set(step.inputs), set(step.outputs)))
+            assert set(step.tunables) == {"controller1.rho_d", "controller1.phi_d",
+                                          "controller2.rho_d", "controller2.phi_d"}
 
     d = simulate(paper_ssp, stop_time=0.01, on_step=look, echo=None)
     inputs, outputs = seen.pop(1)
@@ -282,7 +331,7 @@ def test_the_step_object(paper_ssp):
     ("leader.v_inn", 1.0, "leader (LeaderTrajectory.fmu) has no variable 'v_inn'"),
     ("robot3.tau_l", 1.0, "no component 'robot3'"),
     ("leader.x", 1.0, "leader.x is an output, not an input"),
-    ("follower1.m", 12.0, "follower1.m is a parameter, not an input"),
+    ("follower1.m", 12.0, "follower1.m is a fixed parameter, not an input"),
     ("controller1.rho_d", 3.0, "controller1.rho_d is a parameter, not an input"),
     ("leader.v_in", "fast", "leader.v_in = 'fast': not a valid Real value"),
     ("leader.v_in", None, "leader.v_in = None: not a valid Real value"),

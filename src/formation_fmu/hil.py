@@ -150,6 +150,9 @@ class Step:
         recorded variables.
     inputs : tuple of str
         Names :meth:`set` can override: every input of every component.
+    tunables : tuple of str
+        Names :meth:`tune` can change: every tunable parameter (such as the
+        controllers' ``rho_d`` and ``phi_d``).
 
     Notes
     -----
@@ -162,16 +165,18 @@ class Step:
     ``t_k``, before any override.
     """
 
-    __slots__ = ("time", "index", "last", "_read", "_write", "_where", "_pending", "outputs",
-                 "inputs")
+    __slots__ = ("time", "index", "last", "_read", "_write", "_tune", "_where", "_pending",
+                 "outputs", "inputs", "tunables")
 
-    def __init__(self, read, write, where):
+    def __init__(self, read, write, tune, where):
         """*read*: ``{name: (array, index)}``; *write*: ``{name: (kind, [(array, index), ...])}``;
-        *where*: ``{component: (fmu file name, {variable: causality})}`` for messages."""
-        self._read, self._write, self._where = read, write, where
+        *tune*: ``{name: (kind, setter)}``; *where*: ``{component: (fmu file name,
+        {variable: (causality, variability)})}`` for messages."""
+        self._read, self._write, self._tune, self._where = read, write, tune, where
         self._pending = []
         self.outputs = tuple(read)
         self.inputs = tuple(write)
+        self.tunables = tuple(tune)
         self.time, self.index, self.last = math.nan, 0, False
 
     def get(self, name):
@@ -198,22 +203,32 @@ class Step:
             kind, targets = self._write[name]
         except KeyError:
             raise OverrideError(self._unknown(name, "override", "an input")) from None
-        try:
-            if isinstance(value, (str, bytes)):
-                raise TypeError
-            if kind == "Real":
-                v = float(value)
-            else:
-                v = int(value)
-                if v != value:
-                    raise ValueError
-        except (TypeError, ValueError, OverflowError):
-            raise OverrideError(f"{name} = {value!r}: not a valid {kind} value") from None
+        v = _convert(name, kind, value)
         for buf, i in targets:
             buf[i] = v
         self._pending.append((targets, v))
 
     __setitem__ = set
+
+    def tune(self, name, value):
+        """Set tunable parameter *name* = ``"component.variable"`` to *value* now.
+
+        The FMU takes it at once (one ``fmi2Set...`` call, between two steps) and
+        keeps it until it is tuned again, e.g. ``step.tune("controller1.rho_d", 3.0)``
+        changes the formation for the rest of the run.
+
+        Raises
+        ------
+        OverrideError
+            *name* is not a tunable parameter, or *value* not a number of its type.
+        formation_fmu.master.FMUError
+            the FMU refused the value (it names the instance and the status).
+        """
+        try:
+            kind, setter = self._tune[name]
+        except KeyError:
+            raise OverrideError(self._unknown(name, "tune", "a tunable parameter")) from None
+        setter(_convert(name, kind, value))
 
     def _unknown(self, name, verb, what):
         comp = name.partition(".")[0]
@@ -221,15 +236,19 @@ class Step:
         if best is None:
             return (f"cannot {verb} {name!r}: no component {comp!r} "
                     f"(components: {', '.join(self._where)})")
-        fmu, causality = self._where[best]
+        fmu, variables = self._where[best]
         var = name[len(best) + 1:]
-        if var not in causality:
+        if var not in variables:
             return f"cannot {verb} {name!r}: {best} ({fmu}) has no variable {var!r}"
-        article = "an" if causality[var][0] in "aeiou" else "a"
-        return (f"cannot {verb} {name!r}: {best}.{var} is {article} {causality[var]}, not "
+        causality, variability = variables[var]
+        if causality == "parameter" and variability != "tunable":
+            causality = f"{variability} parameter"
+        article = "an" if causality[0] in "aeiou" else "a"
+        return (f"cannot {verb} {name!r}: {best}.{var} is {article} {causality}, not "
                 f"{what} of {best} ({fmu})")
 
     def _arm(self, t, k, last):
+        """Make the view that of point *t* (step *k*); forget the last point's overrides."""
         self.time, self.index, self.last = t, k, last
         self._pending.clear()
 
@@ -238,3 +257,18 @@ class Step:
         for targets, v in self._pending:
             for buf, i in targets:
                 buf[i] = v
+
+
+def _convert(name, kind, value):
+    """*value* as a float (Real) or an int (Integer, Boolean); OverrideError naming it."""
+    try:
+        if isinstance(value, (str, bytes)):
+            raise TypeError
+        if kind == "Real":
+            return float(value)
+        v = int(value)
+        if v != value:
+            raise ValueError
+        return v
+    except (TypeError, ValueError, OverflowError):
+        raise OverrideError(f"{name} = {value!r}: not a valid {kind} value") from None

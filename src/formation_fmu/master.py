@@ -962,10 +962,28 @@ class _Run:
                 if (c, v) in self.held:
                     targets.append((self.out[k], self.held[(c, v)]))
                 write[f"{c}.{v}"] = (k, targets)
-            where = {inst.name: (inst.unit.path.name,
-                                 {v.name: v.causality for v in inst.unit.md.modelVariables})
+            tune = {f"{inst.name}.{v.name}": (_kind(v), self._tuner(inst, v))
+                    for inst in sim.instances for v in inst.unit.md.modelVariables
+                    if v.causality == "parameter" and v.variability == "tunable"
+                    and _kind(v) in _TYPES}
+            where = {inst.name: (inst.unit.path.name, {v.name: (v.causality, v.variability)
+                                                       for v in inst.unit.md.modelVariables})
                      for inst in sim.instances}
-            self.view = Step(read, write, where)
+            self.view = Step(read, write, tune, where)
+
+    def _tuner(self, inst, var):
+        """A setter of one tunable parameter: one preallocated fmi2Set... call, status checked."""
+        kind = _kind(var)
+        fname = _SET[kind]
+        fn, c = inst.fn[fname], inst.c
+        vr, val = (ctypes.c_uint * 1)(var.valueReference), (_CTYPE[kind] * 1)()
+
+        def setter(value):
+            val[0] = value
+            st = fn(c, vr, 1, val)
+            if st > _WARNING:
+                raise self._fail(inst, fname, st)
+        return setter
 
     def _point(self, t, k, last):
         """At communication point *t* (after step *k*): wait for its target, call the hook."""
@@ -975,6 +993,8 @@ class _Run:
             self.view._arm(t, k, last)
             try:
                 self.hook(self.view)
+            except FMUError:          # from Step.tune: the FMU's own failure, as in a step
+                raise
             except Exception as exc:
                 from .hil import HookError, hook_name
                 raise HookError(hook_name(self.hook), t, exc) from exc
