@@ -415,3 +415,25 @@ def test_the_joystick_example_runs(paper_ssp, tmp_path):
     assert "real time: target factor 5, achieved" in r.stdout
     d = np.genfromtxt(tmp_path / "results.csv", delimiter=",", names=True)
     assert len(d) == 1001
+
+
+def _external(tool, ssp, factor, stop_time):
+    r = subprocess.run([sys.executable, str(ROOT / "examples" / "realtime_external.py"), tool,
+                        "--factor", str(factor), "--stop-time", str(stop_time), "--ssp", str(ssp)],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_libcosim_real_time_mode(paper_ssp):
+    """libcosim paced at 2 x real time: 0.5 s take >= 0.25 s and end where the runner ends."""
+    out = _external("libcosim", paper_ssp, 2.0, 0.5)
+    assert out["wall_time"] >= 0.25 and out["simulated_time"] == 0.5
+    ours = simulate(paper_ssp, stop_time=0.5, outputs=["follower1.x"], echo=None)
+    assert out["follower1.x"] == pytest.approx(ours["follower1.x"][-1], abs=1e-9)
+
+
+def test_ecos_real_time_mode(paper_ssp):
+    """ecos's runner at 2 x real time for 0.25 s of wall time: it advances, never ahead of pace."""
+    out = _external("ecos", paper_ssp, 2.0, 0.5)
+    assert 0.0 < out["simulated_time"] <= 2.0 * out["wall_time"] + H
