@@ -294,6 +294,19 @@ def test_a_value_the_fmu_refuses_is_the_fmus_error(paper_ssp):
     assert len(info.value.result) == 6
 
 
+def test_a_nan_measurement_is_the_controllers_clear_error(paper_ssp, free_run):
+    """A sensor giving NaN: controller1 discards the step naming the input; rows kept."""
+    def broken_sensor(step):
+        if step.index == 10:
+            step.set("controller1.x_f", math.nan)
+
+    with pytest.raises(FMUError, match=r"controller1: fmi2DoStep returned status discard at "
+                                       r"t = 0.01 s: controller1: input x_f = nan") as info:
+        simulate(paper_ssp, stop_time=0.1, on_step=broken_sensor, echo=None)
+    assert len(info.value.result) == 11
+    np.testing.assert_array_equal(info.value.result["follower1.x"], free_run["follower1.x"][:11])
+
+
 def test_a_do_nothing_hook_changes_nothing(paper_ssp, free_run):
     calls = []
     d = simulate(paper_ssp, stop_time=0.2, on_step=calls.append, echo=None)
