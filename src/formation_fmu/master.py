@@ -80,6 +80,20 @@ class SetupError(ValueError):
     """The system or the options are wrong (a user error; nothing was stepped)."""
 
 
+class Interrupted(RuntimeError):
+    """The run was interrupted (Ctrl-C).
+
+    Raised after every FMU was terminated and freed and the CSV flushed;
+    ``result`` holds the rows computed before, ``summary`` the run summary.
+    """
+
+    def __init__(self, time):
+        super().__init__(f"interrupted at t = {time!r} s")
+        self.time = time
+        self.result = None
+        self.summary = None
+
+
 class FMUError(RuntimeError):
     """An FMU returned discard, error, fatal or pending.
 
@@ -1046,6 +1060,9 @@ class _Run:
                 step_wall = _time.perf_counter() - t_step0
         except (FMUError, HookError) as exc:
             failure = exc
+        except KeyboardInterrupt:
+            # between FMI calls: every instance is in a state where terminate is allowed
+            failure = Interrupted(self.t)
         finally:
             if bar is not None:
                 bar.close()
@@ -1267,13 +1284,16 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
     formation_fmu.hil.HookError
         *on_step* raised (its exception is the ``__cause__``); ``.result``
         holds the rows computed before; every FMU was terminated and freed.
+    Interrupted
+        Ctrl-C; ``.result`` holds the rows computed before; every FMU was
+        terminated and freed, the CSV flushed.
     """
     sim = Simulation(system, start_time, stop_time, step_size, algorithm, outputs,
                      output_interval, parameters)
     try:
         res = sim.run(csv_path=csv_path, progress=progress, real_time=real_time,
                       on_step=on_step)
-    except (FMUError, HookError) as exc:
+    except (FMUError, HookError, Interrupted) as exc:
         if echo is not None:
             echo(exc.summary.format())
         raise

@@ -394,7 +394,7 @@ def run_command(args):
     import sys
 
     from .build import BuildError
-    from .master import FMUError, SetupError, Simulation
+    from .master import FMUError, Interrupted, SetupError, Simulation
     from .ssp.errors import SSPError
 
     def fail(code, message):
@@ -427,10 +427,11 @@ def run_command(args):
         return 0
     except (SetupError, SSPError) as exc:
         return fail(2, exc)
-    except FMUError as exc:
+    except (FMUError, Interrupted) as exc:
         if exc.summary is not None:
             print(exc.summary.format())
-        return fail(1, f"{exc} ({len(exc.result) if exc.result is not None else 0} rows kept)")
+        code = 130 if isinstance(exc, Interrupted) else 1
+        return fail(code, f"{exc} ({len(exc.result) if exc.result is not None else 0} rows kept)")
     except BuildError as exc:
         return fail(1, f"build failed: {exc}")
     except OSError as exc:
