@@ -129,3 +129,21 @@ def test_fmu_needs_no_numpy(fmus):
                    if n.startswith("resources/_formation_fmu_core_") and n.endswith(".py")]
     assert sources
     assert not any("import numpy" in s or "from numpy" in s for s in sources)
+
+
+def test_building_after_an_fmu_ran_fails_clearly_instead_of_making_a_broken_fmu(fmus, tmp_path):
+    """An FMU's bundled pythonfmu (no binaries) must not be used to build FMUs."""
+    script = tmp_path / "late_build.py"
+    script.write_text(textwrap.dedent(f"""
+        from fmpy import simulate_fmu
+        simulate_fmu({str(fmus['LeaderTrajectory'])!r}, stop_time=0.01)   # pythonfmu from the FMU
+        from formation_fmu.build import BuildError, build_fmu
+        try:
+            build_fmu("RobotPlant", {str(tmp_path / 'out')!r})
+        except BuildError as exc:
+            print("BuildError:", exc)
+    """))
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "BuildError: RobotPlant: pythonfmu copied no binaries" in out.stdout
+    assert not (tmp_path / "out" / "RobotPlant.fmu").exists()

@@ -25,6 +25,11 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+# Import the installed pythonfmu before any FMU runs in this process: an FMU
+# puts its bundled copy of pythonfmu (without binaries) on sys.path, and a
+# build that picked that copy up would make an FMU with no binaries.
+import pythonfmu.builder  # noqa: F401  (imported for its side effect on sys.modules)
+
 from . import __version__
 
 MODELS = ("RobotPlant", "FormationController", "LeaderTrajectory")
@@ -204,6 +209,13 @@ def build_fmu(model, out_dir, sources=None, validate=True, core_dir=CORE_DIR):
                              documentation_folder=doc,
                              canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         _forget((core_dst.name, script.stem))
+        with zipfile.ZipFile(raw) as z:
+            if not any(n.startswith("binaries/") for n in z.namelist()):
+                raise BuildError(
+                    f"{model}: pythonfmu copied no binaries: it was imported from "
+                    f"{Path(sys.modules['pythonfmu'].__file__).parent}, an FMU's bundled copy "
+                    "(an FMU ran in this process before formation_fmu.build was imported); "
+                    "build in a fresh process")
         target = out_dir / f"{model}.fmu"
         with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
             for item in zin.infolist():
