@@ -4,9 +4,41 @@ import sys
 
 
 def _cmd_build(args):
-    from .build import build_all
-    build_all(f"{args.out}/fmus", ssp_dir=f"{args.out}/ssp")
+    from .build import BuildError, build_all
+    from .ssp import SSPError
+    try:
+        build_all(f"{args.out}/fmus", ssp_dir=f"{args.out}/ssp")
+    except (BuildError, SSPError, OSError) as exc:
+        print(f"formation build: {exc}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _cmd_validate(args):
+    """``formation validate PATH...``: exit 0 (no problem), 1 (problems), 2 (no such file)."""
+    from pathlib import Path
+
+    from .build import validate_fmu_file
+    from .ssp.reader import validate_system
+    status = 0
+    for path in args.paths:
+        p = Path(path)
+        if not p.exists():
+            print(f"formation validate: {path}: no such file or folder", file=sys.stderr)
+            status = 2
+            continue
+        if p.suffix == ".fmu":
+            problems = validate_fmu_file(p)
+        else:
+            problems = validate_system(p, fmu_search=(Path("build/fmus"),))
+        if problems:
+            status = max(status, 1)
+            print(f"{path}: {len(problems)} problem(s)")
+            for problem in problems:
+                print(f"  {problem}")
+        else:
+            print(f"{path}: no problems")
+    return status
 
 
 def _cmd_write_ssp(args):
@@ -76,6 +108,10 @@ def main(argv=None):
     p = sub.add_parser("build", help="build build/fmus/*.fmu and build/ssp/*.ssp")
     p.add_argument("--out", default="build", help="output folder (default: build)")
     p.set_defaults(func=_cmd_build)
+    p = sub.add_parser("validate", help="check FMUs (fmpy's validation) and SSP systems "
+                       "(.ssp, folder or .ssd: schema, names, types, units, bindings)")
+    p.add_argument("paths", nargs="+", metavar="PATH", help=".fmu, .ssp, folder or .ssd")
+    p.set_defaults(func=_cmd_validate)
     p = sub.add_parser("write-ssp", help="write SystemStructure.ssd and .ssv files of a scenario")
     p.add_argument("folder", nargs="?", default="ssp", help="output folder (default: ssp)")
     p.add_argument("--scenario", default="paper", help="scenario name (default: paper)")
