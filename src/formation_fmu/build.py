@@ -41,12 +41,17 @@ class BuildError(RuntimeError):
 
 
 def find_sources(start=None):
-    """Locate the ``fmu_sources`` folder: beside the working tree of the package."""
+    """Locate the ``fmu_sources`` folder.
+
+    Looked for: *start*; the checkout the package lives in (an editable
+    install); the copy a wheel carries inside the package; the working directory.
+    """
     candidates = []
     if start is not None:
         candidates.append(Path(start))
     here = Path(__file__).resolve()
-    candidates += [p / "fmu_sources" for p in here.parents]
+    candidates += [p / "fmu_sources" for p in here.parents[1:3]]
+    candidates.append(here.parent / "fmu_sources")
     candidates.append(Path.cwd() / "fmu_sources")
     for c in candidates:
         if (c / "RobotPlant" / "RobotPlant.py").is_file():

@@ -1,0 +1,21 @@
+"""Setuptools hook: a wheel carries fmu_sources/ as formation_fmu/fmu_sources, so that
+`formation build` works from an installed (non-editable) package too.  Metadata is in
+pyproject.toml."""
+import shutil
+from pathlib import Path
+
+from setuptools import setup
+from setuptools.command.build_py import build_py
+
+
+class BuildPyWithFmuSources(build_py):
+    def run(self):
+        super().run()
+        src = Path(__file__).parent / "fmu_sources"
+        if src.is_dir():
+            dst = Path(self.build_lib) / "formation_fmu" / "fmu_sources"
+            shutil.copytree(src, dst, dirs_exist_ok=True,
+                            ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+
+
+setup(cmdclass={"build_py": BuildPyWithFmuSources})
