@@ -208,5 +208,25 @@ PAPER = Scenario(
     experiment=ExperimentSpec(0.0, 20.0, 1e-3),
 )
 
-#: Scenarios known by name (``formation write-ssp``, ``formation build``).
-SCENARIOS = {PAPER.name: PAPER}
+#: A column: follower1 follows the leader and follower2 follows follower1, both
+#: 1.5 m straight behind (phi_d = 0): follower2's controller takes follower1's
+#: pose, velocities and accelerations as its leader's.
+COLUMN = Scenario(
+    name="column",
+    description=("Column of three robots: follower1 1.5 m behind the leader, follower2 "
+                 "1.5 m behind follower1 (a follower as another robot's leader)"),
+    components=(
+        ComponentSpec("leader", "LeaderTrajectory", {
+            "profile": 0, "x0": 0.0, "y0": 0.0, "theta0": 0.0, "v_ref": 1.0}),
+        follower("follower1", -1.0, -0.5, 0.0, seed=1),
+        follower("follower2", -3.0, 0.5, 0.0, seed=2),
+        controller("controller1", 1.5, 0.0),
+        controller("controller2", 1.5, 0.0),
+    ),
+    connections=(leader_follower_connections("leader", (("follower1", "controller1"),))
+                 + leader_follower_connections("follower1", (("follower2", "controller2"),))),
+    experiment=ExperimentSpec(0.0, 20.0, 1e-3),
+)
+
+#: Scenarios known by name (``formation write-ssp --scenario NAME``).
+SCENARIOS = {PAPER.name: PAPER, COLUMN.name: COLUMN}
