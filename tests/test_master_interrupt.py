@@ -28,13 +28,15 @@ def test_keyboard_interrupt_keeps_rows_and_frees_the_fmus(paper_ssp, tmp_path):
     assert len(on_disk) == len(rows)
 
 
-def test_ctrl_c_on_the_command_line_exits_130_without_traceback(paper_ssp, tmp_path):
+@pytest.mark.parametrize("pace", [["--real-time", "1"], []], ids=["real-time", "as-fast"])
+def test_ctrl_c_on_the_command_line_exits_130_without_traceback(paper_ssp, tmp_path, pace):
+    """Most of a run is spent inside the FMUs' Python code: Ctrl-C must not land there."""
     script = tmp_path / "run.py"
     script.write_text(textwrap.dedent(f"""
         import os, signal, threading, sys
         from formation_fmu.cli import main
         threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
-        sys.exit(main(["run", {str(paper_ssp)!r}, "--real-time", "1", "--stop-time", "20",
+        sys.exit(main(["run", {str(paper_ssp)!r}, *{pace!r}, "--stop-time", "300",
                        "--no-progress", "--out", {str(tmp_path / "out")!r}]))
     """))
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,

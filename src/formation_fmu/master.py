@@ -51,7 +51,9 @@ import ctypes
 import math
 import os
 import shutil
+import signal
 import sys
+import threading
 import tempfile
 import time as _time
 from collections import defaultdict
@@ -810,6 +812,7 @@ class _Run:
         rows = sim.n // sim.every + 1 + (1 if sim.n % sim.every else 0)
         self.data = np.zeros((rows, len(names)))
         self.csv = None
+        self.sigint = False
 
     # FMU log messages: one process-wide logger (fmpy's proxy is global), see fmuhost
     def _callbacks(self):
@@ -1001,6 +1004,8 @@ class _Run:
 
     def _point(self, t, k, last):
         """At communication point *t* (after step *k*): wait for its target, call the hook."""
+        if self.sigint:
+            raise KeyboardInterrupt
         if self.pacer is not None and k:
             self.pacer.wait(t)
         if self.hook is not None:
@@ -1027,6 +1032,28 @@ class _Run:
             if cost > self._batch_cost:
                 self._batch_cost = cost
 
+    # -- Ctrl-C ----------------------------------------------------------------------------
+    def _catch_sigint(self):
+        """Turn Ctrl-C into a flag checked between steps; return the previous handler.
+
+        The FMUs run Python in this interpreter: a KeyboardInterrupt raised while
+        one of them executes would surface as fmi2Fatal from that FMU.  The flag
+        is seen at the next chunk boundary (or communication point, in real-time
+        or hooked runs), outside every FMI call.  A second Ctrl-C goes to the
+        previous handler (a hung FMU can still be interrupted).
+        """
+        if threading.current_thread() is not threading.main_thread():
+            return None
+        previous = signal.getsignal(signal.SIGINT)
+
+        def on_sigint(signum, frame):
+            if self.sigint and callable(previous):
+                previous(signum, frame)
+            self.sigint = True
+
+        signal.signal(signal.SIGINT, on_sigint)
+        return previous
+
     # -- the loop ------------------------------------------------------------------------
     def execute(self):
         sim = self.sim
@@ -1035,6 +1062,7 @@ class _Run:
         failure = None
         bar = None
         step_wall = 0.0
+        previous = self._catch_sigint()
         try:
             if self.csv_path is not None:
                 self.csv = _Csv(self.csv_path, self.names)
@@ -1064,6 +1092,8 @@ class _Run:
             # between FMI calls: every instance is in a state where terminate is allowed
             failure = Interrupted(self.t)
         finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
             if bar is not None:
                 bar.close()
             for inst in reversed(sim.instances):
@@ -1115,6 +1145,8 @@ class _Run:
                     file=sys.stderr, mininterval=0.25)
 
     def _chunk_done(self, bar, k_end):
+        if self.sigint:
+            raise KeyboardInterrupt
         if self.csv is not None and self.pacer is None and \
                 self.row - self.csv.written >= _CHUNK_ROWS:
             self.csv.write(self.data[self.csv.written:self.row])
