@@ -47,6 +47,9 @@ DRIVER = textwrap.dedent("""
             p.setReal([pv["tau_l"], pv["tau_r"]], tau)
             p.doStep(k * 1e-3, 1e-3); c.doStep(k * 1e-3, 1e-3)
         results[label] = p.getReal([pv[n] for n in P])
+        for f in (p, c):        # FMI: every instance is freed (see docs/importing.md)
+            f.terminate()
+            f.freeInstance()
         import sys as _s
         results[label + "_modules"] = sorted(m for m in _s.modules if "formation_fmu" in m)
     print(json.dumps(results))
