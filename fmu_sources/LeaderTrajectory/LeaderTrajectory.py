@@ -3,6 +3,8 @@
 A thin wrapper: the curves are formation_fmu.core.trajectory.  The build
 renames ``formation_fmu.core`` to a version-specific bundled package.
 """
+import math
+
 from formation_fmu.core import trajectory
 from formation_fmu.core.fmi import V, Fmi2Slave
 from formation_fmu.core.params import ParameterError, check_positive
@@ -10,7 +12,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 
 def _check_nonzero(name, value):
-    if not value == value or value == 0.0 or abs(value) == float("inf"):
+    if not math.isfinite(value) or value == 0.0:
         raise ParameterError(f"{name} = {value!r} must be finite and non-zero")
 
 

@@ -11,22 +11,24 @@ Example (needs a built FMU)::
     s.initialize(start_time=0.0, parameters={"x0": 1.0})
     s.get("x")        # 1.0
 """
-import ctypes
+import atexit
+import hashlib
+import os
+import shutil
+import tempfile
 from ctypes import byref
+from pathlib import Path
 
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import calloc, free
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.logging import addLoggerProxy
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
-_libc = ctypes.CDLL(None)
-_libc.calloc.restype = ctypes.c_void_p
-_libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
-_libc.free.argtypes = [ctypes.c_void_p]
-_calloc = fmi2CallbackAllocateMemoryTYPE(lambda n, size: _libc.calloc(n, size))
-_free = fmi2CallbackFreeMemoryTYPE(lambda p: _libc.free(p))
+_calloc = fmi2CallbackAllocateMemoryTYPE(calloc)     # fmpy's own libc wrappers
+_free = fmi2CallbackFreeMemoryTYPE(free)
 
 # fmpy's variadic logger proxy keeps one Python logger per process (the last one
 # installed wins), so one logger serves every instance and files each message
@@ -48,6 +50,37 @@ _callbacks.logger = fmi2CallbackLoggerTYPE(_log)
 _callbacks.allocateMemory = _calloc
 _callbacks.freeMemory = _free
 addLoggerProxy(byref(_callbacks))
+
+
+_EXTRACTED = {}          # sha256 of an .fmu file -> its extracted folder (for the process)
+_EXTRACT_ROOT = []
+
+
+def extracted(path):
+    """The folder an .fmu is extracted to: one per content, kept until the process ends.
+
+    pythonfmu FMUs import their bundled modules into the host interpreter by
+    name; a module stays in ``sys.modules`` after its instance is freed and
+    later instances of any FMU bundling the same name import its submodules
+    from the folder it was first loaded from.  Removing that folder after a run
+    makes the next run fail (seen: ``cannot import name 'trajectory'``), and
+    extracting again for every instance loads one more copy of the FMU's shared
+    library each time.  So extractions are cached by content and removed at exit.
+
+    Raises ValueError naming the file when it cannot be extracted.
+    """
+    key = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    if key not in _EXTRACTED or not os.path.isdir(_EXTRACTED[key]):
+        if not _EXTRACT_ROOT:
+            _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="formation_fmus_"))
+            atexit.register(shutil.rmtree, _EXTRACT_ROOT[0], True)
+        dest = tempfile.mkdtemp(prefix=Path(path).stem + "_", dir=_EXTRACT_ROOT[0])
+        try:
+            extract(str(path), unzipdir=dest)
+        except Exception as exc:
+            raise ValueError(f"{path}: cannot extract the FMU: {exc}") from None
+        _EXTRACTED[key] = dest
+    return _EXTRACTED[key]
 
 
 def callbacks():
@@ -95,7 +128,7 @@ class Slave:
     def __init__(self, path, instance_name="instance", unzip_dir=None):
         path = str(path)
         self.md = read_model_description(path)
-        self.unzip_dir = unzip_dir or (path if not path.endswith(".fmu") else extract(path))
+        self.unzip_dir = unzip_dir or (path if not path.endswith(".fmu") else extracted(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.types = {v.name: v.type for v in self.md.modelVariables}
         self.messages = message_log(instance_name)
