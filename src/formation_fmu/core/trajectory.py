@@ -21,6 +21,7 @@ code  name         curve in the local frame
 ====  ===========  =====================================================
 """
 import math
+from functools import lru_cache
 
 PROFILES = {"line": 0, "circle": 1, "sinusoid": 2, "eight": 3, "input": 4}
 
@@ -43,6 +44,13 @@ def _curve(profile, t, v_ref, radius, amplitude, wavelength, size, period):
                 -a * W * W * s1, -2.0 * a * W * W * s2,
                 -a * W ** 3 * c1, -4.0 * a * W ** 3 * c2)
     raise ValueError(f"profile = {profile!r} has no closed-form curve")
+
+
+@lru_cache(maxsize=64)
+def _initial_heading(profile, v_ref, radius, amplitude, wavelength, size, period):
+    """Heading of the local curve at t = 0 (constant for a run: cached)."""
+    dx0, dy0 = _curve(profile, 0.0, v_ref, radius, amplitude, wavelength, size, period)[2:4]
+    return math.atan2(dy0, dx0)
 
 
 def leader_state(profile, t, x0, y0, theta0, v_ref=1.0, radius=5.0, amplitude=1.0,
@@ -84,8 +92,7 @@ def leader_state(profile, t, x0, y0, theta0, v_ref=1.0, radius=5.0, amplitude=1.
     px, py, dx, dy, ddx, ddy, d3x, d3y = _curve(profile, t, v_ref, radius, amplitude,
                                                 wavelength, size, period)
     # the local curve's initial heading is turned onto theta0
-    dx0, dy0 = _curve(profile, 0.0, v_ref, radius, amplitude, wavelength, size, period)[2:4]
-    rot = theta0 - math.atan2(dy0, dx0)
+    rot = theta0 - _initial_heading(profile, v_ref, radius, amplitude, wavelength, size, period)
     c, s = math.cos(rot), math.sin(rot)
     vv = dx * dx + dy * dy
     v = math.sqrt(vv)
