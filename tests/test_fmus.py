@@ -3,6 +3,7 @@ import json
 import math
 import subprocess
 import sys
+import textwrap
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -247,36 +248,74 @@ BAD_PARAMETERS = [
 ]
 
 
+# A call that returns fmi2Fatal leaves an instance on which the standard allows no
+# further call, not even fmi2FreeInstance.  Such instances are made in a child
+# process that reports what it saw and then ends without library teardown (with
+# unfreed instances, pythonfmu's teardown can abort the process at exit).
+FATAL_CHILD = textwrap.dedent("""
+    import json, os, sys
+    from fmpy.fmi1 import FMICallException
+    from formation_fmu.fmuhost import Slave
+
+    out = {}
+    for i, case in enumerate(json.loads(sys.argv[1])):
+        s = Slave(case["fmu"], f"fatal{i}")
+        s.fmu.setupExperiment(startTime=0.0)
+        status = 0
+        try:
+            if case["kind"] == "init":
+                s.set(**{case["name"]: case["value"]})
+                s.fmu.enterInitializationMode()
+                s.fmu.exitInitializationMode()
+            else:
+                s.fmu.enterInitializationMode()
+                s.fmu.exitInitializationMode()
+                for name, value in case["sets"]:
+                    s.set(**{name: value})
+                    case.setdefault("seen", []).append(s.get(name))
+        except FMICallException as exc:
+            status = exc.status
+        out[case["id"]] = {"status": status, "errors": s.texts("error"),
+                           "seen": case.get("seen", [])}
+    print(json.dumps(out))
+    sys.stdout.flush()
+    os._exit(0)
+""")
+
+
+@pytest.fixture(scope="module")
+def fatal(fmus):
+    """What each fatal case returned and logged, from one child process."""
+    cases = [dict(id=f"{m}.{n}={v!r}", fmu=str(fmus[m]), kind="init", name=n, value=v)
+             for m, n, v in BAD_PARAMETERS]
+    cases += [dict(id="tunable", fmu=str(fmus["FormationController"]), kind="set",
+                   sets=[["rho_d", 3.0], ["rho_d", -1.0]]),
+              dict(id="fixed", fmu=str(fmus["RobotPlant"]), kind="set", sets=[["m", 12.0]])]
+    proc = subprocess.run([sys.executable, "-c", FATAL_CHILD, json.dumps(cases)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 @pytest.mark.parametrize("model,name,value", BAD_PARAMETERS)
-def test_bad_parameter_fails_initialization_naming_variable_and_value(fmus, model, name, value):
-    s = Slave(fmus[model], f"bad_{next(_count)}")
-    s.fmu.setupExperiment(startTime=0.0)
-    s.set(**{name: value})
-    s.fmu.enterInitializationMode()
-    with pytest.raises(FMICallException) as err:
-        s.fmu.exitInitializationMode()
+def test_bad_parameter_fails_initialization_naming_variable_and_value(fatal, model, name, value):
+    res = fatal[f"{model}.{name}={value!r}"]
     # pythonfmu 0.7.0 reports every Python exception as fmi2Fatal (fmi2Error is not reachable)
-    assert err.value.status == 4
-    logged = " ".join(s.texts("error"))
-    assert f"{name} = {value!r}" in logged
-    # nothing more is called on a fatal instance (the standard forbids it)
+    assert res["status"] == 4
+    assert f"{name} = {value!r}" in " ".join(res["errors"])
 
 
-def test_bad_tunable_fails_the_set_and_keeps_the_old_value(fmus):
-    s = slave(fmus, "FormationController")
-    s.set(rho_d=3.0)                                       # a valid change is accepted
-    assert s.get("rho_d") == 3.0
-    with pytest.raises(FMICallException) as err:
-        s.set(rho_d=-1.0)
-    assert err.value.status == 4
-    assert "rho_d = -1.0 must be > 0" in " ".join(s.texts("error"))
+def test_bad_tunable_fails_the_set_naming_variable_and_value(fatal):
+    res = fatal["tunable"]
+    assert res["seen"] == [3.0]                            # a valid change is accepted
+    assert res["status"] == 4
+    assert "rho_d = -1.0 must be > 0" in " ".join(res["errors"])
 
 
-def test_fixed_parameter_cannot_change_after_initialization(fmus):
-    s = slave(fmus, "RobotPlant")
-    with pytest.raises(FMICallException):
-        s.set(m=12.0)
-    assert "m is a fixed parameter" in " ".join(s.texts("error"))
+def test_fixed_parameter_cannot_change_after_initialization(fatal):
+    res = fatal["fixed"]
+    assert res["status"] == 4 and res["seen"] == []
+    assert "m is a fixed parameter" in " ".join(res["errors"])
 
 
 @pytest.mark.parametrize("model,name", [("RobotPlant", "tau_l"), ("RobotPlant", "f2_ext"),
@@ -354,3 +393,4 @@ def test_a_step_without_initialization_is_refused(fmus):
     assert err.value.status == 2
     assert "not initialized" in " ".join(s.texts("error"))
     assert s.get("x") == 2.0
+    s.fmu.freeInstance()
