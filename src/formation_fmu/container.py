@@ -40,7 +40,6 @@ import uuid
 import zipfile
 from pathlib import Path
 
-from .ssp import SSPError
 
 #: FMI 2 type names -> the container's variable types.
 CONTAINER_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}

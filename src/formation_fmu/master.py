@@ -50,11 +50,9 @@ error, ``terminate`` and ``freeInstance`` after discard.
 import ctypes
 import math
 import os
-import shutil
 import signal
 import sys
 import threading
-import tempfile
 import time as _time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -268,7 +266,7 @@ class _Unit:
     """One FMU file: model description, extracted folder, direct feedthrough."""
 
     def __init__(self, path):
-        from fmpy import extract, read_model_description
+        from fmpy import read_model_description
         path = Path(path)
         if not path.exists():
             raise SetupError(f"{path}: FMU not found")
@@ -280,7 +278,7 @@ class _Unit:
             raise SetupError(f"{path}: FMI {self.md.fmiVersion} FMU without FMI 2.0 co-simulation; "
                              "the runner needs FMI 2.0 co-simulation FMUs")
         self.path = path
-        self.unzipdir = str(path) if path.is_dir() else _extracted(path, extract)
+        self.unzipdir = str(path) if path.is_dir() else _extracted(path)
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.feedthrough = self._dependencies()
 
@@ -307,34 +305,13 @@ class _Unit:
         return deps
 
 
-_EXTRACTED = {}          # sha256 of an .fmu file -> its extracted folder (for the process)
-_EXTRACT_ROOT = []
-
-
-def _extracted(path, extract):
-    """The folder an .fmu is extracted to, kept until the process ends.
-
-    pythonfmu FMUs import their bundled modules into the host interpreter by
-    name; a module stays in ``sys.modules`` after its instance is freed and
-    later instances of any FMU bundling the same name import its submodules
-    from the folder it was first loaded from.  Removing that folder after a run
-    makes the next run fail (seen: ``cannot import name 'trajectory'``), so
-    extractions are cached by content and removed at exit.
-    """
-    import atexit
-    import hashlib
-    key = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    if key not in _EXTRACTED or not os.path.isdir(_EXTRACTED[key]):
-        if not _EXTRACT_ROOT:
-            _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="formation_fmus_"))
-            atexit.register(shutil.rmtree, _EXTRACT_ROOT[0], True)
-        dest = tempfile.mkdtemp(prefix=Path(path).stem + "_", dir=_EXTRACT_ROOT[0])
-        try:
-            extract(str(path), unzipdir=dest)
-        except Exception as exc:
-            raise SetupError(f"{path}: cannot extract the FMU: {exc}") from None
-        _EXTRACTED[key] = dest
-    return _EXTRACTED[key]
+def _extracted(path):
+    """The folder the .fmu is extracted to, shared for the process (see fmuhost.extracted)."""
+    from .fmuhost import extracted
+    try:
+        return extracted(path)
+    except ValueError as exc:
+        raise SetupError(str(exc)) from None
 
 
 class _Instance:
