@@ -255,7 +255,7 @@ BAD_PARAMETERS = [
 FATAL_CHILD = textwrap.dedent("""
     import json, os, sys
     from fmpy.fmi1 import FMICallException
-    from formation_fmu.fmuhost import Slave
+    from formation_fmu.fmuhost import Slave, remove_extractions
 
     out = {}
     for i, case in enumerate(json.loads(sys.argv[1])):
@@ -279,6 +279,7 @@ FATAL_CHILD = textwrap.dedent("""
                            "seen": case.get("seen", [])}
     print(json.dumps(out))
     sys.stdout.flush()
+    remove_extractions()
     os._exit(0)
 """)
 

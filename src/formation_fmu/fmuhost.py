@@ -73,7 +73,7 @@ def extracted(path):
     if key not in _EXTRACTED or not os.path.isdir(_EXTRACTED[key]):
         if not _EXTRACT_ROOT:
             _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="formation_fmus_"))
-            atexit.register(shutil.rmtree, _EXTRACT_ROOT[0], True)
+            atexit.register(remove_extractions)
         dest = tempfile.mkdtemp(prefix=Path(path).stem + "_", dir=_EXTRACT_ROOT[0])
         try:
             extract(str(path), unzipdir=dest)
@@ -81,6 +81,14 @@ def extracted(path):
             raise ValueError(f"{path}: cannot extract the FMU: {exc}") from None
         _EXTRACTED[key] = dest
     return _EXTRACTED[key]
+
+
+def remove_extractions():
+    """Delete the extracted FMU folders (at exit; the FMUs must not be used after it)."""
+    for root in _EXTRACT_ROOT:
+        shutil.rmtree(root, ignore_errors=True)
+    _EXTRACT_ROOT.clear()
+    _EXTRACTED.clear()
 
 
 def callbacks():
