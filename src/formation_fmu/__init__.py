@@ -13,7 +13,7 @@ master
 report
     The main job (``formation run paper``): figures and summary of a run.
 """
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: F401
 
 __all__ = ["simulate"]
 

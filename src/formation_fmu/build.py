@@ -30,34 +30,11 @@ from xml.etree import ElementTree as ET
 # build that picked that copy up would make an FMU with no binaries.
 import pythonfmu.builder  # noqa: F401  (imported for its side effect on sys.modules)
 
-from . import __version__
+from ._version import __version__
+from .errors import BuildError
+from .paths import CORE_DIR, find_sources  # noqa: F401  (part of this module's interface)
 
 MODELS = ("RobotPlant", "FormationController", "LeaderTrajectory")
-CORE_DIR = Path(__file__).parent / "core"
-
-
-class BuildError(RuntimeError):
-    """The FMU could not be built or does not validate."""
-
-
-def find_sources(start=None):
-    """Locate the ``fmu_sources`` folder.
-
-    Looked for: *start*; the checkout the package lives in (an editable
-    install); the copy a wheel carries inside the package; the working directory.
-    """
-    candidates = []
-    if start is not None:
-        candidates.append(Path(start))
-    here = Path(__file__).resolve()
-    candidates += [p / "fmu_sources" for p in here.parents[1:3]]
-    candidates.append(here.parent / "fmu_sources")
-    candidates.append(Path.cwd() / "fmu_sources")
-    for c in candidates:
-        if (c / "RobotPlant" / "RobotPlant.py").is_file():
-            return c
-    raise BuildError("fmu_sources/ not found (looked beside the package and in the "
-                     "working directory); run from a checkout of formation-fmu")
 
 
 def source_digest(sources, core_dir=CORE_DIR):

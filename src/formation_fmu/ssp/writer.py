@@ -69,7 +69,8 @@ def source_interface(model, sources=None):
     -------
     tuple of Variable
     """
-    from ..build import BuildError, find_sources
+    from ..errors import BuildError
+    from ..paths import find_sources
     try:
         folder = find_sources(sources)
     except BuildError as exc:

@@ -1,0 +1,152 @@
+"""The package's layers (docs/architecture.md): no import circle, no import upwards.
+
+Every ``import`` and ``from ... import`` of every module of ``src/formation_fmu``
+and ``fmu_sources`` is read with :mod:`ast` (also the ones inside functions),
+resolved to the module file it names, and checked against :data:`LAYERS`: a
+module may import modules of its own unit (``ssp.reader`` -> ``ssp.writer``)
+and of lower layers, nothing else.  A module missing from the table fails the
+test, so a new module is placed in a layer when it is added.
+"""
+import ast
+import sys
+from graphlib import CycleError, TopologicalSorter
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "src" / "formation_fmu"
+
+#: Lowest first.  A unit is a top-level module or subpackage of formation_fmu;
+#: "__init__" is the package itself (its lazy ``simulate``).
+LAYERS = (
+    ("core",),                                           # the mathematics (stdlib, pythonfmu)
+    ("_version", "errors"),                              # shared errors
+    ("paths",),                                          # where the package's files are
+    ("scenario", "hil", "fmuhost"),                      # systems as data; HIL glue; fmpy host
+    ("ssp",),                                            # SSP 1.0 files <-> System
+    ("build", "cosim", "master"),                        # FMU and .ssp build; the runner
+    ("metrics", "reference"),                            # formation metrics; reference model
+    ("report", "convergence", "container", "external"),  # figures/summary; studies; adapters
+    ("pipeline",),                                       # the main job
+    ("cli", "__init__"),                                 # the command line, the package API
+)
+LAYER = {unit: i for i, units in enumerate(LAYERS) for unit in units}
+#: The only third-party package core may import (core/fmi.py, the FMU glue).
+CORE_THIRD_PARTY = {"pythonfmu"}
+
+
+def _module_name(path):
+    """``src/formation_fmu/ssp/reader.py`` -> ``formation_fmu.ssp.reader``."""
+    rel = path.relative_to(PACKAGE.parent).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+def _is_module(dotted):
+    """Whether ``formation_fmu.x.y`` is a module file or a package of the source tree."""
+    p = PACKAGE.parent.joinpath(*dotted.split("."))
+    return p.with_suffix(".py").is_file() or (p / "__init__.py").is_file()
+
+
+def _imports(path, name):
+    """Every module *path* (module *name*) imports: ``[(dotted name, line)]``."""
+    is_pkg = path.name == "__init__.py"
+    tree = ast.parse(path.read_text(), str(path))
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(a.name, node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = name.split(".") if is_pkg else name.split(".")[:-1]
+                base = base[:len(base) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module
+            subs = [f"{mod}.{a.name}" for a in node.names if _is_module(f"{mod}.{a.name}")]
+            out += [(s, node.lineno) for s in subs]
+            if len(subs) < len(node.names):
+                out.append((mod, node.lineno))
+    return out
+
+
+def _unit(dotted):
+    parts = dotted.split(".")
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def _package_graph():
+    graph = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        name = _module_name(path)
+        graph[name] = (path, [(m, line) for m, line in _imports(path, name)
+                              if m == "formation_fmu" or m.startswith("formation_fmu.")])
+    return graph
+
+
+GRAPH = _package_graph()
+
+
+def test_every_module_has_a_layer():
+    missing = sorted({_unit(n) for n in GRAPH} - set(LAYER))
+    assert not missing, (f"modules without a layer: {missing}; add them to LAYERS in "
+                         "tests/test_layers.py and to docs/architecture.md")
+
+
+def test_no_import_upwards_or_sideways():
+    wrong = []
+    for name, (path, imports) in GRAPH.items():
+        unit = _unit(name)
+        for target, line in imports:
+            other = _unit(target)
+            if other != unit and LAYER.get(other, -1) >= LAYER.get(unit, -1):
+                wrong.append(f"{path.relative_to(ROOT)}:{line}: {name} (layer "
+                             f"{LAYER.get(unit)}) imports {target} (layer {LAYER.get(other)})")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_no_import_circle():
+    sorter = TopologicalSorter({n: {m for m, _ in imps} for n, (_, imps) in GRAPH.items()})
+    try:
+        sorter.prepare()
+    except CycleError as exc:
+        pytest.fail(f"import circle: {' -> '.join(exc.args[1])}")
+
+
+def test_core_imports_only_the_standard_library():
+    wrong = []
+    for path in sorted((PACKAGE / "core").glob("*.py")):
+        for target, line in _imports(path, _module_name(path)):
+            top = target.split(".")[0]
+            if target.startswith("formation_fmu."):
+                ok = target.startswith("formation_fmu.core")
+            else:
+                ok = top in sys.stdlib_module_names or top in CORE_THIRD_PARTY
+            if not ok:
+                wrong.append(f"{path.relative_to(ROOT)}:{line}: {target}")
+    assert not wrong, "\n".join(wrong)
+
+
+@pytest.mark.parametrize("script", sorted((ROOT / "fmu_sources").glob("*/*.py")),
+                         ids=lambda p: p.stem)
+def test_fmu_sources_import_only_core(script):
+    """An FMU bundles core only: its script may import no other part of formation_fmu."""
+    names = [m for m, _ in _imports(script, "fmu_sources." + script.stem)]
+    ours = [m for m in names if m.split(".")[0] == "formation_fmu"]
+    assert ours and all(m.startswith("formation_fmu.core") for m in ours), ours
+
+
+@pytest.mark.parametrize("source, expected", [
+    ("from . import reader\n", {"formation_fmu.ssp.reader"}),
+    ("from .errors import SSPError\n", {"formation_fmu.ssp.errors"}),
+    ("from ..paths import find_sources\n", {"formation_fmu.paths"}),
+    ("from .. import __version__\n", {"formation_fmu"}),
+    ("def f():\n    from ..cosim import simulate\n", {"formation_fmu.cosim"}),
+    ("import formation_fmu.core.plant\n", {"formation_fmu.core.plant"}),
+])
+def test_imports_are_resolved(tmp_path, source, expected):
+    """The checker itself: relative, lazy and package imports land on the right module."""
+    path = tmp_path / "mod.py"
+    path.write_text(source)
+    assert {m for m, _ in _imports(path, "formation_fmu.ssp.mod")} == expected
