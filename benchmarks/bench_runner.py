@@ -2,10 +2,11 @@
 """Runner benchmark: the paper's scenario beside fmpy's simulate_ssp, and the master overhead.
 
 Usage: python benchmarks/bench_runner.py [--repeat 3] [--overhead-repeat 5]
+       python benchmarks/bench_runner.py --against OTHER/src [--rounds 8]
 
 1. The paper's scenario (build/ssp/paper.ssp, built if missing: 5 FMUs, 0-20 s
    at 1 ms, 20,000 steps), run in this process by
-   * ``formation_fmu.master`` (Jacobi, every output recorded at every step, no CSV), and
+   * ``formation_fmu.cosim`` (Jacobi, every output recorded at every step, no CSV), and
    * ``fmpy.ssp.simulation.simulate_ssp`` on the same .ssp (which ignores the
      parameter bindings, so its robots run with the FMUs' defaults: same FMUs,
      same number of steps, not the same trajectories).
@@ -27,8 +28,11 @@ Usage: python benchmarks/bench_runner.py [--repeat 3] [--overhead-repeat 5]
 """
 import argparse
 import ctypes
+import json
+import os
 import re
 import statistics
+import subprocess
 import sys
 import tempfile
 import textwrap
@@ -68,8 +72,8 @@ def _stats(values):
 def bench_paper(repeat):
     from fmpy.ssp.simulation import simulate_ssp
 
-    from formation_fmu.master import Simulation
-    from formation_fmu.report import ensure_built
+    from formation_fmu.cosim import Simulation
+    from formation_fmu.build import ensure_built
     from formation_fmu.ssp.reader import read_system
 
     ssp = ensure_built(ROOT / "build", echo=None)
@@ -135,8 +139,17 @@ def _bare(fmu, n_fmus):
     return elapsed / (STEPS * n_fmus)
 
 
+def _simulation_class():
+    """The runner of whichever version is imported (formation_fmu.master before it was a package)."""
+    try:
+        from formation_fmu.cosim import Simulation
+    except ImportError:
+        from formation_fmu.master import Simulation
+    return Simulation
+
+
 def _runner(fmu, n_fmus):
-    from formation_fmu.master import Simulation
+    Simulation = _simulation_class()
     from formation_fmu.ssp.model import Component, Connection, Experiment, System
     names = [f"hold{i}" for i in range(n_fmus)]
     comps = {n: Component(n, "", fmu) for n in names}
@@ -156,18 +169,68 @@ def bench_overhead(repeat, n_fmus=5):
     return runner, bare
 
 
+def _child(ssp, fmu):
+    """One measurement of the imported version: prints a JSON line."""
+    import formation_fmu
+    from formation_fmu.ssp.reader import read_system
+    Simulation = _simulation_class()
+    t0 = time.perf_counter()
+    res = Simulation(read_system(ssp)).run(progress=False)
+    wall = time.perf_counter() - t0
+    assert len(res.data) == STEPS + 1
+    ring = _runner(fmu, 5)
+    print(json.dumps({"package": formation_fmu.__file__, "paper_wall": wall,
+                      "paper_step": res.summary.step_wall_time, "ring_step": ring}))
+
+
+def compare(other_src, rounds):
+    """This checkout's runner against the package in *other_src*, alternating rounds."""
+    from formation_fmu.build import ensure_built
+    here_src = str(Path(__file__).resolve().parents[1] / "src")
+    ssp = ensure_built(ROOT / "build", echo=None)
+    results = {"old": [], "new": []}
+    with tempfile.TemporaryDirectory(prefix="bench_runner_") as tmpd:
+        fmu = _build_trivial(Path(tmpd))
+        for r in range(rounds):
+            order = ("old", "new") if r % 2 == 0 else ("new", "old")
+            for which in order:
+                env = dict(os.environ, PYTHONPATH=other_src if which == "old" else here_src)
+                out = subprocess.run([sys.executable, __file__, "--child", str(ssp), str(fmu)],
+                                     env=env, capture_output=True, text=True, check=True,
+                                     timeout=600, cwd=tmpd)
+                results[which].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    print(f"old = {other_src} ({results['old'][0]['package']}), new = "
+          f"{results['new'][0]['package']}; {rounds} alternating rounds, one fresh process per "
+          "measurement; median (min-max)")
+    for key, label, scale, unit in (("paper_wall", "paper scenario, read + run", 1, "s"),
+                                    ("paper_step", "paper scenario, stepping loop", 1, "s"),
+                                    ("ring_step", "5 trivial FMUs, per FMU step", 1e6, "us")):
+        (mo, lo_o, hi_o), (mn, lo_n, hi_n) = (_stats([x[key] * scale for x in results[w]])
+                                              for w in ("old", "new"))
+        print(f"  {label:<32} old {mo:8.3f} ({lo_o:.3f}-{hi_o:.3f}) {unit}   new {mn:8.3f} "
+              f"({lo_n:.3f}-{hi_n:.3f}) {unit}   new/old {mn / mo:.3f}")
+    return 0
+
+
 def main(argv=None):
+    if argv is None and len(sys.argv) == 4 and sys.argv[1] == "--child":
+        return _child(sys.argv[2], sys.argv[3])
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=3, help="paper-scenario runs of each master")
     ap.add_argument("--overhead-repeat", type=int, default=5, help="trivial-FMU runs")
+    ap.add_argument("--against", metavar="SRC", help="compare with the package in SRC "
+                    "(another checkout's src/), alternating rounds")
+    ap.add_argument("--rounds", type=int, default=8, help="--against: rounds (default 8)")
     args = ap.parse_args(argv)
+    if args.against:
+        return compare(args.against, args.rounds)
 
     ours, peer, step_only = bench_paper(args.repeat)
     sim = STEPS * H
     print(f"paper scenario, 5 FMUs, {sim:g} s at {H * 1e3:g} ms ({STEPS} steps), "
           f"{args.repeat} runs each; median (min-max)")
     print(f"{'master':<34} {'wall time [s]':>22} {'real-time factor':>24}")
-    for name, w in (("formation_fmu.master (Jacobi)", ours),
+    for name, w in (("formation_fmu.cosim (Jacobi)", ours),
                     ("fmpy.ssp.simulation.simulate_ssp", peer)):
         m, lo, hi = _stats(w)
         print(f"{name:<34} {m:>8.3f} ({lo:.3f}-{hi:.3f}) {sim / m:>10.1f} "

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from formation_fmu.external import ExternalToolError, differences, ecos, run_isolated
-from formation_fmu.master import simulate
+from formation_fmu.cosim import simulate
 
 TOL = 1e-9
 #: ecos's CSV prints six decimals: half a unit of the last digit, plus rounding of the run.
@@ -93,7 +93,7 @@ def test_ecos_does_not_see_an_fmu_failure(paper_ssp, tmp_path):
     refuses the same file.  (If this test fails, ecos started checking:
     update docs/importing.md.)
     """
-    from formation_fmu.master import FMUError
+    from formation_fmu.cosim import FMUError
     bad = edited_ssp(paper_ssp, tmp_path / "bad.ssp", "follower1.ssv",
                      b'<ssv:Real value="10.0" unit="kg"/>', b'<ssv:Real value="-1.0" unit="kg"/>')
     res = run_isolated("ecos", bad, stop_time=0.01, variables=["follower1.x", "follower1.y"])

@@ -17,7 +17,7 @@ from formation_fmu import reference
 from formation_fmu.core import formation
 from formation_fmu.core.params import Gains, RobotParams
 from formation_fmu.external import fmpy_ssp, run_isolated
-from formation_fmu.master import simulate
+from formation_fmu.cosim import simulate
 from formation_fmu.scenario import PAPER
 from formation_fmu.ssp.archive import build_ssp
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from formation_fmu.core.formation import formation_measures, wrap_angle
-from formation_fmu.master import simulate
+from formation_fmu.cosim import simulate
 from formation_fmu.scenario import (COLUMN, ComponentSpec, ExperimentSpec, Scenario,
                                     controller, follower, leader_follower_connections)
 from formation_fmu.ssp.archive import build_ssp

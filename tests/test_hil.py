@@ -17,8 +17,9 @@ from fmpy import read_model_description
 
 from formation_fmu.core.formation import control
 from formation_fmu.core.params import Gains, RobotParams
+from formation_fmu.cosim import FMUError, SetupError, simulate
+from formation_fmu.cosim.fmus import Instance as _Instance
 from formation_fmu.hil import HookError, OverrideError, Pacer
-from formation_fmu.master import FMUError, SetupError, _Instance, simulate
 from formation_fmu.scenario import PAPER
 from formation_fmu.ssp.archive import build_ssp
 
@@ -45,7 +46,7 @@ def free_run(paper_ssp):
 
 @pytest.mark.parametrize("factor", [1.0, 4.0])
 def test_a_paced_run_takes_at_least_its_simulated_time(paper_ssp, free_run, factor):
-    from formation_fmu.master import Simulation
+    from formation_fmu.cosim import Simulation
     t0 = time.perf_counter()
     res = Simulation(paper_ssp, stop_time=0.2).run(real_time=factor)
     wall = time.perf_counter() - t0
@@ -83,7 +84,7 @@ def test_a_hook_slower_than_the_step_makes_every_point_late(paper_ssp):
     def slow(step):
         time.sleep(0.004)
 
-    from formation_fmu.master import Simulation
+    from formation_fmu.cosim import Simulation
     res = Simulation(paper_ssp, stop_time=n * H).run(real_time=1.0, on_step=slow)
     s = res.summary
     res_summary.append(s)
@@ -95,7 +96,7 @@ def test_a_hook_slower_than_the_step_makes_every_point_late(paper_ssp):
 
 def test_a_factor_no_machine_can_keep_makes_every_point_late(paper_ssp):
     """At 1e6 x real time a 1 ms step has 1 ns: no step of five FMUs is that fast."""
-    from formation_fmu.master import Simulation
+    from formation_fmu.cosim import Simulation
     s = Simulation(paper_ssp, stop_time=0.05).run(real_time=1e6).summary
     assert s.steps_late == s.steps_done == 50
     assert s.max_lateness > 0.0

@@ -25,7 +25,7 @@ LAYERS = (
     ("paths",),                                          # where the package's files are
     ("scenario", "hil", "fmuhost"),                      # systems as data; HIL glue; fmpy host
     ("ssp",),                                            # SSP 1.0 files <-> System
-    ("build", "cosim", "master"),                        # FMU and .ssp build; the runner
+    ("build", "cosim"),                                  # FMU and .ssp build; the runner
     ("metrics", "reference"),                            # formation metrics; reference model
     ("report", "convergence", "container", "external"),  # figures/summary; studies; adapters
     ("pipeline",),                                       # the main job

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from formation_fmu.external import ExternalToolError, differences, libcosim, run_isolated
-from formation_fmu.master import simulate
+from formation_fmu.cosim import simulate
 
 TOL = 1e-9
 

@@ -6,7 +6,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from formation_fmu.master import Interrupted, simulate
+from formation_fmu.cosim import Interrupted, simulate
 
 
 def test_keyboard_interrupt_keeps_rows_and_frees_the_fmus(paper_ssp, tmp_path):

@@ -5,7 +5,7 @@ import pytest
 
 from formation_fmu import reference
 from formation_fmu.core.formation import formation_measures
-from formation_fmu.master import Simulation, simulate
+from formation_fmu.cosim import Simulation, simulate
 from formation_fmu.scenario import PAPER
 from formation_fmu.ssp.model import Component, Connection, Experiment, System
 from formation_fmu.ssp.reader import read_system
@@ -76,7 +76,7 @@ def test_parameter_override(fmus):
 
 def test_bad_parameter_value_is_fatal_with_message(fmus):
     """The FMU's range check (ParameterError, fmi2Fatal at exitInitializationMode) names it."""
-    from formation_fmu.master import FMUError
+    from formation_fmu.cosim import FMUError
     with pytest.raises(FMUError, match=r"follower1: fmi2ExitInitializationMode returned status "
                                        r"fatal at t = 0.0 s: .*m = -1.0"):
         simulate(paper_system(fmus), stop_time=0.01, echo=None,
@@ -85,7 +85,7 @@ def test_bad_parameter_value_is_fatal_with_message(fmus):
 
 _TWO_RUNS = """
 import sys
-from formation_fmu.master import simulate
+from formation_fmu.cosim import simulate
 from formation_fmu.ssp.model import Component, Experiment, System
 plant, leader = sys.argv[1:3]
 for name, fmu in (("robot", plant), ("leader", leader)):

@@ -23,7 +23,8 @@ import pytest
 # the builder's binaries) into sys.modules if pythonfmu is not imported yet.
 from pythonfmu.builder import FmuBuilder
 
-from formation_fmu.master import (FMUError, SetupError, Simulation, _Instance, simulate)
+from formation_fmu.cosim import FMUError, SetupError, Simulation, simulate
+from formation_fmu.cosim.fmus import Instance as _Instance
 from formation_fmu.ssp.model import Component, Connection, Experiment, System
 
 SOURCES = {
@@ -265,7 +266,7 @@ def test_discard_keeps_rows(tiny, fmus, tmp_path):
 
 _FATAL_SCRIPT = """
 import json, sys
-from formation_fmu.master import FMUError, simulate
+from formation_fmu.cosim import FMUError, simulate
 from formation_fmu.ssp.model import Component, Connection, Experiment, System
 ramp, hold, robot, csv = sys.argv[1:5]
 comps = {{"hold": Component("hold", "", hold), "bad": Component("bad", "", ramp,

@@ -8,8 +8,8 @@ core/
 build
     Builds the FMUs of ``fmu_sources/`` with pythonfmu and completes their
     modelDescription.xml (units, dependencies, documentation).
-master
-    The co-simulation runner; ``formation_fmu.simulate`` is its entry point.
+cosim
+    The co-simulation runner (a package); ``formation_fmu.simulate`` is its entry point.
 report
     The main job (``formation run paper``): figures and summary of a run.
 """
@@ -21,6 +21,6 @@ __all__ = ["simulate"]
 def __getattr__(name):
     # the runner imports numpy and fmpy: load it only when asked for
     if name == "simulate":
-        from .master import simulate
+        from .cosim import simulate
         return simulate
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

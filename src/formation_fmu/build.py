@@ -253,3 +253,29 @@ def bundled_digest(fmu_path):
             if m:
                 return m.group(1)
     return None
+
+
+def ensure_built(build_dir="build", echo=print):
+    """Build the FMUs and ``<build_dir>/ssp/paper.ssp`` if missing or built from other sources.
+
+    Returns
+    -------
+    Path
+        The paper's .ssp archive.
+    """
+    from .scenario import PAPER
+    from .ssp.archive import build_ssp
+    build_dir = Path(build_dir)
+    fmu_dir, ssp_dir = build_dir / "fmus", build_dir / "ssp"
+    digest = source_digest(find_sources())
+    stale = [m for m in MODELS if not (fmu_dir / f"{m}.fmu").is_file()
+             or bundled_digest(fmu_dir / f"{m}.fmu") != digest]
+    if stale:
+        build_all(fmu_dir, models=tuple(stale), echo=echo)
+    ssp = ssp_dir / f"{PAPER.name}.ssp"
+    if stale or not ssp.is_file() or any(
+            (fmu_dir / f"{m}.fmu").stat().st_mtime > ssp.stat().st_mtime for m in MODELS):
+        build_ssp(PAPER, ssp_dir, fmu_dir)
+        if echo:
+            echo(f"built {ssp}")
+    return ssp

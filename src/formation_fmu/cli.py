@@ -87,7 +87,7 @@ def _cmd_export_container(args):
     from .ssp import SSPError
     try:
         if args.path == "paper":
-            from .report import ensure_built
+            from .build import ensure_built
             path = ensure_built(args.build_dir)
         else:
             path = args.path

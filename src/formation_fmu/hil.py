@@ -1,6 +1,6 @@
 """Hardware (or an operator) in the loop: real-time pacing and the step hook of the runner.
 
-:func:`formation_fmu.master.simulate` takes two options for this:
+:func:`formation_fmu.cosim.simulate` takes two options for this:
 
 ``real_time=FACTOR``
     each communication point ``t_k`` is reached no earlier than its wall-clock
@@ -39,7 +39,7 @@ class HookError(RuntimeError):
         The communication point [s] at which it was called.
     result : numpy.ndarray or None
         The rows computed before (structured, like :func:`formation_fmu.simulate`'s).
-    summary : formation_fmu.master.RunSummary or None
+    summary : formation_fmu.cosim.RunSummary or None
     """
 
     def __init__(self, hook, time, exc):
@@ -221,7 +221,7 @@ class Step:
         ------
         OverrideError
             *name* is not a tunable parameter, or *value* not a number of its type.
-        formation_fmu.master.FMUError
+        formation_fmu.cosim.FMUError
             the FMU refused the value (it names the instance and the status).
         """
         try:

@@ -287,7 +287,7 @@ def write_report(system, result, out_dir, echo=print):
     Parameters
     ----------
     system : System
-    result : formation_fmu.master.RunResult
+    result : formation_fmu.cosim.RunResult
     out_dir : path
     echo : callable or None
 
@@ -317,33 +317,6 @@ def write_report(system, result, out_dir, echo=print):
 # -- the main job --------------------------------------------------------------------------
 
 
-def ensure_built(build_dir="build", echo=print):
-    """Build the FMUs and ``<build_dir>/ssp/paper.ssp`` if missing or built from other sources.
-
-    Returns
-    -------
-    Path
-        The paper's .ssp archive.
-    """
-    from .build import MODELS, build_all, bundled_digest, find_sources, source_digest
-    from .scenario import PAPER
-    from .ssp.archive import build_ssp
-    build_dir = Path(build_dir)
-    fmu_dir, ssp_dir = build_dir / "fmus", build_dir / "ssp"
-    digest = source_digest(find_sources())
-    stale = [m for m in MODELS if not (fmu_dir / f"{m}.fmu").is_file()
-             or bundled_digest(fmu_dir / f"{m}.fmu") != digest]
-    if stale:
-        build_all(fmu_dir, models=tuple(stale), echo=echo)
-    ssp = ssp_dir / f"{PAPER.name}.ssp"
-    if stale or not ssp.is_file() or any(
-            (fmu_dir / f"{m}.fmu").stat().st_mtime > ssp.stat().st_mtime for m in MODELS):
-        build_ssp(PAPER, ssp_dir, fmu_dir)
-        if echo:
-            echo(f"built {ssp}")
-    return ssp
-
-
 def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=print,
               real_time=None, **options):
     """The main job: build what is missing, run the paper's scenario, write the report.
@@ -360,7 +333,7 @@ def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=pr
     real_time : float, optional
         Real-time factor (see :func:`formation_fmu.simulate`); default: as fast as possible.
     **options
-        Passed to :class:`formation_fmu.master.Simulation` (``stop_time``,
+        Passed to :class:`formation_fmu.cosim.Simulation` (``stop_time``,
         ``step_size``, ``algorithm``, ``output_interval``, ``outputs``,
         ``parameters``); default: the system's DefaultExperiment (0-20 s, 1 ms),
         Jacobi, every output at every step.
@@ -370,7 +343,8 @@ def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=pr
     (RunResult, dict)
         The run and the content of summary.json.
     """
-    from .master import Simulation
+    from .build import ensure_built
+    from .cosim import Simulation
     from .ssp.reader import read_system
     ssp = ensure_built(build_dir, echo=echo)
     system = read_system(ssp)
@@ -394,7 +368,7 @@ def run_command(args):
     import sys
 
     from .build import BuildError
-    from .master import FMUError, Interrupted, SetupError, Simulation
+    from .cosim import FMUError, Interrupted, SetupError, Simulation
     from .ssp.errors import SSPError
 
     def fail(code, message):

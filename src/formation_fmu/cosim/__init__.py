@@ -1,0 +1,53 @@
+"""Fixed-step co-simulation runner for SSP 1.0 systems of FMI 2.0 co-simulation FMUs.
+
+Built on fmpy's :class:`fmpy.fmi2.FMU2Slave`: fmpy loads each FMU's shared
+library and instantiates it; the stepping loop then calls the raw
+``fmi2DoStep``, ``fmi2GetReal`` and ``fmi2SetReal`` functions with value
+reference and value arrays allocated once, so that a step costs one ``doStep``,
+one ``get`` and one ``set`` call per FMU (per variable type in use) and a
+couple of numpy copies for the whole system.
+
+``simulate(system, ...)`` runs a system (a :class:`formation_fmu.ssp.model.System`
+or a path) and returns the rows; ``Simulation(system, ...).run(...)`` gives the
+rows and the :class:`RunSummary`.  Algorithms: ``jacobi`` (default) and
+``gauss-seidel`` (:mod:`.algorithms`).  Failures: :class:`SetupError` (bad
+system or options, nothing run), :class:`FMUError` (an FMU failed; rows kept),
+:class:`formation_fmu.hil.HookError`, :class:`Interrupted` (Ctrl-C).
+
+Modules, in the order a run uses them
+-------------------------------------
+errors
+    SetupError, FMUError, Interrupted, the FMI status codes.
+parameters
+    ``component.variable`` names, parameter values, the time grid.
+fmus
+    Unit (one FMU file) and Instance (one component: fmpy slave, life cycle).
+graph
+    Strongly connected components, stepping order, feedthrough passes.
+simulation
+    Simulation (planning: checks, buffer layout, order) and simulate.
+run
+    Run: the FMI life cycle around the stepping loop, the summary.
+exchange
+    The typed output/input buffers and the preallocated get/set calls.
+algorithms
+    The Jacobi and Gauss-Seidel steppers (``run_chunk(k0, k1)``).
+output
+    Rows in memory, the CSV writer, the progress bar.
+pacing
+    Real-time pacing and the on_step hook (formation_fmu.hil) inside a run.
+interrupt
+    Ctrl-C as a flag checked between steps.
+summary
+    RunSummary and RunResult.
+"""
+from ..hil import HookError
+from .errors import STATUS, FMUError, Interrupted, SetupError
+from .graph import stepping_order, strongly_connected_components
+from .parameters import GRID_TOLERANCE
+from .simulation import ALGORITHMS, Simulation, simulate
+from .summary import RunResult, RunSummary
+
+__all__ = ["simulate", "Simulation", "RunResult", "RunSummary", "SetupError", "FMUError",
+           "Interrupted", "HookError", "ALGORITHMS", "STATUS", "GRID_TOLERANCE",
+           "strongly_connected_components", "stepping_order"]

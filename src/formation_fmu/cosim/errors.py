@@ -1,0 +1,56 @@
+"""The runner's errors and FMI status codes.
+
+A status discard, error, fatal (or pending, which a synchronous master cannot
+handle) from any FMI call stops the run with :class:`FMUError`, naming the
+instance, the function, the time and the status, with the FMU's own error
+messages.  The rows computed before are kept (``FMUError.result``, and the CSV
+is flushed).  After the failure no call the standard forbids is made (see
+:meth:`formation_fmu.cosim.fmus.Instance.shutdown`).
+"""
+
+STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+
+
+class SetupError(ValueError):
+    """The system or the options are wrong (a user error; nothing was stepped)."""
+
+
+class Interrupted(RuntimeError):
+    """The run was interrupted (Ctrl-C).
+
+    Raised after every FMU was terminated and freed and the CSV flushed;
+    ``result`` holds the rows computed before, ``summary`` the run summary.
+    """
+
+    def __init__(self, time):
+        super().__init__(f"interrupted at t = {time!r} s")
+        self.time = time
+        self.result = None
+        self.summary = None
+
+
+class FMUError(RuntimeError):
+    """An FMU returned discard, error, fatal or pending.
+
+    Attributes
+    ----------
+    instance, function, status : str
+        The component's name, the FMI function and the status name.
+    time : float
+        The communication point [s] at which the call was made.
+    messages : list of str
+        The FMU's log messages with status warning or worse.
+    result : numpy.ndarray or None
+        The rows computed before the failure (structured, like :func:`simulate`'s).
+    """
+
+    def __init__(self, instance, function, status, time, messages=(), result=None):
+        self.instance, self.function, self.status, self.time = instance, function, status, time
+        self.messages = [" ".join(m.split()) for m in messages]     # one line each
+        self.result = result
+        self.summary = None
+        text = f"{instance}: {function} returned status {status} at t = {time!r} s"
+        if self.messages:
+            text += ": " + " | ".join(self.messages[-3:])
+        super().__init__(text)

@@ -1,0 +1,128 @@
+"""The FMUs of a run: FMU files (:class:`Unit`) and their instances (:class:`Instance`).
+
+A :class:`Unit` is read once per FMU file (model description, extracted
+folder, direct feedthrough from ModelStructure); every component using that
+file gets its own :class:`Instance`: fmpy's ``FMU2Slave`` for loading the
+shared library, then the raw FMI functions, and the life-cycle state that
+decides which calls the standard still allows (FMI 2.0 section 4.2.4).
+"""
+import ctypes
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FATAL, STATUS, SetupError
+
+#: Types the master moves between FMUs, their ctypes and numpy types, get and set functions.
+TYPES = ("Real", "Integer", "Boolean")
+CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
+NPTYPE = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}
+GET = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}
+SET = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean"}
+
+
+def kind_of(var):
+    """The master's type of an fmpy ModelVariable (Enumeration moves as Integer)."""
+    return "Integer" if var.type == "Enumeration" else var.type
+
+
+class Unit:
+    """One FMU file: model description, extracted folder, direct feedthrough."""
+
+    def __init__(self, path):
+        from fmpy import read_model_description
+        path = Path(path)
+        if not path.exists():
+            raise SetupError(f"{path}: FMU not found")
+        try:
+            self.md = read_model_description(str(path))
+        except Exception as exc:       # fmpy raises plain Exceptions on bad files
+            raise SetupError(f"{path}: not a readable FMU: {exc}") from None
+        if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
+            raise SetupError(f"{path}: FMI {self.md.fmiVersion} FMU without FMI 2.0 co-simulation; "
+                             "the runner needs FMI 2.0 co-simulation FMUs")
+        self.path = path
+        self.unzipdir = str(path) if path.is_dir() else extracted(path)
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.feedthrough = self._dependencies()
+
+    def _dependencies(self):
+        """``{output: set of inputs it depends on directly}`` from ModelStructure/Outputs.
+
+        A missing ``dependencies`` attribute means every input (FMI 2.0, 2.2.8);
+        every output has an entry, and only outputs have one.
+        """
+        from defusedxml import ElementTree as DET
+        inputs = {v.name for v in self.md.modelVariables if v.causality == "input"}
+        by_index = self.md.modelVariables
+        root = DET.parse(os.path.join(self.unzipdir, "modelDescription.xml")).getroot()
+        deps = {}
+        for u in root.findall("ModelStructure/Outputs/Unknown"):
+            name = by_index[int(u.get("index")) - 1].name
+            text = u.get("dependencies")
+            if text is None:
+                deps[name] = set(inputs)
+            else:
+                deps[name] = {by_index[int(i) - 1].name for i in text.split()} & inputs
+        for v in self.md.modelVariables:       # outputs not listed: treat as depending on all
+            if v.causality == "output" and v.name not in deps:
+                deps[v.name] = set(inputs)
+        outputs = {v.name for v in self.md.modelVariables if v.causality == "output"}
+        return {name: ins for name, ins in deps.items() if name in outputs}
+
+
+def extracted(path):
+    """The folder the .fmu is extracted to, shared for the process (see fmuhost.extracted)."""
+    from ..fmuhost import extracted as shared_extraction
+    try:
+        return shared_extraction(path)
+    except ValueError as exc:
+        raise SetupError(str(exc)) from None
+
+
+class Instance:
+    """One component: fmpy slave, raw FMI functions and the life-cycle state."""
+
+    def __init__(self, name, unit):
+        self.name = name
+        self.unit = unit
+        self.state = "new"      # new, instantiated, initialized, failed-<status>, freed
+        self.slave = None
+        self.c = None
+        self.fn = None
+
+    def instantiate(self, callbacks):
+        from fmpy.fmi2 import FMU2Slave
+        md = self.unit.md
+        try:
+            self.slave = FMU2Slave(guid=md.guid, unzipDirectory=self.unit.unzipdir,
+                                   modelIdentifier=md.coSimulation.modelIdentifier,
+                                   instanceName=self.name)
+        except Exception as exc:
+            raise SetupError(f"{self.unit.path}: cannot load the FMU's binary for "
+                             f"{self.name}: {exc}") from None
+        self.fn = self.slave._functions
+        try:
+            self.slave.instantiate(callbacks=callbacks, loggingOn=True)
+        except Exception:
+            self.slave.freeLibrary()
+            self.slave = None
+            return False
+        self.c = self.slave.component
+        self.state = "instantiated"
+        return True
+
+    def failed(self, status):
+        self.state = "failed-" + STATUS[status]
+
+    def shutdown(self):
+        """terminate and free, as far as the standard allows in the current state."""
+        state, self.state = self.state, "freed"
+        if state in ("new", "freed", "failed-fatal"):
+            return
+        if state in ("initialized", "failed-discard"):
+            if self.fn["fmi2Terminate"](self.c) >= FATAL:
+                return
+        self.fn["fmi2FreeInstance"](self.c)
+        self.slave.freeLibrary()

@@ -1,0 +1,92 @@
+"""Names and values given by the user: ``"component.variable"`` names, parameter values, time grids."""
+import math
+
+from .errors import SetupError
+from .fmus import kind_of
+
+#: Tolerance on (stop - start) / step_size and output_interval / step_size being integers.
+GRID_TOLERANCE = 1e-9
+
+
+def split_name(name, components, what):
+    """``"comp.var"`` -> ``(comp, var)``; the longest matching component name wins.
+
+    Examples
+    --------
+    >>> split_name("robot.arm.x", ["robot", "robot.arm"], "output")
+    ('robot.arm', 'x')
+    """
+    best = None
+    for c in components:
+        if name.startswith(c + ".") and (best is None or len(c) > len(best)):
+            best = c
+    if best is None:
+        raise SetupError(f"{what} {name!r}: no component of that name "
+                         f"(components: {', '.join(components)})")
+    return best, name[len(best) + 1:]
+
+
+def grid(start, stop, h, what="stop_time"):
+    """Number of steps of size *h* from *start* to *stop*; SetupError unless an integer.
+
+    Examples
+    --------
+    >>> grid(0.0, 20.0, 1e-3)
+    20000
+    """
+    for label, v in (("start_time", start), (what, stop), ("step_size", h)):
+        if v is None or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise SetupError(f"{label} = {v!r} is not a finite number")
+    if h <= 0:
+        raise SetupError(f"step_size = {h!r} s must be > 0")
+    if stop <= start:
+        raise SetupError(f"{what} = {stop!r} s must be after start_time = {start!r} s")
+    ratio = (stop - start) / h
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > GRID_TOLERANCE * ratio:
+        raise SetupError(f"({what} - start_time) / step_size = ({stop!r} - {start!r}) / {h!r} = "
+                         f"{ratio!r} is not an integer (tolerance {GRID_TOLERANCE:g} relative)")
+    return n
+
+
+def parameter_value(where, inst, name, value):
+    """Check one parameter or start value of *inst*; return ``(kind, vr, converted value)``.
+
+    *where* starts the message of the SetupError raised for an unknown
+    variable, one that cannot be set, or a value of the wrong type.
+    """
+    where = f"{where}: {inst.name}.{name}"
+    var = inst.unit.variables.get(name)
+    if var is None:
+        raise SetupError(f"{where} = {value!r}: {inst.name} ({inst.unit.path.name}) has no "
+                         f"variable {name!r}")
+    if var.causality not in ("parameter", "input") and not (
+            var.causality == "local" and var.initial in ("exact", "approx")):
+        raise SetupError(f"{where} = {value!r}: a {var.causality} cannot be set")
+    kind = kind_of(var) if var.type != "String" else "String"
+    try:
+        conv = _convert(kind, value)
+    except (TypeError, ValueError, OverflowError):
+        raise SetupError(f"{where} = {value!r}: not a valid {var.type} value") from None
+    return kind, var.valueReference, conv
+
+
+def _convert(kind, value):
+    """*value* as the Python value of an FMI *kind*; ValueError (or TypeError) if it is none."""
+    if kind == "Real":
+        if isinstance(value, bool):
+            raise ValueError
+        return float(value)
+    if kind == "Integer":
+        if isinstance(value, bool) or float(value) != int(float(value)):
+            raise ValueError
+        return int(float(value))
+    if kind == "Boolean":
+        if isinstance(value, str):
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise ValueError
+            return value.lower() in ("true", "1")
+        if value in (0, 1):
+            return bool(value)
+        raise ValueError
+    return str(value)

@@ -1,0 +1,199 @@
+"""One run of a planned :class:`~formation_fmu.cosim.Simulation`: the FMI life cycle around the stepping loop.
+
+Life cycle (FMI 2.0 section 4.2.4)
+----------------------------------
+1. instantiate every component (``loggingOn``: FMU messages are collected);
+2. set its parameters and start values (``Component.parameters``, then the
+   ``parameters`` overrides of :func:`~formation_fmu.cosim.simulate`);
+3. ``setupExperiment(start, stop)``, ``enterInitializationMode``,
+   ``exitInitializationMode``;
+4. pass the initial outputs on: read every output, set every connected input,
+   as many passes as the direct feedthrough of the FMUs (ModelStructure
+   ``dependencies``) requires; record the row at ``t0``;
+5. step chunk by chunk with the algorithm's stepper
+   (:mod:`formation_fmu.cosim.algorithms`); between chunks, look at Ctrl-C,
+   write the CSV, move the progress bar;
+6. ``terminate`` and ``freeInstance`` every instance, also after a failure,
+   as far as the standard allows; flush the CSV; build the summary.
+"""
+import ctypes
+import time as _time
+from collections import defaultdict
+
+from ..hil import HookError, hook_name
+from .algorithms import STEPPERS
+from .errors import STATUS, WARNING, FMUError, Interrupted
+from .exchange import Exchange
+from .fmus import CTYPE, SET
+from .interrupt import SigintFlag
+from .output import CsvWriter, Rows, progress_bar
+from .pacing import Hil
+from .summary import RunResult, RunSummary
+
+#: Rows buffered before they are written to the CSV file and the progress bar moves.
+CHUNK_ROWS = 1000
+
+
+class Run:
+    """The state of one run: instances' messages, buffers, rows, the current time."""
+
+    def __init__(self, sim, csv_path, progress, real_time=None, on_step=None):
+        self.sim = sim
+        self.csv_path = csv_path
+        self.progress = progress
+        self.real_time, self.hook = real_time, on_step
+        # the hook may override any input: unconnected ones get slots too
+        self.in_slot, self.in_counts = (sim.input_slots(unconnected=True) if on_step else
+                                        (sim.in_slot, sim.in_counts))
+        self.messages = defaultdict(list)      # instance -> [(status, text)]
+        self.t = sim.start
+        self.steps_done = 0
+        self.rows = Rows(sim)
+        self.csv = None
+        self.exchange = None
+        self.hil = None
+        self.interrupt = SigintFlag()
+
+    # FMU log messages: one process-wide logger (fmpy's proxy is global), see fmuhost
+    def _callbacks(self):
+        from ..fmuhost import callbacks, message_log
+        for inst in self.sim.instances:
+            self.messages[inst.name] = message_log(inst.name)
+        return callbacks()
+
+    def fail(self, inst, function, status):
+        """The FMUError of *status* from *function* of *inst* at the current time (marks it failed)."""
+        inst.failed(status)
+        msgs = [text for st, text in self.messages[inst.name] if st >= WARNING]
+        return FMUError(inst.name, function, STATUS[status], self.t, msgs)
+
+    def _check(self, inst, function, status):
+        if status > WARNING:
+            raise self.fail(inst, function, status)
+
+    # -- set up ----------------------------------------------------------------------
+    def _initialize(self, callbacks):
+        sim = self.sim
+        for inst in sim.instances:
+            if not inst.instantiate(callbacks):
+                msgs = [text for st, text in self.messages[inst.name] if st >= WARNING]
+                raise FMUError(inst.name, "fmi2Instantiate", "error (no instance)", self.t, msgs)
+        for inst in sim.instances:
+            by_kind = defaultdict(list)
+            for kind, vr, value in sim.param_values[inst.name]:
+                by_kind[kind].append((vr, value))
+            for kind, pairs in by_kind.items():
+                n = len(pairs)
+                vrs = (ctypes.c_uint * n)(*[p[0] for p in pairs])
+                if kind == "String":
+                    vals = (ctypes.c_char_p * n)(*[p[1].encode("utf-8") for p in pairs])
+                    fname = "fmi2SetString"
+                else:
+                    vals = (CTYPE[kind] * n)(*[p[1] for p in pairs])
+                    fname = SET[kind]
+                self._check(inst, fname, inst.fn[fname](inst.c, vrs, n, vals))
+            self._check(inst, "fmi2SetupExperiment",
+                        inst.fn["fmi2SetupExperiment"](inst.c, 0, 0.0, sim.start, 1, sim.stop))
+            self._check(inst, "fmi2EnterInitializationMode",
+                        inst.fn["fmi2EnterInitializationMode"](inst.c))
+        for inst in sim.instances:
+            self._check(inst, "fmi2ExitInitializationMode",
+                        inst.fn["fmi2ExitInitializationMode"](inst.c))
+            inst.state = "initialized"
+
+    # -- the loop ------------------------------------------------------------------------
+    def execute(self):
+        """Run; return a :class:`RunResult` or raise FMUError, HookError or Interrupted."""
+        sim = self.sim
+        t_wall0 = _time.perf_counter()
+        callbacks = self._callbacks()
+        failure = None
+        bar = None
+        step_wall = 0.0
+        try:
+            with self.interrupt:
+                try:
+                    if self.csv_path is not None:
+                        self.csv = CsvWriter(self.csv_path, self.rows.names)
+                    self._initialize(callbacks)
+                    self.exchange = Exchange(sim, self.in_slot, self.in_counts, self.fail)
+                    self.rows.attach(self.exchange.out)
+                    self.exchange.exchange()
+                    self.rows.record(sim.start)
+                    bar = progress_bar(self.progress, sim.n, sim.system.name)
+                    t_step0 = _time.perf_counter()
+                    if self.real_time is not None or self.hook is not None:
+                        self.hil = Hil(self)
+                        if self.hil.pacer is not None:
+                            self.hil.pacer.start()
+                        self.hil.point(sim.start, 0, False)
+                        if self.hook is not None:
+                            self.exchange.transfer(self.exchange.sets)
+                    try:
+                        self._step(STEPPERS[sim.algorithm](self), bar)
+                    finally:
+                        step_wall = _time.perf_counter() - t_step0
+                except (FMUError, HookError) as exc:
+                    failure = exc
+                except KeyboardInterrupt:
+                    # between FMI calls: every instance is in a state where terminate is allowed
+                    failure = Interrupted(self.t)
+        finally:
+            if bar is not None:
+                bar.close()
+            for inst in reversed(sim.instances):
+                inst.shutdown()
+            if self.csv is not None:
+                self.csv.catch_up(self.rows)
+                self.csv.close()
+        result = self.rows.result()
+        summary = self._summary(failure, _time.perf_counter() - t_wall0, step_wall)
+        if failure is not None:
+            failure.result = result
+            failure.summary = summary
+            raise failure
+        return RunResult(result, summary)
+
+    def _step(self, stepper, bar):
+        """Every step, chunk by chunk; between chunks: Ctrl-C, CSV rows, progress bar."""
+        n = self.sim.n
+        chunk = max(CHUNK_ROWS * self.sim.every, 1)
+        paced = self.hil is not None and self.hil.pacer is not None
+        for k0 in range(0, n, chunk):
+            k1 = min(k0 + chunk, n)
+            stepper.run_chunk(k0, k1)
+            self.interrupt.check()
+            if self.csv is not None and not paced and \
+                    self.rows.row - self.csv.written >= CHUNK_ROWS:
+                self.csv.catch_up(self.rows)
+            if bar is not None:
+                bar.update(k1 - bar.n)
+
+    def _summary(self, failure, wall_time, step_wall):
+        sim = self.sim
+        summary = RunSummary(
+            system=sim.system.name, algorithm=sim.algorithm, start_time=sim.start,
+            stop_time=sim.stop, step_size=sim.h, steps=sim.n, steps_done=self.steps_done,
+            rows=self.rows.row, components=len(sim.instances),
+            wall_time=wall_time, step_wall_time=step_wall,
+            loops=sim.loops, notices=list(sim.notices), warnings=self._warnings(),
+            order=list(sim.order) if sim.algorithm == "gauss-seidel" else
+            [i.name for i in sim.instances],
+            csv_path=str(self.csv_path) if self.csv_path is not None else None,
+            failure=str(failure) if failure else None)
+        if self.hook is not None:
+            summary.hook = hook_name(self.hook)
+        pacer = self.hil.pacer if self.hil is not None else None
+        if pacer is not None:
+            summary.real_time = pacer.factor
+            summary.steps_late, summary.max_lateness = pacer.late, pacer.max_lateness
+            summary.paced_wall_time = pacer.wall_time if pacer.wall0 is not None else None
+        return summary
+
+    def _warnings(self):
+        out = []
+        for name, msgs in self.messages.items():
+            for st, text in msgs:
+                if st == WARNING and text not in out:
+                    out.append(text if text.startswith(name) else f"{name}: {text}")
+        return out

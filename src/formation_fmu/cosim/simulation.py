@@ -1,0 +1,327 @@
+"""The runner's entry points: :class:`Simulation` (a system planned, ready to run) and :func:`simulate`.
+
+Planning reads the FMU files (model descriptions, no instance yet) and checks
+everything a run needs before any FMU is instantiated: the time grid, the
+parameters, the connections (known variables, causality, type, one source per
+input), the recorded outputs; then it lays out the exchange buffers (one
+*slot* per variable) and derives the stepping order, the loops and the
+initial propagation passes (:mod:`formation_fmu.cosim.graph`).
+"""
+from pathlib import Path
+
+from ..hil import HookError
+from ..ssp.model import System
+from .errors import FMUError, Interrupted, SetupError
+from .fmus import TYPES, Instance, Unit, kind_of
+from .graph import feedthrough_passes, stepping_order
+from .parameters import grid, parameter_value, split_name
+from .run import Run
+
+ALGORITHMS = ("jacobi", "gauss-seidel")
+
+
+def _read(path):
+    """Read a system from a path with the project's SSP reader (raises SSPError)."""
+    from ..ssp.reader import read_system
+    return read_system(path)
+
+
+class Simulation:
+    """A system with its options checked, ready to :meth:`run`.
+
+    Parameters: see :func:`simulate`.  The FMU files are read (model
+    descriptions) here; the FMUs are instantiated by :meth:`run`.
+
+    Attributes
+    ----------
+    system : System
+    algorithm : str
+    start, stop, h : float
+        Start and stop time, step size [s].
+    n, every : int
+        Number of steps; a row is recorded every *every* steps (and at the end).
+    instances : list of Instance
+        In SSD order.
+    src_of : dict
+        ``{(component, input): (component, output)}``.
+    recorded : list of (str, str)
+        The recorded ``(component, variable)``, in column order.
+    read : dict
+        ``{component: [variable]}`` read after every step.
+    slot, in_slot : dict
+        ``{(component, variable): (type, index)}`` into the output (input) buffers.
+    order, loops, passes, notices
+        Gauss-Seidel order, loops, initial propagation passes, notices for the summary.
+    """
+
+    def __init__(self, system, start_time=None, stop_time=None, step_size=None,
+                 algorithm="jacobi", outputs=None, output_interval=None, parameters=None):
+        if not isinstance(system, System):
+            system = _read(system)
+        self.system = system
+        if algorithm not in ALGORITHMS:
+            raise SetupError(f"algorithm {algorithm!r} unknown; use one of {', '.join(ALGORITHMS)}")
+        self.algorithm = algorithm
+        exp = system.experiment
+        self.start = start_time if start_time is not None else (exp.start_time or 0.0)
+        self.stop = stop_time if stop_time is not None else exp.stop_time
+        self.h = step_size if step_size is not None else exp.step_size
+        if self.stop is None:
+            raise SetupError(f"{self._where()}: no stop time (no DefaultExperiment stopTime); "
+                             "give stop_time")
+        if self.h is None:
+            raise SetupError(f"{self._where()}: no step size (no step size annotation); "
+                             "give step_size")
+        self.n = grid(self.start, self.stop, self.h)
+        if output_interval is None:
+            self.every = 1
+        else:
+            self.every = grid(0.0, output_interval, self.h, "output_interval")
+        if not system.components:
+            raise SetupError(f"{self._where()}: the system has no components")
+        names = list(system.components)
+        self._instances(names)
+        self._parameters(names, parameters or {})
+        self._connections()
+        self._recorded(names, outputs)
+        self._slots()
+        self._loops(names)
+
+    def _where(self):
+        return str(self.system.path) if self.system.path else f"system {self.system.name!r}"
+
+    # -- planning (no FMU instantiated) -------------------------------------------------
+    def _instances(self, names):
+        """One Instance per component; one Unit per FMU file."""
+        units = {}
+        self.instances = []
+        for name in names:
+            comp = self.system.components[name]
+            key = Path(comp.fmu).resolve()
+            if key not in units:
+                units[key] = Unit(comp.fmu)
+            self.instances.append(Instance(name, units[key]))
+        self._by_name = {inst.name: inst for inst in self.instances}
+
+    def _parameters(self, names, overrides):
+        """Bindings, then overrides; each checked against its FMU variable."""
+        self.params = {name: dict(self.system.components[name].parameters) for name in names}
+        for key, value in overrides.items():
+            c, v = split_name(key, names, "parameter")
+            self.params[c][v] = value
+        self.param_values = {}
+        for inst in self.instances:
+            self.param_values[inst.name] = [parameter_value(self._where(), inst, var, value)
+                                            for var, value in self.params[inst.name].items()]
+
+    def _connections(self):
+        """``src_of``: every connection checked (variables, causality, type, one source)."""
+        by_name = self._by_name
+        src_of = {}
+        for con in self.system.connections:
+            where = (f"{self._where()}: connection {con.start_element}.{con.start_connector} -> "
+                     f"{con.end_element}.{con.end_connector}")
+            ends = []
+            for elem, conn, want in ((con.start_element, con.start_connector, "output"),
+                                     (con.end_element, con.end_connector, "input")):
+                if elem not in by_name:
+                    raise SetupError(f"{where}: unknown component {elem!r}")
+                var = by_name[elem].unit.variables.get(conn)
+                if var is None:
+                    raise SetupError(f"{where}: {elem} ({by_name[elem].unit.path.name}) has no "
+                                     f"variable {conn!r}")
+                if var.causality != want:
+                    raise SetupError(f"{where}: {elem}.{conn} is an {var.causality}, "
+                                     f"not an {want}")
+                if kind_of(var) not in TYPES:
+                    raise SetupError(f"{where}: {elem}.{conn} is of type {var.type}; "
+                                     "the runner connects Real, Integer and Boolean variables")
+                ends.append(var)
+            if kind_of(ends[0]) != kind_of(ends[1]):
+                raise SetupError(f"{where}: type mismatch, {ends[0].type} -> {ends[1].type}")
+            dst = (con.end_element, con.end_connector)
+            if dst in src_of:
+                raise SetupError(f"{where}: input {dst[0]}.{dst[1]} is already connected to "
+                                 f"{src_of[dst][0]}.{src_of[dst][1]}")
+            src_of[dst] = (con.start_element, con.start_connector)
+        self.src_of = src_of
+
+    def _recorded(self, names, outputs):
+        """What each instance reads every step (all outputs, plus recorded non-outputs)."""
+        by_name = self._by_name
+        read = {inst.name: [v.name for v in inst.unit.md.modelVariables
+                            if v.causality == "output" and kind_of(v) in TYPES]
+                for inst in self.instances}
+        if outputs is None:
+            recorded = [(n, v) for n in names for v in read[n]]
+        else:
+            if isinstance(outputs, str):
+                outputs = [outputs]
+            recorded = []
+            for key in outputs:
+                c, v = split_name(key, names, "output")
+                var = by_name[c].unit.variables.get(v)
+                if var is None:
+                    raise SetupError(f"output {key!r}: {c} ({by_name[c].unit.path.name}) has no "
+                                     f"variable {v!r}")
+                if kind_of(var) not in TYPES:
+                    raise SetupError(f"output {key!r} is of type {var.type}; the runner records "
+                                     "Real, Integer and Boolean variables")
+                if v not in read[c]:
+                    read[c].append(v)
+                if (c, v) not in recorded:
+                    recorded.append((c, v))
+        self.recorded = recorded
+        self.read = read
+
+    def _slots(self):
+        """Buffer layout: one buffer per type, instance slices in SSD order."""
+        self.slot = {}          # (comp, var) -> (kind, index into the kind's buffer)
+        counts = dict.fromkeys(TYPES, 0)
+        for inst in self.instances:
+            for v in self.read[inst.name]:
+                k = kind_of(inst.unit.variables[v])
+                self.slot[(inst.name, v)] = (k, counts[k])
+                counts[k] += 1
+        # (comp, input) -> (kind, index into the kind's input buffer)
+        self.in_slot, in_counts = self.input_slots()
+        self.counts, self.in_counts = counts, in_counts
+
+    def _loops(self, names):
+        """Stepping order, loops, initial propagation passes; algebraic loops checked."""
+        edges = [(s[0], d[0]) for d, s in self.src_of.items()]
+        self.order, self.loops = stepping_order(names, edges)
+        self.notices = []
+        self.passes, algebraic = feedthrough_passes(
+            self.src_of, {inst.name: inst.unit.feedthrough for inst in self.instances},
+            len(self.instances))
+        for comps, path in algebraic:
+            text = (f"algebraic loop between {', '.join(comps)} (direct feedthrough along "
+                    f"{' -> '.join(path)})")
+            if self.algorithm == "gauss-seidel":
+                raise SetupError(f"{self._where()}: {text}; a fixed-step Gauss-Seidel master "
+                                 "cannot solve it")
+            self.notices.append(f"{text}: Jacobi delays it by one step; initial outputs after "
+                                f"{self.passes} propagation passes may be inconsistent")
+
+    def input_slots(self, unconnected=False):
+        """Slots of the inputs the runner sets: ``({(comp, input): (kind, index)}, counts)``.
+
+        Every connected input; with *unconnected*, every other Real, Integer or
+        Boolean input too (the ``on_step`` hook may override any input).  The
+        slots of one instance and type are contiguous, instances in SSD order.
+        """
+        slots, counts = {}, dict.fromkeys(TYPES, 0)
+        for inst in self.instances:
+            names = [v for (c, v) in self.src_of if c == inst.name]
+            if unconnected:
+                names += [v.name for v in inst.unit.md.modelVariables
+                          if v.causality == "input" and kind_of(v) in TYPES
+                          and (inst.name, v.name) not in self.src_of]
+            for v in names:
+                k = kind_of(inst.unit.variables[v])
+                slots[(inst.name, v)] = (k, counts[k])
+                counts[k] += 1
+        return slots, counts
+
+    # -- running ---------------------------------------------------------------------
+    def run(self, csv_path=None, progress=None, real_time=None, on_step=None):
+        """Instantiate, initialize, step and free every FMU; return a :class:`RunResult`.
+
+        Parameters
+        ----------
+        csv_path, progress, real_time, on_step
+            See :func:`simulate`.
+
+        Raises
+        ------
+        SetupError
+            a bad *real_time* or *on_step* (nothing was run).
+        FMUError
+            an FMU failed; ``.result`` holds the rows computed before.
+        formation_fmu.hil.HookError
+            *on_step* raised; ``.result`` holds the rows computed before.
+        """
+        if real_time is not None or on_step is not None:
+            from ..hil import check_real_time
+            try:
+                real_time = check_real_time(real_time)
+            except ValueError as exc:
+                raise SetupError(str(exc)) from None
+            if on_step is not None and not callable(on_step):
+                raise SetupError(f"on_step = {on_step!r} is not callable")
+        return Run(self, csv_path, progress, real_time, on_step).execute()
+
+
+def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm="jacobi",
+             outputs=None, output_interval=None, csv_path=None, progress=None, parameters=None,
+             echo=print, real_time=None, on_step=None):
+    """Run an SSP system of FMI 2.0 co-simulation FMUs with a fixed-step master.
+
+    Parameters
+    ----------
+    system : System or path
+        A :class:`formation_fmu.ssp.model.System`, or a .ssp, .ssd or folder
+        read with :func:`formation_fmu.ssp.reader.read_system` (which raises
+        :class:`formation_fmu.ssp.SSPError` for a bad file).
+    start_time, stop_time, step_size : float, optional
+        [s]; default: the system's DefaultExperiment and step size annotation.
+        ``(stop_time - start_time) / step_size`` must be an integer.
+    algorithm : {"jacobi", "gauss-seidel"}
+        Coupling scheme (see the module documentation).
+    outputs : list of str, optional
+        ``"component.variable"`` to record; default every output of every component.
+    output_interval : float, optional
+        Record every ``output_interval`` seconds (a multiple of the step size);
+        default every step.  The last row is always the stop time.
+    csv_path : path, optional
+        Write the rows to this CSV file as the run goes.
+    progress : bool, optional
+        Progress bar on stderr; default: when stderr is a terminal.
+    parameters : dict, optional
+        ``{"component.variable": value}`` set before initialization, over the
+        system's parameter bindings.
+    echo : callable or None
+        Called with the run summary's text at the end (default print; None: quiet).
+    real_time : float, optional
+        Real-time factor (1.0 = wall clock, 2.0 = twice as fast): each
+        communication point is reached no earlier than its wall-clock target;
+        late points are counted in the summary (see :mod:`formation_fmu.hil`).
+        Default: as fast as possible.
+    on_step : callable, optional
+        ``on_step(step)`` with a :class:`formation_fmu.hil.Step` at the start
+        time and after every communication step: ``step.time``,
+        ``step.get("comp.var")`` (outputs), ``step.set("comp.var", value)``
+        (override an input for the next step).
+
+    Returns
+    -------
+    numpy.ndarray
+        Structured array, field ``time`` [s] and one float field per recorded
+        ``"component.variable"``.
+
+    Raises
+    ------
+    SetupError
+        bad system or options (nothing was run).
+    FMUError
+        an FMU failed; ``.result`` holds the rows computed before.
+    formation_fmu.hil.HookError
+        *on_step* raised (its exception is the ``__cause__``); ``.result``
+        holds the rows computed before; every FMU was terminated and freed.
+    Interrupted
+        Ctrl-C; ``.result`` holds the rows computed before; every FMU was
+        terminated and freed, the CSV flushed.
+    """
+    sim = Simulation(system, start_time, stop_time, step_size, algorithm, outputs,
+                     output_interval, parameters)
+    try:
+        res = sim.run(csv_path=csv_path, progress=progress, real_time=real_time,
+                      on_step=on_step)
+    except (FMUError, HookError, Interrupted) as exc:
+        if echo is not None:
+            echo(exc.summary.format())
+        raise
+    if echo is not None:
+        echo(res.summary.format())
+    return res.data
