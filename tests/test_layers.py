@@ -25,10 +25,10 @@ LAYERS = (
     ("paths",),                                          # where the package's files are
     ("scenario", "hil", "fmuhost"),                      # systems as data; HIL glue; fmpy host
     ("ssp",),                                            # SSP 1.0 files <-> System
-    ("build", "cosim"),                                  # FMU and .ssp build; the runner
+    ("build", "cosim", "scenario_file"),                 # FMU and .ssp build; the runner; TOML
     ("metrics", "reference"),                            # formation metrics; reference model
     ("report", "convergence", "container", "external"),  # figures/summary; studies; adapters
-    ("pipeline",),                                       # the main job
+    ("pipeline", "scenario_run"),                        # the main job; a scenario file's run
     ("cli", "__init__"),                                 # the command line, the package API
 )
 LAYER = {unit: i for i, units in enumerate(LAYERS) for unit in units}

@@ -1,5 +1,6 @@
 """The ``formation`` command line."""
 import argparse
+import os
 import sys
 
 
@@ -42,20 +43,55 @@ def _cmd_validate(args):
 
 
 def _cmd_write_ssp(args):
+    """``formation write-ssp [FILE.toml|NAME] [DIR]``: exit 0, 1 (writing failed), 2 (bad input)."""
+
     from .scenario import SCENARIOS
+    from .scenario_file import ScenarioFileError, resolve
     from .ssp import SSPError
     from .ssp.writer import write_ssp_folder
-    if args.scenario not in SCENARIOS:
-        print(f"formation write-ssp: unknown scenario {args.scenario!r}; known: "
-              f"{', '.join(SCENARIOS)}", file=sys.stderr)
+    where = list(args.where)
+    if len(where) > 2:
+        print("formation write-ssp: expected [FILE.toml|NAME] [DIR], got "
+              f"{' '.join(where)}", file=sys.stderr)
         return 2
+    spec = where.pop(0) if len(where) == 2 or (where and where[0].endswith(".toml")) \
+        else args.scenario
     try:
-        for p in write_ssp_folder(SCENARIOS[args.scenario], args.folder):
-            print(f"wrote {p}")
+        sf = None if spec in SCENARIOS else resolve(spec)
+        if sf is None and spec not in SCENARIOS:
+            print(f"formation write-ssp: unknown scenario {spec!r}; known: "
+                  f"{', '.join(_builtin_names())}, or a .toml file", file=sys.stderr)
+            return 2
+        if sf is None:
+            for p in write_ssp_folder(SCENARIOS[spec], where[0] if where else "ssp"):
+                print(f"wrote {p}")
+        else:
+            from .build import BuildError
+            from .scenario_run import write_ssp
+            out = where[0] if where else f"build/ssp/{sf.scenario.name}"
+            try:
+                files, archive = write_ssp(sf, out, build_dir=args.build_dir)
+            except BuildError as exc:
+                print(f"formation write-ssp: build failed: {exc}", file=sys.stderr)
+                return 1
+            for p in files + [archive]:
+                print(f"wrote {p}")
+            if sf.schedule:
+                print(f"note: {sf.path}: the schedule ({len(sf.schedule)} change(s)) is not part "
+                      "of the SSP files (SSP 1.0 has no events); `formation run` applies it, "
+                      "other masters run without it (docs/scenarios.md)")
+    except ScenarioFileError as exc:
+        print(f"formation write-ssp: {exc}", file=sys.stderr)
+        return 2
     except SSPError as exc:
         print(f"formation write-ssp: {exc}", file=sys.stderr)
         return 1
     return 0
+
+
+def _builtin_names():
+    from .scenario_file import builtin_names
+    return builtin_names()
 
 
 def _cmd_convergence(args):
@@ -77,6 +113,16 @@ def _cmd_convergence(args):
 
 def _cmd_run(args):
     """``formation run PATH|paper``: exit 0, 1 (an FMU failed, or a build failed), 2 (bad input)."""
+    from .scenario_file import ScenarioFileError, resolve
+    if not (args.path == "paper" and not os.path.exists(args.path)):
+        try:
+            sf = resolve(args.path)
+        except ScenarioFileError as exc:
+            print(f"formation run: {exc}", file=sys.stderr)
+            return 2
+        if sf is not None:
+            from .scenario_run import command
+            return command(args, sf)
     from .report import run_command
     return run_command(args)
 
@@ -113,8 +159,13 @@ def main(argv=None):
     p.add_argument("paths", nargs="+", metavar="PATH", help=".fmu, .ssp, folder or .ssd")
     p.set_defaults(func=_cmd_validate)
     p = sub.add_parser("write-ssp", help="write SystemStructure.ssd and .ssv files of a scenario")
-    p.add_argument("folder", nargs="?", default="ssp", help="output folder (default: ssp)")
+    p.add_argument("where", nargs="*", metavar="[FILE.toml|NAME] [DIR]",
+                   help="a scenario file or a built-in scenario's name, and the output folder "
+                   "(default: ssp for the paper, else build/ssp/<name>; with a scenario file "
+                   "the folder also gets <name>.ssp with the FMUs)")
     p.add_argument("--scenario", default="paper", help="scenario name (default: paper)")
+    p.add_argument("--build-dir", default="build", help="where the FMUs a scenario file's "
+                   ".ssp needs are (built when missing; default: build)")
     p.set_defaults(func=_cmd_write_ssp)
     p = sub.add_parser("convergence", help="convergence study in the communication step "
                        "(reference model, paper scenario, disturbance off)")
@@ -125,18 +176,23 @@ def main(argv=None):
                    "the 'exact' run)")
     p.add_argument("--stop-time", type=float, default=20.0, help="[s] (default: 20)")
     p.set_defaults(func=_cmd_convergence)
-    p = sub.add_parser("run", help="run an SSP system (.ssp, folder or .ssd), or 'paper': "
-                       "build what is missing, run the paper's scenario, write results/paper/")
-    p.add_argument("path", metavar="PATH|paper", help="the system, or 'paper' for the main job")
+    p = sub.add_parser("run", help="run an SSP system (.ssp, folder or .ssd), a scenario file "
+                       "(.toml) or a built-in scenario by name; 'paper': build what is "
+                       "missing, run the paper's scenario, write results/paper/")
+    p.add_argument("path", metavar="PATH|FILE.toml|NAME",
+                   help="the system, a scenario file, a built-in scenario (paper: the main job)")
     p.add_argument("--stop-time", type=float, help="[s] (default: the DefaultExperiment's)")
     p.add_argument("--step-size", type=float, help="[s] (default: the system's)")
-    p.add_argument("--algorithm", default="jacobi", choices=("jacobi", "gauss-seidel"))
+    p.add_argument("--algorithm", choices=("jacobi", "gauss-seidel"),
+                   help="coupling (default: the scenario file's, else jacobi)")
     p.add_argument("--output-interval", type=float, help="[s] record every ... (default: every step)")
     p.add_argument("--outputs", nargs="+", metavar="COMPONENT.VARIABLE",
                    help="variables to record (default: every output)")
     p.add_argument("--csv", help="CSV file (default: OUT/results.csv)")
     p.add_argument("--out", help="output folder (default: results/<system name>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--build-dir", default="build", help="where the FMUs are built for 'paper' "
+                   "and scenario files (default: build)")
     p.add_argument("--real-time", type=float, nargs="?", const=1.0, metavar="FACTOR",
                    help="pace the run to the wall clock (FACTOR 1 = real time, the default; "
                    "2 = twice as fast); the summary counts late steps (docs/hil.md)")

@@ -44,6 +44,10 @@ class Pair:
     leader: str
     rho_d: float
     phi_d: float
+    #: desired rho_d [m] and phi_d [rad] at every row, when they change during the run
+    #: (a scenario file's schedule); None: the constants above hold throughout.
+    rho_d_t: object = None
+    phi_d_t: object = None
 
 
 def formation_pairs(system):
@@ -95,8 +99,10 @@ def formation_errors(data, pair):
     lx, ly, lth = (data[f"{pair.leader}.{v}"].tolist() for v in ("x", "y", "theta"))
     fx, fy = (data[f"{pair.follower}.{v}"].tolist() for v in ("x", "y"))
     rho, phi = zip(*map(formation_measures, lx, ly, lth, fx, fy))
-    e_rho = pair.rho_d - np.array(rho)
-    e_phi = np.array([wrap_angle(pair.phi_d - p) for p in phi])
+    rho_d = pair.rho_d if pair.rho_d_t is None else np.asarray(pair.rho_d_t)
+    phi_d = np.full(len(phi), pair.phi_d) if pair.phi_d_t is None else np.asarray(pair.phi_d_t)
+    e_rho = rho_d - np.array(rho)
+    e_phi = np.array([wrap_angle(d - p) for d, p in zip(phi_d.tolist(), phi)])
     return e_rho, e_phi
 
 
@@ -154,6 +160,8 @@ def _plt():
 
 
 COLORS = {"leader": "black"}
+#: Followers beyond which the figures carry no legend (it would not fit).
+MAX_LEGEND = 8
 _CYCLE = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
 
 
@@ -189,7 +197,8 @@ def plot_trajectories(data, pairs, path, instants=(0.0, 4.0, 8.0, 12.0, 16.0, 20
     ax.set_ylabel("y [m]")
     ax.set_title("Trajectories in the x-y plane")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    if len(pairs) <= MAX_LEGEND:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
@@ -225,8 +234,9 @@ def plot_errors(data, pairs, path, zoom_from=10.0):
             a.grid(True, alpha=0.3)
     axes[0, 0].set_title("Formation errors")
     axes[0, 1].set_title(f"Zoom, t >= {zoom_from:g} s")
-    axes[0, 0].legend(fontsize=8)
-    axes[0, 1].legend(fontsize=7, loc="upper right")
+    if len(pairs) <= MAX_LEGEND:
+        axes[0, 0].legend(fontsize=8)
+        axes[0, 1].legend(fontsize=7, loc="upper right")
     for a in axes[1]:
         a.set_xlabel("time [s]")
     fig.tight_layout()
@@ -281,7 +291,7 @@ def format_table(metrics):
     return "\n".join(lines)
 
 
-def write_report(system, result, out_dir, echo=print):
+def write_report(system, result, out_dir, echo=print, pairs=None):
     """Figures, summary.json and the table for a run of a formation system.
 
     Parameters
@@ -290,6 +300,8 @@ def write_report(system, result, out_dir, echo=print):
     result : formation_fmu.cosim.RunResult
     out_dir : path
     echo : callable or None
+    pairs : list of Pair, optional
+        Default :func:`formation_pairs` of *system* (constant rho_d, phi_d).
 
     Returns
     -------
@@ -298,7 +310,8 @@ def write_report(system, result, out_dir, echo=print):
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    pairs = formation_pairs(system)
+    if pairs is None:
+        pairs = formation_pairs(system)
     names = set(result.data.dtype.names)
     needed = {f"{p.leader}.{v}" for p in pairs for v in ("x", "y", "theta")} | {
         f"{p.follower}.{v}" for p in pairs for v in ("x", "y")}
@@ -376,7 +389,8 @@ def run_command(args):
         return code
 
     options = {k: getattr(args, k) for k in ("stop_time", "step_size", "algorithm",
-                                             "output_interval", "outputs")}
+                                             "output_interval", "outputs")
+               if getattr(args, k) is not None}
     progress = False if args.no_progress else None
     real_time = getattr(args, "real_time", None)
     try:

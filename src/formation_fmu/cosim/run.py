@@ -118,6 +118,8 @@ class Run:
                     self._initialize(callbacks)
                     self.exchange = Exchange(sim, self.in_slot, self.in_counts, self.fail)
                     self.rows.attach(self.exchange.out)
+                    # held unconnected inputs (a hook) start from the FMUs' values, not zero
+                    self.exchange.transfer([self.exchange.held_gets])
                     self.exchange.exchange()
                     self.rows.record(sim.start)
                     bar = progress_bar(self.progress, sim.n, sim.system.name)

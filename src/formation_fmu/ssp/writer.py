@@ -69,6 +69,12 @@ def source_interface(model, sources=None):
     -------
     tuple of Variable
     """
+    return tuple(Variable(v.name, v.kind, v.type, v.unit) for v in source_variables(model, sources))
+
+
+def source_variables(model, sources=None):
+    """The full declarations of *model*: ``formation_fmu.core.fmi.V`` tuples
+    (name, kind, unit, start, description, type, check), as the FMU declares them."""
     from ..errors import BuildError
     from ..paths import find_sources
     try:
@@ -81,7 +87,7 @@ def source_interface(model, sources=None):
     spec = importlib.util.spec_from_file_location(f"_formation_interface_{model}", script)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return tuple(Variable(v.name, v.kind, v.type, v.unit) for v in mod.VARIABLES)
+    return tuple(mod.VARIABLES)
 
 
 def scenario_interfaces(scenario, sources=None):

@@ -1,0 +1,132 @@
+"""Running a scenario file: its .ssp, the run with its schedule, the report.
+
+``formation run FILE.toml`` and ``formation write-ssp FILE.toml DIR`` call
+these; so do the sweeps (:mod:`formation_fmu.sweep`) and the ablations
+(:mod:`formation_fmu.ablations`).
+"""
+from pathlib import Path
+
+from .scenario_file import ScheduleHook
+
+
+def fmu_folder(build_dir="build", echo=None):
+    """``<build_dir>/fmus``, with the three FMUs built there when missing or stale."""
+    from .build import ensure_built
+    ensure_built(build_dir, echo=echo)
+    return Path(build_dir) / "fmus"
+
+
+def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None):
+    """Write the scenario's SSP files into *out_dir* and the archive ``<out_dir>/<name>.ssp``.
+
+    Parameters
+    ----------
+    sf : formation_fmu.scenario_file.ScenarioFile
+    out_dir : path
+        Gets ``SystemStructure.ssd``, one ``.ssv`` per component and the
+        ``.ssp`` (those files and ``resources/<Model>.fmu``).
+    fmu_dir : path, optional
+        The built FMUs (default: ``<build_dir>/fmus``, built when missing).
+
+    Returns
+    -------
+    (list of Path, Path)
+        The folder's files and the archive.
+    """
+    from .ssp.archive import build_ssp
+    from .ssp.writer import write_ssp_folder
+    if fmu_dir is None:
+        fmu_dir = fmu_folder(build_dir, echo)
+    files = write_ssp_folder(sf.scenario, out_dir)
+    return files, build_ssp(sf.scenario, out_dir, fmu_dir)
+
+
+def simulation(sf, ssp_dir, fmu_dir, **options):
+    """A :class:`formation_fmu.cosim.Simulation` of the scenario, read from a fresh .ssp.
+
+    *options* go to the Simulation (``stop_time``, ``step_size``,
+    ``algorithm`` (default: the file's), ``outputs``, ``output_interval``,
+    ``parameters``); None values are dropped.
+    """
+    from .cosim import Simulation
+    from .ssp.archive import build_ssp
+    from .ssp.reader import read_system
+    system = read_system(build_ssp(sf.scenario, ssp_dir, fmu_dir))
+    options = {k: v for k, v in options.items() if v is not None}
+    options.setdefault("algorithm", sf.algorithm)
+    return Simulation(system, **options)
+
+
+def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_time=None,
+        csv_path=None, extra_schedule=(), **options):
+    """Run a scenario file as ``formation run paper`` runs the paper: CSV, figures, summary.
+
+    Parameters
+    ----------
+    sf : formation_fmu.scenario_file.ScenarioFile
+    out_dir : path, optional
+        Default ``results/<name>``.
+    build_dir : path
+        FMUs in ``<build_dir>/fmus`` (built when missing), the scenario's
+        archive written to ``<build_dir>/ssp/<name>.ssp``.
+    extra_schedule : sequence of ScheduleEntry
+        Changes added to the file's schedule.
+    **options
+        See :func:`simulation`.
+
+    Returns
+    -------
+    (RunResult, dict)
+        The run and the content of summary.json.
+    """
+    from .report import write_report
+    out = Path(out_dir or Path("results") / sf.scenario.name)
+    fmu_dir = fmu_folder(build_dir, echo)
+    sim = simulation(sf, Path(build_dir) / "ssp", fmu_dir, **options)
+    hook = ScheduleHook(sf, extra_schedule) if (sf.schedule or extra_schedule) else None
+    result = sim.run(csv_path=csv_path or out / "results.csv", progress=progress,
+                     real_time=real_time, on_step=hook)
+    if echo is not None:
+        echo(result.summary.format())
+    pairs = None
+    if hook is not None:
+        from .report import formation_pairs
+        pairs = hook.pairs(formation_pairs(sim.system), result.data["time"])
+    return result, write_report(sim.system, result, out, echo=echo, pairs=pairs)
+
+
+def command(args, sf):
+    """``formation run FILE.toml|NAME`` (see :mod:`formation_fmu.cli`) for the scenario file *sf*.
+
+    Exit codes as for an .ssp: 0 done, 1 an FMU failed (rows kept) or the build
+    failed, 2 bad input, 130 Ctrl-C (rows kept).  Errors are one line on stderr.
+    """
+    import sys
+
+    from .cosim import FMUError, Interrupted, SetupError
+    from .errors import BuildError
+    from .hil import HookError
+    from .ssp.errors import SSPError
+
+    options = {k: getattr(args, k) for k in ("stop_time", "step_size", "algorithm",
+                                             "output_interval", "outputs")}
+    out = Path(args.out or Path("results") / sf.scenario.name)
+    try:
+        result, summary = run(sf, out, build_dir=args.build_dir,
+                              progress=False if args.no_progress else None, echo=print,
+                              real_time=args.real_time, csv_path=args.csv, **options)
+    except (SetupError, SSPError, OSError, FMUError, HookError, Interrupted, BuildError) as exc:
+        if isinstance(exc, BuildError):
+            code, text = 1, f"build failed: {exc}"
+        elif isinstance(exc, (FMUError, HookError, Interrupted)):
+            if exc.summary is not None:
+                print(exc.summary.format())
+            rows = len(exc.result) if exc.result is not None else 0
+            code, text = (130 if isinstance(exc, Interrupted) else 1), f"{exc} ({rows} rows kept)"
+        else:
+            code, text = 2, str(exc)
+        print(f"formation run: {text}", file=sys.stderr)
+        return code
+    print(f"wrote {out}/ (results.csv, summary.json"
+          + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "") + ")")
+    return 0
