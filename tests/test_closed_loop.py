@@ -20,8 +20,6 @@ def closed_loop(f_max=PAPER_F_MAX, stop=20.0, h=H, gains=PAPER_GAINS):
     """
     n = int(round(stop / h))
     states = [(*pose, 0.0, 0.0) for pose, _, _ in FOLLOWERS]
-    dists = [plant.Disturbance(seed, (f_max, f_max), (f_max / 2, f_max / 2))
-             for _, _, seed in FOLLOWERS]
     held = [(0.0, 0.0), (0.0, 0.0)]
     t = np.arange(n + 1) * h
     rho = np.empty((n + 1, 2))
@@ -37,9 +35,9 @@ def closed_loop(f_max=PAPER_F_MAX, stop=20.0, h=H, gains=PAPER_GAINS):
             rho[k, i], phi[k, i] = fm.formation_measures(leader[0], leader[1], leader[2], x[0], x[1])
         if k == n:
             break
-        for i in range(2):
-            f1, f2 = dists[i].sample()
-            states[i] = plant.integrate(states[i], h, 1e-3, *held[i], f1, f2, *PIONEER)
+        for i, (_, _, seed) in enumerate(FOLLOWERS):
+            states[i] = plant.advance(states[i], t[k], h, 1e-3, 1e-3, *held[i], 0.0, 0.0, seed,
+                                      (f_max, f_max), (f_max / 2, f_max / 2), *PIONEER)[0]
         held = new
     return t, rho, phi, S
 

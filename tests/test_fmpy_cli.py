@@ -54,12 +54,11 @@ def test_robot_plant_with_torque_input(fmus, tmp_path, f_max, seed):
         [("x0", x0), ("y0", y0), ("theta0", th0), ("f_m1", f_max), ("f_m2", f_max),
          ("sigma1", f_max / 2), ("sigma2", f_max / 2), ("seed", seed)])
     p = PIONEER
-    dist = plant.Disturbance(seed, (f_max, f_max), (f_max / 2, f_max / 2))
     state = (x0, y0, th0, 0.0, 0.0)
     rows = [state]
     acc = [plant.accelerations(0.0, 0.0, u["tau_l"][0], u["tau_r"][0], 0.0, 0.0, *p)]
     for k in range(len(t) - 1):
-        f1, f2 = dist.sample()
+        f1, f2 = plant.disturbance_sample(seed, k, (f_max, f_max), (f_max / 2, f_max / 2))
         state = plant.integrate(state, H, H, u["tau_l"][k], u["tau_r"][k], f1, f2, *p)
         rows.append(state)
         acc.append(plant.accelerations(state[3], state[4], u["tau_l"][k], u["tau_r"][k], f1, f2, *p))

@@ -57,18 +57,14 @@ def zero_first_sample_reference(scenario, stop_time):
     system, x0, fields, resolved = reference.build(scenario, H)
     t = reference.time_grid(H, stop_time)
     n = len(t) - 1
-    u = np.zeros((system.ninputs, len(t)))
-    plants = [c.name for c in scenario.components if c.model == "RobotPlant"]
-    for i, name in enumerate(plants):     # the inputs are f1_rand, f2_rand per plant, in order
-        u[2 * i:2 * i + 2, :n] = reference.disturbance_sequence(resolved[name], n).T
-    x1 = np.array(control.input_output_response(system, t[:2], u[:, :2], x0,
+    x1 = np.array(control.input_output_response(system, t[:2], 0.0, x0,
                                                 return_x=True).states[:, 1])
     labels = system.state_labels
     for c in scenario.components:
         if c.model == "FormationController":
             for k, v in law_at(resolved[c.name]).items():
                 x1[labels.index(f"{c.name}_{k}")] = v
-    resp = control.input_output_response(system, t[1:], u[:, 1:], x1)
+    resp = control.input_output_response(system, t[1:], 0.0, x1)
     out = np.zeros(n, dtype=[("time", "f8")] + [(f, "f8") for f in fields])
     out["time"] = resp.time
     for i, f in enumerate(fields):
@@ -115,11 +111,14 @@ def test_parameters_are_ignored_unless_passed_by_hand(paper_ssp):
 
 
 @pytest.mark.slow
-def test_only_the_first_sample_differs_over_the_paper_run(paper_ssp):
+def test_only_the_first_sample_differs_over_the_paper_run(paper_ssp, on_accumulating_clock):
     """20 s: fmpy = the zero-first-sample reference to 1e-9 (measured 8.1e-12); != the runner."""
     theirs = run_isolated("fmpy-ssp", paper_ssp)
     assert len(theirs) == 20000 and theirs["time"][-1] == pytest.approx(20.0 - H, abs=1e-9)
-    want = zero_first_sample_reference(PAPER, 20.0)
+    # fmpy's clock adds h to itself: the plants' reported disturbance follows it
+    want, shifted, clock = on_accumulating_clock(zero_first_sample_reference(PAPER, 20.0),
+                                                 H, first_row=-1)
+    assert shifted == 401 and np.array_equal(theirs["time"], clock)
     assert np.max(np.abs(theirs["time"] + H - want["time"])) <= 1e-9
     diff = {n: float(np.max(np.abs(theirs[n] - want[n]))) for n in want.dtype.names[1:]}
     worst = max(diff, key=diff.get)

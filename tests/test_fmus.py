@@ -96,14 +96,14 @@ def test_fmpy_command_line_info_and_simulate(fmus, model, tmp_path):
 def test_plant_fmu_equals_the_core_functions_bit_for_bit(fmus):
     s = slave(fmus, "RobotPlant", x0=1.0, y0=0.5, seed=3)
     ref_state = (1.0, 0.5, 0.0, 0.0, 0.0)
-    dist = plant.Disturbance(3, (0.5, 0.5), (0.25, 0.25))
-    t, h = 0.0, 1e-3
+    h = 1e-3
     for k in range(300):
+        t = k * h
         tau = (0.3 * math.sin(k / 30), 0.2 + 0.1 * math.cos(k / 20))
         s.set(tau_l=tau[0], tau_r=tau[1])
         s.fmu.doStep(t, h)
-        t += h
-        f = dist.sample()
+        # one piece per step (h = h_d), sample k over [t_k, t_k+1]
+        f = plant.disturbance_sample(3, k, (0.5, 0.5), (0.25, 0.25))
         ref_state = plant.integrate(ref_state, h, 1e-3, *tau, *f, *PIONEER)
         assert s.get("x", "y", "theta", "v", "omega") == list(ref_state)
         assert s.get("f1", "f2") == list(f)
@@ -168,6 +168,53 @@ def test_plant_accepts_any_communication_step(fmus):
     assert np.all(np.isfinite(c.get("x", "v")))
     for s in (a, b, c):
         s.close()
+
+
+def _zero_torque_run(fmus, h, stop=0.4, **params):
+    """RobotPlant from rest, zero torque: (time, x, y, theta, v, omega, f1, f2) after every step."""
+    s = slave(fmus, "RobotPlant", **params)
+    rows = []
+    for k in range(int(round(stop / h))):
+        s.fmu.doStep(k * h, h)
+        rows.append([(k + 1) * h] + s.get("x", "y", "theta", "v", "omega", "f1", "f2"))
+    s.close()
+    return np.array(rows)
+
+
+def test_plant_disturbance_is_the_same_signal_for_any_communication_step(fmus):
+    """Issue 7.3: 1, 2, 4, 8 ms, zero torque: the same applied f and the same trajectory."""
+    base = _zero_torque_run(fmus, 1e-3)
+    assert len(set(base[:, 6])) > 300                      # a new sample every ms
+    for h in (2e-3, 4e-3, 8e-3):
+        run = _zero_torque_run(fmus, h)
+        stride = int(round(h / 1e-3))
+        ref = base[stride - 1::stride]
+        assert np.max(np.abs(run[:, 0] - ref[:, 0])) < 1e-12
+        # the disturbance held over the last millisecond of every step is the 1 ms run's
+        assert np.array_equal(run[:, 6:], ref[:, 6:]), h
+        assert np.max(np.abs(run[:, 1:6] - ref[:, 1:6])) < 1e-11, h
+
+
+def test_plant_disturbance_is_unchanged_by_save_and_restore(fmus):
+    """Save at 50 ms, step on, restore, step again: the same disturbance and states as one run."""
+    whole = _zero_torque_run(fmus, 2e-3, stop=0.2)
+    s = slave(fmus, "RobotPlant")
+    names = ("x", "y", "theta", "v", "omega", "f1", "f2")
+    for k in range(25):
+        s.fmu.doStep(k * 2e-3, 2e-3)
+    state = s.fmu.getFMUstate()
+    data = s.fmu.serializeFMUstate(state)
+    assert set(json.loads(bytes(data).decode())["extra"]) == {"state"}    # no generator state
+    for k in range(25, 40):
+        s.fmu.doStep(k * 2e-3, 2e-3)
+    s.fmu.setFMUstate(state)
+    again = []
+    for k in range(25, 100):
+        s.fmu.doStep(k * 2e-3, 2e-3)
+        again.append(s.get(*names))
+    assert np.array_equal(np.array(again), whole[25:, 1:])
+    s.fmu.freeFMUstate(state)
+    s.close()
 
 
 def test_two_instances_keep_independent_state(fmus):
@@ -238,7 +285,7 @@ def test_serialized_state_restores_into_another_instance(fmus, model):
 BAD_PARAMETERS = [
     ("RobotPlant", "m", 0.0), ("RobotPlant", "I", -1.0), ("RobotPlant", "r", math.nan),
     ("RobotPlant", "b", math.inf), ("RobotPlant", "h_max", 0.0), ("RobotPlant", "f_m1", -0.1),
-    ("RobotPlant", "d", math.nan),
+    ("RobotPlant", "d", math.nan), ("RobotPlant", "h_d", 0.0), ("RobotPlant", "h_d", math.nan),
     ("FormationController", "k1", 0.0), ("FormationController", "k3", -0.002),
     ("FormationController", "kappa1", -1.0), ("FormationController", "p2", math.nan),
     ("FormationController", "l1", 0.0), ("FormationController", "rho_d", 0.0),

@@ -124,8 +124,6 @@ def test_every_step_is_the_jacobi_step_of_docs_architecture():
     for follower, controller in (("follower1", "controller1"), ("follower2", "controller2")):
         pp, pc = params[follower], params[controller]
         robot = tuple(pp[k] for k in RobotParams._fields)
-        dist = plant.Disturbance(pp["seed"], (pp["f_m1"], pp["f_m2"]),
-                                 (pp["sigma1"], pp["sigma2"]))
         gains = Gains(*(pc[k] for k in Gains._fields))
         crobot = RobotParams(*(pc[k] for k in RobotParams._fields))
         # the controller's initial outputs are zero
@@ -136,8 +134,9 @@ def test_every_step_is_the_jacobi_step_of_docs_architecture():
             state = tuple(row[f"{follower}.{v}"] for v in ("x", "y", "theta", "v", "omega"))
             lead = tuple(row[f"leader.{v}"] for v in reference.OUTPUTS["LeaderTrajectory"])
             # the plant holds over [t_k, t_k+1] the torque the controller shows at t_k
-            # and the k-th drawn disturbance
-            f1, f2 = dist.sample()
+            # and the disturbance sample k (h = h_d = 1 ms: one sample per step)
+            f1, f2 = plant.disturbance_sample(pp["seed"], k, (pp["f_m1"], pp["f_m2"]),
+                                              (pp["sigma1"], pp["sigma2"]))
             assert (nxt[f"{follower}.f1"], nxt[f"{follower}.f2"]) == (f1, f2)
             after = plant.integrate(state, H, pp["h_max"], row[f"{controller}.tau_l"],
                                     row[f"{controller}.tau_r"], f1, f2, *robot)

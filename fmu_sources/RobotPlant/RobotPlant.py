@@ -27,6 +27,7 @@ VARIABLES = (
     V("sigma1", "parameter", "m/s2", PAPER_F_MAX / 2, "Standard deviation of f1 before clipping (default f_m1/2)", check=check_nonnegative),
     V("sigma2", "parameter", "rad/s2", PAPER_F_MAX / 2, "Standard deviation of f2 before clipping (default f_m2/2)", check=check_nonnegative),
     V("seed", "parameter", "", 1, "Seed of the disturbance generator", type="Integer"),
+    V("h_d", "parameter", "s", 1e-3, "Sample period of the random disturbance", check=check_positive),
     V("h_max", "parameter", "s", 1e-3, "Longest internal RK4 step", check=check_positive),
     V("tau_l", "input", "N.m", 0.0, "Torque on the left wheel"),
     V("tau_r", "input", "N.m", 0.0, "Torque on the right wheel"),
@@ -41,8 +42,8 @@ VARIABLES = (
     V("omega_dot", "output", "rad/s2", 0.0, "Angular acceleration at the end of the last step (torques and disturbance of that step)"),
     V("omega_wl", "output", "rad/s", 0.0, "Left wheel angular speed"),
     V("omega_wr", "output", "rad/s", 0.0, "Right wheel angular speed"),
-    V("f1", "output", "m/s2", 0.0, "Disturbance f1 applied during the last step (random + external)"),
-    V("f2", "output", "rad/s2", 0.0, "Disturbance f2 applied during the last step (random + external)"),
+    V("f1", "output", "m/s2", 0.0, "Disturbance f1 in effect at the end of the last step (random + external)"),
+    V("f2", "output", "rad/s2", 0.0, "Disturbance f2 in effect at the end of the last step (random + external)"),
 )
 
 
@@ -56,7 +57,6 @@ class RobotPlant(Fmi2Slave):
 
     def start(self, start_time):
         self._state = (self.x0, self.y0, self.theta0, self.v0, self.omega0)
-        self._dist = plant.Disturbance(self.seed, (self.f_m1, self.f_m2), (self.sigma1, self.sigma2))
         self.f1, self.f2 = self.f1_ext, self.f2_ext
         self._outputs()
 
@@ -68,20 +68,27 @@ class RobotPlant(Fmi2Slave):
         self.omega_wl, self.omega_wr = plant.wheel_speeds(v, w, self.r, self.b)
 
     def step(self, current_time, step_size):
-        f1, f2 = self._dist.sample()
-        self.f1, self.f2 = f1 + self.f1_ext, f2 + self.f2_ext
-        self._state = plant.integrate(self._state, step_size, self.h_max, self.tau_l, self.tau_r,
-                                      self.f1, self.f2, self.m, self.I, self.r, self.b, self.d)
-        self._outputs()
-        if not all(map(math.isfinite, self._state)):
-            self.error(f"state became non-finite at t = {current_time + step_size!r} s "
-                       f"(tau_l = {self.tau_l!r}, tau_r = {self.tau_r!r}); step discarded")
+        try:
+            state, (f1, f2) = plant.advance(
+                self._state, current_time, step_size, self.h_max, self.h_d, self.tau_l,
+                self.tau_r, self.f1_ext, self.f2_ext, self.seed, (self.f_m1, self.f_m2),
+                (self.sigma1, self.sigma2), self.m, self.I, self.r, self.b, self.d)
+        except plant.StepError as exc:
+            self.error(f"doStep at t = {current_time!r} s refused: {exc}")
             return False
+        if not all(map(math.isfinite, state)):
+            self.error(f"state became non-finite at t = {current_time + step_size!r} s "
+                       f"(tau_l = {self.tau_l!r}, tau_r = {self.tau_r!r}); step discarded, "
+                       "the state and outputs keep their values at the start of the step")
+            return False
+        self._state = state
+        self.f1, self.f2 = f1, f2
+        self._outputs()
         return True
 
     def extra_state(self):
-        return {"state": list(self._state), "rng": self._dist.getstate()}
+        # the disturbance is a function of (seed, time): no generator state
+        return {"state": list(self._state)}
 
     def set_extra_state(self, extra):
         self._state = tuple(extra["state"])
-        self._dist.setstate(extra["rng"])

@@ -104,7 +104,7 @@ def _cmd_convergence(args):
               "at least three steps > 0 [ms], each dividing the largest", file=sys.stderr)
         return 2
     try:
-        study(args.out, steps, args.stop_time)
+        study(args.out, steps, args.stop_time, disturbance=args.disturbance == "on")
     except ParameterError as exc:
         print(f"formation convergence: {exc}", file=sys.stderr)
         return 2
@@ -168,13 +168,16 @@ def main(argv=None):
                    ".ssp needs are (built when missing; default: build)")
     p.set_defaults(func=_cmd_write_ssp)
     p = sub.add_parser("convergence", help="convergence study in the communication step "
-                       "(reference model, paper scenario, disturbance off)")
+                       "(reference model, paper scenario)")
     p.add_argument("--out", default="results/convergence",
                    help="output folder (default: results/convergence)")
     p.add_argument("--steps", type=float, nargs="+", default=[10, 5, 2, 1, 0.5],
                    help="communication steps [ms] (default: 10 5 2 1 0.5; the smallest is "
                    "the 'exact' run)")
     p.add_argument("--stop-time", type=float, default=20.0, help="[s] (default: 20)")
+    p.add_argument("--disturbance", choices=("on", "off"), default="on",
+                   help="the paper's disturbance (default: on; it is the same signal for "
+                   "every step, sampled by the plants every h_d = 1 ms)")
     p.set_defaults(func=_cmd_convergence)
     p = sub.add_parser("run", help="run an SSP system (.ssp, folder or .ssd), a scenario file "
                        "(.toml) or a built-in scenario by name; 'paper': build what is "

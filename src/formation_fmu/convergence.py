@@ -2,15 +2,17 @@
 
 The paper's system (:data:`formation_fmu.scenario.PAPER`) is run by the
 reference model (:mod:`formation_fmu.reference`, the same semantics as the
-Jacobi co-simulation) with h = 10, 5, 2, 1 and 0.5 ms, the disturbance off,
-and every run is compared with the finest at the points of the coarsest grid
-(every 10 ms).
+Jacobi co-simulation) with h = 10, 5, 2, 1 and 0.5 ms, the disturbance on
+(or off), and every run is compared with the finest at the points of the
+coarsest grid (every 10 ms).
 
-Why the disturbance is off: the RobotPlant draws one disturbance sample per
-communication step and holds it over the step, so the disturbance signal
-itself depends on h (another sequence, another hold length).  Runs with
-different h would then not be approximations of one problem, and their
-differences would contain a random part that does not vanish with h.
+The disturbance belongs to the plant: a function of time, piecewise constant
+on the RobotPlant's sample period h_d = 1 ms, drawn from (seed, sample index),
+and every communication step is split at the sample boundaries inside it.  So
+every run sees the same disturbance signal and the runs approximate one
+problem, with the disturbance on as in the paper.  (Before, one sample was
+drawn per communication step: the signal depended on h and the study had to
+turn it off.)
 
 Measured errors, the maximum over both followers:
 
@@ -50,8 +52,8 @@ METRICS = (
 )
 
 
-def run_all(steps=STEPS, stop_time=20.0, simulate=None):
-    """Run the paper's system (disturbance off) once per communication step.
+def run_all(steps=STEPS, stop_time=20.0, simulate=None, disturbance=True):
+    """Run the paper's system once per communication step.
 
     Parameters
     ----------
@@ -61,7 +63,9 @@ def run_all(steps=STEPS, stop_time=20.0, simulate=None):
         [s].
     simulate : callable, optional
         ``simulate(step_size, stop_time) -> structured array``; default the
-        reference model with the disturbance off.
+        reference model.
+    disturbance : bool
+        The paper's disturbance on (default) or off (default *simulate* only).
 
     Returns
     -------
@@ -69,7 +73,7 @@ def run_all(steps=STEPS, stop_time=20.0, simulate=None):
     """
     if simulate is None:
         def simulate(h, stop):
-            return reference_paper(h, stop, disturbance=False)
+            return reference_paper(h, stop, disturbance=disturbance)
     return {h: simulate(h, stop_time) for h in steps}
 
 
@@ -239,7 +243,7 @@ def write_csv(tab, path):
             w.writerow([repr(float(row["h"]))] + [repr(float(row[n])) for n in tab.dtype.names[1:]])
 
 
-def plot(tab, finest, path):
+def plot(tab, finest, path, disturbance=True):
     """Log-log plot of every metric against h, with a slope-1 guide."""
     import matplotlib
     matplotlib.use("Agg")
@@ -256,7 +260,8 @@ def plot(tab, finest, path):
     ax.minorticks_off()
     ax.set_xlabel("communication step h [ms]")
     ax.set_ylabel(f"error against h_f = {finest * 1e3:g} ms")
-    ax.set_title("Paper scenario, disturbance off, reference model")
+    ax.set_title(f"Paper scenario, disturbance {'on' if disturbance else 'off'}, "
+                 "reference model")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2)
     fig.tight_layout()
@@ -264,7 +269,7 @@ def plot(tab, finest, path):
     plt.close(fig)
 
 
-def study(out, steps=STEPS, stop_time=20.0, echo=print):
+def study(out, steps=STEPS, stop_time=20.0, echo=print, disturbance=True):
     """Run the study and write ``convergence.csv``, ``convergence.md`` and ``convergence.png``.
 
     Parameters
@@ -277,6 +282,8 @@ def study(out, steps=STEPS, stop_time=20.0, echo=print):
         [s].
     echo : callable or None
         Progress messages.
+    disturbance : bool
+        The paper's disturbance on (default) or off.
 
     Returns
     -------
@@ -288,13 +295,14 @@ def study(out, steps=STEPS, stop_time=20.0, echo=print):
     runs = {}
     for h in sorted(steps, reverse=True):
         if echo:
-            echo(f"reference model, h = {h * 1e3:g} ms, 0..{stop_time:g} s")
-        runs.update(run_all((h,), stop_time))
+            echo(f"reference model, h = {h * 1e3:g} ms, 0..{stop_time:g} s, disturbance "
+                 f"{'on' if disturbance else 'off'}")
+        runs.update(run_all((h,), stop_time, disturbance=disturbance))
     tab = table(runs)
     finest = min(steps)
     write_csv(tab, out / "convergence.csv")
     (out / "convergence.md").write_text(markdown(tab, finest))
-    plot(tab, finest, out / "convergence.png")
+    plot(tab, finest, out / "convergence.png", disturbance)
     if echo:
         echo(markdown(tab, finest))
         for name in ("convergence.csv", "convergence.md", "convergence.png"):

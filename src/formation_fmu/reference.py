@@ -5,8 +5,8 @@ Jacobi master with communication step ``h`` is rebuilt here as an
 interconnection (:func:`control.interconnect`) of discrete-time nonlinear I/O
 systems (:func:`control.nlsys`, ``dt = h``) and simulated with
 :func:`control.input_output_response`.  Every equation is a call into
-:mod:`formation_fmu.core` -- :func:`~formation_fmu.core.plant.integrate`,
-:class:`~formation_fmu.core.plant.Disturbance`,
+:mod:`formation_fmu.core` -- :func:`~formation_fmu.core.plant.advance` (which samples
+:func:`~formation_fmu.core.plant.disturbance_sample`),
 :func:`~formation_fmu.core.formation.control`,
 :func:`~formation_fmu.core.trajectory.leader_state` -- never into an FMU.
 
@@ -35,9 +35,10 @@ LeaderTrajectory    heading output at ``t_(k-1)``          ``y[k] = leader_state
                                                            (``t_k`` computed as the FMU does,
                                                            ``t_(k-1) + h``)
 RobotPlant          pose and velocities at ``t_k`` and     ``y[k]`` = pose, velocities, accelerations
-                    the torques and disturbance of step    of (4) with the held inputs, wheel speeds,
-                    ``k-1`` (zero at k=0)                  disturbance; ``x[k+1] = integrate(x[k], h,
-                                                           h_max, tau[k], f[k])`` (RK4 sub-steps)
+                    the torques and disturbance at the     of (4) with the held inputs, wheel speeds,
+                    end of step ``k-1`` (zero at k=0)      disturbance; ``x[k+1] = advance(x[k], t_k,
+                                                           h, ..., tau[k])`` (RK4 sub-steps on the
+                                                           disturbance's sample pieces)
 FormationController the outputs computed at step ``k-1``   ``y[k] = x[k]``, ``x[k+1] = control(u[k])``
                     (zero at k=0)                          and ``formation_measures(u[k])``
 ==================  =====================================  ==========================================
@@ -45,11 +46,11 @@ FormationController the outputs computed at step ``k-1``   ``y[k] = x[k]``, ``x[
 So the torque a plant holds over ``[t_k, t_(k+1)]`` is ``y_c[k] = x_c[k]``,
 the law evaluated on the outputs at ``t_(k-1)``, and zero over the first step:
 the controller's one-step delay and zero initial output hold by construction.
-The disturbance is an exogenous input of the interconnection: the sequence
-``f[k]`` is drawn beforehand from ``Disturbance(seed, (f_m1, f_m2), (sigma1,
-sigma2))``, one :meth:`~formation_fmu.core.plant.Disturbance.sample` per step
-in step order, as the RobotPlant FMU draws one per ``doStep``; python-control
-evaluates the input at the sample points ``t_k`` exactly.
+The disturbance is part of the plant, as in the FMU: a function of time,
+piecewise constant on the plant's sample period ``h_d``, its value a pure
+function of ``(seed, k)`` (:func:`~formation_fmu.core.plant.disturbance_sample`);
+``advance`` splits each communication step at the sample boundaries inside it.
+So the interconnection has no exogenous input.
 
 Results are numpy structured arrays with a ``time`` field and one field
 ``"<component>.<variable>"`` per output of every component, the runner's names.
@@ -73,7 +74,7 @@ DEFAULTS = {
     "RobotPlant": {
         **PIONEER._asdict(), "x0": 0.0, "y0": 0.0, "theta0": 0.0, "v0": 0.0, "omega0": 0.0,
         "f_m1": PAPER_F_MAX, "f_m2": PAPER_F_MAX, "sigma1": PAPER_F_MAX / 2,
-        "sigma2": PAPER_F_MAX / 2, "seed": 1, "h_max": 1e-3},
+        "sigma2": PAPER_F_MAX / 2, "seed": 1, "h_d": 1e-3, "h_max": 1e-3},
     "FormationController": {
         "rho_d": 2.0, "phi_d": math.pi / 4, **PAPER_GAINS._asdict(), "g_min": 1e-3,
         "tau_max": 50.0, **PIONEER._asdict()},
@@ -93,9 +94,6 @@ OUTPUTS = {
     "FormationController": ("tau_l", "tau_r", "s1", "s2", "x_e", "y_e", "theta_e", "rho",
                             "phi", "det_G"),
 }
-
-#: The exogenous inputs a RobotPlant gets in the reference: its drawn disturbance.
-_RANDOM_INPUTS = ("f1_rand", "f2_rand")
 
 # -- the three components ----------------------------------------------------
 
@@ -131,6 +129,7 @@ def _resolve(comp):
         if comp.model == "RobotPlant":
             check_robot(RobotParams(*(p[k] for k in RobotParams._fields)))
             check_positive("h_max", p["h_max"])
+            check_positive("h_d", p["h_d"])
             for key in ("f_m1", "f_m2", "sigma1", "sigma2"):
                 if p[key] < 0.0:
                     raise ParameterError(f"{key} = {p[key]!r} must be >= 0")
@@ -196,14 +195,17 @@ def plant_system(name, params, dt):
     """RobotPlant as a discrete-time :func:`control.nlsys`.
 
     State ``(x, y, theta, v, omega, tau_l, tau_r, f1, f2)``: the robot's state
-    at ``t_k`` and the torques and disturbance held over the last step (they
-    give the accelerations the FMU outputs).  Inputs: the FMU's four plus
-    ``f1_rand, f2_rand``, the drawn disturbance of the step.  The update is
-    :func:`formation_fmu.core.plant.integrate` over one communication step.
+    at ``t_k``, the torques held over the last step and the disturbance at its
+    end (they give the accelerations the FMU outputs).  Inputs: the FMU's four.
+    The update is :func:`formation_fmu.core.plant.advance` over one
+    communication step from ``t_k``.
     """
     p = params
     robot = tuple(float(p[k]) for k in RobotParams._fields)
-    h_max = float(p["h_max"])
+    h_max, h_d = float(p["h_max"]), float(p["h_d"])
+    seed = int(p["seed"])
+    f_max = (float(p["f_m1"]), float(p["f_m2"]))
+    sigma = (float(p["sigma1"]), float(p["sigma2"]))
     m, I, r, b, d = robot
 
     def outfcn(t, x, u, params):
@@ -213,14 +215,13 @@ def plant_system(name, params, dt):
         return (x_, y_, th, v, w, v_dot, w_dot, wl, wr, f1, f2)
 
     def updfcn(t, x, u, params):
-        tau_l, tau_r, f1_ext, f2_ext, f1_rand, f2_rand = u.tolist()
-        f1, f2 = f1_rand + f1_ext, f2_rand + f2_ext
-        new = plant.integrate(tuple(x[:5].tolist()), dt, h_max, tau_l, tau_r, f1, f2, *robot)
+        tau_l, tau_r, f1_ext, f2_ext = u.tolist()
+        new, (f1, f2) = plant.advance(tuple(x[:5].tolist()), float(t), dt, h_max, h_d, tau_l,
+                                      tau_r, f1_ext, f2_ext, seed, f_max, sigma, *robot)
         return new + (tau_l, tau_r, f1, f2)
 
     return _nlsys(updfcn, outfcn, name, "RobotPlant",
-                  ("x", "y", "theta", "v", "omega", "tau_l", "tau_r", "f1", "f2"), dt,
-                  extra_inputs=_RANDOM_INPUTS)
+                  ("x", "y", "theta", "v", "omega", "tau_l", "tau_r", "f1", "f2"), dt)
 
 
 def controller_system(name, params, dt):
@@ -252,10 +253,10 @@ def controller_system(name, params, dt):
                   OUTPUTS["FormationController"], dt)
 
 
-def _nlsys(updfcn, outfcn, name, kind, states, dt, extra_inputs=()):
+def _nlsys(updfcn, outfcn, name, kind, states, dt):
     import control
     return control.nlsys(updfcn, outfcn, name=name, dt=dt, states=list(states),
-                         inputs=list(INPUTS[kind] + tuple(extra_inputs)),
+                         inputs=list(INPUTS[kind]),
                          outputs=list(OUTPUTS[kind]))
 
 
@@ -266,20 +267,6 @@ def initial_state(kind, params):
     if kind == "RobotPlant":
         return [params[k] for k in ("x0", "y0", "theta0", "v0", "omega0")] + [0.0] * 4
     return [0.0] * len(OUTPUTS[kind])
-
-
-def disturbance_sequence(params, n):
-    """The disturbance a RobotPlant applies over its first *n* steps, shape (n, 2).
-
-    One :meth:`~formation_fmu.core.plant.Disturbance.sample` per step, in order,
-    from the generator the FMU builds from its parameters.
-    """
-    dist = plant.Disturbance(params["seed"], (params["f_m1"], params["f_m2"]),
-                             (params["sigma1"], params["sigma2"]))
-    out = np.zeros((n, 2))
-    for k in range(n):
-        out[k] = dist.sample()
-    return out
 
 
 # -- the interconnection -------------------------------------------------------
@@ -320,7 +307,7 @@ def build(scenario, step_size, start_time=0.0):
     -------
     system : control.InterconnectedSystem
         Outputs: every output of every component, named ``component_variable``;
-        inputs: ``component_f1_rand, component_f2_rand`` of every RobotPlant.
+        no inputs (the disturbance is the plants' own).
     x0 : numpy.ndarray
         The initial state.
     fields : list of str
@@ -338,16 +325,13 @@ def build(scenario, step_size, start_time=0.0):
     resolved = {c.name: _resolve(c) for c in scenario.components}
     kinds = {c.name: c.model for c in scenario.components}
     _check_connections(scenario, kinds)
-    systems, x0, fields, inplist, inputs = [], [], [], [], []
+    systems, x0, fields = [], [], []
     for name, kind in kinds.items():
         p = resolved[name]
         if kind == "LeaderTrajectory":
             systems.append(leader_system(name, p, step_size, start_time))
         elif kind == "RobotPlant":
             systems.append(plant_system(name, p, step_size))
-            for var in _RANDOM_INPUTS:
-                inplist.append(f"{name}.{var}")
-                inputs.append(f"{name}_{var}")
         else:
             systems.append(controller_system(name, p, step_size))
         x0 += initial_state(kind, p)
@@ -356,8 +340,8 @@ def build(scenario, step_size, start_time=0.0):
                     f"{c.start_element}.{c.start_connector}"] for c in scenario.connections]
     # an empty list would be read as one empty connection (python-control 0.10.2)
     system = control.interconnect(
-        systems, connections=connections or False, inplist=inplist, outlist=list(fields),
-        inputs=inputs, outputs=[f.replace(".", "_") for f in fields], dt=step_size,
+        systems, connections=connections or False, inplist=[], outlist=list(fields),
+        inputs=[], outputs=[f.replace(".", "_") for f in fields], dt=step_size,
         check_unused=False, name="reference")
     return system, np.array(x0, dtype=float), fields, resolved
 
@@ -410,14 +394,7 @@ def simulate(scenario, step_size=None, stop_time=None, start_time=None):
     start_time = exp.start_time if start_time is None else start_time
     system, x0, fields, resolved = build(scenario, step_size, start_time)
     t = time_grid(step_size, stop_time, start_time)
-    n = len(t) - 1
-    u = np.zeros((system.ninputs, len(t)))
-    row = 0
-    for c in scenario.components:
-        if c.model == "RobotPlant":
-            u[row:row + 2, :n] = disturbance_sequence(resolved[c.name], n).T
-            row += 2
-    resp = control.input_output_response(system, t, u, x0)
+    resp = control.input_output_response(system, t, 0.0, x0)
     out = np.zeros(len(t), dtype=[("time", "f8")] + [(f, "f8") for f in fields])
     out["time"] = resp.time
     y = np.atleast_2d(resp.outputs)

@@ -165,11 +165,15 @@ def _robot():
     return {"m": PIONEER.m, "I": PIONEER.I, "r": PIONEER.r, "b": PIONEER.b, "d": PIONEER.d}
 
 
-def follower(name, x0, y0, theta0, seed, f_max=PAPER_F_MAX):
-    """A RobotPlant instance at pose (x0, y0, theta0) with disturbance bound *f_max*."""
+def follower(name, x0, y0, theta0, seed, f_max=PAPER_F_MAX, h_d=1e-3):
+    """A RobotPlant instance at pose (x0, y0, theta0) with disturbance bound *f_max*.
+
+    *h_d* is the disturbance's sample period [s]: the disturbance is a function
+    of (seed, time), independent of the communication step.
+    """
     return ComponentSpec(name, "RobotPlant", {
         **_robot(), "x0": float(x0), "y0": float(y0), "theta0": float(theta0),
-        "f_m1": float(f_max), "f_m2": float(f_max), "seed": int(seed)})
+        "f_m1": float(f_max), "f_m2": float(f_max), "seed": int(seed), "h_d": float(h_d)})
 
 
 def controller(name, rho_d, phi_d, gains=PAPER_GAINS):

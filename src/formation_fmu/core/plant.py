@@ -17,10 +17,17 @@ so that H z' + F + H f = tau, i.e.::
 
 ``f = [f1, f2]`` is the disturbance of (4) [m/s2, rad/s2], ``tau_d = H f``.
 
-Every function works on Python floats; none needs numpy.
+The disturbance is a function of time (issue 7, /work/DISTURBANCE_SPEC.md):
+piecewise constant on the plant's sample period ``h_d``, sample ``k`` holding
+over ``[k h_d, (k+1) h_d)``, its value a pure function of ``(seed, k)`` drawn
+by a counter-based generator (SplitMix64's finalizer, :func:`mix64`) that the
+C port reproduces bit for bit.  A doStep is split at the sample boundaries
+inside it (:func:`sample_pieces`), so the robot feels the same signal for
+every communication step.
+
+Every function works on Python floats and ints; none needs numpy.
 """
 import math
-import random
 
 
 def accelerations(v, omega, tau_l, tau_r, f1, f2, m, I, r, b, d):
@@ -133,7 +140,11 @@ def substeps(h, h_max):
 
 
 def integrate(state, h, h_max, tau_l, tau_r, f1, f2, m, I, r, b, d):
-    """Advance *state* by *h* with fixed RK4 sub-steps no longer than *h_max*."""
+    """Advance *state* by *h* with fixed RK4 sub-steps no longer than *h_max*.
+
+    Torques and disturbance are held over the whole of *h* (see :func:`advance`
+    for a step that follows the sampled disturbance).
+    """
     n = substeps(h, h_max)
     dt = h / n
     for _ in range(n):
@@ -168,50 +179,261 @@ def wheel_speeds(v, omega, r, b):
     return (v - b * omega) / r, (v + b * omega) / r
 
 
-class Disturbance:
-    """Seeded, bounded, normally distributed disturbance f = [f1, f2] of (4).
 
-    Each call of :meth:`sample` draws ``f_i ~ N(0, sigma_i)`` clipped to
-    ``|f_i| <= f_mi``.  A component with ``f_mi = 0`` is off and draws nothing,
-    so the sequence of the other component does not depend on it.
+# -- the disturbance: a function of (seed, sample index) ----------------------
 
-    The generator is :class:`random.Random` (Mersenne Twister): its state is a
-    list of ints, so it can be saved in an FMU state and serialized as JSON.
+#: 2**64 - 1: every integer operation of the generator is taken modulo 2**64.
+MASK64 = 0xFFFFFFFFFFFFFFFF
+#: SplitMix64's increment (the odd integer closest to 2**64 / golden ratio).
+GOLDEN_GAMMA = 0x9E3779B97F4A7C15
+#: Tolerance, relative to ``h_d``, of a time on a sample boundary.
+BOUNDARY_TOL = 1e-9
+#: Bound on the work of one doStep: a step with ``h / min(h_max, h_d)`` above
+#: this is refused (:func:`check_step`), so one doStep does at most
+#: ``2 * MAX_SUBSTEPS + 1`` RK4 sub-steps and draws at most ``MAX_SUBSTEPS + 2`` samples.
+MAX_SUBSTEPS = 100_000
+
+
+class StepError(ValueError):
+    """A communication step the plant refuses (not finite, not > 0, or too long).
+
+    The message names the step size and its value.
+    """
+
+
+def mix64(z):
+    """SplitMix64's finalizer: a bijection of the 64-bit integers.
+
+    Parameters
+    ----------
+    z : int
+        Taken modulo 2**64.
+
+    Returns
+    -------
+    int
+        In ``[0, 2**64)``.
 
     Examples
     --------
-    >>> dist = Disturbance(seed=1, f_max=(0.5, 0.5), sigma=(0.25, 0.25))
-    >>> f = dist.sample()
-    >>> all(abs(fi) <= 0.5 for fi in f)
-    True
-    >>> Disturbance(seed=1, f_max=(0.5, 0.5), sigma=(0.25, 0.25)).sample() == f
+    SplitMix64 seeded with 0 returns ``mix64(k * GOLDEN_GAMMA)`` for k = 1, 2, 3:
+
+    >>> [hex(mix64(k * GOLDEN_GAMMA)) for k in (1, 2, 3)]
+    ['0xe220a8397b1dcdaf', '0x6e789e6aa1b965f4', '0x6c45d188009454f']
+    """
+    z &= MASK64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & MASK64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & MASK64
+    return z ^ (z >> 31)
+
+
+def disturbance_key(seed):
+    """The generator key of a seed: ``mix64(seed mod 2**64)``.
+
+    A negative seed is taken in two's complement, as a C ``uint64_t`` cast does.
+
+    >>> disturbance_key(-1) == mix64(2**64 - 1)
     True
     """
+    return mix64(int(seed) & MASK64)
 
-    __slots__ = ("rng", "f_max", "sigma")
 
-    def __init__(self, seed, f_max, sigma):
-        self.rng = random.Random(int(seed))
-        self.f_max = (float(f_max[0]), float(f_max[1]))
-        self.sigma = (float(sigma[0]), float(sigma[1]))
+def uniform(key, k, j):
+    """The uniform number j (0..3) of sample *k*: ``((w >> 11) + 0.5) * 2**-53``.
 
-    def sample(self):
-        """Draw one (f1, f2) pair."""
-        out = [0.0, 0.0]
-        gauss = self.rng.gauss
-        for i in (0, 1):
-            fm = self.f_max[i]
-            if fm > 0.0:
-                f = gauss(0.0, self.sigma[i])
-                out[i] = fm if f > fm else (-fm if f < -fm else f)
-        return out[0], out[1]
+    ``w = mix64(key + (4 k + j + 1) * GOLDEN_GAMMA)``.  The result lies in
+    ``(0, 1]``: it is exact except for the largest values of ``w >> 11``
+    (above 2**52), where the double addition rounds to even, as in C; it is
+    never 0, so its logarithm is finite.
 
-    def getstate(self):
-        """The generator state as JSON-friendly lists."""
-        version, internal, gauss_next = self.rng.getstate()
-        return [version, list(internal), gauss_next]
+    >>> 0.0 < uniform(disturbance_key(1), 0, 0) <= 1.0
+    True
+    """
+    w = mix64(key + (((4 * k + j + 1) * GOLDEN_GAMMA) & MASK64))
+    return ((w >> 11) + 0.5) * 1.1102230246251565e-16          # 2**-53
 
-    def setstate(self, state):
-        """Restore a state produced by :meth:`getstate`."""
-        version, internal, gauss_next = state
-        self.rng.setstate((version, tuple(internal), gauss_next))
+
+def _component(key, k, i, f_max, sigma):
+    if f_max == 0.0:
+        return 0.0
+    g = math.sqrt(-2.0 * math.log(uniform(key, k, 2 * i))) * \
+        math.cos(6.283185307179586 * uniform(key, k, 2 * i + 1))
+    f = sigma * g
+    return f_max if f > f_max else (-f_max if f < -f_max else f)
+
+
+def disturbance_sample(seed, k, f_max, sigma):
+    """The disturbance (f1, f2) of sample *k*: a pure function of (seed, k).
+
+    Component i is ``g_i = sqrt(-2 log u(k, 2i)) cos(2 pi u(k, 2i+1))``
+    (Box-Muller, standard normal) times ``sigma_i``, clipped to
+    ``|f_i| <= f_mi``; exactly 0.0 when ``f_mi == 0``.
+
+    Parameters
+    ----------
+    seed : int
+        The RobotPlant's ``seed`` parameter.
+    k : int
+        Sample index (>= 0), see :func:`sample_index`.
+    f_max, sigma : pair of float
+        Bounds ``(f_m1, f_m2)`` and standard deviations ``(sigma1, sigma2)``
+        [m/s2, rad/s2].
+
+    Returns
+    -------
+    (f1, f2) : tuple of float
+        [m/s2], [rad/s2].
+
+    Examples
+    --------
+    >>> f = disturbance_sample(1, 7, (0.5, 0.5), (0.25, 0.25))
+    >>> f == disturbance_sample(1, 7, (0.5, 0.5), (0.25, 0.25)), all(abs(x) <= 0.5 for x in f)
+    (True, True)
+    >>> f != disturbance_sample(1, 8, (0.5, 0.5), (0.25, 0.25))
+    True
+    >>> disturbance_sample(1, 7, (0.0, 0.5), (0.25, 0.25))[0]
+    0.0
+    """
+    key = disturbance_key(seed)
+    return (_component(key, k, 0, f_max[0], sigma[0]),
+            _component(key, k, 1, f_max[1], sigma[1]))
+
+
+def sample_index(t, h_d):
+    """Index k of the disturbance sample in effect at time *t*: ``floor(t / h_d + 1e-9)``.
+
+    The tolerance puts a time a rounding error below a boundary into the next
+    sample.
+
+    >>> sample_index(0.0, 1e-3), sample_index(0.003, 1e-3), sample_index(0.0035, 1e-3)
+    (0, 3, 3)
+    """
+    return int(math.floor(t / h_d + BOUNDARY_TOL))
+
+
+def check_step(h, h_max, h_d):
+    """Refuse a communication step the plant cannot take.
+
+    Raises
+    ------
+    StepError
+        *h* not finite or not > 0, or ``h / min(h_max, h_d) > MAX_SUBSTEPS``
+        (the message names the step size and the bound).
+
+    Examples
+    --------
+    >>> check_step(1e-3, 1e-3, 1e-3)
+    >>> try:
+    ...     check_step(-1e-3, 1e-3, 1e-3)
+    ... except StepError as exc:
+    ...     print(exc)
+    communication step size = -0.001 s must be finite and > 0
+    """
+    if not (math.isfinite(h) and h > 0.0):
+        raise StepError(f"communication step size = {h!r} s must be finite and > 0")
+    finest = min(h_max, h_d)
+    if h / finest > MAX_SUBSTEPS:
+        raise StepError(
+            f"communication step size = {h!r} s needs more than {MAX_SUBSTEPS} RK4 sub-steps "
+            f"or disturbance samples (h / min(h_max, h_d) = {h / finest:.6g}); "
+            f"take steps of at most {MAX_SUBSTEPS * finest!r} s")
+
+
+def sample_pieces(t, h, h_d):
+    """Split the step ``[t, t + h]`` at the sample boundaries ``k h_d`` strictly inside it.
+
+    A boundary within ``1e-9 h_d`` of ``t`` or ``t + h`` is not a split point.
+
+    Parameters
+    ----------
+    t, h, h_d : float
+        Start and length of the step, sample period [s] (h, h_d > 0).
+
+    Returns
+    -------
+    list of (int, float)
+        ``(k, dt)`` per piece, in time order: the sample index holding over
+        the piece and its length [s].  The first piece starts at *t*, piece
+        ``i > 0`` at ``k_i h_d``; the last ends at ``t + h``.  A step that is
+        one piece has ``dt = h`` exactly; otherwise the lengths are the
+        differences ``(k+1) h_d - t``, ``(k+1) h_d - k h_d``, ..., ``(t + h) - k h_d``.
+
+    Examples
+    --------
+    >>> [(k, round(dt, 12)) for k, dt in sample_pieces(0.0005, 0.002, 1e-3)]
+    [(0, 0.0005), (1, 0.001), (2, 0.0005)]
+    >>> sample_pieces(0.001, 0.001, 1e-3)
+    [(1, 0.001)]
+    """
+    k = sample_index(t, h_d)
+    end = t + h
+    last = end - BOUNDARY_TOL * h_d
+    pieces = []
+    a = t
+    while True:
+        boundary = (k + 1) * h_d
+        if boundary >= last:
+            pieces.append((k, end - a if pieces else h))
+            return pieces
+        pieces.append((k, boundary - a))
+        a = boundary
+        k += 1
+
+
+def advance(state, t, h, h_max, h_d, tau_l, tau_r, f1_ext, f2_ext, seed, f_max, sigma,
+            m, I, r, b, d):
+    """One doStep of the plant: ``[t, t + h]`` under the sampled disturbance.
+
+    The step is split by :func:`sample_pieces`; on each piece the torques, the
+    piece's :func:`disturbance_sample` plus ``(f1_ext, f2_ext)`` are held and
+    the piece is integrated by :func:`integrate` (equal RK4 sub-steps no
+    longer than *h_max*).
+
+    Parameters
+    ----------
+    state : tuple of 5 floats
+        ``(x, y, theta, v, omega)`` at *t*.
+    t, h : float
+        Start time and communication step [s].
+    h_max, h_d : float
+        Longest RK4 sub-step and disturbance sample period [s].
+    tau_l, tau_r : float
+        Torques [N.m].
+    f1_ext, f2_ext : float
+        External disturbance added to the sampled one [m/s2, rad/s2].
+    seed : int
+    f_max, sigma : pair of float
+        See :func:`disturbance_sample`.
+    m, I, r, b, d : float
+        Robot parameters.
+
+    Returns
+    -------
+    state : tuple of 5 floats
+        At ``t + h``.
+    (f1, f2) : tuple of float
+        The disturbance in effect at the end of the step (sampled + external).
+
+    Raises
+    ------
+    StepError
+        See :func:`check_step`.
+
+    Examples
+    --------
+    Two steps of 1 ms or one of 2 ms: the same disturbance, the same motion.
+
+    >>> p = (10.0, 0.34, 0.095, 0.165, 0.05)
+    >>> a = advance((0, 0, 0, 0, 0), 0.0, 2e-3, 1e-3, 1e-3, 0, 0, 0, 0, 1, (.5, .5), (.25, .25), *p)
+    >>> b = advance((0, 0, 0, 0, 0), 0.0, 1e-3, 1e-3, 1e-3, 0, 0, 0, 0, 1, (.5, .5), (.25, .25), *p)
+    >>> b = advance(b[0], 1e-3, 1e-3, 1e-3, 1e-3, 0, 0, 0, 0, 1, (.5, .5), (.25, .25), *p)
+    >>> a == b
+    True
+    """
+    check_step(h, h_max, h_d)
+    f1 = f2 = 0.0
+    for k, dt in sample_pieces(t, h, h_d):
+        fr1, fr2 = disturbance_sample(seed, k, f_max, sigma)
+        f1, f2 = fr1 + f1_ext, fr2 + f2_ext
+        state = integrate(state, dt, h_max, tau_l, tau_r, f1, f2, m, I, r, b, d)
+    return state, (f1, f2)
