@@ -24,6 +24,7 @@ from types import MappingProxyType
 from typing import Mapping, Tuple, Union
 
 from .core.params import PAPER_F_MAX, PAPER_GAINS, PIONEER
+from .core.plant import DEFAULT_H_D
 
 Value = Union[float, int, bool, str]
 
@@ -165,7 +166,7 @@ def _robot():
     return {"m": PIONEER.m, "I": PIONEER.I, "r": PIONEER.r, "b": PIONEER.b, "d": PIONEER.d}
 
 
-def follower(name, x0, y0, theta0, seed, f_max=PAPER_F_MAX, h_d=1e-3):
+def follower(name, x0, y0, theta0, seed, f_max=PAPER_F_MAX, h_d=DEFAULT_H_D):
     """A RobotPlant instance at pose (x0, y0, theta0) with disturbance bound *f_max*.
 
     *h_d* is the disturbance's sample period [s]: the disturbance is a function

@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Optional, Tuple
 
 from .core.params import PAPER_F_MAX, PAPER_GAINS, PIONEER, ParameterError
+from .core.plant import DEFAULT_H_D
 from .core.trajectory import PROFILES
 from .scenario import (ComponentSpec, ExperimentSpec, Scenario,
                        leader_follower_connections)
@@ -54,7 +55,7 @@ from .scenario import (ComponentSpec, ExperimentSpec, Scenario,
 #: Names of the coupling algorithms (as :data:`formation_fmu.cosim.ALGORITHMS`).
 ALGORITHMS = ("jacobi", "gauss-seidel")
 #: Keys of ``[disturbance]`` (and of a follower's own ``disturbance`` table).
-DISTURBANCE_KEYS = ("f_m1", "f_m2", "sigma1", "sigma2", "seed")
+DISTURBANCE_KEYS = ("f_m1", "f_m2", "sigma1", "sigma2", "seed", "h_d")
 #: Pose keys of a follower (the plant's initial pose).
 POSE_KEYS = ("x0", "y0", "theta0")
 #: Tolerance on (stop - start) / step being a whole number.
@@ -345,6 +346,7 @@ def from_data(data, path="<data>"):
             if k in pd:
                 params[k] = pd[k]
         params["seed"] = seed
+        params["h_d"] = pd.get("h_d", DEFAULT_H_D)
         cp = {"rho_d": rho_d, "phi_d": phi_d, **PAPER_GAINS._asdict()}
         cp.update({k: getattr(PIONEER, k) for k in PIONEER._fields})
         cp.update({**ctl, **own_ctl})

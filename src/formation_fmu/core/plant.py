@@ -186,6 +186,8 @@ def wheel_speeds(v, omega, r, b):
 MASK64 = 0xFFFFFFFFFFFFFFFF
 #: SplitMix64's increment (the odd integer closest to 2**64 / golden ratio).
 GOLDEN_GAMMA = 0x9E3779B97F4A7C15
+#: Default sample period of the disturbance [s] (the RobotPlant's ``h_d``).
+DEFAULT_H_D = 1e-3
 #: Tolerance, relative to ``h_d``, of a time on a sample boundary.
 BOUNDARY_TOL = 1e-9
 #: Bound on the work of one doStep: a step with ``h / min(h_max, h_d)`` above
