@@ -45,6 +45,27 @@ def paper_ssp(fmu_dir, tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def native_build(tmp_path_factory):
+    """The native FMUs and their .ssp archives, freshly built: ``(fmu folder, ssp folder)``."""
+    from formation_fmu.build_native import build_all_native
+    out = tmp_path_factory.mktemp("native")
+    build_all_native(out / "fmus-native", ssp_dir=out / "ssp", echo=None)
+    return out / "fmus-native", out / "ssp"
+
+
+@pytest.fixture(scope="session")
+def native_fmus(native_build):
+    """Model name -> path of the freshly built native FMU."""
+    return {m: native_build[0] / f"{m}.fmu" for m in MODELS}
+
+
+@pytest.fixture(scope="session")
+def paper_native_ssp(native_build):
+    """paper-native.ssp: the paper's SSD and .ssv files with the native FMUs (read only)."""
+    return native_build[1] / "paper-native.ssp"
+
+
+@pytest.fixture(scope="session")
 def ssp_folder(fmus, tmp_path_factory):
     """The committed ssp/ folder with the freshly built FMUs in its resources/ (read only)."""
     import shutil

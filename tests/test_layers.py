@@ -26,7 +26,7 @@ LAYERS = (
     ("scenario", "hil", "fmuhost"),                      # systems as data; HIL glue; fmpy host
     ("ssp",),                                            # SSP 1.0 files <-> System
     ("build", "cosim", "scenario_file"),                 # FMU and .ssp build; the runner; TOML
-    ("metrics", "reference"),                            # formation metrics; reference model
+    ("metrics", "reference", "build_native"),            # formation metrics; reference model; C FMUs
     ("report", "convergence", "container", "external"),  # figures/summary; studies; adapters
     ("pipeline", "scenario_run"),                        # the main job; a scenario file's run
     ("cli", "__init__"),                                 # the command line, the package API

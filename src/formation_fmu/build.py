@@ -122,7 +122,7 @@ def complete_model_description(xml_bytes, variables, units):
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def documentation_html(model, readme_text, variables):
+def documentation_html(model, readme_text, variables, built_with="with pythonfmu"):
     """index.html: the model's README (equations) and a table of its variables."""
     rows = "\n".join(
         f"<tr><td><code>{html.escape(v.name)}</code></td><td>{v.kind}</td>"
@@ -140,7 +140,7 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 6px}}<
 <table><tr><th>name</th><th>kind</th><th>unit</th><th>start</th><th>description</th></tr>
 {rows}
 </table>
-<p>Built by formation-fmu {__version__} with pythonfmu.</p>
+<p>Built by formation-fmu {__version__} {built_with}.</p>
 </body></html>
 """
 

@@ -9,6 +9,9 @@ def _cmd_build(args):
     from .ssp import SSPError
     try:
         build_all(f"{args.out}/fmus", ssp_dir=f"{args.out}/ssp")
+        if args.native:
+            from .build_native import build_all_native
+            build_all_native(f"{args.out}/fmus-native", ssp_dir=f"{args.out}/ssp")
     except (BuildError, SSPError, OSError) as exc:
         print(f"formation build: {exc}", file=sys.stderr)
         return 1
@@ -153,6 +156,8 @@ def main(argv=None):
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("build", help="build build/fmus/*.fmu and build/ssp/*.ssp")
     p.add_argument("--out", default="build", help="output folder (default: build)")
+    p.add_argument("--native", action="store_true",
+                   help="also build the native C FMUs: <out>/fmus-native/*.fmu, <out>/ssp/*-native.ssp")
     p.set_defaults(func=_cmd_build)
     p = sub.add_parser("validate", help="check FMUs (fmpy's validation) and SSP systems "
                        "(.ssp, folder or .ssd: schema, names, types, units, bindings)")

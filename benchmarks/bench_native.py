@@ -1,0 +1,157 @@
+#!/usr/bin/env python3
+"""Native (C) FMUs against the Python FMUs: per-step cost, and the paper system in four masters.
+
+Usage: python benchmarks/bench_native.py [--rounds 3] [--steps 20000] [--tools runner,ecos,...]
+
+1. Per FMU: one communication step through fmpy's FMU2Slave = setReal(all inputs) +
+   doStep (1 ms) + getReal(all outputs) (benchmarks/bench_fmus.py's measurement),
+   ``--steps`` steps per run; the native and the Python FMU of a model alternate,
+   one run each per round.
+2. The paper's system (5 FMUs, 0-20 s at 1 ms) on build/ssp/paper.ssp and
+   build/ssp/paper-native.ssp (built if missing), each run in a fresh process,
+   Python and native alternating within a round:
+   * ``runner``: formation_fmu.cosim (Jacobi, every output recorded, no CSV), wall
+     time from reading the .ssp to the returned array (and its stepping loop alone);
+   * ``ecos``: ecospy in the process, ``init`` + ``step_until(20 s)`` (ecos's own loop,
+     nothing recorded);
+   * ``libcosim``: libcosimpy, ``simulate_until(20 s)`` with a time-series observer on
+     every output (formation_fmu.external.libcosim.simulate);
+   * ``ecos-cli``: ecos's command-line program writing its CSV, the whole process
+     (start-up and loading included); the Python FMUs need libpython preloaded, the
+     native ones run with a plain environment.
+   Real-time factor = 20 s / wall time.  Medians and spread (min-max) over the rounds.
+"""
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+TOOLS = ("runner", "ecos", "libcosim", "ecos-cli")
+SIM = 20.0
+
+
+def _stats(values):
+    return statistics.median(values), min(values), max(values)
+
+
+def ensure_built():
+    build = ROOT / "build"
+    if not ((build / "ssp" / "paper.ssp").is_file() and (build / "ssp" / "paper-native.ssp").is_file()):
+        subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--native", "--out", str(build)],
+                       check=True)
+    return {"python": build / "ssp" / "paper.ssp", "native": build / "ssp" / "paper-native.ssp"}
+
+
+def _child(tool, ssp):
+    """One measurement in this (fresh) process: prints a JSON line."""
+    out = {}
+    if tool == "runner":
+        from formation_fmu.cosim import Simulation
+        from formation_fmu.ssp.reader import read_system
+        t0 = time.perf_counter()
+        res = Simulation(read_system(ssp)).run(progress=False)
+        out["wall"] = time.perf_counter() - t0
+        out["loop"] = res.summary.step_wall_time
+    elif tool == "ecos":
+        from ecospy import EcosSimulation
+
+        from formation_fmu.external.common import summary
+        t0 = time.perf_counter()
+        sim = EcosSimulation(step_size=1e-3, ssp_path=str(ssp))
+        sim.init(start_time=0.0, parameter_set=summary(ssp).parameter_set_name())
+        sim.step_until(SIM + 0.5e-3)
+        out["wall"] = time.perf_counter() - t0
+        sim.terminate()
+        sim.free()
+    elif tool == "libcosim":
+        from formation_fmu.external import libcosim
+        t0 = time.perf_counter()
+        res = libcosim.simulate(ssp)
+        out["wall"] = time.perf_counter() - t0
+        assert len(res) == 20001
+    else:
+        raise SystemExit(f"unknown tool {tool}")
+    print(json.dumps(out))
+
+
+def measure_system(tool, ssp, impl):
+    if tool == "ecos-cli":
+        from formation_fmu.external import ecos
+        env = None if impl == "python" else {k: v for k, v in os.environ.items()
+                                             if k not in ("LD_PRELOAD", "PYTHONHOME")}
+        t0 = time.perf_counter()
+        ecos.simulate_cli(ssp, env=env, timeout=900)
+        return {"wall": time.perf_counter() - t0}
+    proc = subprocess.run([sys.executable, __file__, "--child", tool, str(ssp)], capture_output=True,
+                          text=True, timeout=900, check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def bench_fmus(rounds, steps):
+    from bench_fmus import INPUTS, time_steps
+
+    from formation_fmu.build import MODELS
+    import numpy as np
+    fmu = {"python": ROOT / "build" / "fmus", "native": ROOT / "build" / "fmus-native"}
+    print(f"per FMU step through fmpy (setReal + doStep + getReal), {steps} steps per run, "
+          f"{rounds} alternating rounds; median of the run medians (min-max) [us]")
+    print(f"{'FMU':<22}{'Python':>24}{'native':>24}{'Python / native':>18}")
+    for model in MODELS:
+        meds = {"python": [], "native": []}
+        for r in range(rounds):
+            for impl in (("python", "native") if r % 2 == 0 else ("native", "python")):
+                dt = time_steps(fmu[impl] / f"{model}.fmu", f"{impl}{model}{r}", steps, INPUTS[model])[0]
+                meds[impl].append(float(np.median(dt)))
+        (mp, lp, hp), (mn, ln, hn) = _stats(meds["python"]), _stats(meds["native"])
+        print(f"{model:<22}{mp:>8.2f} ({lp:.2f}-{hp:.2f}){mn:>12.2f} ({ln:.2f}-{hn:.2f}){mp / mn:>12.1f}")
+
+
+def bench_system(rounds, tools, ssps):
+    print(f"\npaper system, 5 FMUs, {SIM:g} s at 1 ms (20,000 steps), {rounds} alternating rounds, "
+          "a fresh process per run; median (min-max)")
+    print(f"{'master':<10}{'FMUs':<8}{'wall [s]':>24}{'real-time factor':>26}{'speed-up':>10}")
+    for tool in tools:
+        res = {"python": [], "native": []}
+        for r in range(rounds):
+            for impl in (("python", "native") if r % 2 == 0 else ("native", "python")):
+                res[impl].append(measure_system(tool, ssps[impl], impl))
+        med = {}
+        for impl in ("python", "native"):
+            m, lo, hi = _stats([x["wall"] for x in res[impl]])
+            med[impl] = m
+            up = f"{med['python'] / m:>9.1f}x" if impl == "native" else ""
+            print(f"{tool:<10}{impl:<8}{m:>10.3f} ({lo:.3f}-{hi:.3f}){SIM / m:>12.1f} "
+                  f"({SIM / hi:.1f}-{SIM / lo:.1f}){up}")
+        if tool == "runner":
+            loops = {i: _stats([x["loop"] for x in res[i]]) for i in res}
+            print(f"{'':<10}stepping loop only: Python {loops['python'][0]:.3f} s "
+                  f"({loops['python'][1]:.3f}-{loops['python'][2]:.3f}), native "
+                  f"{loops['native'][0]:.3f} s ({loops['native'][1]:.3f}-{loops['native'][2]:.3f}), "
+                  f"speed-up {loops['python'][0] / loops['native'][0]:.1f}x")
+            up = med["python"] / med["native"]
+            print(f"{'':<10}target: runner on native FMUs >= 10x faster: {up:.1f}x "
+                  f"({'met' if up >= 10 else 'NOT met'})")
+
+
+def main(argv=None):
+    if argv is None and len(sys.argv) == 4 and sys.argv[1] == "--child":
+        return _child(sys.argv[2], sys.argv[3])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--steps", type=int, default=20000, help="steps per per-FMU run")
+    ap.add_argument("--tools", default=",".join(TOOLS), help=f"subset of {','.join(TOOLS)}")
+    args = ap.parse_args(argv)
+    ssps = ensure_built()
+    bench_fmus(args.rounds, args.steps)
+    bench_system(args.rounds, [t for t in args.tools.split(",") if t], ssps)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,841 @@
+/* The fmi2 functions of every native FMU (see fmi.h); the model is the global MODEL. */
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi.h"
+#include "params.h"
+
+/* ------------------------------------------------------------------ log and formatting */
+
+int finite_value(double x)
+{
+    return x == x && x - x == 0.0;
+}
+
+const char *repr_real(double x, char *buf)
+{
+    char e[REPR_SIZE], digits[20], *p, *out = buf;
+    int prec, exp10, nd, decpt, i;
+    if (x != x) return strcpy(buf, "nan");
+    if (!finite_value(x)) return strcpy(buf, x > 0 ? "inf" : "-inf");
+    if (x == 0.0) return strcpy(buf, signbit(x) ? "-0.0" : "0.0");
+    /* the shortest %e form that reads back as x */
+    for (prec = 0; prec < 17; prec++) {
+        snprintf(e, sizeof e, "%.*e", prec, x);
+        if (strtod(e, NULL) == x) break;
+    }
+    p = e;
+    if (*p == '-') { *out++ = '-'; p++; }
+    nd = 0;
+    for (; *p != 'e'; p++)
+        if (*p != '.') digits[nd++] = *p;
+    while (nd > 1 && digits[nd - 1] == '0') nd--;
+    digits[nd] = '\0';
+    exp10 = atoi(p + 1);
+    decpt = exp10 + 1;
+    if (decpt > -4 && decpt <= 16) {           /* Python's repr: fixed notation */
+        if (decpt <= 0) {
+            *out++ = '0'; *out++ = '.';
+            for (i = 0; i < -decpt; i++) *out++ = '0';
+            for (i = 0; i < nd; i++) *out++ = digits[i];
+        } else if (decpt < nd) {
+            for (i = 0; i < nd; i++) {
+                if (i == decpt) *out++ = '.';
+                *out++ = digits[i];
+            }
+        } else {
+            for (i = 0; i < nd; i++) *out++ = digits[i];
+            for (i = nd; i < decpt; i++) *out++ = '0';
+            *out++ = '.'; *out++ = '0';
+        }
+        *out = '\0';
+    } else {                                   /* d[.ddd]e+XX */
+        *out++ = digits[0];
+        if (nd > 1) {
+            *out++ = '.';
+            for (i = 1; i < nd; i++) *out++ = digits[i];
+        }
+        snprintf(out, 16, "e%c%02d", exp10 < 0 ? '-' : '+', exp10 < 0 ? -exp10 : exp10);
+    }
+    return buf;
+}
+
+static const char *CATEGORY[] = {"logStatusOK", "logStatusWarning", "logStatusDiscard",
+                                 "logStatusError", "logStatusFatal", "logStatusPending"};
+
+static void vlog(Instance *inst, fmi2Status status, const char *format, va_list args)
+{
+    char text[1024];
+    int n;
+    if (inst == NULL || inst->logger == NULL) return;
+    n = snprintf(text, sizeof text, "%s: ", inst->name);
+    if (n < 0 || (size_t)n >= sizeof text) n = 0;
+    vsnprintf(text + n, sizeof text - (size_t)n, format, args);
+    /* the text goes as an argument: a '%' in a name or value is never a directive */
+    inst->logger(inst->environment, inst->name, status, CATEGORY[status], "%s", text);
+}
+
+void log_error(Instance *inst, const char *format, ...)
+{
+    va_list args;
+    va_start(args, format);
+    vlog(inst, fmi2Error, format, args);
+    va_end(args);
+}
+
+int warned(const Instance *inst, size_t key)
+{
+    return key < inst->model->n_warnings && inst->warned[key] != 0.0;
+}
+
+void warn_once(Instance *inst, size_t key, const char *format, ...)
+{
+    va_list args;
+    if (key >= inst->model->n_warnings || inst->warned[key] != 0.0) return;
+    inst->warned[key] = 1.0;
+    va_start(args, format);
+    vlog(inst, fmi2Warning, format, args);
+    va_end(args);
+}
+
+/* ------------------------------------------------------------------ the state machine */
+
+#define PHASE(inst) ((Phase)(int)(inst)->s[S_PHASE])
+#define BIT(p) (1u << (p))
+
+static const char *PHASE_NAME[N_PHASES] = {
+    "instantiated", "initialization mode", "step complete", "step failed (after a discarded step)",
+    "terminated", "error (after a refused value or a failed initialization)"};
+
+/* fmi2Error, with a message, unless the instance is in one of the phases of *allowed*. */
+static int refuse_phase(Instance *inst, const char *function, unsigned allowed)
+{
+    Phase p = PHASE(inst);
+    if (allowed & BIT(p)) return 0;
+    log_error(inst, "%s is not allowed in the state %s%s", function, PHASE_NAME[p],
+              p == PHASE_ERROR || p == PHASE_STEP_FAILED
+                  ? "; call fmi2Reset, fmi2SetFMUstate or fmi2FreeInstance" : "");
+    return 1;
+}
+
+#define CHECK_INSTANCE(c) do { if ((c) == NULL) return fmi2Error; } while (0)
+#define INSTANCE(c) ((Instance *)(c))
+
+static void set_phase(Instance *inst, Phase p) { inst->s[S_PHASE] = (double)p; }
+
+static void reset_values(Instance *inst)
+{
+    const Model *m = inst->model;
+    size_t k;
+    memset(inst->s, 0, inst->n_state * sizeof(double));
+    for (k = 0; k < m->n_variables; k++) inst->v[k] = m->variables[k].start;
+    set_phase(inst, PHASE_INSTANTIATED);
+}
+
+/* ------------------------------------------------------------------ common functions */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[])
+{
+    Instance *inst = INSTANCE(c);
+    size_t k, j;
+    CHECK_INSTANCE(c);
+    if (nCategories > 0 && categories == NULL) {
+        log_error(inst, "fmi2SetDebugLogging: %zu categories but no array", nCategories);
+        return fmi2Error;
+    }
+    for (k = 0; k < nCategories; k++) {
+        int known = categories[k] != NULL && strcmp(categories[k], "logAll") == 0;
+        for (j = 0; j < sizeof CATEGORY / sizeof CATEGORY[0] && !known; j++)
+            known = categories[k] != NULL && strcmp(categories[k], CATEGORY[j]) == 0;
+        if (!known) {
+            log_error(inst, "fmi2SetDebugLogging: unknown log category %s",
+                      categories[k] ? categories[k] : "(null)");
+            return fmi2Error;
+        }
+    }
+    inst->logging_on = loggingOn ? 1 : 0;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn)
+{
+    const Model *m = &MODEL;
+    Instance tmp, *inst;
+    (void)fmuResourceLocation;
+    (void)visible;
+    memset(&tmp, 0, sizeof tmp);
+    tmp.model = m;
+    tmp.name = (char *)(instanceName != NULL ? instanceName : "(unnamed)");
+    if (functions != NULL) {
+        tmp.logger = functions->logger;
+        tmp.environment = functions->componentEnvironment;
+    }
+    if (instanceName == NULL || instanceName[0] == '\0') {
+        log_error(&tmp, "fmi2Instantiate: the instance name is missing");
+        return NULL;
+    }
+    if (fmuType != fmi2CoSimulation) {
+        log_error(&tmp, "fmi2Instantiate: %s is a co-simulation FMU (fmuType = %d asked)",
+                  m->identifier, (int)fmuType);
+        return NULL;
+    }
+    if (fmuGUID == NULL || strcmp(fmuGUID, m->guid) != 0) {
+        log_error(&tmp, "fmi2Instantiate: GUID %s does not match %s's %s (another build of the "
+                  "model description?)", fmuGUID ? fmuGUID : "(null)", m->identifier, m->guid);
+        return NULL;
+    }
+    inst = (Instance *)calloc(1, sizeof *inst);
+    if (inst == NULL) return NULL;
+    *inst = tmp;
+    inst->logging_on = loggingOn ? 1 : 0;
+    inst->name = (char *)malloc(strlen(instanceName) + 1);
+    inst->n_state = S_HEADER + m->n_variables + m->n_extra + m->n_warnings;
+    inst->s = (double *)calloc(inst->n_state, sizeof(double));
+    if (inst->name == NULL || inst->s == NULL) {
+        free(inst->name);
+        free(inst->s);
+        free(inst);
+        return NULL;
+    }
+    strcpy(inst->name, instanceName);
+    inst->v = inst->s + S_HEADER;
+    inst->extra = inst->v + m->n_variables;
+    inst->warned = inst->extra + m->n_extra;
+    reset_values(inst);
+    return inst;
+}
+
+void fmi2FreeInstance(fmi2Component c)
+{
+    Instance *inst = INSTANCE(c);
+    if (inst == NULL) return;
+    free(inst->s);
+    free(inst->name);
+    free(inst);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    Instance *inst = INSTANCE(c);
+    char r[REPR_SIZE];
+    (void)toleranceDefined;
+    (void)tolerance;
+    (void)stopTimeDefined;
+    (void)stopTime;
+    CHECK_INSTANCE(c);
+    if (refuse_phase(inst, "fmi2SetupExperiment", BIT(PHASE_INSTANTIATED))) return fmi2Error;
+    if (!finite_value(startTime)) {
+        log_error(inst, "fmi2SetupExperiment: start time = %s s is not finite", repr_real(startTime, r));
+        return fmi2Error;
+    }
+    inst->s[S_TIME] = startTime;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    Instance *inst = INSTANCE(c);
+    CHECK_INSTANCE(c);
+    if (refuse_phase(inst, "fmi2EnterInitializationMode", BIT(PHASE_INSTANTIATED))) return fmi2Error;
+    set_phase(inst, PHASE_INITIALIZATION);
+    inst->s[S_INIT_PENDING] = 1.0;
+    return fmi2OK;
+}
+
+/* Every Real parameter passes its check (fmi.py's validate), then the model's own. */
+static int validate(Instance *inst)
+{
+    const Model *m = inst->model;
+    char message[MESSAGE_SIZE];
+    size_t k;
+    for (k = 0; k < m->n_variables; k++) {
+        const Variable *var = &m->variables[k];
+        if ((var->kind == KIND_PARAMETER || var->kind == KIND_TUNABLE) && var->type == TYPE_REAL
+            && check_variable(var->check, var->name, inst->v[k], message)) {
+            log_error(inst, "%s", message);
+            return 1;
+        }
+    }
+    return m->validate != NULL ? m->validate(inst) : 0;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    Instance *inst = INSTANCE(c);
+    CHECK_INSTANCE(c);
+    if (refuse_phase(inst, "fmi2ExitInitializationMode", BIT(PHASE_INITIALIZATION))) return fmi2Error;
+    inst->s[S_INIT_PENDING] = 0.0;
+    if (validate(inst)) {
+        set_phase(inst, PHASE_ERROR);
+        return fmi2Error;
+    }
+    inst->model->start(inst, inst->s[S_TIME]);
+    set_phase(inst, PHASE_STEP_COMPLETE);
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c)
+{
+    Instance *inst = INSTANCE(c);
+    CHECK_INSTANCE(c);
+    if (refuse_phase(inst, "fmi2Terminate", BIT(PHASE_STEP_COMPLETE) | BIT(PHASE_STEP_FAILED)))
+        return fmi2Error;
+    set_phase(inst, PHASE_TERMINATED);
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    Instance *inst = INSTANCE(c);
+    CHECK_INSTANCE(c);
+    reset_values(inst);
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ values */
+
+/* fmi2Error unless every value reference names a variable of *type*. */
+static int refuse_references(Instance *inst, const char *function, const fmi2ValueReference vr[],
+                             size_t nvr, const void *values, VariableType type)
+{
+    size_t k;
+    if (nvr > 0 && (vr == NULL || values == NULL)) {
+        log_error(inst, "%s: %zu values but a null array", function, nvr);
+        return 1;
+    }
+    for (k = 0; k < nvr; k++) {
+        if (vr[k] >= inst->model->n_variables || inst->model->variables[vr[k]].type != type) {
+            log_error(inst, "%s: value reference %u is not %s variable of %s", function,
+                      (unsigned)vr[k], type == TYPE_REAL ? "a Real" : "an Integer",
+                      inst->model->identifier);
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/* Outputs asked for in initialization mode: computed from the values set so far (fmi.py). */
+static void initial_outputs(Instance *inst)
+{
+    if (PHASE(inst) == PHASE_INITIALIZATION && inst->s[S_INIT_PENDING] != 0.0) {
+        inst->s[S_INIT_PENDING] = 0.0;
+        inst->model->start(inst, inst->s[S_TIME]);
+    }
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    Instance *inst = INSTANCE(c);
+    size_t k;
+    CHECK_INSTANCE(c);
+    if (refuse_references(inst, "fmi2GetReal", vr, nvr, value, TYPE_REAL)) return fmi2Error;
+    initial_outputs(inst);
+    for (k = 0; k < nvr; k++) value[k] = inst->v[vr[k]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    Instance *inst = INSTANCE(c);
+    size_t k;
+    CHECK_INSTANCE(c);
+    if (refuse_references(inst, "fmi2GetInteger", vr, nvr, value, TYPE_INTEGER)) return fmi2Error;
+    for (k = 0; k < nvr; k++) value[k] = (fmi2Integer)inst->v[vr[k]];
+    return fmi2OK;
+}
+
+static fmi2Status no_variables(Instance *inst, const char *function, size_t nvr)
+{
+    if (nvr == 0) return fmi2OK;
+    log_error(inst, "%s: %s has no variables of this type", function, inst->model->identifier);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{
+    (void)vr;
+    (void)value;
+    CHECK_INSTANCE(c);
+    return no_variables(INSTANCE(c), "fmi2GetBoolean", nvr);
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+{
+    (void)vr;
+    (void)value;
+    CHECK_INSTANCE(c);
+    return no_variables(INSTANCE(c), "fmi2GetString", nvr);
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
+{
+    (void)vr;
+    (void)value;
+    CHECK_INSTANCE(c);
+    return no_variables(INSTANCE(c), "fmi2SetBoolean", nvr);
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
+{
+    (void)vr;
+    (void)value;
+    CHECK_INSTANCE(c);
+    return no_variables(INSTANCE(c), "fmi2SetString", nvr);
+}
+
+/* The value as the Python FMU shows it in a message (an Integer without a decimal point). */
+static const char *shown(const Variable *var, double value, char *buf)
+{
+    if (var->type == TYPE_INTEGER) {
+        snprintf(buf, REPR_SIZE, "%d", (int)value);
+        return buf;
+    }
+    return repr_real(value, buf);
+}
+
+/* One value for one variable: 0 = set, else refused (logged; the instance enters the error
+ * state, as the Python FMU refuses it with an exception).  Formats only when it refuses. */
+static int set_value(Instance *inst, fmi2ValueReference vr, double value)
+{
+    const Variable *var = &inst->model->variables[vr];
+    char message[MESSAGE_SIZE], r[REPR_SIZE];
+    if (var->kind == KIND_OUTPUT) {
+        log_error(inst, "%s is an output and cannot be set (value %s)", var->name, shown(var, value, r));
+        return 1;
+    }
+    if (var->kind != KIND_INPUT && PHASE(inst) == PHASE_STEP_COMPLETE) {
+        if (var->kind == KIND_PARAMETER) {
+            log_error(inst, "%s is a fixed parameter and cannot be set after initialization "
+                      "(value %s)", var->name, shown(var, value, r));
+            return 1;
+        }
+        if (check_variable(var->check == CHECK_NONE ? CHECK_FINITE : var->check, var->name,
+                           value, message)) {
+            log_error(inst, "%s", message);
+            return 1;
+        }
+    }
+    inst->v[vr] = value;
+    return 0;
+}
+
+static const unsigned SET_PHASES = BIT(PHASE_INSTANTIATED) | BIT(PHASE_INITIALIZATION)
+                                   | BIT(PHASE_STEP_COMPLETE);
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    Instance *inst = INSTANCE(c);
+    size_t k;
+    CHECK_INSTANCE(c);
+    if (refuse_phase(inst, "fmi2SetReal", SET_PHASES)) return fmi2Error;
+    if (refuse_references(inst, "fmi2SetReal", vr, nvr, value, TYPE_REAL)) return fmi2Error;
+    for (k = 0; k < nvr; k++) {
+        if (set_value(inst, vr[k], value[k])) {
+            set_phase(inst, PHASE_ERROR);
+            return fmi2Error;
+        }
+    }
+    if (PHASE(inst) == PHASE_INITIALIZATION) inst->s[S_INIT_PENDING] = 1.0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
+{
+    Instance *inst = INSTANCE(c);
+    size_t k;
+    CHECK_INSTANCE(c);
+    if (refuse_phase(inst, "fmi2SetInteger", SET_PHASES)) return fmi2Error;
+    if (refuse_references(inst, "fmi2SetInteger", vr, nvr, value, TYPE_INTEGER)) return fmi2Error;
+    for (k = 0; k < nvr; k++) {
+        if (set_value(inst, vr[k], (double)value[k])) {
+            set_phase(inst, PHASE_ERROR);
+            return fmi2Error;
+        }
+    }
+    if (PHASE(inst) == PHASE_INITIALIZATION) inst->s[S_INIT_PENDING] = 1.0;
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ stepping */
+
+/* fmi.py's bad_inputs: the first non-finite input is logged and the step discarded. */
+int bad_inputs(Instance *inst)
+{
+    const Model *m = inst->model;
+    char r[REPR_SIZE], t[REPR_SIZE];
+    size_t k;
+    for (k = 0; k < m->n_variables; k++) {
+        if (m->variables[k].kind == KIND_INPUT && !finite_value(inst->v[k])) {
+            log_error(inst, "input %s = %s at t = %s s is not finite; step discarded",
+                      m->variables[k].name, repr_real(inst->v[k], r), repr_real(inst->s[S_TIME], t));
+            return 1;
+        }
+    }
+    return 0;
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    Instance *inst = INSTANCE(c);
+    const Model *m;
+    char t[REPR_SIZE];
+    Phase p;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    CHECK_INSTANCE(c);
+    m = inst->model;
+    p = PHASE(inst);
+    if (p == PHASE_INSTANTIATED || p == PHASE_INITIALIZATION) {
+        log_error(inst, "doStep at t = %s s refused: the instance is not initialized "
+                  "(exitInitializationMode was not called)", repr_real(currentCommunicationPoint, t));
+        return fmi2Error;
+    }
+    if (p == PHASE_ERROR) {
+        log_error(inst, "doStep at t = %s s refused: an earlier call failed (exitInitializationMode "
+                  "or a refused value, see above); call fmi2Reset or fmi2SetFMUstate",
+                  repr_real(currentCommunicationPoint, t));
+        return fmi2Error;
+    }
+    if (refuse_phase(inst, "fmi2DoStep", BIT(PHASE_STEP_COMPLETE))) return fmi2Error;
+    if (!finite_value(currentCommunicationPoint)) {
+        log_error(inst, "doStep refused: current communication point = %s s is not finite",
+                  repr_real(currentCommunicationPoint, t));
+        return fmi2Error;
+    }
+    inst->s[S_TIME] = currentCommunicationPoint;
+    if ((m->bad_inputs != NULL ? m->bad_inputs(inst) : bad_inputs(inst))
+        || !m->step(inst, currentCommunicationPoint, communicationStepSize)) {
+        set_phase(inst, PHASE_STEP_FAILED);
+        return fmi2Discard;
+    }
+    inst->s[S_TIME] = currentCommunicationPoint + communicationStepSize;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    CHECK_INSTANCE(c);
+    log_error(INSTANCE(c), "fmi2CancelStep: doStep never returns fmi2Pending, there is no step to cancel");
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    (void)s;
+    (void)value;
+    CHECK_INSTANCE(c);
+    log_error(INSTANCE(c), "fmi2GetStatus: doStep never returns fmi2Pending, no status to ask for");
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    Instance *inst = INSTANCE(c);
+    CHECK_INSTANCE(c);
+    if (s == fmi2LastSuccessfulTime && value != NULL) {
+        *value = inst->s[S_TIME];
+        return fmi2OK;
+    }
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{
+    (void)s;
+    (void)value;
+    CHECK_INSTANCE(c);
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    CHECK_INSTANCE(c);
+    if (s == fmi2Terminated && value != NULL) {
+        *value = fmi2False;
+        return fmi2OK;
+    }
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{
+    (void)s;
+    (void)value;
+    CHECK_INSTANCE(c);
+    return fmi2Discard;
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[])
+{
+    (void)vr;
+    (void)nvr;
+    (void)order;
+    (void)value;
+    CHECK_INSTANCE(c);
+    log_error(INSTANCE(c), "fmi2SetRealInputDerivatives: the FMU does not interpolate inputs "
+              "(canInterpolateInputs = false)");
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[])
+{
+    (void)vr;
+    (void)nvr;
+    (void)order;
+    (void)value;
+    CHECK_INSTANCE(c);
+    log_error(INSTANCE(c), "fmi2GetRealOutputDerivatives: the FMU provides no output derivatives "
+              "(maxOutputDerivativeOrder = 0)");
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
+                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
+                                        size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    (void)vUnknown_ref;
+    (void)nUnknown;
+    (void)vKnown_ref;
+    (void)nKnown;
+    (void)dvKnown;
+    (void)dvUnknown;
+    CHECK_INSTANCE(c);
+    log_error(INSTANCE(c), "fmi2GetDirectionalDerivative: the FMU provides no directional "
+              "derivatives (providesDirectionalDerivative = false)");
+    return fmi2Error;
+}
+
+/* ------------------------------------------------------------------ FMU state */
+
+/* A saved state: a tag (its owner's model), the number of doubles and the doubles. */
+typedef struct {
+    const Model *model;
+    size_t n;
+    double s[1];
+} Saved;
+
+/* Serialized: MAGIC, the GUID (GUID_FIELD bytes, zero padded), n as 8 bytes, the doubles. */
+static const char MAGIC[8] = {'F', 'O', 'R', 'M', 'N', 'A', 'T', '1'};
+#define GUID_FIELD 64
+#define SERIAL_HEADER (sizeof MAGIC + GUID_FIELD + 8)
+
+static Saved *saved_of(Instance *inst, fmi2FMUstate state, const char *function)
+{
+    Saved *saved = (Saved *)state;
+    if (saved == NULL || saved->model != inst->model || saved->n != inst->n_state) {
+        log_error(inst, "%s: the FMU state is null or was not made by %s", function,
+                  inst->model->identifier);
+        return NULL;
+    }
+    return saved;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    Instance *inst = INSTANCE(c);
+    Saved *saved;
+    CHECK_INSTANCE(c);
+    if (FMUstate == NULL) {
+        log_error(inst, "fmi2GetFMUstate: null pointer for the state");
+        return fmi2Error;
+    }
+    if (*FMUstate != NULL) {
+        saved = saved_of(inst, *FMUstate, "fmi2GetFMUstate");
+        if (saved == NULL) return fmi2Error;
+    } else {
+        saved = (Saved *)malloc(sizeof(Saved) + (inst->n_state - 1) * sizeof(double));
+        if (saved == NULL) {
+            log_error(inst, "fmi2GetFMUstate: out of memory");
+            return fmi2Error;
+        }
+        saved->model = inst->model;
+        saved->n = inst->n_state;
+        *FMUstate = saved;
+    }
+    memcpy(saved->s, inst->s, inst->n_state * sizeof(double));
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
+{
+    Instance *inst = INSTANCE(c);
+    Saved *saved;
+    CHECK_INSTANCE(c);
+    saved = saved_of(inst, FMUstate, "fmi2SetFMUstate");
+    if (saved == NULL) return fmi2Error;
+    memcpy(inst->s, saved->s, inst->n_state * sizeof(double));
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    Instance *inst = INSTANCE(c);
+    CHECK_INSTANCE(c);
+    if (FMUstate == NULL || *FMUstate == NULL) return fmi2OK;
+    if (saved_of(inst, *FMUstate, "fmi2FreeFMUstate") == NULL) return fmi2Error;
+    free(*FMUstate);
+    *FMUstate = NULL;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
+{
+    Instance *inst = INSTANCE(c);
+    CHECK_INSTANCE(c);
+    if (saved_of(inst, FMUstate, "fmi2SerializedFMUstateSize") == NULL) return fmi2Error;
+    if (size == NULL) {
+        log_error(inst, "fmi2SerializedFMUstateSize: null pointer for the size");
+        return fmi2Error;
+    }
+    *size = SERIAL_HEADER + inst->n_state * sizeof(double);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
+                                 size_t size)
+{
+    Instance *inst = INSTANCE(c);
+    Saved *saved;
+    uint64_t n;
+    size_t need;
+    CHECK_INSTANCE(c);
+    saved = saved_of(inst, FMUstate, "fmi2SerializeFMUstate");
+    if (saved == NULL) return fmi2Error;
+    need = SERIAL_HEADER + inst->n_state * sizeof(double);
+    if (serializedState == NULL || size != need) {
+        log_error(inst, "fmi2SerializeFMUstate: the buffer holds %zu bytes, the state needs %zu",
+                  serializedState == NULL ? (size_t)0 : size, need);
+        return fmi2Error;
+    }
+    memset(serializedState, 0, SERIAL_HEADER);
+    memcpy(serializedState, MAGIC, sizeof MAGIC);
+    strncpy((char *)serializedState + sizeof MAGIC, inst->model->guid, GUID_FIELD - 1);
+    n = (uint64_t)inst->n_state;
+    memcpy(serializedState + sizeof MAGIC + GUID_FIELD, &n, 8);
+    memcpy(serializedState + SERIAL_HEADER, saved->s, inst->n_state * sizeof(double));
+    return fmi2OK;
+}
+
+/* A deserialized state is admissible: every number what the instance could hold. */
+static int refuse_state(Instance *inst, const double *s)
+{
+    const Model *m = inst->model;
+    const double *v = s + S_HEADER, *extra = v + m->n_variables, *warned = extra + m->n_extra;
+    char message[MESSAGE_SIZE], r[REPR_SIZE];
+    double phase = s[S_PHASE];
+    size_t k;
+    if (!(phase >= 0 && phase < N_PHASES && phase == (double)(int)phase)) {
+        log_error(inst, "fmi2DeSerializeFMUstate: phase = %s is not a state of the FMU", repr_real(phase, r));
+        return 1;
+    }
+    if (!finite_value(s[S_TIME])) {
+        log_error(inst, "fmi2DeSerializeFMUstate: time = %s s is not finite", repr_real(s[S_TIME], r));
+        return 1;
+    }
+    if (s[S_INIT_PENDING] != 0.0 && s[S_INIT_PENDING] != 1.0) {
+        log_error(inst, "fmi2DeSerializeFMUstate: corrupt header");
+        return 1;
+    }
+    for (k = 0; k < m->n_variables; k++) {
+        const Variable *var = &m->variables[k];
+        if (var->type == TYPE_INTEGER && !(v[k] == (double)(fmi2Integer)v[k])) {
+            log_error(inst, "fmi2DeSerializeFMUstate: %s = %s is not an integer", var->name,
+                      repr_real(v[k], r));
+            return 1;
+        }
+        if ((var->kind == KIND_PARAMETER || var->kind == KIND_TUNABLE) && var->type == TYPE_REAL
+            && (int)phase == PHASE_STEP_COMPLETE
+            && check_variable(var->check, var->name, v[k], message)) {
+            log_error(inst, "fmi2DeSerializeFMUstate: %s", message);
+            return 1;
+        }
+        if (var->kind == KIND_OUTPUT && !finite_value(v[k])) {
+            log_error(inst, "fmi2DeSerializeFMUstate: output %s = %s is not finite", var->name,
+                      repr_real(v[k], r));
+            return 1;
+        }
+    }
+    for (k = 0; k < m->n_warnings; k++) {
+        if (warned[k] != 0.0 && warned[k] != 1.0) {
+            log_error(inst, "fmi2DeSerializeFMUstate: corrupt warning flags");
+            return 1;
+        }
+    }
+    return m->check_extra != NULL && (int)phase == PHASE_STEP_COMPLETE ? m->check_extra(inst, extra) : 0;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                   fmi2FMUstate *FMUstate)
+{
+    Instance *inst = INSTANCE(c);
+    Saved *saved;
+    double *s;
+    uint64_t n;
+    size_t need;
+    char guid[GUID_FIELD];
+    fmi2Status status = fmi2OK;
+    CHECK_INSTANCE(c);
+    need = SERIAL_HEADER + inst->n_state * sizeof(double);
+    if (FMUstate == NULL || serializedState == NULL) {
+        log_error(inst, "fmi2DeSerializeFMUstate: null pointer");
+        return fmi2Error;
+    }
+    if (size < SERIAL_HEADER || memcmp(serializedState, MAGIC, sizeof MAGIC) != 0) {
+        log_error(inst, "fmi2DeSerializeFMUstate: %zu bytes that are not a serialized state of %s "
+                  "(%zu bytes starting with FORMNAT1)", size, inst->model->identifier, need);
+        return fmi2Error;
+    }
+    memcpy(guid, serializedState + sizeof MAGIC, GUID_FIELD);
+    guid[GUID_FIELD - 1] = '\0';
+    if (strcmp(guid, inst->model->guid) != 0) {
+        log_error(inst, "fmi2DeSerializeFMUstate: the state was made by another model or build "
+                  "(GUID %s; %s's is %s)", guid, inst->model->identifier, inst->model->guid);
+        return fmi2Error;
+    }
+    memcpy(&n, serializedState + sizeof MAGIC + GUID_FIELD, 8);
+    if (size != need || n != (uint64_t)inst->n_state) {
+        log_error(inst, "fmi2DeSerializeFMUstate: %zu bytes that are not a serialized state of %s "
+                  "(%zu bytes starting with FORMNAT1)", size, inst->model->identifier, need);
+        return fmi2Error;
+    }
+    s = (double *)malloc(inst->n_state * sizeof(double));
+    if (s == NULL) {
+        log_error(inst, "fmi2DeSerializeFMUstate: out of memory");
+        return fmi2Error;
+    }
+    memcpy(s, serializedState + SERIAL_HEADER, inst->n_state * sizeof(double));
+    if (refuse_state(inst, s)) {
+        status = fmi2Error;
+    } else {
+        if (*FMUstate != NULL) {
+            saved = saved_of(inst, *FMUstate, "fmi2DeSerializeFMUstate");
+        } else {
+            saved = (Saved *)malloc(sizeof(Saved) + (inst->n_state - 1) * sizeof(double));
+            if (saved != NULL) {
+                saved->model = inst->model;
+                saved->n = inst->n_state;
+                *FMUstate = saved;
+            } else {
+                log_error(inst, "fmi2DeSerializeFMUstate: out of memory");
+            }
+        }
+        if (saved == NULL) status = fmi2Error;
+        else memcpy(saved->s, s, inst->n_state * sizeof(double));
+    }
+    free(s);
+    return status;
+}

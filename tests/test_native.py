@@ -1,0 +1,385 @@
+"""The native (C) FMUs through fmpy: model description, binary, sources, state, error handling.
+
+The numbers are held to the Python FMUs in tests/test_native_equivalence.py; the C host,
+valgrind and the sanitizers are in tests/test_native_host.py.
+"""
+import importlib.util
+import math
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.fmi1 import FMICallException
+
+from formation_fmu.build import MODELS, validate_fmu_file
+from formation_fmu.build_native import NATIVE_ATTRIBUTES
+from formation_fmu.core.params import ParameterError
+from formation_fmu.fmuhost import Slave
+
+ROOT = Path(__file__).resolve().parents[1]
+_count = iter(range(10**6))
+ERROR, DISCARD = 3, 2
+
+
+def native(native_fmus, model, **parameters):
+    """A fresh, initialized native instance with a unique name."""
+    s = Slave(native_fmus[model], f"n{model}_{next(_count)}")
+    s.initialize(parameters=parameters)
+    return s
+
+
+def md_root(path):
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+def comparable(el):
+    """An element as nested tuples, without the implementation-specific attributes."""
+    drop = NATIVE_ATTRIBUTES.get(el.tag, ())
+    attrib = tuple(sorted((k, v) for k, v in el.attrib.items() if k not in drop))
+    children = tuple(comparable(c) for c in el if c.tag != "SourceFiles")
+    return el.tag, attrib, (el.text or "").strip(), children
+
+
+def python_variables(model):
+    """The VARIABLES tuple of fmu_sources/<model>/<model>.py (the source of both descriptions)."""
+    spec = importlib.util.spec_from_file_location(f"_vars_{model}", ROOT / "fmu_sources" / model / f"{model}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return {v.name: v for v in mod.VARIABLES}
+
+
+# ---------------------------------------------------------------- model description, binary
+@pytest.mark.parametrize("model", MODELS)
+def test_model_descriptions_are_equal_but_for_the_implementation(fmus, native_fmus, model):
+    py, nat = md_root(fmus[model]), md_root(native_fmus[model])
+    assert comparable(nat) == comparable(py)
+    # what does differ
+    assert nat.get("guid") != py.get("guid")
+    assert nat.find("CoSimulation").get("needsExecutionTool") == "false"
+    assert py.find("CoSimulation").get("needsExecutionTool") == "true"
+    assert len(nat.findall("ModelVariables/ScalarVariable")) == len(python_variables(model))
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_validate_reports_no_problems(native_fmus, model):
+    assert validate_fmu_file(native_fmus[model]) == []
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_sources_are_listed_and_shipped(native_fmus, model):
+    with zipfile.ZipFile(native_fmus[model]) as z:
+        names = set(z.namelist())
+        listed = [f.get("name") for f in
+                  ET.fromstring(z.read("modelDescription.xml")).findall("CoSimulation/SourceFiles/File")]
+    assert listed and all(f"sources/{n}" in names for n in listed)
+    assert {"sources/fmi2Functions.h", "sources/model_variables.h", f"sources/{model}.c"} <= names
+    assert f"binaries/linux64/{model}.so" in names and "documentation/index.html" in names
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_the_binary_exports_only_fmi2_and_needs_only_libc_and_libm(native_fmus, model, tmp_path):
+    with zipfile.ZipFile(native_fmus[model]) as z:
+        so = Path(z.extract(f"binaries/linux64/{model}.so", tmp_path))
+    dyn = subprocess.run(["readelf", "-d", "--dyn-syms", "-W", str(so)], capture_output=True,
+                         text=True, check=True).stdout
+    needed = sorted(line.split("[")[1].rstrip("]") for line in dyn.splitlines() if "(NEEDED)" in line)
+    assert needed == ["libc.so.6", "libm.so.6"]
+    exported = {f[7] for f in (line.split() for line in dyn.splitlines())
+                if len(f) >= 8 and f[3] in ("FUNC", "OBJECT") and f[6] != "UND"}
+    assert exported and all(name.startswith("fmi2") for name in exported), exported
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_compiles_the_sources_of_an_fmu_without_binary(native_fmus, model, tmp_path):
+    """fmpy.build.build_platform_binary (fmpy 0.3.32's compile_platform_binary) on the sources."""
+    from fmpy import extract
+    from fmpy.build import build_platform_binary
+    unzipped = Path(extract(str(native_fmus[model]), unzipdir=str(tmp_path / "fmu")))
+    shutil.rmtree(unzipped / "binaries")
+    (tmp_path / "cmake").mkdir()
+    build_platform_binary(unzipped, build_dir=tmp_path / "cmake")
+    assert (unzipped / "binaries" / "linux64" / f"{model}.so").is_file()
+    start = {"LeaderTrajectory": {"profile": 3}, "RobotPlant": {"v0": 0.5},
+             "FormationController": {"v_l": 1.0, "x_f": -1.0}}[model]
+    theirs = simulate_fmu(str(unzipped), stop_time=0.5, step_size=1e-3, start_values=start)
+    ours = simulate_fmu(str(native_fmus[model]), stop_time=0.5, step_size=1e-3, start_values=start)
+    assert len(theirs) == 501
+    for name in ours.dtype.names:
+        np.testing.assert_allclose(theirs[name], ours[name], rtol=1e-12, atol=0, err_msg=name)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_simulate_runs_each_native_fmu(native_fmus, model):
+    res = simulate_fmu(str(native_fmus[model]), stop_time=1.0)
+    assert res["time"][-1] == pytest.approx(1.0)
+    assert all(np.isfinite(res[n]).all() for n in res.dtype.names)
+
+
+# ---------------------------------------------------------------- FMU state
+INPUTS = {
+    "RobotPlant": dict(tau_l=0.3, tau_r=0.5, f1_ext=0.01),
+    "FormationController": dict(x_l=0.1, v_l=1.0, x_f=-1.0, y_f=-1.0, v_f=0.5, omega_f=0.1),
+    "LeaderTrajectory": dict(v_in=0.4, omega_in=0.2),
+}
+PARAMS = {"RobotPlant": {}, "FormationController": {}, "LeaderTrajectory": {"profile": 4}}
+
+
+def _run(s, model, k0, n):
+    rows = []
+    outs = s.names("output")
+    for k in range(k0, k0 + n):
+        s.set(**{name: value * (1 + 0.01 * k) for name, value in INPUTS[model].items()})
+        s.fmu.doStep(k * 1e-3, 1e-3)
+        rows.append(s.get(*outs))
+    return rows
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_save_step_restore_step_is_bit_identical(native_fmus, model):
+    s = native(native_fmus, model, **PARAMS[model])
+    _run(s, model, 0, 100)
+    state = s.fmu.getFMUstate()
+    first = _run(s, model, 100, 50)
+    s.fmu.setFMUstate(state)
+    assert _run(s, model, 100, 50) == first
+    s.fmu.freeFMUstate(state)
+    s.close()
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_serialized_state_restores_into_another_instance(native_fmus, model):
+    s = native(native_fmus, model, **PARAMS[model])
+    _run(s, model, 0, 100)
+    data = s.fmu.serializeFMUstate(s.fmu.getFMUstate())
+    first = _run(s, model, 100, 50)
+    other = native(native_fmus, model, **PARAMS[model])
+    other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(data))
+    assert _run(other, model, 100, 50) == first
+    for x in (s, other):
+        x.close()
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_corrupt_or_foreign_state_is_refused_with_a_message(native_fmus, model):
+    s = native(native_fmus, model, **PARAMS[model])
+    data = bytes(s.fmu.serializeFMUstate(s.fmu.getFMUstate()))
+    other = "RobotPlant" if model != "RobotPlant" else "LeaderTrajectory"
+    o = native(native_fmus, other)
+    foreign = bytes(o.fmu.serializeFMUstate(o.fmu.getFMUstate()))
+    cases = {"truncated": data[:-8], "garbage": b"\0" * len(data), "foreign": foreign,
+             "time NaN": data[:80] + struct_nan() + data[88:]}
+    for what, blob in cases.items():
+        with pytest.raises(FMICallException) as err:
+            s.fmu.deSerializeFMUstate(blob)
+        assert err.value.status == ERROR, what
+    errors = " ".join(s.texts("error"))
+    assert "not a serialized state" in errors and "another model or build" in errors
+    assert "time = nan s is not finite" in errors
+    _run(s, model, 0, 3)                           # the instance is unharmed
+    s.close()
+    o.close()
+
+
+def struct_nan():
+    import struct
+    return struct.pack("<d", math.nan)
+
+
+def test_two_instances_keep_independent_state(native_fmus):
+    a = native(native_fmus, "RobotPlant", seed=1)
+    b = native(native_fmus, "RobotPlant", seed=2, x0=5.0)
+    solo = native(native_fmus, "RobotPlant", seed=1)
+    for k in range(200):
+        for s, tl, tr in ((a, 0.4, 0.1), (solo, 0.4, 0.1), (b, -0.3, 0.3)):
+            s.set(tau_l=tl, tau_r=tr)
+            s.fmu.doStep(k * 1e-3, 1e-3)
+    assert a.get("x", "y", "theta", "v", "omega") == solo.get("x", "y", "theta", "v", "omega")
+    assert b.get("x") != a.get("x")
+    for s in (a, b, solo):
+        s.close()
+
+
+@pytest.mark.parametrize("model,params,want", [
+    ("RobotPlant", {"x0": 1.5, "theta0": 0.3, "v0": 0.2}, {"x": 1.5, "theta": 0.3, "v": 0.2}),
+    ("LeaderTrajectory", {"x0": -2.0, "y0": 4.0, "v_ref": 0.7}, {"x": -2.0, "y": 4.0, "v": 0.7}),
+    ("FormationController", {"rho_d": 3.0}, {"tau_l": 0.0, "tau_r": 0.0}),
+])
+def test_outputs_read_in_initialization_mode_are_the_initial_outputs(native_fmus, model, params, want):
+    s = Slave(native_fmus[model], f"ninit_{next(_count)}")
+    s.fmu.setupExperiment(startTime=0.0)
+    s.fmu.enterInitializationMode()
+    s.set(**params)
+    assert s.get(*want) == list(want.values())
+    s.fmu.exitInitializationMode()
+    assert s.get(*want) == list(want.values())
+    s.close()
+
+
+# ---------------------------------------------------------------- bad input
+BAD_PARAMETERS = [
+    ("RobotPlant", "m", 0.0), ("RobotPlant", "I", -1.0), ("RobotPlant", "r", math.nan),
+    ("RobotPlant", "b", math.inf), ("RobotPlant", "h_max", 0.0), ("RobotPlant", "f_m1", -0.1),
+    ("RobotPlant", "d", math.nan), ("RobotPlant", "h_d", 0.0), ("RobotPlant", "h_d", -1e-3),
+    ("FormationController", "k1", 0.0), ("FormationController", "k3", -0.002),
+    ("FormationController", "kappa1", -1.0), ("FormationController", "p2", math.nan),
+    ("FormationController", "rho_d", 0.0), ("FormationController", "phi_d", math.inf),
+    ("FormationController", "epsilon", -1e-3), ("FormationController", "m", -10.0),
+    ("LeaderTrajectory", "wavelength", 0.0), ("LeaderTrajectory", "radius", 0.0),
+    ("LeaderTrajectory", "radius", math.nan), ("LeaderTrajectory", "period", -30.0),
+]
+
+
+def python_message(model, name, value):
+    """What the Python FMU's check (the specification) says about the value."""
+    from formation_fmu.core.params import check_finite
+    v = python_variables(model)[name]
+    with pytest.raises(ParameterError) as err:
+        (v.check or check_finite)(name, value)
+    return str(err.value)
+
+
+@pytest.mark.parametrize("model,name,value", BAD_PARAMETERS)
+def test_bad_parameter_fails_initialization_with_the_python_message(native_fmus, model, name, value):
+    s = Slave(native_fmus[model], f"nbad_{next(_count)}")
+    s.fmu.setupExperiment(startTime=0.0)
+    s.set(**{name: value})
+    s.fmu.enterInitializationMode()
+    with pytest.raises(FMICallException) as err:
+        s.fmu.exitInitializationMode()
+    assert err.value.status == ERROR
+    assert s.texts("error") == [f"{s.fmu.instanceName}: {python_message(model, name, value)}"]
+    with pytest.raises(FMICallException) as err:       # a host that goes on (ecos) gets errors
+        s.fmu.doStep(0.0, 1e-3)
+    assert err.value.status == ERROR and "an earlier call failed" in s.texts("error")[-1]
+    s.fmu.freeInstance()
+
+
+def test_unknown_profile_fails_initialization(native_fmus):
+    s = Slave(native_fmus["LeaderTrajectory"], f"nprof_{next(_count)}")
+    s.fmu.setupExperiment(startTime=0.0)
+    s.set(profile=7)
+    s.fmu.enterInitializationMode()
+    with pytest.raises(FMICallException) as err:
+        s.fmu.exitInitializationMode()
+    assert err.value.status == ERROR
+    assert "profile = 7 must be 0 (line), 1 (circle), 2 (sinusoid), 3 (eight) or 4 (input)" in s.texts("error")[0]
+    s.fmu.freeInstance()
+
+
+@pytest.mark.parametrize("name,value,words", [
+    ("rho_d", -1.0, "rho_d = -1.0 must be > 0"),
+    ("phi_d", math.nan, "phi_d = nan is not a finite number"),
+    ("k1", 2.0, "k1 is a fixed parameter and cannot be set after initialization (value 2.0)"),
+    ("tau_l", 1.0, "tau_l is an output and cannot be set (value 1.0)"),
+])
+def test_a_refused_set_is_an_error_naming_variable_and_value(native_fmus, name, value, words):
+    s = native(native_fmus, "FormationController")
+    s.set(rho_d=3.0)                                     # a valid change is accepted
+    assert s.get("rho_d") == 3.0
+    with pytest.raises(FMICallException) as err:
+        s.set(**{name: value})
+    assert err.value.status == ERROR
+    assert s.texts("error") == [f"{s.fmu.instanceName}: {words}"]
+    assert s.get("rho_d") == 3.0
+    s.fmu.freeInstance()
+
+
+@pytest.mark.parametrize("model,name", [("RobotPlant", "tau_l"), ("RobotPlant", "f2_ext"),
+                                        ("FormationController", "x_l"),
+                                        ("FormationController", "omega_f"),
+                                        ("LeaderTrajectory", "v_in")])
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_non_finite_input_discards_the_step_with_a_message(native_fmus, model, name, value):
+    s = native(native_fmus, model, **PARAMS[model])
+    s.fmu.doStep(0.0, 1e-3)
+    before = s.get(*s.names("output"))
+    s.set(**{name: value})
+    with pytest.raises(FMICallException) as err:
+        s.fmu.doStep(1e-3, 1e-3)
+    assert err.value.status == DISCARD
+    assert s.texts("error") == [f"{s.fmu.instanceName}: input {name} = {value!r} at t = 0.001 s "
+                                "is not finite; step discarded"]
+    assert s.get(*s.names("output")) == before
+    assert s.fmu.getRealStatus(2) == 1e-3         # fmi2LastSuccessfulTime
+    s.close()
+
+
+def test_leader_ignores_inputs_outside_input_mode(native_fmus):
+    s = native(native_fmus, "LeaderTrajectory", profile=0)
+    s.set(v_in=math.nan)
+    s.fmu.doStep(0.0, 1e-3)
+    assert s.get("x") == pytest.approx(1e-3)
+    s.close()
+
+
+@pytest.mark.parametrize("h, words", [
+    (-1e-3, "communication step size = -0.001 s must be finite and > 0"),
+    (0.0, "communication step size = 0.0 s must be finite and > 0"),
+    (math.nan, "communication step size = nan s must be finite and > 0"),
+    (1e3, "needs more than 100000 RK4 sub-steps"),
+])
+def test_plant_refuses_a_step_it_cannot_take(native_fmus, h, words):
+    s = native(native_fmus, "RobotPlant")
+    before = s.get(*s.names("output"))
+    with pytest.raises(FMICallException) as err:
+        s.fmu.doStep(0.0, h)
+    assert err.value.status == DISCARD
+    assert words in s.texts("error")[0] and "doStep at t = 0.0 s refused" in s.texts("error")[0]
+    assert s.get(*s.names("output")) == before
+    s.close()
+
+
+def test_calls_out_of_order_are_errors_with_a_message(native_fmus):
+    s = Slave(native_fmus["RobotPlant"], f"norder_{next(_count)}")
+    calls = [("doStep", lambda: s.fmu.doStep(0.0, 1e-3), "not initialized"),
+             ("exitInitializationMode", s.fmu.exitInitializationMode, "not allowed in the state instantiated"),
+             ("terminate", s.fmu.terminate, "fmi2Terminate is not allowed in the state instantiated")]
+    for what, call, words in calls:
+        with pytest.raises(FMICallException) as err:
+            call()
+        assert err.value.status == ERROR, what
+        assert words in s.texts("error")[-1], what
+    s.initialize()
+    for what, call in [("enterInitializationMode", s.fmu.enterInitializationMode),
+                       ("setupExperiment", lambda: s.fmu.setupExperiment(startTime=0.0))]:
+        with pytest.raises(FMICallException) as err:
+            call()
+        assert err.value.status == ERROR, what
+        assert "is not allowed in the state step complete" in s.texts("error")[-1], what
+    s.fmu.doStep(0.0, 1e-3)                     # the instance is unharmed
+    s.close()
+
+
+def test_singular_G_warns_once_and_keeps_torques_bounded(native_fmus):
+    s = native(native_fmus, "FormationController", tau_max=5.0)
+    s.set(x_l=0.0, v_l=0.0, x_f=-1.0, y_f=-1.0, v_f=0.3, omega_f=0.2)   # leader stopped
+    for k in range(20):
+        s.fmu.doStep(k * 1e-3, 1e-3)
+        tl, tr = s.get("tau_l", "tau_r")
+        assert math.isfinite(tl) and math.isfinite(tr) and abs(tl) <= 5 and abs(tr) <= 5
+    warnings = s.texts("warning")
+    assert len(warnings) == 1 and "det G = 0.0 m below g_min = 0.001 m at t = 0.0 s" in warnings[0]
+    assert "v_l = 0.0 m/s" in warnings[0]
+    s.close()
+
+
+@pytest.mark.parametrize("value, text", [
+    (0.1, "0.1"), (1e-05, "1e-05"), (10.0, "10.0"), (-0.0, "-0.0"), (1e16, "1e+16"),
+    (1e15, "1000000000000000.0"), (123.456, "123.456"), (2.0 ** -60, repr(2.0 ** -60)),
+    (math.pi, repr(math.pi)), (1.7976931348623157e308, "1.7976931348623157e+308"),
+    (5e-324, "5e-324"), (0.0001, "0.0001"),
+])
+def test_messages_print_values_as_python_does(native_fmus, value, text):
+    """The C layer's repr_real: the Python FMU's message, character for character."""
+    assert repr(value) == text
+    s2 = native(native_fmus, "FormationController")
+    with pytest.raises(FMICallException):
+        s2.set(k2=value)
+    assert f"(value {text})" in s2.texts("error")[0]
+    s2.fmu.freeInstance()

@@ -1,0 +1,113 @@
+"""The native FMUs against the Python FMUs: every output, random inputs and parameters; closed loop.
+
+Both FMUs of a model get the same random parameter set, start time, inputs and step
+sizes through fmpy; every output after every step must agree to a relative 1e-12
+(the C port makes the same operations in the same order, so most are bit-identical).
+The closed loop (the paper's system, native against Python) is in
+tests/test_native_system.py.
+"""
+import math
+import random
+
+import numpy as np
+import pytest
+
+from formation_fmu.fmuhost import Slave
+
+#: Parameter sets per model; each is stepped STEPS times with fresh random inputs.
+CASES = 400
+STEPS = 3
+REL = 1e-12
+_count = iter(range(10**7))
+
+
+def u(rng, lo, hi):
+    return rng.uniform(lo, hi)
+
+
+def plant_case(rng):
+    params = dict(m=u(rng, 1, 50), I=u(rng, 0.05, 5), r=u(rng, 0.02, 0.3), b=u(rng, 0.05, 0.5),
+                  d=u(rng, -0.2, 0.2), x0=u(rng, -10, 10), y0=u(rng, -10, 10),
+                  theta0=u(rng, -4, 4), v0=u(rng, -2, 2), omega0=u(rng, -2, 2),
+                  f_m1=rng.choice([0.0, u(rng, 0, 1)]), f_m2=rng.choice([0.0, u(rng, 0, 1)]),
+                  sigma1=u(rng, 0, 1), sigma2=u(rng, 0, 1),
+                  seed=rng.randint(-2**31, 2**31 - 1),
+                  h_d=rng.choice([1e-3, 2.5e-4, 3e-3, u(rng, 1e-4, 1e-2)]),
+                  h_max=rng.choice([1e-3, u(rng, 1e-4, 5e-3)]))
+    inputs = lambda: dict(tau_l=u(rng, -5, 5), tau_r=u(rng, -5, 5),  # noqa: E731
+                          f1_ext=rng.choice([0.0, u(rng, -1, 1)]), f2_ext=rng.choice([0.0, u(rng, -1, 1)]))
+    return params, inputs
+
+
+def controller_case(rng):
+    params = dict(rho_d=u(rng, 0.3, 5), phi_d=u(rng, -3.2, 3.2), k1=u(rng, 0.1, 5),
+                  k2=u(rng, 0.1, 5), k3=u(rng, 1e-3, 2), l1=u(rng, 0.1, 5), l2=u(rng, 0.1, 5),
+                  p1=u(rng, 0.1, 5), p2=u(rng, 0.1, 5), kappa1=u(rng, 5e-3, 1),
+                  epsilon=rng.choice([0.0, u(rng, 1e-3, 0.1)]), g_min=u(rng, 1e-4, 1e-2),
+                  tau_max=rng.choice([50.0, u(rng, 0.5, 100)]), m=u(rng, 1, 50), I=u(rng, 0.05, 5),
+                  r=u(rng, 0.02, 0.3), b=u(rng, 0.05, 0.5), d=u(rng, -0.2, 0.2))
+    inputs = lambda: dict(  # noqa: E731
+        x_l=u(rng, -10, 10), y_l=u(rng, -10, 10), theta_l=u(rng, -7, 7),
+        v_l=rng.choice([0.0, u(rng, -0.02, 0.02), u(rng, -2, 2)]), omega_l=u(rng, -2, 2),
+        v_dot_l=u(rng, -3, 3), omega_dot_l=u(rng, -3, 3), x_f=u(rng, -10, 10), y_f=u(rng, -10, 10),
+        theta_f=u(rng, -7, 7), v_f=u(rng, -2, 2), omega_f=u(rng, -2, 2))
+    return params, inputs
+
+
+def leader_case(rng):
+    params = dict(profile=rng.randint(0, 4), x0=u(rng, -10, 10), y0=u(rng, -10, 10),
+                  theta0=u(rng, -4, 4), v_ref=u(rng, 0.1, 3),
+                  radius=rng.choice([-1, 1]) * u(rng, 0.5, 20), amplitude=u(rng, -3, 3),
+                  wavelength=u(rng, 1, 30), size=u(rng, 0.5, 10), period=u(rng, 5, 60))
+    inputs = lambda: dict(v_in=u(rng, -2, 2), omega_in=rng.choice([0.0, 1e-8, u(rng, -2, 2)]))  # noqa: E731
+    return params, inputs
+
+
+CASE_MAKERS = {"RobotPlant": plant_case, "FormationController": controller_case,
+               "LeaderTrajectory": leader_case}
+
+
+def relative(a, b):
+    """|a - b| / max(|a|, |b|), 0 for equal values."""
+    a, b = np.asarray(a), np.asarray(b)
+    scale = np.maximum(np.abs(a), np.abs(b))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(a == b, 0.0, np.abs(a - b) / scale)
+
+
+@pytest.mark.parametrize("model", list(CASE_MAKERS))
+def test_every_output_equals_the_python_fmu(fmus, native_fmus, model):
+    rng = random.Random(f"native-{model}")
+    worst, points, identical, values = 0.0, 0, 0, 0
+    for case in range(CASES):
+        params, inputs = CASE_MAKERS[model](rng)
+        t0 = rng.choice([0.0, u(rng, -5, 100)])
+        pair = [Slave(f[model], f"eq{model}_{next(_count)}") for f in (fmus, native_fmus)]
+        for s in pair:
+            s.initialize(start_time=t0, parameters=params)
+        outs = pair[0].names("output")
+        rows = [[s.get(*outs)] for s in pair]
+        t = t0
+        for k in range(STEPS):
+            h = rng.choice([1e-3, 2e-3, u(rng, 1e-4, 2e-2)])
+            x = inputs()
+            for s, r in zip(pair, rows):
+                s.set(**x)
+                s.fmu.doStep(t, h)
+                r.append(s.get(*outs))
+            t += h
+        for s in pair:
+            s.close()
+        py, nat = np.array(rows[0]), np.array(rows[1])
+        assert np.isfinite(py).all() and np.isfinite(nat).all(), (case, params)
+        rel = relative(py, nat)
+        bad = np.argwhere(rel > REL)
+        assert not len(bad), (f"case {case}: {outs[bad[0][1]]} after step {bad[0][0]}: "
+                              f"python {py[tuple(bad[0])]!r} native {nat[tuple(bad[0])]!r}; {params}")
+        worst = max(worst, float(rel.max()))
+        points += STEPS
+        identical += int((py == nat).sum())
+        values += py.size
+    print(f"{model}: {CASES} parameter sets, {points} input points, {values} values, "
+          f"{identical} bit-identical, max relative difference {worst:.3g}")
+    assert points >= 1000
