@@ -212,10 +212,25 @@ def build_fmu(model, out_dir, sources=None, validate=True, core_dir=CORE_DIR):
     return target
 
 
-def validate_fmu_file(path):
-    """fmpy's validation problems of an FMU (an empty list when it is valid)."""
+def validate_fmu_file(path, display=None):
+    """The problems of an FMU (an empty list when it is valid).
+
+    The archive is checked first (:func:`formation_fmu.zipsafe.check_file`: a
+    zip, confined, bounded): if that fails, its one problem is the list;
+    otherwise fmpy's validation problems (among them fmpy's error when it
+    cannot read the model description).  *display* names the FMU in the
+    archive's message (default: *path*).
+    """
     from fmpy.validation import validate_fmu
-    return list(validate_fmu(str(path)))
+
+    from . import zipsafe
+    display = str(path) if display is None else display
+    if not Path(path).is_dir():
+        try:
+            zipsafe.check_file(path, display)
+        except zipsafe.ArchiveError as exc:
+            return [str(exc)]
+    return list(validate_fmu(str(path)))      # fmpy reports what it cannot read as problems
 
 
 def build_all(out_dir="build/fmus", sources=None, models=MODELS, validate=True, echo=print,

@@ -84,12 +84,19 @@ def _cmd_write_ssp(args):
                       "of the SSP files (SSP 1.0 has no events); `formation run` applies it, "
                       "other masters run without it (docs/scenarios.md)")
     except ScenarioFileError as exc:
-        print(f"formation write-ssp: {exc}", file=sys.stderr)
-        return 2
+        return _fail("write-ssp", 2, exc)
     except SSPError as exc:
-        print(f"formation write-ssp: {exc}", file=sys.stderr)
-        return 1
+        return _fail("write-ssp", 1, exc)
+    except OSError as exc:
+        from .errors import os_problem
+        return _fail("write-ssp", 2, f"cannot write the SSP files: {os_problem(exc)}")
     return 0
+
+
+def _fail(command, code, message):
+    """Print ``formation COMMAND: message`` on stderr; return the exit code *code*."""
+    print(f"formation {command}: {message}", file=sys.stderr)
+    return code
 
 
 def _builtin_names():
@@ -132,8 +139,14 @@ def _cmd_run(args):
 
 def _cmd_export_container(args):
     """``formation export-container [PATH|paper]``: exit 0, 1 (the container failed), 2 (bad input)."""
+    from pathlib import Path
+
     from .container import ContainerError, export_container
+    from .errors import BuildError, os_problem
     from .ssp import SSPError
+    if Path(args.out).is_dir():
+        return _fail("export-container", 2, f"--out {args.out} is a folder; give the .fmu file "
+                     "to write")
     try:
         if args.path == "paper":
             from .build import ensure_built
@@ -142,11 +155,13 @@ def _cmd_export_container(args):
             path = args.path
         out = export_container(path, args.out, name=args.name)
     except SSPError as exc:
-        print(f"formation export-container: {exc}", file=sys.stderr)
-        return 2
+        return _fail("export-container", 2, exc)
     except ContainerError as exc:
-        print(f"formation export-container: {exc}", file=sys.stderr)
-        return 1
+        return _fail("export-container", 1, exc)
+    except BuildError as exc:
+        return _fail("export-container", 1, f"build failed: {exc}")
+    except OSError as exc:
+        return _fail("export-container", 2, f"cannot write the container: {os_problem(exc)}")
     print(f"wrote {out}")
     return 0
 

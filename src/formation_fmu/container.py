@@ -36,6 +36,7 @@ step, as the runner does, and computes the runner's sequence (measured: no
 difference in any output over the 20 s paper run; tests/test_container.py).
 """
 import json
+import shutil
 import uuid
 import zipfile
 from pathlib import Path
@@ -203,7 +204,7 @@ def export_container(ssp, out=DEFAULT_OUT, name="FormationSystem", validate=True
     ssp : path
         An .ssp archive, a folder or an .ssd (read by :func:`formation_fmu.ssp.read_system`).
     out : path
-        The .fmu to write (its folder is created).
+        The .fmu to write (its folder is created; an existing file is replaced).
     name : str
         modelName of the container.
     validate : bool
@@ -212,6 +213,11 @@ def export_container(ssp, out=DEFAULT_OUT, name="FormationSystem", validate=True
     Returns
     -------
     Path
+
+    Raises
+    ------
+    OSError
+        *out* cannot be written (nothing is left at *out* or beside it).
     """
     import tempfile
 
@@ -229,7 +235,16 @@ def export_container(ssp, out=DEFAULT_OUT, name="FormationSystem", validate=True
         unzip.mkdir()                       # fmpy removes and re-creates it
         create_container_fmu(config, unzip, built)
         _fix_archive(built)
-        built.replace(out)
+        part = out.with_name(out.name + ".part")     # beside *out*: /tmp may be another disk
+        try:
+            shutil.copyfile(built, part)
+            part.replace(out)
+        except OSError as exc:
+            part.unlink(missing_ok=True)
+            raise OSError(exc.errno, exc.strerror, str(out)) from None
+        except BaseException:
+            part.unlink(missing_ok=True)
+            raise
     if validate:
         from .build import validate_fmu_file
         problems = validate_fmu_file(out)

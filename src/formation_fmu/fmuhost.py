@@ -19,7 +19,7 @@ import tempfile
 from ctypes import byref
 from pathlib import Path
 
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import calloc, free
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
@@ -67,8 +67,13 @@ def extracted(path):
     extracting again for every instance loads one more copy of the FMU's shared
     library each time.  So extractions are cached by content and removed at exit.
 
-    Raises ValueError naming the file when it cannot be extracted.
+    The archive is checked and extracted by :func:`formation_fmu.zipsafe.extract`
+    (confined, bounded in size and compression ratio).
+
+    Raises ValueError (:class:`formation_fmu.zipsafe.ArchiveError` for an unsafe,
+    too large or corrupt archive) naming the file when it cannot be extracted.
     """
+    from . import zipsafe
     key = hashlib.sha256(Path(path).read_bytes()).hexdigest()
     if key not in _EXTRACTED or not os.path.isdir(_EXTRACTED[key]):
         if not _EXTRACT_ROOT:
@@ -76,8 +81,12 @@ def extracted(path):
             atexit.register(remove_extractions)
         dest = tempfile.mkdtemp(prefix=Path(path).stem + "_", dir=_EXTRACT_ROOT[0])
         try:
-            extract(str(path), unzipdir=dest)
-        except Exception as exc:
+            zipsafe.extract(path, dest)
+        except zipsafe.ArchiveError:
+            shutil.rmtree(dest, ignore_errors=True)
+            raise
+        except OSError as exc:
+            shutil.rmtree(dest, ignore_errors=True)
             raise ValueError(f"{path}: cannot extract the FMU: {exc}") from None
         _EXTRACTED[key] = dest
     return _EXTRACTED[key]

@@ -32,11 +32,16 @@ class Unit:
 
     def __init__(self, path):
         from fmpy import read_model_description
+        from .. import zipsafe
         path = Path(path)
         if not path.exists():
             raise SetupError(f"{path}: FMU not found")
         try:
+            if not path.is_dir():
+                zipsafe.check_file(path)      # before fmpy reads anything of it
             self.md = read_model_description(str(path))
+        except zipsafe.ArchiveError as exc:
+            raise SetupError(str(exc)) from None
         except Exception as exc:       # fmpy raises plain Exceptions on bad files
             raise SetupError(f"{path}: not a readable FMU: {exc}") from None
         if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:

@@ -35,18 +35,27 @@ def pack(files, fmus, out_path):
     Returns
     -------
     Path
+
+    Raises
+    ------
+    OSError
+        A file cannot be read or *out_path* cannot be written (no ``.part`` file is left).
     """
     if SSD_NAME not in files:
         raise SSPError(f"no {SSD_NAME} among the files to pack", out_path)
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".part")
-    with zipfile.ZipFile(tmp, "w") as z:
-        for name, data in files.items():
-            z.writestr(_entry(name), data)
-        for model in sorted(fmus):
-            z.writestr(_entry(f"resources/{model}.fmu"), Path(fmus[model]).read_bytes())
-    tmp.replace(out)
+    try:
+        with zipfile.ZipFile(tmp, "w") as z:
+            for name, data in files.items():
+                z.writestr(_entry(name), data)
+            for model in sorted(fmus):
+                z.writestr(_entry(f"resources/{model}.fmu"), Path(fmus[model]).read_bytes())
+        tmp.replace(out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return out
 
 

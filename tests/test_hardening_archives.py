@@ -1,0 +1,156 @@
+"""Hardening, archives (issue 9): zip bombs and unsafe entries in .fmu and .ssp files.
+
+Every archive is checked before anything of it is read or extracted
+(:mod:`formation_fmu.zipsafe`): the runner, ``formation validate`` and the
+SSP reader refuse it with a message naming the entry.  The bombs are real:
+their deflate streams expand to the size they declare, made cheaply from one
+compressed MiB of zeros repeated (each piece ends in a full flush, so pieces
+can follow each other).
+"""
+import re
+import struct
+import zipfile
+import zlib
+
+import pytest
+
+from formation_fmu import zipsafe
+from formation_fmu.cli import main
+
+MiB = 2**20
+#: zlib.crc32 of 2**31 zero bytes (computed once with zlib, 2.5 s).
+CRC_2GIB_ZEROS = 1304293916
+
+
+def _zeros_deflated(size):
+    """A raw deflate stream of *size* zero bytes (size a multiple of 1 MiB)."""
+    c = zlib.compressobj(9, zlib.DEFLATED, -15)
+    piece = c.compress(bytes(MiB)) + c.flush(zlib.Z_FULL_FLUSH)
+    return piece * (size // MiB) + b"\x03\x00"       # + an empty final block
+
+
+def _crc_zeros(size):
+    if size == 2**31:
+        return CRC_2GIB_ZEROS
+    crc = 0
+    for _ in range(size // MiB):
+        crc = zlib.crc32(bytes(MiB), crc)
+    return crc
+
+
+def write_zip(path, entries):
+    """Write a zip by hand: *entries* ``[(name, data)]`` or ``[(name, ("zeros", size))]``.
+
+    Plain data is deflated; ``("zeros", size)`` is a bomb entry of *size* zero
+    bytes; ``("declared", size)`` is a stored entry that declares *size*
+    bytes and holds none (a forged central directory).
+    """
+    local, central, offset = [], [], 0
+    for name, data in entries:
+        raw = name.encode()
+        if isinstance(data, tuple):
+            kind, size = data
+            if kind == "zeros":
+                method, comp, crc = 8, _zeros_deflated(size), _crc_zeros(size)
+            else:
+                method, comp, crc = 0, b"", 0
+        else:
+            c = zlib.compressobj(9, zlib.DEFLATED, -15)
+            method, comp, crc, size = 8, c.compress(data) + c.flush(), zlib.crc32(data), len(data)
+        csize = len(comp) if method == 8 or not isinstance(data, tuple) else size
+        head = struct.pack("<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, method, 0, 0x21,
+                           crc, csize, size, len(raw), 0)
+        local.append(head + raw + comp)
+        central.append(struct.pack("<4sHHHHHHIIIHHHHHII", b"PK\x01\x02", 0x314, 20, 0, method,
+                                   0, 0x21, crc, csize, size, len(raw), 0, 0, 0, 0,
+                                   0o644 << 16, offset) + raw)
+        offset += len(local[-1])
+    cd = b"".join(central)
+    end = struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, len(entries), len(entries), len(cd),
+                      offset, 0)
+    path.write_bytes(b"".join(local) + cd + end)
+    return path
+
+
+@pytest.fixture(scope="module")
+def model_description(fmus):
+    with zipfile.ZipFile(fmus["RobotPlant"]) as z:
+        return z.read("modelDescription.xml")
+
+
+def test_the_bomb_is_real(tmp_path):
+    p = write_zip(tmp_path / "b.zip", [("a.txt", b"hello"), ("zeros", ("zeros", 8 * MiB))])
+    with zipfile.ZipFile(p) as z:
+        assert z.read("a.txt") == b"hello"
+        assert z.read("zeros") == bytes(8 * MiB)      # the CRC fits too
+        assert z.getinfo("zeros").compress_size < 16 * 1024
+
+
+#: name -> (entries besides modelDescription.xml, regular expression of the message, {fmu})
+FMU_BOMBS = {
+    "2 GiB entry": ([("binaries/linux64/RobotPlant.so", ("zeros", 2**31))],
+                    r"{fmu}!/binaries/linux64/RobotPlant.so: 2147483648 bytes uncompressed "
+                    r"\(more than 1073741824\); refusing to extract"),
+    "ratio": ([("resources/table.bin", ("zeros", 64 * MiB))],
+              r"{fmu}!/resources/table.bin: 67108864 bytes compressed to [0-9]+ \(ratio "
+              r"[0-9]{{3,4}}, more than 200\): a zip bomb\? refusing to extract"),
+    "declared": ([("resources/a.bin", ("declared", 600 * MiB)),
+                  ("resources/b.bin", ("declared", 600 * MiB))],
+                 r"{fmu}: would extract to 12583[0-9]{{5}} bytes \(more than 1073741824; "
+                 r"largest entry 'resources/a.bin', 629145600 bytes\)"),
+    "entries": ([(f"resources/{i}.txt", b"") for i in range(10_001)],
+                r"{fmu}: 10002 entries \(more than 10000\)"),
+    "zip slip": ([("../outside.txt", b"x")],
+                 r"{fmu}: entry '\.\./outside.txt' would escape the extraction folder"),
+}
+
+
+@pytest.fixture(params=FMU_BOMBS)
+def bomb_fmu(request, model_description, tmp_path):
+    entries, message = FMU_BOMBS[request.param]
+    fmu = write_zip(tmp_path / "RobotPlant.fmu",
+                    [("modelDescription.xml", model_description)] + entries)
+    return fmu, message.format(fmu=re.escape(str(fmu)))
+
+
+def test_validate_reports_a_bomb_fmu(bomb_fmu, capsys):
+    fmu, message = bomb_fmu
+    assert main(["validate", str(fmu)]) == 1
+    out = capsys.readouterr().out
+    assert f"{fmu}: 1 problem(s)" in out and re.search(message, out)
+
+
+def test_the_runner_refuses_a_bomb_fmu(bomb_fmu):
+    from formation_fmu.cosim.errors import SetupError
+    from formation_fmu.cosim.fmus import Unit
+    fmu, message = bomb_fmu
+    with pytest.raises(SetupError) as err:
+        Unit(fmu)
+    assert re.search(message, str(err.value))
+
+
+def test_the_shared_extraction_refuses_a_bomb_fmu(bomb_fmu, tmp_path):
+    from formation_fmu.fmuhost import extracted
+    fmu, message = bomb_fmu
+    with pytest.raises(zipsafe.ArchiveError) as err:
+        extracted(fmu)
+    assert re.search(message, str(err.value))
+    assert not (tmp_path / "outside.txt").exists()
+
+
+def test_a_budget_bounds_nested_archives_together(model_description, tmp_path):
+    fmu = write_zip(tmp_path / "A.fmu", [("modelDescription.xml", model_description),
+                                         ("resources/a.bin", ("declared", 600 * MiB))])
+    budget = zipsafe.Budget()
+    budget.take(500 * MiB, "outer.ssp")
+    with pytest.raises(zipsafe.ArchiveError, match=r"A\.fmu: extracting it would bring the "
+                       r"total to 1153[0-9]* bytes with the archive it is in"):
+        zipsafe.check_file(fmu, budget=budget)
+    assert zipsafe.check_file(fmu) > 600 * MiB        # alone it is within the bounds
+
+
+def test_small_entries_may_compress_well(tmp_path):
+    p = write_zip(tmp_path / "ok.fmu", [("modelDescription.xml", b" " * MiB)])
+    with zipfile.ZipFile(p) as z:
+        assert z.getinfo("modelDescription.xml").compress_size * 200 < MiB
+    assert zipsafe.check_file(p) == MiB
