@@ -24,6 +24,8 @@ The runner's normal path (neither option) does not use this module.
 import math
 import time
 
+from .core.params import ParameterError, check_integer
+
 #: [s] of wall time before a target spent spinning on perf_counter instead of sleeping.
 SPIN = 2e-4
 
@@ -269,6 +271,11 @@ def _convert(name, kind, value):
         v = int(value)
         if v != value:
             raise ValueError
-        return v
     except (TypeError, ValueError, OverflowError):
         raise OverrideError(f"{name} = {value!r}: not a valid {kind} value") from None
+    if kind == "Integer":
+        try:
+            check_integer(name, v)              # a larger one would wrap in the FMU
+        except ParameterError as exc:
+            raise OverrideError(str(exc)) from None
+    return v

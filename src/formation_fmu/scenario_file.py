@@ -46,7 +46,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Optional, Tuple
 
-from .core.params import PAPER_F_MAX, PAPER_GAINS, PIONEER, ParameterError
+from .core.params import INTEGER_MAX, INTEGER_MIN, PAPER_F_MAX, PAPER_GAINS, PIONEER, ParameterError
 from .core.plant import DEFAULT_H_D
 from .core.trajectory import PROFILES
 from .scenario import (ComponentSpec, ExperimentSpec, Scenario,
@@ -186,6 +186,9 @@ class _Checker:
     def integer(self, value, where):
         if isinstance(value, bool) or not isinstance(value, int):
             self.fail(where, value, f"an integer expected, got {_type_name(value)}")
+        if not INTEGER_MIN <= value <= INTEGER_MAX:       # it would wrap in the FMU
+            self.fail(where, value, f"outside the FMI 2.0 Integer range [{INTEGER_MIN}, "
+                      f"{INTEGER_MAX}] (32 bits)")
         return value
 
     def string(self, value, where):
@@ -337,6 +340,9 @@ def from_data(data, path="<data>"):
         pd = {**dist, **own_dist}
         # the seed: the follower's own, else [disturbance].seed (default 0) + its number
         seed = own_dist["seed"] if "seed" in own_dist else dist.get("seed", 0) + i + 1
+        if seed > INTEGER_MAX:
+            ck.fail("disturbance.seed", dist["seed"], f"{w} would get the seed {seed} (the "
+                    f"seed + {i + 1}), outside the FMI 2.0 Integer range (32 bits)")
         params = {k: getattr(PIONEER, k) for k in PIONEER._fields}
         params.update({**plant, **own_plant})
         params.update(pose)

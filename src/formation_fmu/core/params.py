@@ -60,3 +60,28 @@ def check_gains(g):
     for name in ("k1", "k2", "k3", "l1", "l2", "p1", "p2", "kappa1"):
         check_positive(name, getattr(g, name))
     check_nonnegative("epsilon", g.epsilon)
+
+
+#: The range of an FMI 2.0 Integer (``fmi2Integer`` is a C ``int``: 32 bits).
+INTEGER_MIN, INTEGER_MAX = -2**31, 2**31 - 1
+
+
+def check_integer(name, value):
+    """Raise :class:`ParameterError` unless *value* is an int an fmi2Integer holds.
+
+    A larger value would wrap silently on its way into an FMU (``2**32 + 1``
+    arrives as 1).
+
+    Examples
+    --------
+    >>> check_integer("seed", 2**31 - 1)
+    >>> check_integer("seed", 2**40 + 3)
+    Traceback (most recent call last):
+    ...
+    formation_fmu.core.params.ParameterError: seed = 1099511627779 is outside the FMI 2.0 Integer range [-2147483648, 2147483647] (32 bits)
+    """
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ParameterError(f"{name} = {value!r} is not an integer")
+    if not INTEGER_MIN <= value <= INTEGER_MAX:
+        raise ParameterError(f"{name} = {value!r} is outside the FMI 2.0 Integer range "
+                             f"[{INTEGER_MIN}, {INTEGER_MAX}] (32 bits)")

@@ -1,6 +1,7 @@
 """Names and values given by the user: ``"component.variable"`` names, parameter values, time grids."""
 import math
 
+from ..core.params import ParameterError, check_integer
 from .errors import SetupError
 from .fmus import kind_of
 
@@ -68,6 +69,11 @@ def parameter_value(where, inst, name, value):
         conv = _convert(kind, value)
     except (TypeError, ValueError, OverflowError):
         raise SetupError(f"{where} = {value!r}: not a valid {var.type} value") from None
+    if kind == "Integer":
+        try:
+            check_integer(where, conv)          # a larger one would wrap in the FMU
+        except ParameterError as exc:
+            raise SetupError(str(exc)) from None
     return kind, var.valueReference, conv
 
 
@@ -78,7 +84,11 @@ def _convert(kind, value):
             raise ValueError
         return float(value)
     if kind == "Integer":
-        if isinstance(value, bool) or float(value) != int(float(value)):
+        if isinstance(value, bool):
+            raise ValueError
+        if isinstance(value, int):
+            return value                    # exactly: float() rounds above 2**53
+        if float(value) != int(float(value)):
             raise ValueError
         return int(float(value))
     if kind == "Boolean":
