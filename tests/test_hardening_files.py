@@ -108,3 +108,20 @@ def test_export_container_to_an_unwritable_path(paper_ssp, unwritable, sub, caps
     err = capsys.readouterr().err.strip()
     assert err.startswith("formation export-container: cannot write the container: ")
     assert str(unwritable) in err and "\n" not in err and ".part" not in err
+
+
+# -- item 13: names that need quoting in the CSV header -------------------------------------
+def test_a_component_named_with_a_comma_gives_a_readable_csv(ssp_folder, tmp_path, capsys):
+    import csv
+    import shutil
+    system = tmp_path / "system"
+    shutil.copytree(ssp_folder, system)
+    ssd = system / "SystemStructure.ssd"
+    ssd.write_text(ssd.read_text().replace('="leader"', '="lead,er"'))
+    out = tmp_path / "out"
+    assert main(["run", str(system), "--stop-time", "0.005", "--no-progress",
+                 "--out", str(out)]) == 0
+    with open(out / "results.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[0][:3] == ["time", "lead,er.x", "lead,er.y"]
+    assert {len(r) for r in rows} == {len(rows[0])} and len(rows) == 1 + 6       # header, t = 0 .. 5 ms

@@ -6,6 +6,7 @@ records from the exchange's output buffers; :class:`CsvWriter` appends rows
 to the CSV file as the run goes (the runner writes a chunk at a time and at
 the end, also after a failure).
 """
+import csv
 import sys
 from pathlib import Path
 
@@ -64,13 +65,18 @@ class Rows:
 
 
 class CsvWriter:
-    """CSV written as the run goes: header, then chunks of rows, flushed after each."""
+    """CSV written as the run goes: header, then chunks of rows, flushed after each.
+
+    The header is written with :mod:`csv` (a name holding ``,``, ``"`` or a line
+    break is quoted), the rows as plain numbers.
+    """
 
     def __init__(self, path, names):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.f = open(self.path, "w", newline="")
-        self.f.write(",".join(names) + "\n")
+        # quoted where needed: an FMU variable may be named "x[1,2]", a component "lead,er"
+        csv.writer(self.f, lineterminator="\n").writerow(names)
         self.written = 0
 
     def write(self, rows):
