@@ -52,9 +52,11 @@ INPUTS = {
 
 def build_peer(n_in, n_out, out_dir):
     from pythonfmu.builder import FmuBuilder
+
+    from formation_fmu.pythonfmu_export import fix_fmu
     src = Path(out_dir) / f"peer{n_in}x{n_out}.py"
     src.write_text(PEER.format(n_in=n_in, n_out=n_out))
-    return FmuBuilder.build_FMU(src, dest=out_dir)
+    return fix_fmu(FmuBuilder.build_FMU(src, dest=out_dir))    # the FMUs' wrapper library
 
 
 def time_steps(path, name, steps, inputs=None):

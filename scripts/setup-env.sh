@@ -39,4 +39,21 @@ if [ "$HAS_LIBPY" != 1 ] && ! ldconfig -p 2>/dev/null | grep -q "libpython$PYV\.
     echo "warning: no libpython$PYV shared library; install it with: sudo apt-get install -y libpython$PYV" >&2
   fi
 fi
+# The build compiles the FMUs' wrapper library (native/pythonfmu-export) with cmake and g++
+# against this Python's headers; tests/test_clean_exit.py runs valgrind.
+NEED=""
+for tool in cmake:cmake g++:g++ valgrind:valgrind; do
+  command -v "${tool%%:*}" >/dev/null || NEED="$NEED ${tool#*:}"
+done
+if ! python -c 'import os, sys, sysconfig as s; sys.exit(not os.path.isfile(os.path.join(s.get_paths()["include"], "Python.h")))'; then
+  NEED="$NEED libpython$PYV-dev"
+fi
+if [ -n "$NEED" ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    (apt-get update -qq && apt-get install -y -qq $NEED >/dev/null) \
+      || echo "warning: could not install$NEED (the FMU build or the valgrind test will fail)" >&2
+  else
+    echo "warning: missing$NEED; install with: sudo apt-get install -y$NEED" >&2
+  fi
+fi
 python -m pip install -q --upgrade pip

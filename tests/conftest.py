@@ -1,17 +1,8 @@
 """Shared fixtures: the FMUs are built once per test session into a temporary folder.
 
-End of the session: the test process loads many pythonfmu FMUs and leaves them
-loaded (modules and shared libraries stay for the life of a process).  At
-interpreter exit the libraries' own destructors then run after Python has been
-finalized, and about one session in 25 of test_fmus + test_reference aborted
-there with glibc's "corrupted double-linked list", after every test had passed
-and been reported (gdb: the abort is in a shared library's fini at _dl_fini).
-So, once pytest has finished and reported, the process ends with os._exit and
-pytest's own exit status, skipping that teardown.  FORMATION_TEST_NORMAL_EXIT=1
-turns this off.
+The session ends normally: the FMUs' wrapper library exits cleanly
+(native/pythonfmu-export/README.md, tests/test_clean_exit.py).
 """
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -136,20 +127,3 @@ def on_accumulating_clock():
     """:func:`_on_accumulating_clock`: a result as an accumulating-clock master sees it."""
     return _on_accumulating_clock
 
-
-
-
-def pytest_sessionfinish(session, exitstatus):
-    session.config._formation_exitstatus = int(exitstatus)
-
-
-@pytest.hookimpl(trylast=True)
-def pytest_unconfigure(config):
-    status = getattr(config, "_formation_exitstatus", None)
-    if status is None or os.environ.get("FORMATION_TEST_NORMAL_EXIT") == "1":
-        return
-    from formation_fmu.fmuhost import remove_extractions
-    remove_extractions()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(status)

@@ -297,12 +297,11 @@ BAD_PARAMETERS = [
 
 # A call that returns fmi2Fatal leaves an instance on which the standard allows no
 # further call, not even fmi2FreeInstance.  Such instances are made in a child
-# process that reports what it saw and then ends without library teardown (with
-# unfreed instances, pythonfmu's teardown can abort the process at exit).
+# process that reports what it saw and then exits (normally) without freeing them.
 FATAL_CHILD = textwrap.dedent("""
-    import json, os, sys
+    import json, sys
     from fmpy.fmi1 import FMICallException
-    from formation_fmu.fmuhost import Slave, remove_extractions
+    from formation_fmu.fmuhost import Slave
 
     out = {}
     for i, case in enumerate(json.loads(sys.argv[1])):
@@ -325,9 +324,6 @@ FATAL_CHILD = textwrap.dedent("""
         out[case["id"]] = {"status": status, "errors": s.texts("error"),
                            "seen": case.get("seen", [])}
     print(json.dumps(out))
-    sys.stdout.flush()
-    remove_extractions()
-    os._exit(0)
 """)
 
 

@@ -22,7 +22,7 @@ PACKAGE = ROOT / "src" / "formation_fmu"
 LAYERS = (
     ("core",),                                           # the mathematics (stdlib, pythonfmu)
     ("_version", "errors"),                              # shared errors
-    ("paths", "zipsafe"),                                # where the package's files are; zip bounds
+    ("paths", "zipsafe", "pythonfmu_export"),            # package files; zip bounds; wrapper lib
     ("scenario", "hil", "fmuhost"),                      # systems as data; HIL glue; fmpy host
     ("ssp",),                                            # SSP 1.0 files <-> System
     ("build", "cosim", "scenario_file"),                 # FMU and .ssp build; the runner; TOML

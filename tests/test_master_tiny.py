@@ -1,6 +1,7 @@
 """The runner on tiny purpose-built pythonfmu FMUs: coupling, initialization, loops, failures.
 
-The FMUs are built into a temporary folder with pythonfmu's FmuBuilder:
+The FMUs are built into a temporary folder with pythonfmu's FmuBuilder (its linux64
+library replaced by the fixed one, ``formation_fmu.pythonfmu_export``):
 
 * ``MtRamp``  no input; ``y = offset + slope * t`` at the end of each step
   (``offset + slope * t0`` after initialization); ``y`` is NaN from ``t_nan``
@@ -25,6 +26,7 @@ from pythonfmu.builder import FmuBuilder
 
 from formation_fmu.cosim import FMUError, SetupError, Simulation, simulate
 from formation_fmu.cosim.fmus import Instance as _Instance
+from formation_fmu.pythonfmu_export import fix_fmu
 from formation_fmu.ssp.model import Component, Connection, Experiment, System
 
 SOURCES = {
@@ -102,7 +104,7 @@ def _build(name, out):
             if item.filename == "modelDescription.xml" and name in MOORE:
                 data = re.sub(rb'(<Unknown index="\d+")', rb'\1 dependencies=""', data)
             zout.writestr(item, data)
-    return target
+    return fix_fmu(target)
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,9 @@ What pythonfmu 0.7.0 leaves out, this module adds (../shared/notes/toolchain-fac
 * ``UnitDefinitions`` and a ``unit`` on every Real variable;
 * ``ModelStructure`` with ``Outputs`` and their true ``dependencies`` (none of
   the project's outputs depends directly on an input) and ``InitialUnknowns``;
-* ``documentation/index.html`` with the model's equations and a variable table.
+* ``documentation/index.html`` with the model's equations and a variable table;
+* ``binaries/linux64/<model>.so`` replaced by pythonfmu's wrapper library compiled
+  from ``native/pythonfmu-export`` with fixes (:mod:`formation_fmu.pythonfmu_export`).
 
 Bundling: pythonfmu copies project files into ``resources/`` and modules are
 shared by name inside one process, so the core package is bundled as
@@ -205,6 +207,9 @@ def build_fmu(model, out_dir, sources=None, validate=True, core_dir=CORE_DIR):
                 if item.filename == "modelDescription.xml":
                     data = complete_model_description(data, variables, UNITS)
                 zout.writestr(item, data)
+        # pythonfmu's linux64 library, replaced by the fixed one (clean exit, references)
+        from .pythonfmu_export import fix_fmu
+        fix_fmu(target)
     if validate:
         problems = validate_fmu_file(target)
         if problems:

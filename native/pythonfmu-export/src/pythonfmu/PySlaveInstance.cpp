@@ -54,23 +54,22 @@ PyObject* findClass(const std::string& resources, const std::string& moduleName)
     if (pyModule == nullptr) {
         return nullptr;
     }
+    // formation-fmu: a borrowed reference (PyModule_GetDict), never released here
     PyObject* pGlobals = PyModule_GetDict(pyModule);
     PyObject* pLocals = PyDict_New();
     PyObject* pCode = Py_CompileString(fileContents.str().c_str(), moduleName.c_str(), Py_file_input);
+    PyObject* pResult = pCode != nullptr ? PyEval_EvalCode(pCode, pGlobals, pLocals) : nullptr;
 
-    if (pCode != nullptr) {
-        PyObject* pResult = PyEval_EvalCode(pCode, pGlobals, pLocals);
-        Py_XDECREF(pResult);
-    } else {
-        PyErr_Print(); // Handle compilation error
-        Py_Finalize();
-        Py_DECREF(pGlobals);
-        Py_DECREF(pyModule);
+    if (pResult == nullptr) {
+        // formation-fmu: compilation or execution failed; the Python exception stays
+        // set for the caller to report (was: PyErr_Print, Py_Finalize, DECREF of NULL)
+        Py_XDECREF(pCode);
         Py_DECREF(pLocals);
-        Py_DECREF(pCode);
+        Py_DECREF(pyModule);
         file.close();
         return nullptr;
     }
+    Py_DECREF(pResult);
 
     fileContents.clear();
     PyObject *key, *value;
@@ -83,26 +82,44 @@ PyObject* findClass(const std::string& resources, const std::string& moduleName)
         }
 
         PyObject* pMroAttribute = PyObject_GetAttrString(value, "__mro__");
+        if (pMroAttribute == nullptr) {
+            PyErr_Clear();
+            continue;
+        }
 
-        if (pMroAttribute != nullptr && PySequence_Check(pMroAttribute)) {
+        // formation-fmu: every new reference made here is released (the MRO list,
+        // each repr and its bytes, the key's bytes)
+        PyObject* pMROList = PySequence_Check(pMroAttribute) ? PySequence_List(pMroAttribute) : nullptr;
+        if (pMROList != nullptr) {
             std::regex pattern("<class '[^']+\\.([^']+)'");
-            PyObject* pMROList = PySequence_List(pMroAttribute);
 
             for (Py_ssize_t i = 0; i < PyList_Size(pMROList); ++i) {
                 PyObject* pItem = PyList_GetItem(pMROList, i);
                 std::smatch match;
-                const char* className = PyBytes_AsString(PyUnicode_AsUTF8String(PyObject_Repr(pItem)));
+                PyObject* pRepr = PyObject_Repr(pItem);
+                PyObject* pReprBytes = pRepr != nullptr ? PyUnicode_AsUTF8String(pRepr) : nullptr;
+                const char* className = pReprBytes != nullptr ? PyBytes_AsString(pReprBytes) : nullptr;
+                std::string str(className != nullptr ? className : "");
+                Py_XDECREF(pReprBytes);
+                Py_XDECREF(pRepr);
+                PyErr_Clear();
 
-                std::string str(className);
                 const bool isMatch = std::regex_search(str, match, pattern);
 
                 // If regex match is successfull, and found Fmi2Slave at the deepest level then update state
                 if (isMatch && i > deepestChain && match[1] == "Fmi2Slave") {
-                    deepestFile = PyBytes_AsString(PyUnicode_AsUTF8String(key));
-                    deepestChain = i;
+                    PyObject* pKeyBytes = PyUnicode_AsUTF8String(key);
+                    if (pKeyBytes != nullptr) {
+                        deepestFile = PyBytes_AsString(pKeyBytes);
+                        deepestChain = i;
+                        Py_DECREF(pKeyBytes);
+                    }
+                    PyErr_Clear();
                 }
             }
+            Py_DECREF(pMROList);
         }
+        PyErr_Clear();
         Py_DECREF(pMroAttribute);
     }
 
@@ -113,7 +130,6 @@ PyObject* findClass(const std::string& resources, const std::string& moduleName)
     Py_DECREF(pCode);
     Py_DECREF(pLocals);
     Py_DECREF(pyModule);
-    Py_DECREF(pGlobals);
     file.close();
     Py_DECREF(pyClassName);
     return pyClass;
@@ -122,7 +138,14 @@ PyObject* findClass(const std::string& resources, const std::string& moduleName)
 void py_safe_run(const std::function<void(PyGILState_STATE gilState)>& f)
 {
     PyGILState_STATE gil_state = PyGILState_Ensure();
-    f(gil_state);
+    try {
+        f(gil_state);
+    } catch (...) {
+        // formation-fmu: the GIL is released here when a call fails (was: by
+        // handle_py_exception before it threw)
+        PyGILState_Release(gil_state);
+        throw;
+    }
     PyGILState_Release(gil_state);
 }
 
@@ -135,6 +158,7 @@ public:
         : data_(std::move(data))
     {
         py_safe_run([this](PyGILState_STATE gilState) {
+          try {
             // Append resources path to python sys path
             PyObject* sys_module = PyImport_ImportModule("sys");
             if (sys_module == nullptr) {
@@ -145,7 +169,10 @@ public:
             if (sys_path == nullptr) {
                 handle_py_exception("[ctor] PyObject_GetAttrString", gilState);
             }
-            int success = PyList_Insert(sys_path, 0, PyUnicode_FromString(resourceLocation().c_str()));
+            // formation-fmu: PyList_Insert does not steal the string's reference
+            PyObject* pResources = PyUnicode_FromString(resourceLocation().c_str());
+            int success = pResources != nullptr ? PyList_Insert(sys_path, 0, pResources) : -1;
+            Py_XDECREF(pResources);
 
             Py_DECREF(sys_path);
             if (success != 0) {
@@ -160,6 +187,11 @@ public:
             }
 
             initialize(gilState);
+          } catch (...) {
+            // formation-fmu: no destructor runs for a failed constructor
+            cleanPyObject();
+            throw;
+          }
         });
     }
 
@@ -195,6 +227,10 @@ public:
 
 
                 log(statusValue, categoryStr, msgStr);
+                // formation-fmu: the attributes are new references (were never released)
+                Py_XDECREF(msgAttr);
+                Py_XDECREF(categoryAttr);
+                Py_XDECREF(statusAttr);
             }
             PyList_SetSlice(pMessages_, 0, size, nullptr);
         }
@@ -206,8 +242,9 @@ public:
 
     void initialize(PyGILState_STATE gilState)
     {
-        Py_XDECREF(pInstance_);
-        Py_XDECREF(pMessages_);
+        // formation-fmu: cleared, not only released (a failed reset left them dangling)
+        Py_CLEAR(pInstance_);
+        Py_CLEAR(pMessages_);
 
         PyObject* args = PyTuple_New(0);
         PyObject* kwargs = Py_BuildValue("{ss,ss,sn,si}",
@@ -497,6 +534,7 @@ public:
             if (f == nullptr) {
                 handle_py_exception("[_set_fmu_state] PyObject_CallMethod", gilState);
             }
+            Py_DECREF(f);
             clearLogBuffer();
         });
     }
@@ -572,7 +610,7 @@ public:
 private:
     fmu_data data_;
 
-    PyObject* pClass_;
+    PyObject* pClass_{};
     PyObject* pInstance_{};
     PyObject* pMessages_{};
 
@@ -625,46 +663,56 @@ private:
     }
 
 
-    void handle_py_exception(const std::string& what, PyGILState_STATE gilState) const
+    // formation-fmu: always throws (was: returned when no exception was set, and the
+    // caller went on with a NULL result); keeps the instance's objects (was:
+    // cleanPyObject(), after which fmi2FreeInstance released them a second time and
+    // any further call used freed objects); forwards what the Python code logged
+    // before it raised; the GIL is released by py_safe_run.
+    void handle_py_exception(const std::string& what, PyGILState_STATE /*gilState*/) const
     {
-        const auto err = PyErr_Occurred();
-        if (err != nullptr) {
-            cleanPyObject();
+        PyObject *pExcType, *pExcValue, *pExcTraceback;
+        PyErr_Fetch(&pExcType, &pExcValue, &pExcTraceback);
 
-            PyObject *pExcType, *pExcValue, *pExcTraceback;
-            PyErr_Fetch(&pExcType, &pExcValue, &pExcTraceback);
-
-            std::ostringstream oss;
-            oss << "Fatal py exception encountered: ";
-            oss << what << "\n";
-            if (pExcValue != nullptr) {
-                PyObject* pRepr = PyObject_Repr(pExcValue);
-                PyObject* pyStr = PyUnicode_AsEncodedString(pRepr, "utf-8", nullptr);
-                oss << PyBytes_AsString(pyStr);
-                Py_DECREF(pyStr);
-                Py_DECREF(pRepr);
-            } else {
-                oss << "unknown error";
-            }
-
-            PyErr_Clear();
-
-            Py_XDECREF(pExcType);
-            Py_XDECREF(pExcValue);
-            Py_XDECREF(pExcTraceback);
-
-            PyGILState_Release(gilState);
-
-            throw fatal_error(oss.str());
+        std::ostringstream oss;
+        oss << "Fatal py exception encountered: ";
+        oss << what << "\n";
+        if (pExcValue != nullptr) {
+            PyObject* pRepr = PyObject_Repr(pExcValue);
+            PyObject* pyStr = pRepr != nullptr ? PyUnicode_AsEncodedString(pRepr, "utf-8", nullptr) : nullptr;
+            const char* text = pyStr != nullptr ? PyBytes_AsString(pyStr) : nullptr;
+            oss << (text != nullptr ? text : "(exception without a printable value)");
+            Py_XDECREF(pyStr);
+            Py_XDECREF(pRepr);
+        } else {
+            oss << "unknown error";
         }
+
+        PyErr_Clear();
+
+        Py_XDECREF(pExcType);
+        Py_XDECREF(pExcValue);
+        Py_XDECREF(pExcTraceback);
+
+        clearLogBuffer();
+        PyErr_Clear();
+
+        throw fatal_error(oss.str());
     }
 };
 
 namespace
 {
 
+// formation-fmu: a plain pointer, not a std::shared_ptr.  A global with a destructor
+// is destroyed by exit() (its destructor is registered with __cxa_atexit), and the
+// library's destructor function below runs after that, from _dl_fini: it assigned
+// to the destroyed shared_ptr and released its control block a second time, an
+// invalid read and write of 4 bytes in freed memory at every process exit
+// (sometimes "corrupted double-linked list", SIGABRT).  A pointer has no
+// destructor; finalizePythonInterpreter() deletes the state once.  std::mutex has
+// a trivial destructor with glibc.
 std::mutex pyStateMutex{};
-std::shared_ptr<PyState> pyState{};
+PyState* pyState{nullptr};
 
 } // namespace
 
@@ -673,13 +721,11 @@ std::unique_ptr<SlaveInstance> pythonfmu::createInstance(fmu_data data)
     {
         auto const ensurePyStateAlive = [&]() {
             auto const lock = std::lock_guard{pyStateMutex};
-            if (nullptr == pyState) pyState = std::make_shared<PyState>();
+            if (nullptr == pyState) pyState = new PyState();
         };
 
         ensurePyStateAlive();
-        auto c = std::make_unique<PySlaveInstance>(data);
-        data.pyState = pyState;
-        return c;
+        return std::make_unique<PySlaveInstance>(data);
     }
 }
 
@@ -692,7 +738,13 @@ extern "C" {
 // Thus, use DllMain on Windows and __attribute__((destructor)) on Linux for signaling to the PyState about de-initialization.
 void finalizePythonInterpreter()
 {
-    pyState = nullptr;
+    PyState* state = nullptr;
+    {
+        auto const lock = std::lock_guard{pyStateMutex};
+        std::swap(state, pyState);
+    }
+    // joins the worker thread, which finalizes Python if it initialized it
+    delete state;
 }
 }
 
