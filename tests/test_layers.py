@@ -28,7 +28,8 @@ LAYERS = (
     ("build", "cosim", "scenario_file"),                 # FMU and .ssp build; the runner; TOML
     ("metrics", "reference", "build_native"),            # formation metrics; reference model; C FMUs
     ("report", "convergence", "container", "external"),  # figures/summary; studies; adapters
-    ("pipeline", "scenario_run"),                        # the main job; a scenario file's run
+    ("pipeline",),                                       # the main job
+    ("scenario_run",),                                   # a scenario file's run (uses pipeline)
     ("cli", "__init__"),                                 # the command line, the package API
 )
 LAYER = {unit: i for i, units in enumerate(LAYERS) for unit in units}

@@ -2,16 +2,22 @@
 
 Layout
 ------
+The layers and every module's job: docs/architecture.md.
+
 core/
     The mathematics (plant, formation geometry, sliding surface, control law),
     plain functions on floats; bundled into every FMU.
 build
     Builds the FMUs of ``fmu_sources/`` with pythonfmu and completes their
-    modelDescription.xml (units, dependencies, documentation).
-cosim
+    modelDescription.xml (units, dependencies, documentation); packs the .ssp.
+ssp/
+    SSP 1.0: the system structure written, packed and read.
+cosim/
     The co-simulation runner (a package); ``formation_fmu.simulate`` is its entry point.
-report
-    The main job (``formation run paper``): figures and summary of a run.
+metrics, report
+    Formation metrics of a run; its figures and summary.json.
+pipeline
+    The main job (``formation run paper``): build, read, run, metrics, report.
 """
 from ._version import __version__  # noqa: F401
 

@@ -122,8 +122,21 @@ def _cmd_convergence(args):
 
 
 def _cmd_run(args):
-    """``formation run PATH|paper``: exit 0, 1 (an FMU failed, or a build failed), 2 (bad input)."""
+    """``formation run PATH|FILE.toml|NAME|paper``: exit 0, 1 (an FMU failed, or a build failed), 2 (bad input).
+
+    Errors are one line on stderr; after a failure the rows computed before
+    are kept in the CSV and counted in the message.  A scenario file (or a
+    built-in scenario's name) goes to :func:`formation_fmu.scenario_run.command`.
+    """
+    from pathlib import Path
+
+    from .cosim import FMUError, Interrupted, SetupError
+    from .errors import BuildError
+    from .pipeline import run_paper, run_system
     from .scenario_file import ScenarioFileError, resolve
+    from .ssp import SSPError
+    from .ssp.reader import read_system
+
     if not (args.path == "paper" and not os.path.exists(args.path)):
         try:
             sf = resolve(args.path)
@@ -133,8 +146,43 @@ def _cmd_run(args):
         if sf is not None:
             from .scenario_run import command
             return command(args, sf)
-    from .report import run_command
-    return run_command(args)
+
+    def fail(code, message):
+        print(f"formation run: {message}", file=sys.stderr)
+        return code
+
+    options = {k: getattr(args, k) for k in ("stop_time", "step_size", "algorithm",
+                                             "output_interval", "outputs")
+               if getattr(args, k) is not None}
+    progress = False if args.no_progress else None
+    real_time = getattr(args, "real_time", None)
+    try:
+        if args.path == "paper" and not Path(args.path).exists():
+            out = Path(args.out or "results/paper")
+            if args.csv:
+                return fail(2, "--csv: the main job writes OUT/results.csv; use --out")
+            result, summary = run_paper(out, progress=progress, real_time=real_time, **options)
+        else:
+            # a folder such as the committed ssp/ holds no FMUs: look in build/fmus too
+            system = read_system(args.path, fmu_search=(Path("build/fmus"),))
+            out = Path(args.out or Path("results") / system.name)
+            result, summary = run_system(system, out, csv_path=Path(args.csv) if args.csv else None,
+                                         progress=progress, real_time=real_time, **options)
+        print(f"wrote {out}/ (results.csv, summary.json"
+              + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "")
+              + ")")
+        return 0
+    except (SetupError, SSPError) as exc:
+        return fail(2, exc)
+    except (FMUError, Interrupted) as exc:
+        if exc.summary is not None:
+            print(exc.summary.format())
+        code = 130 if isinstance(exc, Interrupted) else 1
+        return fail(code, f"{exc} ({len(exc.result) if exc.result is not None else 0} rows kept)")
+    except BuildError as exc:
+        return fail(1, f"build failed: {exc}")
+    except OSError as exc:
+        return fail(2, exc)
 
 
 def _cmd_export_container(args):

@@ -1,8 +1,9 @@
-"""The main job and its report: run a formation system, compute the errors, plot, summarize.
+"""The report of a run of a formation system: figures, summary.json and a table.
 
-``formation run paper`` calls :func:`run_paper`: it builds the FMUs and the
-.ssp archive if they are missing or stale, runs the paper's scenario with the
-runner and writes ``results/paper/``:
+Drawing and writing only: the run comes from :mod:`formation_fmu.cosim`, the
+error figures from :mod:`formation_fmu.metrics`, and the main job that puts
+them together is :mod:`formation_fmu.pipeline`.  Written to the output folder
+(``results/paper/`` for ``formation run paper``):
 
 ``results.csv``
     every output of every component at every communication point (the runner's CSV);
@@ -14,140 +15,15 @@ runner and writes ``results/paper/``:
     over time, with a zoom on the end of the run and the 0.01 tolerance band;
 ``summary.json``
     final, RMS and maximum errors over ``t >= 12 s``, settling times, wall time
-    and real-time factor (see :func:`formation_metrics`).
-
-The errors are computed from the recorded poses with
-:func:`formation_fmu.core.formation.formation_measures`, not from the
-controllers' own ``rho``/``phi`` outputs (those are one step late: the
-controller shows at ``t_(k+1)`` what it measured at ``t_k``).
+    and real-time factor (see :func:`formation_fmu.metrics.formation_metrics`).
 """
 import json
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .core.formation import formation_measures, wrap_angle
-
-#: The paper's requirement: both followers within these bounds for all t >= T_REQUIREMENT.
-RHO_TOLERANCE = 0.01     # m
-PHI_TOLERANCE = 0.01     # rad
-T_REQUIREMENT = 12.0     # s
-
-
-@dataclass
-class Pair:
-    """A follower with its formation controller and leader, found from the connections."""
-    follower: str
-    controller: str
-    leader: str
-    rho_d: float
-    phi_d: float
-    #: desired rho_d [m] and phi_d [rad] at every row, when they change during the run
-    #: (a scenario file's schedule); None: the constants above hold throughout.
-    rho_d_t: object = None
-    phi_d_t: object = None
-
-
-def formation_pairs(system):
-    """Every (leader, follower, controller) of a system, from the controllers' connections.
-
-    A controller is a component whose inputs ``x_f`` and ``x_l`` are connected;
-    the follower and the leader are the components feeding them.  ``rho_d`` and
-    ``phi_d`` are the controller's bound parameters, else the FMU's start values.
-
-    Returns
-    -------
-    list of Pair
-        In SSD order of the controllers.
-    """
-    src = {(c.end_element, c.end_connector): c.start_element for c in system.connections}
-    pairs = []
-    for name, comp in system.components.items():
-        if (name, "x_f") in src and (name, "x_l") in src:
-            values = dict(_start_values(comp.fmu, ("rho_d", "phi_d")))
-            values.update({k: comp.parameters[k] for k in ("rho_d", "phi_d")
-                           if k in comp.parameters})
-            pairs.append(Pair(src[(name, "x_f")], name, src[(name, "x_l")],
-                              float(values["rho_d"]), float(values["phi_d"])))
-    return pairs
-
-
-def _start_values(fmu, names):
-    from fmpy import read_model_description
-    md = read_model_description(str(fmu))
-    return [(v.name, float(v.start)) for v in md.modelVariables
-            if v.name in names and v.start is not None]
-
-
-def formation_errors(data, pair):
-    """``rho_d - rho`` [m] and ``phi_d - phi`` [rad] at every row, from the recorded poses.
-
-    Parameters
-    ----------
-    data : numpy.ndarray
-        The runner's structured array with ``<leader>.x, .y, .theta`` and
-        ``<follower>.x, .y``.
-    pair : Pair
-
-    Returns
-    -------
-    (numpy.ndarray, numpy.ndarray)
-        The angle error is wrapped to (-pi, pi].
-    """
-    lx, ly, lth = (data[f"{pair.leader}.{v}"].tolist() for v in ("x", "y", "theta"))
-    fx, fy = (data[f"{pair.follower}.{v}"].tolist() for v in ("x", "y"))
-    rho, phi = zip(*map(formation_measures, lx, ly, lth, fx, fy))
-    rho_d = pair.rho_d if pair.rho_d_t is None else np.asarray(pair.rho_d_t)
-    phi_d = np.full(len(phi), pair.phi_d) if pair.phi_d_t is None else np.asarray(pair.phi_d_t)
-    e_rho = rho_d - np.array(rho)
-    e_phi = np.array([wrap_angle(d - p) for d, p in zip(phi_d.tolist(), phi)])
-    return e_rho, e_phi
-
-
-def settling_time(time, error, tolerance):
-    """First time after which ``|error| <= tolerance`` holds to the end (None if not at the end)."""
-    outside = np.flatnonzero(np.abs(error) > tolerance)
-    if len(outside) == 0:
-        return float(time[0])
-    if outside[-1] == len(time) - 1:
-        return None
-    return float(time[outside[-1] + 1])
-
-
-def formation_metrics(data, pairs, t_from=T_REQUIREMENT):
-    """Error figures of each follower.
-
-    Returns
-    -------
-    dict
-        ``{follower: {rho_d, phi_d, final_rho_error, final_phi_error,
-        rms_rho_error, rms_phi_error, max_rho_error, max_phi_error (over t >=
-        t_from), settling_time_rho, settling_time_phi (to 0.01 m / 0.01 rad),
-        requirement_met}}``; errors in m and rad, times in s.
-    """
-    t = data["time"]
-    late = t >= t_from - 1e-12
-    out = {}
-    for p in pairs:
-        e_rho, e_phi = formation_errors(data, p)
-        m = {"controller": p.controller, "leader": p.leader, "rho_d": p.rho_d, "phi_d": p.phi_d,
-             "final_rho_error": float(e_rho[-1]), "final_phi_error": float(e_phi[-1])}
-        if late.any():
-            m.update(rms_rho_error=float(np.sqrt(np.mean(e_rho[late] ** 2))),
-                     rms_phi_error=float(np.sqrt(np.mean(e_phi[late] ** 2))),
-                     max_rho_error=float(np.max(np.abs(e_rho[late]))),
-                     max_phi_error=float(np.max(np.abs(e_phi[late]))))
-            m["requirement_met"] = bool(m["max_rho_error"] <= RHO_TOLERANCE
-                                        and m["max_phi_error"] <= PHI_TOLERANCE)
-        else:
-            m["requirement_met"] = None          # the run ends before t_from
-        m["settling_time_rho"] = settling_time(t, e_rho, RHO_TOLERANCE)
-        m["settling_time_phi"] = settling_time(t, e_phi, PHI_TOLERANCE)
-        out[p.follower] = m
-    return out
-
+from .metrics import PHI_TOLERANCE, RHO_TOLERANCE, T_REQUIREMENT, formation_errors
 
 # -- figures -------------------------------------------------------------------------------
 
@@ -291,17 +167,19 @@ def format_table(metrics):
     return "\n".join(lines)
 
 
-def write_report(system, result, out_dir, echo=print, pairs=None):
-    """Figures, summary.json and the table for a run of a formation system.
+def write_report(out_dir, result, pairs, metrics, echo=print):
+    """Figures, summary.json and the table of a run of a formation system.
 
     Parameters
     ----------
-    system : System
-    result : formation_fmu.cosim.RunResult
     out_dir : path
+        Created if missing.
+    result : formation_fmu.cosim.RunResult
+    pairs : list of formation_fmu.metrics.Pair
+    metrics : dict
+        :func:`formation_fmu.metrics.formation_metrics` of the run, or ``{}``
+        (not a formation system, or too few rows): no figures, no table.
     echo : callable or None
-    pairs : list of Pair, optional
-        Default :func:`formation_pairs` of *system* (constant rho_d, phi_d).
 
     Returns
     -------
@@ -310,14 +188,7 @@ def write_report(system, result, out_dir, echo=print, pairs=None):
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if pairs is None:
-        pairs = formation_pairs(system)
-    names = set(result.data.dtype.names)
-    needed = {f"{p.leader}.{v}" for p in pairs for v in ("x", "y", "theta")} | {
-        f"{p.follower}.{v}" for p in pairs for v in ("x", "y")}
-    metrics = {}
-    if pairs and needed <= names and len(result.data) > 1:
-        metrics = formation_metrics(result.data, pairs)
+    if metrics:
         plot_trajectories(result.data, pairs, out / "fig1_trajectories.png")
         plot_errors(result.data, pairs, out / "fig2_errors.png")
     summary = summary_dict(result.summary, metrics)
@@ -325,102 +196,3 @@ def write_report(system, result, out_dir, echo=print, pairs=None):
     if echo is not None and metrics:
         echo(format_table(metrics))
     return summary
-
-
-# -- the main job --------------------------------------------------------------------------
-
-
-def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=print,
-              real_time=None, **options):
-    """The main job: build what is missing, run the paper's scenario, write the report.
-
-    Parameters
-    ----------
-    out_dir : path
-        Where results.csv, the figures and summary.json go.
-    build_dir : path
-        Where the FMUs and the .ssp archive are (built when missing).
-    progress : bool, optional
-        Progress bar (default: on a terminal).
-    echo : callable or None
-    real_time : float, optional
-        Real-time factor (see :func:`formation_fmu.simulate`); default: as fast as possible.
-    **options
-        Passed to :class:`formation_fmu.cosim.Simulation` (``stop_time``,
-        ``step_size``, ``algorithm``, ``output_interval``, ``outputs``,
-        ``parameters``); default: the system's DefaultExperiment (0-20 s, 1 ms),
-        Jacobi, every output at every step.
-
-    Returns
-    -------
-    (RunResult, dict)
-        The run and the content of summary.json.
-    """
-    from .build import ensure_built
-    from .cosim import Simulation
-    from .ssp.reader import read_system
-    ssp = ensure_built(build_dir, echo=echo)
-    system = read_system(ssp)
-    out = Path(out_dir)
-    result = Simulation(system, **options).run(csv_path=out / "results.csv", progress=progress,
-                                               real_time=real_time)
-    if echo is not None:
-        echo(result.summary.format())
-    return result, write_report(system, result, out, echo=echo)
-
-
-# -- the command line ------------------------------------------------------------------------
-
-
-def run_command(args):
-    """``formation run PATH|paper`` (see :mod:`formation_fmu.cli`).
-
-    Exit codes: 0 done, 1 an FMU failed during the run (or the build failed),
-    2 bad input (the system, the options).  Errors are one line on stderr.
-    """
-    import sys
-
-    from .build import BuildError
-    from .cosim import FMUError, Interrupted, SetupError, Simulation
-    from .ssp.errors import SSPError
-
-    def fail(code, message):
-        print(f"formation run: {message}", file=sys.stderr)
-        return code
-
-    options = {k: getattr(args, k) for k in ("stop_time", "step_size", "algorithm",
-                                             "output_interval", "outputs")
-               if getattr(args, k) is not None}
-    progress = False if args.no_progress else None
-    real_time = getattr(args, "real_time", None)
-    try:
-        if args.path == "paper" and not Path(args.path).exists():
-            out = Path(args.out or "results/paper")
-            if args.csv:
-                return fail(2, "--csv: the main job writes OUT/results.csv; use --out")
-            result, summary = run_paper(out, progress=progress, real_time=real_time, **options)
-        else:
-            from .ssp.reader import read_system
-            # a folder such as the committed ssp/ holds no FMUs: look in build/fmus too
-            system = read_system(args.path, fmu_search=(Path("build/fmus"),))
-            out = Path(args.out or Path("results") / system.name)
-            csv = Path(args.csv) if args.csv else out / "results.csv"
-            result = Simulation(system, **options).run(csv_path=csv, progress=progress,
-                                                       real_time=real_time)
-            print(result.summary.format())
-            summary = write_report(system, result, out)
-        print(f"wrote {out}/ (results.csv, summary.json"
-              + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "")
-              + ")")
-        return 0
-    except (SetupError, SSPError) as exc:
-        return fail(2, exc)
-    except (FMUError, Interrupted) as exc:
-        if exc.summary is not None:
-            print(exc.summary.format())
-        code = 130 if isinstance(exc, Interrupted) else 1
-        return fail(code, f"{exc} ({len(exc.result) if exc.result is not None else 0} rows kept)")
-    except BuildError as exc:
-        return fail(1, f"build failed: {exc}")
-    except OSError as exc:
-        return fail(2, exc)

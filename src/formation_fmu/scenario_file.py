@@ -534,7 +534,7 @@ class ScheduleHook:
         return out
 
     def pairs(self, pairs, time):
-        """*pairs* (:class:`formation_fmu.report.Pair`) with the desired values in time."""
+        """*pairs* (:class:`formation_fmu.metrics.Pair`) with the desired values in time."""
         from dataclasses import replace
         out = []
         for p in pairs:

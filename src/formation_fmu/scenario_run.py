@@ -79,7 +79,8 @@ def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_tim
     (RunResult, dict)
         The run and the content of summary.json.
     """
-    from .report import write_report
+    from .metrics import formation_pairs
+    from .pipeline import report_run
     out = Path(out_dir or Path("results") / sf.scenario.name)
     fmu_dir = fmu_folder(build_dir, echo)
     sim = simulation(sf, Path(build_dir) / "ssp", fmu_dir, **options)
@@ -90,9 +91,8 @@ def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_tim
         echo(result.summary.format())
     pairs = None
     if hook is not None:
-        from .report import formation_pairs
-        pairs = hook.pairs(formation_pairs(sim.system), result.data["time"])
-    return result, write_report(sim.system, result, out, echo=echo, pairs=pairs)
+        pairs = hook.pairs(formation_pairs(sim.system, sim.value), result.data["time"])
+    return result, report_run(sim, result, out, echo=echo, pairs=pairs)
 
 
 def command(args, sf):

@@ -224,6 +224,17 @@ class Simulation:
                 counts[k] += 1
         return slots, counts
 
+    def value(self, component, name):
+        """The value *component*'s variable *name* starts the run with.
+
+        The ``parameters`` override, else the system's binding, else the FMU's
+        declared start value (as fmpy reads it: a string); None if it has none.
+        """
+        if name in self.params[component]:
+            return self.params[component][name]
+        var = self._by_name[component].unit.variables.get(name)
+        return None if var is None else var.start
+
     # -- running ---------------------------------------------------------------------
     def run(self, csv_path=None, progress=None, real_time=None, on_step=None):
         """Instantiate, initialize, step and free every FMU; return a :class:`RunResult`.

@@ -1,0 +1,88 @@
+"""Safe XML for SSP files: bounded size, no DTDs or entities, no network; schema checks.
+
+XML is parsed without DTDs, entities or network access: defusedxml rejects
+DOCTYPE and entity declarations first, then lxml parses with
+``resolve_entities=False, no_network=True`` (lxml keeps line numbers for the
+messages).  The SSP 1.0 schemas are those shipped with fmpy.
+"""
+import functools
+import os
+from pathlib import Path
+
+from lxml import etree
+
+from .errors import SSPError
+
+#: Largest XML file read (bytes).
+MAX_XML_BYTES = 64 * 2**20
+
+_PARSER = dict(resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False,
+               huge_tree=False, remove_blank_text=False)
+
+
+def local_name(el):
+    """The tag of *el* without its namespace."""
+    return etree.QName(el).localname
+
+
+def parse_xml(data, display):
+    """Parse XML *data* (bytes) safely; *display* names the file in messages.
+
+    Raises
+    ------
+    SSPError
+        Malformed XML, a DOCTYPE or entity declaration, or a file that is too large.
+    """
+    import defusedxml.ElementTree as DET
+    from defusedxml import DefusedXmlException
+
+    if len(data) > MAX_XML_BYTES:
+        raise SSPError(f"XML file of {len(data)} bytes is larger than {MAX_XML_BYTES}", display)
+    try:
+        DET.fromstring(data, forbid_dtd=True, forbid_entities=True, forbid_external=True)
+    except DefusedXmlException as exc:
+        line = _line_of(data, b"<!DOCTYPE") or _line_of(data, b"<!ENTITY")
+        raise SSPError(f"DTD/entity declarations are not allowed in SSP files "
+                       f"(entity expansion): {exc}", display, line) from None
+    except DET.ParseError as exc:
+        raise SSPError(f"malformed XML: {exc}", display, getattr(exc, "position", (None,))[0]
+                       ) from None
+    try:
+        root = etree.fromstring(data, etree.XMLParser(**_PARSER))
+    except etree.XMLSyntaxError as exc:
+        raise SSPError(f"malformed XML: {exc.msg}", display, exc.lineno) from None
+    return root.getroottree()
+
+
+def _line_of(data, needle):
+    i = data.find(needle)
+    return None if i < 0 else data.count(b"\n", 0, i) + 1
+
+
+def read_xml_file(path, display):
+    """:func:`parse_xml` of the file *path*, its size checked before it is read."""
+    try:
+        size = os.path.getsize(path)
+        if size > MAX_XML_BYTES:
+            raise SSPError(f"XML file of {size} bytes is larger than {MAX_XML_BYTES}", display)
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise SSPError(f"cannot read: {exc.strerror or exc}", display) from None
+    return parse_xml(data, display)
+
+
+@functools.lru_cache(maxsize=None)
+def _schema(name):
+    import fmpy
+    folder = Path(fmpy.__file__).parent / "ssp" / "schema"
+    return etree.XMLSchema(etree.parse(str(folder / name)))
+
+
+def conforms(tree_or_element, xsd, display, report):
+    """Validate against an SSP 1.0 schema of fmpy; report each error. True if valid."""
+    schema = _schema(xsd)
+    if schema.validate(tree_or_element):
+        return True
+    for e in schema.error_log:
+        report(f"not valid SSP 1.0 ({xsd}): {e.message}", display, e.line)
+    return False
