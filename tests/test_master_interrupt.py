@@ -30,12 +30,23 @@ def test_keyboard_interrupt_keeps_rows_and_frees_the_fmus(paper_ssp, tmp_path):
 
 @pytest.mark.parametrize("pace", [["--real-time", "1"], []], ids=["real-time", "as-fast"])
 def test_ctrl_c_on_the_command_line_exits_130_without_traceback(paper_ssp, tmp_path, pace):
-    """Most of a run is spent inside the FMUs' Python code: Ctrl-C must not land there."""
+    """Most of a run is spent inside the FMUs' Python code: Ctrl-C must not land there.
+
+    Ctrl-C comes 0.5 s after the run has opened its CSV (it opens it once the
+    runner catches Ctrl-C): a fixed delay from the start raced the imports,
+    reading the .ssp and loading the FMUs, which took 1.0-1.4 s on the loaded
+    test machine (measured), so the signal sometimes came before the run.
+    """
     script = tmp_path / "run.py"
     script.write_text(textwrap.dedent(f"""
-        import os, signal, threading, sys
+        import os, pathlib, signal, threading, sys, time
         from formation_fmu.cli import main
-        threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+        def ctrl_c_once_running(csv=pathlib.Path({str(tmp_path / "out" / "results.csv")!r})):
+            while not csv.exists():
+                time.sleep(0.02)
+            time.sleep(0.5)
+            os.kill(os.getpid(), signal.SIGINT)
+        threading.Thread(target=ctrl_c_once_running, daemon=True).start()
         sys.exit(main(["run", {str(paper_ssp)!r}, *{pace!r}, "--stop-time", "300",
                        "--no-progress", "--out", {str(tmp_path / "out")!r}]))
     """))
