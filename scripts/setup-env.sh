@@ -8,20 +8,6 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libtbb\.so\.12'; then
     echo "warning: libtbb12 missing; install it with: sudo apt-get install -y libtbb12" >&2
   fi
 fi
-# The native FMUs (formation build --native) are compiled with gcc; their tests compile the
-# shipped sources with fmpy's CMake project and run a C host under valgrind.
-NATIVE_MISSING=""
-for tool in gcc cmake valgrind; do
-  command -v "$tool" >/dev/null || NATIVE_MISSING="$NATIVE_MISSING $tool"
-done
-if [ -n "$NATIVE_MISSING" ]; then
-  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-    (apt-get update -qq && apt-get install -y -qq $NATIVE_MISSING >/dev/null) \
-      || echo "warning: could not install$NATIVE_MISSING (native FMU build and tests will fail)" >&2
-  else
-    echo "warning:$NATIVE_MISSING missing; install with: sudo apt-get install -y$NATIVE_MISSING" >&2
-  fi
-fi
 # Use the active virtual environment, else make/use ./.venv
 if [ -z "${VIRTUAL_ENV:-}" ]; then
   [ -x .venv/bin/python ] || python3 -m venv .venv
@@ -40,9 +26,11 @@ if [ "$HAS_LIBPY" != 1 ] && ! ldconfig -p 2>/dev/null | grep -q "libpython$PYV\.
   fi
 fi
 # The build compiles the FMUs' wrapper library (native/pythonfmu-export) with cmake and g++
-# against this Python's headers; tests/test_clean_exit.py runs valgrind.
+# against this Python's headers, and the native C FMUs (formation build --native) with gcc;
+# tests/test_clean_exit.py and tests/test_native_host.py run valgrind, tests/test_native.py
+# compiles the native FMUs' sources with fmpy's CMake project.
 NEED=""
-for tool in cmake:cmake g++:g++ valgrind:valgrind; do
+for tool in cmake:cmake g++:g++ gcc:gcc valgrind:valgrind; do
   command -v "${tool%%:*}" >/dev/null || NEED="$NEED ${tool#*:}"
 done
 if ! python -c 'import os, sys, sysconfig as s; sys.exit(not os.path.isfile(os.path.join(s.get_paths()["include"], "Python.h")))'; then
