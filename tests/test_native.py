@@ -383,3 +383,26 @@ def test_messages_print_values_as_python_does(native_fmus, value, text):
         s2.set(k2=value)
     assert f"(value {text})" in s2.texts("error")[0]
     s2.fmu.freeInstance()
+
+
+# ---------------------------------------------------------------- the command line
+def test_formation_build_native_writes_the_fmus_and_the_native_ssp(tmp_path, capsys):
+    from formation_fmu.cli import main
+    assert main(["build", "--native", "--out", str(tmp_path)]) == 0
+    for model in MODELS:
+        assert (tmp_path / "fmus" / f"{model}.fmu").is_file()
+        assert (tmp_path / "fmus-native" / f"{model}.fmu").is_file()
+    assert (tmp_path / "ssp" / "paper.ssp").is_file() and (tmp_path / "ssp" / "paper-native.ssp").is_file()
+    assert f"built {tmp_path / 'ssp' / 'paper-native.ssp'}" in capsys.readouterr().out
+
+
+def test_a_missing_compiler_is_one_line_and_exit_1(tmp_path, monkeypatch, capsys):
+    from formation_fmu.build_native import build_native_fmu
+    from formation_fmu.cli import main
+    from formation_fmu.errors import BuildError
+    monkeypatch.setenv("CC", "no-such-cc")
+    with pytest.raises(BuildError, match="no C compiler: 'no-such-cc' is not on PATH"):
+        build_native_fmu("RobotPlant", tmp_path)
+    assert main(["build", "--native", "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no C compiler" in err[0]
