@@ -1,8 +1,8 @@
 """Clean exit: every built FMU's wrapper library under valgrind memcheck, and its references.
 
 One host process (``tests/exit_host.py``, fmpy through ``formation_fmu.fmuhost``)
-loads the three FMUs, steps, saves and restores each, makes a call fail, frees
-every instance and exits normally, under memcheck with ``PYTHONMALLOC=malloc``.
+loads the three FMUs, steps, saves and restores each, makes a call fail
+(fmi2Error), frees every instance and exits normally, under memcheck with ``PYTHONMALLOC=malloc``.
 An error counts against an FMU when a frame of its stack is in that FMU's
 ``binaries/linux64/<model>.so``.  CPython's own uninitialised-value reports
 (long-integer parsing, its garbage collector), which also show up when the FMU
@@ -93,6 +93,15 @@ def test_instantiate_and_free_keep_the_module_references(fixed_run, model):
     res = host_result(fixed_run[0])[model]
     assert res["restored"]
     assert res["lost_refs"] == 0
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_python_exception_is_fmi2error_with_its_text_and_the_instance_frees(fixed_run, model):
+    res = host_result(fixed_run[0])[model]
+    name, value = BAD[model]
+    assert res["status"] == 3                                  # fmi2Error, not fmi2Fatal
+    assert f"{name} = {value!r}" in res["errors"][0]          # what the FMU logged
+    assert res["errors"][-1].startswith("Python exception in [exitInitializationMode]")
 
 
 def test_memcheck_sees_the_shipped_library_exit_bug(fmus, tmp_path):

@@ -93,7 +93,7 @@ def test_the_parameter_set_name_is_needed(paper_ssp):
 def test_ecos_does_not_see_an_fmu_failure(paper_ssp, tmp_path):
     """A known limit, pinned: ecos ignores the status of exitInitializationMode and doStep.
 
-    With a negative mass the RobotPlant is fatal at initialization; ecos
+    With a negative mass the RobotPlant fails initialization (fmi2Error); ecos
     carries on, the plant refuses every step (discard), follower1 stays at its
     initial pose (0, -0.5), and the run "succeeds".  The runner
     refuses the same file.  (If this test fails, ecos started checking:

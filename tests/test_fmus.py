@@ -3,7 +3,6 @@ import json
 import math
 import subprocess
 import sys
-import textwrap
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -17,6 +16,7 @@ from formation_fmu.build import MODELS, validate_fmu_file
 from formation_fmu.core import formation as fm
 from formation_fmu.core import plant
 from formation_fmu.core.params import PAPER_GAINS, PIONEER
+from formation_fmu.cosim.errors import ERROR
 from formation_fmu.fmuhost import Slave
 
 _count = iter(range(10**6))
@@ -295,71 +295,98 @@ BAD_PARAMETERS = [
 ]
 
 
-# A call that returns fmi2Fatal leaves an instance on which the standard allows no
-# further call, not even fmi2FreeInstance.  Such instances are made in a child
-# process that reports what it saw and then exits (normally) without freeing them.
-FATAL_CHILD = textwrap.dedent("""
-    import json, sys
-    from fmpy.fmi1 import FMICallException
-    from formation_fmu.fmuhost import Slave
-
-    out = {}
-    for i, case in enumerate(json.loads(sys.argv[1])):
-        s = Slave(case["fmu"], f"fatal{i}")
-        s.fmu.setupExperiment(startTime=0.0)
-        status = 0
-        try:
-            if case["kind"] == "init":
-                s.set(**{case["name"]: case["value"]})
-                s.fmu.enterInitializationMode()
-                s.fmu.exitInitializationMode()
-            else:
-                s.fmu.enterInitializationMode()
-                s.fmu.exitInitializationMode()
-                for name, value in case["sets"]:
-                    s.set(**{name: value})
-                    case.setdefault("seen", []).append(s.get(name))
-        except FMICallException as exc:
-            status = exc.status
-        out[case["id"]] = {"status": status, "errors": s.texts("error"),
-                           "seen": case.get("seen", [])}
-    print(json.dumps(out))
-""")
+def _failing_call(fmu, name, case):
+    """Run one failing case; return (status, error texts, values seen); the instance is freed."""
+    s = Slave(fmu, name)
+    s.fmu.setupExperiment(startTime=0.0)
+    status, seen = 0, []
+    try:
+        if case["kind"] == "init":
+            s.set(**{case["name"]: case["value"]})
+            s.fmu.enterInitializationMode()
+            s.fmu.exitInitializationMode()
+        else:
+            s.fmu.enterInitializationMode()
+            s.fmu.exitInitializationMode()
+            for var, value in case["sets"]:
+                s.set(**{var: value})
+                seen.append(s.get(var))
+    except FMICallException as exc:
+        status = exc.status
+    s.fmu.freeInstance()               # allowed after fmi2Error (FMI 2.0, 4.2.4)
+    return {"status": status, "errors": s.texts("error"), "seen": seen}
 
 
 @pytest.fixture(scope="module")
-def fatal(fmus):
-    """What each fatal case returned and logged, from one child process."""
-    cases = [dict(id=f"{m}.{n}={v!r}", fmu=str(fmus[m]), kind="init", name=n, value=v)
+def failing(fmus):
+    """What each failing case returned and logged."""
+    cases = [dict(id=f"{m}.{n}={v!r}", fmu=fmus[m], kind="init", name=n, value=v)
              for m, n, v in BAD_PARAMETERS]
-    cases += [dict(id="tunable", fmu=str(fmus["FormationController"]), kind="set",
+    cases += [dict(id="tunable", fmu=fmus["FormationController"], kind="set",
                    sets=[["rho_d", 3.0], ["rho_d", -1.0]]),
-              dict(id="fixed", fmu=str(fmus["RobotPlant"]), kind="set", sets=[["m", 12.0]])]
-    proc = subprocess.run([sys.executable, "-c", FATAL_CHILD, json.dumps(cases)],
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+              dict(id="fixed", fmu=fmus["RobotPlant"], kind="set", sets=[["m", 12.0]])]
+    return {c["id"]: _failing_call(c["fmu"], f"failing{i}", c) for i, c in enumerate(cases)}
 
 
 @pytest.mark.parametrize("model,name,value", BAD_PARAMETERS)
-def test_bad_parameter_fails_initialization_naming_variable_and_value(fatal, model, name, value):
-    res = fatal[f"{model}.{name}={value!r}"]
-    # pythonfmu 0.7.0 reports every Python exception as fmi2Fatal (fmi2Error is not reachable)
-    assert res["status"] == 4
+def test_bad_parameter_fails_initialization_naming_variable_and_value(failing, model, name, value):
+    res = failing[f"{model}.{name}={value!r}"]
+    # fmi2Error (the wrapper library maps a Python exception to it, native/pythonfmu-export)
+    assert res["status"] == ERROR
     assert f"{name} = {value!r}" in " ".join(res["errors"])
 
 
-def test_bad_tunable_fails_the_set_naming_variable_and_value(fatal):
-    res = fatal["tunable"]
+def test_bad_tunable_fails_the_set_naming_variable_and_value(failing):
+    res = failing["tunable"]
     assert res["seen"] == [3.0]                            # a valid change is accepted
-    assert res["status"] == 4
+    assert res["status"] == ERROR
     assert "rho_d = -1.0 must be > 0" in " ".join(res["errors"])
 
 
-def test_fixed_parameter_cannot_change_after_initialization(fatal):
-    res = fatal["fixed"]
-    assert res["status"] == 4 and res["seen"] == []
+def test_fixed_parameter_cannot_change_after_initialization(failing):
+    res = failing["fixed"]
+    assert res["status"] == ERROR and res["seen"] == []
     assert "m is a fixed parameter" in " ".join(res["errors"])
+
+
+def test_after_an_error_a_saved_state_is_restored_and_the_run_goes_on(fmus):
+    """FMI 2.0: after fmi2Error the host may restore an earlier state with fmi2SetFMUstate."""
+    s = slave(fmus, "FormationController", x_f=-1.0, v_l=1.0)
+    ref = slave(fmus, "FormationController", x_f=-1.0, v_l=1.0)
+    outputs = s.names("output")
+    for k in range(3):
+        s.fmu.doStep(k * 1e-3, 1e-3)
+        ref.fmu.doStep(k * 1e-3, 1e-3)
+    state = s.fmu.getFMUstate()
+    with pytest.raises(FMICallException) as err:
+        s.set(rho_d=-1.0)
+    assert err.value.status == ERROR
+    assert "rho_d = -1.0 must be > 0" in s.texts("error")[-2]
+    assert "Python exception in [setReal]" in s.texts("error")[-1]
+    s.fmu.setFMUstate(state)
+    s.fmu.freeFMUstate(state)
+    for k in range(3, 6):
+        s.fmu.doStep(k * 1e-3, 1e-3)
+        ref.fmu.doStep(k * 1e-3, 1e-3)
+    assert s.get(*outputs) == ref.get(*outputs)
+    s.close()
+    ref.close()
+
+
+def test_after_an_error_reset_gives_a_fresh_instance(fmus):
+    """FMI 2.0: after fmi2Error the host may call fmi2Reset and initialize again."""
+    s = Slave(fmus["RobotPlant"], "reset-after-error")
+    s.fmu.setupExperiment(startTime=0.0)
+    s.set(m=-1.0)
+    s.fmu.enterInitializationMode()
+    with pytest.raises(FMICallException) as err:
+        s.fmu.exitInitializationMode()
+    assert err.value.status == ERROR
+    s.fmu.reset()
+    s.initialize(parameters={"x0": 0.5})
+    s.fmu.doStep(0.0, 1e-3)
+    assert s.get("x") == pytest.approx(0.5, abs=1e-6)
+    s.close()
 
 
 @pytest.mark.parametrize("model,name", [("RobotPlant", "tau_l"), ("RobotPlant", "f2_ext"),

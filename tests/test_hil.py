@@ -283,12 +283,12 @@ def test_a_bad_tune_names_it(paper_ssp, name, value, words):
 
 
 def test_a_value_the_fmu_refuses_is_the_fmus_error(paper_ssp):
-    """rho_d = -1 m: controller1 answers fatal; the run stops, rows kept, nothing more called."""
+    """rho_d = -1 m: controller1 answers error; the run stops, rows kept, only freeInstance follows."""
     def neg(step):
         if step.index == 5:
             step.tune("controller1.rho_d", -1.0)
 
-    with pytest.raises(FMUError, match=r"controller1: fmi2SetReal returned status fatal at "
+    with pytest.raises(FMUError, match=r"controller1: fmi2SetReal returned status error at "
                                        r"t = 0.005 s: controller1: rho_d = -1.0 must be > 0") \
             as info:
         simulate(paper_ssp, stop_time=0.1, on_step=neg, echo=None)

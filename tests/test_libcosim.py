@@ -66,7 +66,7 @@ def test_bad_arguments_are_named(paper_ssp, kwargs, words):
 
 
 def test_a_failing_fmu_fails_the_call_not_the_caller(paper_ssp, tmp_path):
-    """A bad mass makes the FMU fatal at initialization; libcosim aborts, the child dies, we report it."""
+    """A bad mass fails the FMU's initialization (fmi2Error); libcosim aborts, the child dies, we report it."""
     import zipfile
     bad = tmp_path / "bad.ssp"
     with zipfile.ZipFile(paper_ssp) as zi, zipfile.ZipFile(bad, "w") as zo:

@@ -121,7 +121,7 @@ def test_cli_corrupt_ssp(tmp_path):
 
 
 def test_cli_fmu_failure_keeps_rows(ssp_folder, tmp_path):
-    """A follower whose SSV gives m = -1 kg: the FMU's range check fails (status fatal)."""
+    """A follower whose SSV gives m = -1 kg: the FMU's range check fails (status error)."""
     d = tmp_path / "sys"
     shutil.copytree(ssp_folder, d)
     ssv = d / "follower1.ssv"
@@ -131,7 +131,7 @@ def test_cli_fmu_failure_keeps_rows(ssp_folder, tmp_path):
     ssv.write_text(text[:i] + "-1.0" + text[text.index('"', i):])
     proc = _formation(tmp_path, "run", str(d), "--stop-time", "0.01", "--out", "o",
                       "--no-progress")
-    _one_line_error(proc, 1, "follower1: fmi2ExitInitializationMode returned status fatal",
+    _one_line_error(proc, 1, "follower1: fmi2ExitInitializationMode returned status error",
                     "m = -1.0", "0 rows kept")
     rows = (tmp_path / "o" / "results.csv").read_text().splitlines()
     assert len(rows) == 1 and rows[0].startswith("time,leader.x,")     # the header only

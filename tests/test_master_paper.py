@@ -74,11 +74,11 @@ def test_parameter_override(fmus):
     assert d["leader.v"][0] == 0.5
 
 
-def test_bad_parameter_value_is_fatal_with_message(fmus):
-    """The FMU's range check (ParameterError, fmi2Fatal at exitInitializationMode) names it."""
+def test_bad_parameter_value_is_an_error_with_message(fmus):
+    """The FMU's range check (ParameterError, fmi2Error at exitInitializationMode) names it."""
     from formation_fmu.cosim import FMUError
     with pytest.raises(FMUError, match=r"follower1: fmi2ExitInitializationMode returned status "
-                                       r"fatal at t = 0.0 s: .*m = -1.0"):
+                                       r"error at t = 0.0 s: .*m = -1.0"):
         simulate(paper_system(fmus), stop_time=0.01, echo=None,
                  parameters={"follower1.m": -1.0})
 

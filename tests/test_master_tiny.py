@@ -5,7 +5,7 @@ library replaced by the fixed one, ``formation_fmu.pythonfmu_export``):
 
 * ``MtRamp``  no input; ``y = offset + slope * t`` at the end of each step
   (``offset + slope * t0`` after initialization); ``y`` is NaN from ``t_nan``
-  on; ``do_step`` raises (fmi2Fatal) from ``t_fatal`` on.
+  on; ``do_step`` raises (fmi2Error) from ``t_raise`` on.
 * ``MtHold``  ``y`` (end of step) = ``u`` (held over the step): no direct
   feedthrough (``dependencies=""`` written into modelDescription.xml).
 * ``MtGain``  ``y = k u`` at any time: direct feedthrough (no
@@ -37,9 +37,9 @@ class MtRamp(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.offset, self.slope = 0.0, 1.0
-        self.t_nan, self.t_fatal = 1e300, 1e300
+        self.t_nan, self.t_raise = 1e300, 1e300
         self.y = 0.0
-        for n in ("offset", "slope", "t_nan", "t_fatal"):
+        for n in ("offset", "slope", "t_nan", "t_raise"):
             self.register_variable(Real(n, causality=Fmi2Causality.parameter,
                                         variability=Fmi2Variability.fixed))
         self.register_variable(Real("y", causality=Fmi2Causality.output))
@@ -51,7 +51,7 @@ class MtRamp(Fmi2Slave):
         self.y = self.offset + self.slope * self.t0
 
     def do_step(self, t, h):
-        if t >= self.t_fatal:
+        if t >= self.t_raise:
             raise RuntimeError(f"purpose-built failure at t = {t}")
         te = t + h
         self.y = float("nan") if te >= self.t_nan else self.offset + self.slope * te
@@ -266,13 +266,13 @@ def test_discard_keeps_rows(tiny, fmus, tmp_path):
     np.testing.assert_array_equal(back[:, 0], e.result["time"])
 
 
-_FATAL_SCRIPT = """
+_RAISE_SCRIPT = """
 import json, sys
 from formation_fmu.cosim import FMUError, simulate
 from formation_fmu.ssp.model import Component, Connection, Experiment, System
 ramp, hold, robot, csv = sys.argv[1:5]
 comps = {{"hold": Component("hold", "", hold), "bad": Component("bad", "", ramp,
-          parameters={{"t_fatal": {t_fatal}}}), "robot": Component("robot", "", robot)}}
+          parameters={{"t_raise": {t_raise}}}), "robot": Component("robot", "", robot)}}
 cons = [Connection("bad", "y", "hold", "u")]
 try:
     simulate(System("s", comps, cons, Experiment(0.0, 1.0, 0.1)), csv_path=csv, echo=None)
@@ -283,22 +283,22 @@ except FMUError as e:
 """
 
 
-@pytest.mark.parametrize("t_fatal, rows", [(0.0, 1), (0.5, 6)])
-def test_fatal_no_further_calls(tiny, fmus, tmp_path, t_fatal, rows):
-    """do_step raising = fmi2Fatal: the run stops cleanly (a further call would segfault).
+@pytest.mark.parametrize("t_raise, rows", [(0.0, 1), (0.5, 6)])
+def test_an_exception_in_do_step_stops_the_run(tiny, fmus, tmp_path, t_raise, rows):
+    """do_step raising = fmi2Error: the run stops cleanly, only freeInstance follows.
 
     Run in a subprocess so that a forbidden call shows as a crash, not a dead test run.
     """
     csv = tmp_path / "f.csv"
     proc = subprocess.run(
-        [sys.executable, "-c", _FATAL_SCRIPT.format(t_fatal=t_fatal), str(tiny["MtRamp"]),
+        [sys.executable, "-c", _RAISE_SCRIPT.format(t_raise=t_raise), str(tiny["MtRamp"]),
          str(tiny["MtHold"]), str(fmus["RobotPlant"]), str(csv)],
         capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert out["instance"] == "bad" and out["status"] == "fatal"
+    assert out["instance"] == "bad" and out["status"] == "error"
     assert out["function"] == "fmi2DoStep"
-    assert out["time"] == pytest.approx(t_fatal)
+    assert out["time"] == pytest.approx(t_raise)
     assert out["rows"] == rows
     assert "purpose-built failure" in out["text"]
     assert len(csv.read_text().splitlines()) == rows + 1

@@ -11,9 +11,11 @@ pythonfmu's loader finds the model class with the regular expression
 ``^class (\\w+)\\(\\s*Fmi2Slave\\s*\\)\\s*:``, so this base class is named
 ``Fmi2Slave`` and the FMU classes write ``class RobotPlant(Fmi2Slave):``.
 
-Status codes (pythonfmu 0.7.0, measured): a Python exception raised from any
-callback becomes fmi2Fatal with the exception's text in the log; ``do_step``
-returning False becomes fmi2Discard.  fmi2Error cannot be produced from Python.
+Status codes (the wrapper library the build puts into the FMUs,
+native/pythonfmu-export): a Python exception raised from any callback becomes
+fmi2Error with the exception's text in the log (the instance stays intact: the
+host may restore a saved state, reset or free it); ``do_step`` returning False
+becomes fmi2Discard.  (pythonfmu's own library made every exception fmi2Fatal.)
 """
 import math
 from collections import namedtuple
@@ -224,8 +226,8 @@ class Fmi2Slave(_PythonFmuSlave):
         except ParameterError:
             raise                       # already logged by _check
         except Exception as exc:
-            # pythonfmu turns the exception into fmi2Fatal but may lose its text:
-            # log it first so the host sees what failed.
+            # the wrapper reports the exception as fmi2Error with its repr; log
+            # it first so the host sees what failed in words.
             self.error(f"exitInitializationMode failed: {type(exc).__name__}: {exc}")
             raise
         self._initialized = True
@@ -237,8 +239,9 @@ class Fmi2Slave(_PythonFmuSlave):
     def do_step(self, current_time, step_size):
         """Check inputs, call :meth:`step`, turn any exception into a logged discard.
 
-        A Python exception leaving ``do_step`` would be fmi2Fatal in pythonfmu
-        (and crashes some hosts); a discarded step lets the master stop cleanly.
+        A Python exception leaving ``do_step`` would be fmi2Error (some hosts,
+        ecos and libcosim, do not survive a failed step); a discarded step lets
+        the master stop cleanly.
         """
         self.time = current_time
         if not self._initialized:

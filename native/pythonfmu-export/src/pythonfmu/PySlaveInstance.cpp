@@ -256,7 +256,8 @@ public:
         Py_DECREF(args);
         Py_DECREF(kwargs);
         if (pInstance_ == nullptr) {
-            handle_py_exception("[initialize] PyObject_Call", gilState);
+            // formation-fmu: no Python object, the instance is unusable: fatal
+            handle_py_exception("[initialize] PyObject_Call", gilState, true);
         }
         pMessages_ = PyObject_CallMethod(pInstance_, "_get_log_queue", nullptr);
     }
@@ -667,15 +668,18 @@ private:
     // caller went on with a NULL result); keeps the instance's objects (was:
     // cleanPyObject(), after which fmi2FreeInstance released them a second time and
     // any further call used freed objects); forwards what the Python code logged
-    // before it raised; the GIL is released by py_safe_run.
-    void handle_py_exception(const std::string& what, PyGILState_STATE /*gilState*/) const
+    // before it raised; the GIL is released by py_safe_run.  A Python exception is
+    // fmi2Error (std::runtime_error), not fmi2Fatal: the instance is intact, and FMI
+    // 2.0 lets the host restore a state (fmi2SetFMUstate), reset or free it.  Only a
+    // failure to make the Python object (*fatal*) is fmi2Fatal.
+    void handle_py_exception(const std::string& what, PyGILState_STATE /*gilState*/, bool fatal = false) const
     {
         PyObject *pExcType, *pExcValue, *pExcTraceback;
         PyErr_Fetch(&pExcType, &pExcValue, &pExcTraceback);
 
         std::ostringstream oss;
-        oss << "Fatal py exception encountered: ";
-        oss << what << "\n";
+        oss << (fatal ? "Fatal py exception encountered: " : "Python exception in ");
+        oss << what << (fatal ? "\n" : ": ");
         if (pExcValue != nullptr) {
             PyObject* pRepr = PyObject_Repr(pExcValue);
             PyObject* pyStr = pRepr != nullptr ? PyUnicode_AsEncodedString(pRepr, "utf-8", nullptr) : nullptr;
@@ -696,7 +700,10 @@ private:
         clearLogBuffer();
         PyErr_Clear();
 
-        throw fatal_error(oss.str());
+        if (fatal) {
+            throw fatal_error(oss.str());
+        }
+        throw std::runtime_error(oss.str());
     }
 };
 
