@@ -17,7 +17,7 @@ def os_problem(exc):
     --------
     >>> os_problem(PermissionError(13, "Permission denied", "out/results.csv"))
     'out/results.csv: Permission denied'
-    >>> os_problem(OSError(18, "Invalid cross-device link", "a.part", "b.fmu"))
+    >>> os_problem(OSError(18, "Invalid cross-device link", "a.part", None, "b.fmu"))
     'a.part -> b.fmu: Invalid cross-device link'
     """
     reason = exc.strerror or str(exc)
