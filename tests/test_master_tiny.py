@@ -330,8 +330,10 @@ class _FakeSlave:
 ])
 def test_shutdown_calls_allowed_by_state(state, calls):
     inst = _Instance("x", unit=None)
-    inst.fn, inst.c, inst.slave, inst.state = _Recorder(), object(), _FakeSlave(), state
+    rec = _Recorder()
+    inst.fn, inst.c, inst.slave, inst.state = rec, object(), _FakeSlave(), state
     inst.shutdown()
-    assert inst.fn.calls == calls
+    assert rec.calls == calls
+    assert inst.fn is None and inst.c is None and inst.slave is None   # no freed handle kept
     inst.shutdown()                                  # a second shutdown does nothing
-    assert inst.fn.calls == calls
+    assert rec.calls == calls

@@ -177,7 +177,7 @@ def _cmd_run(args):
     except (FMUError, Interrupted) as exc:
         if exc.summary is not None:
             print(exc.summary.format())
-        code = 130 if isinstance(exc, Interrupted) else 1
+        code = exc.exit_code if isinstance(exc, Interrupted) else 1
         return fail(code, f"{exc} ({len(exc.result) if exc.result is not None else 0} rows kept)")
     except BuildError as exc:
         return fail(1, f"build failed: {exc}")

@@ -7,7 +7,10 @@
     target ``w_0 + (t_k - t_0) / FACTOR`` (1.0: wall clock, 2.0: twice as
     fast), ``w_0`` being the wall time at which stepping starts.  The runner
     sleeps (:func:`time.sleep`) until shortly before the target and spins on
-    :func:`time.perf_counter` for the last :data:`SPIN` seconds.  A
+    :func:`time.perf_counter` for the last :data:`SPIN` seconds; it sleeps
+    in slices of :data:`SLICE` and looks at the run's Ctrl-C and SIGTERM flag
+    between them, so that a slow paced run stops within one slice (see
+    :class:`Pacer`).  A
     communication point computed after its target is *late*; it is counted,
     its lateness kept, and the runner goes on at once: later targets do not
     move (the run catches up when it can).  See :class:`Pacer`.
@@ -22,12 +25,17 @@
 The runner's normal path (neither option) does not use this module.
 """
 import math
+import threading
 import time
 
 from .core.params import ParameterError, check_integer
 
 #: [s] of wall time before a target spent spinning on perf_counter instead of sleeping.
 SPIN = 2e-4
+#: [s] the longest single sleep of a wait: a stop (Ctrl-C, SIGTERM) is seen within this.
+SLICE = 0.05
+#: [s] the longest paced run accepted: the longest wait the platform's clocks can express.
+MAX_PACED_WALL = threading.TIMEOUT_MAX
 
 
 class HookError(RuntimeError):
@@ -56,6 +64,10 @@ class OverrideError(ValueError):
     """:meth:`Step.set` was given a name that is not an input, or a bad value."""
 
 
+class RunEndedError(RuntimeError):
+    """A :class:`Step` was used after its run ended (its FMUs are freed)."""
+
+
 def hook_name(hook):
     """How messages name a hook: its ``__qualname__`` (else ``__name__``, else ``repr``)."""
     return getattr(hook, "__qualname__", None) or getattr(hook, "__name__", None) or repr(hook)
@@ -78,6 +90,22 @@ def check_real_time(factor):
     return float(factor)
 
 
+def check_paced_span(factor, start, stop):
+    """Whether a run from *start* to *stop* [s] paced at *factor* ends within :data:`MAX_PACED_WALL`.
+
+    Raises
+    ------
+    ValueError
+        naming the factor and the wall time it asks for.
+    """
+    wall = (stop - start) / factor
+    if not wall <= MAX_PACED_WALL:
+        raise ValueError(f"real_time (--real-time) = {factor!r}: pacing t = {start:g} .. "
+                         f"{stop:g} s at this factor takes {wall:.3g} s of wall clock, more "
+                         f"than the {MAX_PACED_WALL:.3g} s a wait can last on this platform "
+                         f"(about {MAX_PACED_WALL / 3.15576e7:.0f} years)")
+
+
 class Pacer:
     """Holds each communication point back to its wall-clock target, counting overruns.
 
@@ -91,6 +119,9 @@ class Pacer:
         ``idle(deadline)`` is called while there is time to spare before a
         target (the runner writes CSV rows there); it must return well before
         *deadline* (a perf_counter value).
+    stop : callable, optional
+        ``stop()`` true ends a wait early (the runner passes its Ctrl-C and
+        SIGTERM flag).
 
     Attributes
     ----------
@@ -100,8 +131,9 @@ class Pacer:
         [s] the largest amount by which one was late (0 when none was).
     """
 
-    def __init__(self, factor, t0, idle=None):
+    def __init__(self, factor, t0, idle=None, stop=None):
         self.factor, self.t0, self.idle = factor, t0, idle
+        self.stop = stop
         self.late = 0
         self.max_lateness = 0.0
         self.wall0 = None
@@ -112,7 +144,12 @@ class Pacer:
         self.wall0 = self.wall_end = time.perf_counter()
 
     def wait(self, t):
-        """Return once the wall clock has reached the target of simulated time *t* [s]."""
+        """Return once the wall clock has reached the target of simulated time *t* [s].
+
+        The wait sleeps in slices of at most :data:`SLICE` and looks at
+        ``stop`` before each: when it says stop, it returns False at once
+        (else True, at the target).
+        """
         clock = time.perf_counter
         target = self.wall0 + (t - self.t0) / self.factor
         now = clock()
@@ -124,11 +161,17 @@ class Pacer:
             if self.idle is not None and target - now > 4 * SPIN:
                 self.idle(target - 2 * SPIN)
                 now = clock()
-            if target - now > SPIN:
-                time.sleep(target - now - SPIN)
+            delay = target - now - SPIN
+            while delay > 0:
+                if self.stop is not None and self.stop():
+                    self.wall_end = clock()
+                    return False
+                time.sleep(min(delay, SLICE))
+                delay = target - clock() - SPIN
             while clock() < target:
                 pass
         self.wall_end = clock()
+        return True
 
     @property
     def wall_time(self):
@@ -165,6 +208,9 @@ class Step:
     unconnected input keeps the value last set (as an FMU keeps any input
     nobody sets).  Values read are those after the step that ended at
     ``t_k``, before any override.
+
+    A Step belongs to its run: once the run has ended (its FMUs are freed),
+    :meth:`get`, :meth:`set` and :meth:`tune` raise :class:`RunEndedError`.
     """
 
     __slots__ = ("time", "index", "last", "_read", "_write", "_tune", "_where", "_pending",
@@ -182,7 +228,15 @@ class Step:
         self.time, self.index, self.last = math.nan, 0, False
 
     def get(self, name):
-        """The value of output (or recorded variable) *name* = ``"component.variable"``."""
+        """The value of output (or recorded variable) *name* = ``"component.variable"``.
+
+        Raises
+        ------
+        OverrideError
+            *name* is no output or recorded variable.
+        RunEndedError
+            the run has ended (as :meth:`set` and :meth:`tune`).
+        """
         try:
             buf, i = self._read[name]
         except KeyError:
@@ -200,6 +254,8 @@ class Step:
         OverrideError
             *name* is no input of the system (unknown component or variable, an
             output, a parameter), or *value* is not a number of the input's type.
+        RunEndedError
+            the run has ended.
         """
         try:
             kind, targets = self._write[name]
@@ -225,6 +281,8 @@ class Step:
             *name* is not a tunable parameter, or *value* not a number of its type.
         formation_fmu.cosim.FMUError
             the FMU refused the value (it names the instance and the status).
+        RunEndedError
+            the run has ended: its FMUs are freed.
         """
         try:
             kind, setter = self._tune[name]
@@ -259,6 +317,30 @@ class Step:
         for targets, v in self._pending:
             for buf, i in targets:
                 buf[i] = v
+
+    def _close(self, t):
+        """The run ended at *t* [s]: :meth:`get`, :meth:`set` and :meth:`tune` refuse from now on.
+
+        The setters of :meth:`tune` call into FMU instances that are freed
+        after the run (a call would crash the process); the buffers of
+        :meth:`get` and :meth:`set` no longer belong to a run.
+        """
+        self._pending.clear()
+        self._read, self._write, self._tune = (_Ended(verb, t) for verb in ("read", "override",
+                                                                            "tune"))
+
+
+class _Ended(dict):
+    """The name table of a closed :class:`Step`: every look-up raises :class:`RunEndedError`."""
+
+    def __init__(self, verb, t):
+        super().__init__()
+        self.verb, self.t = verb, t
+
+    def __getitem__(self, name):
+        raise RunEndedError(f"cannot {self.verb} {name!r}: the run ended at t = {self.t!r} s and "
+                            "its FMUs were freed; a Step is valid only while the on_step hook "
+                            "runs (keep values, not the Step)")
 
 
 def _convert(name, kind, value):

@@ -122,7 +122,8 @@ def command(args, sf):
             if exc.summary is not None:
                 print(exc.summary.format())
             rows = len(exc.result) if exc.result is not None else 0
-            code, text = (130 if isinstance(exc, Interrupted) else 1), f"{exc} ({rows} rows kept)"
+            code = exc.exit_code if isinstance(exc, Interrupted) else 1
+            text = f"{exc} ({rows} rows kept)"
         else:
             code, text = 2, str(exc)
         print(f"formation run: {text}", file=sys.stderr)

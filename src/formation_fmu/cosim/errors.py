@@ -7,6 +7,9 @@ messages.  The rows computed before are kept (``FMUError.result``, and the CSV
 is flushed).  After the failure no call the standard forbids is made (see
 :meth:`formation_fmu.cosim.fmus.Instance.shutdown`).
 """
+import signal
+
+from .interrupt import exit_code, signal_name
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
@@ -17,15 +20,22 @@ class SetupError(ValueError):
 
 
 class Interrupted(RuntimeError):
-    """The run was interrupted (Ctrl-C).
+    """The run was interrupted (Ctrl-C, SIGTERM).
 
     Raised after every FMU was terminated and freed and the CSV flushed;
-    ``result`` holds the rows computed before, ``summary`` the run summary.
+    ``result`` holds the rows computed before, ``summary`` the run summary,
+    ``signum`` the signal (``signal.SIGINT`` for Ctrl-C) and ``exit_code``
+    the command line's exit code for it (``128 + signum``: 130, 143).
     """
 
-    def __init__(self, time):
-        super().__init__(f"interrupted at t = {time!r} s")
+    def __init__(self, time, signum=signal.SIGINT):
+        text = f"interrupted at t = {time!r} s"
+        if signum != signal.SIGINT:
+            text += f" ({signal_name(signum)})"
+        super().__init__(text)
         self.time = time
+        self.signum = int(signum)
+        self.exit_code = exit_code(signum)
         self.result = None
         self.summary = None
 

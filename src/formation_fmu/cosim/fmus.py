@@ -124,10 +124,12 @@ class Instance:
     def shutdown(self):
         """terminate and free, as far as the standard allows in the current state."""
         state, self.state = self.state, "freed"
+        fn, c, slave = self.fn, self.c, self.slave
+        self.fn = self.c = self.slave = None      # no handle to a freed instance is kept
         if state in ("new", "freed", "failed-fatal"):
             return
         if state in ("initialized", "failed-discard"):
-            if self.fn["fmi2Terminate"](self.c) >= FATAL:
+            if fn["fmi2Terminate"](c) >= FATAL:
                 return
-        self.fn["fmi2FreeInstance"](self.c)
-        self.slave.freeLibrary()
+        fn["fmi2FreeInstance"](c)
+        slave.freeLibrary()

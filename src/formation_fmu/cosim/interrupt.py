@@ -1,48 +1,85 @@
-"""Ctrl-C during a run: a flag checked between steps instead of a KeyboardInterrupt inside an FMU.
+"""Ctrl-C and SIGTERM during a run: a flag checked between steps instead of an exception inside an FMU.
 
 The FMUs run Python in this interpreter: a KeyboardInterrupt raised while one
-of them executes would surface as fmi2Fatal from that FMU.  With
-:class:`SigintFlag` installed, SIGINT only sets ``raised``; the runner looks at
-it at the next chunk boundary (or communication point, in real-time or hooked
-runs), outside every FMI call, and raises KeyboardInterrupt there.  A second
-Ctrl-C goes to the previous handler (a hung FMU can still be interrupted).
+of them executes would surface as fmi2Fatal from that FMU, and SIGTERM's
+default action ends the process at once (rows not yet written lost, extracted
+FMU folders left behind).  With :class:`StopFlag` installed, SIGINT and
+SIGTERM only record the signal (``signum``; a paced run's wait looks at it
+between short sleeps, :class:`formation_fmu.hil.Pacer`); the runner looks
+at the flag at the next chunk boundary (or communication point, in real-time
+or hooked runs), outside every FMI call, and stops there as after Ctrl-C.  A
+second signal of the same kind goes to the previous handler (a hung FMU can
+still be interrupted; a second SIGTERM with the default action ends the
+process).  A signal whose previous disposition is "ignore" stays ignored.
 """
 import signal
 import threading
 
+#: The signals a run turns into a clean stop; exit code ``128 + signum`` (130, 143).
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-class SigintFlag:
-    """SIGINT as a flag while installed (a context manager); ``raised`` tells whether it came.
+
+def exit_code(signum):
+    """The shell's exit code for a process stopped by *signum* (130 for SIGINT, 143 for SIGTERM)."""
+    return 128 + int(signum)
+
+
+def signal_name(signum):
+    """``"SIGINT"``, ``"SIGTERM"``, ..."""
+    return signal.Signals(signum).name
+
+
+class StopFlag:
+    """SIGINT and SIGTERM as a flag while installed (a context manager).
+
+    Attributes
+    ----------
+    signum : int or None
+        The first stop signal that came, None while none did.
 
     Outside the main thread signals cannot be handled: nothing is installed
-    and ``raised`` stays False.
+    and ``signum`` stays None.
     """
 
     def __init__(self):
-        self.raised = False
-        self._previous = None
+        self.signum = None
+        self._previous = {}
+
+    @property
+    def raised(self):
+        """Whether a stop signal came."""
+        return self.signum is not None
 
     def __enter__(self):
         if threading.current_thread() is not threading.main_thread():
             return self
-        previous = signal.getsignal(signal.SIGINT)
-
-        def on_sigint(signum, frame):
-            if self.raised and callable(previous):
-                previous(signum, frame)
-            self.raised = True
-
-        signal.signal(signal.SIGINT, on_sigint)
-        self._previous = previous
+        for signum in SIGNALS:
+            previous = signal.getsignal(signum)
+            if previous is signal.SIG_IGN:
+                continue
+            signal.signal(signum, self._handler(signum, previous))
+            self._previous[signum] = previous
         return self
 
+    def _handler(self, signum, previous):
+        def on_signal(num, frame):
+            if self.signum == num:          # the second one: the previous handler's turn
+                if callable(previous):
+                    previous(num, frame)
+                elif previous in (signal.SIG_DFL, None):
+                    signal.signal(num, signal.SIG_DFL)
+                    signal.raise_signal(num)
+            if self.signum is None:
+                self.signum = num
+        return on_signal
+
     def __exit__(self, *exc):
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-            self._previous = None
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous if previous is not None else signal.SIG_DFL)
+        self._previous.clear()
         return False
 
     def check(self):
-        """Raise KeyboardInterrupt if Ctrl-C came (call it between FMI calls only)."""
-        if self.raised:
+        """Raise KeyboardInterrupt if a stop signal came (call it between FMI calls only)."""
+        if self.signum is not None:
             raise KeyboardInterrupt

@@ -5,6 +5,8 @@
 view of the exchange buffers, the tunable-parameter setters, and what happens
 at every communication point (:meth:`Hil.point`).  While a paced run waits
 for a target it writes pending CSV rows in small batches (:meth:`Hil.idle`).
+When the run ends the hook's view is closed (:meth:`Hil.close`): a ``Step``
+kept past the run cannot reach a freed FMU.
 """
 import ctypes
 import time as _time
@@ -32,7 +34,8 @@ class Hil:
         sim, ex = run.sim, run.exchange
         if run.real_time is not None:
             self.pacer = Pacer(run.real_time, sim.start,
-                               idle=self.idle if run.csv is not None else None)
+                               idle=self.idle if run.csv is not None else None,
+                               stop=lambda: run.interrupt.raised)
             self._batch_cost = 1e-3
         if self.hook is not None:
             ex.transfer([ex.held_gets])
@@ -72,7 +75,8 @@ class Hil:
         """At communication point *t* (after step *k*): wait for its target, call the hook."""
         self.run.interrupt.check()
         if self.pacer is not None and k:
-            self.pacer.wait(t)
+            self.pacer.wait(t)          # cut short by Ctrl-C or SIGTERM
+            self.run.interrupt.check()
         if self.hook is not None:
             self.view._arm(t, k, last)
             try:
@@ -81,6 +85,11 @@ class Hil:
                 raise
             except Exception as exc:
                 raise HookError(hook_name(self.hook), t, exc) from exc
+
+    def close(self, t):
+        """The run ended at *t*: the hook's view refuses every later call (its FMUs are freed)."""
+        if self.view is not None:
+            self.view._close(t)
 
     def idle(self, deadline):
         """Write pending CSV rows in small batches while there is time before *deadline*."""

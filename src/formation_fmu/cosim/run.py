@@ -12,11 +12,13 @@ Life cycle (FMI 2.0 section 4.2.4)
    ``dependencies``) requires; record the row at ``t0``;
 5. step chunk by chunk with the algorithm's stepper
    (:mod:`formation_fmu.cosim.algorithms`); between chunks, look at Ctrl-C,
-   write the CSV, move the progress bar;
+   write the CSV, move the progress bar (SIGINT and SIGTERM are flags
+   meanwhile, :mod:`formation_fmu.cosim.interrupt`);
 6. ``terminate`` and ``freeInstance`` every instance, also after a failure,
    as far as the standard allows; flush the CSV; build the summary.
 """
 import ctypes
+import signal
 import time as _time
 from collections import defaultdict
 
@@ -25,7 +27,7 @@ from .algorithms import STEPPERS
 from .errors import STATUS, WARNING, FMUError, Interrupted
 from .exchange import Exchange
 from .fmus import CTYPE, SET
-from .interrupt import SigintFlag
+from .interrupt import StopFlag
 from .output import CsvWriter, Rows, progress_bar
 from .pacing import Hil
 from .summary import RunResult, RunSummary
@@ -52,7 +54,7 @@ class Run:
         self.csv = None
         self.exchange = None
         self.hil = None
-        self.interrupt = SigintFlag()
+        self.interrupt = StopFlag()
 
     # FMU log messages: one process-wide logger (fmpy's proxy is global), see fmuhost
     def _callbacks(self):
@@ -110,44 +112,40 @@ class Run:
         failure = None
         bar = None
         step_wall = 0.0
-        try:
-            with self.interrupt:
+        with self.interrupt:
+            try:
+                if self.csv_path is not None:
+                    self.csv = CsvWriter(self.csv_path, self.rows.names)
+                self._initialize(callbacks)
+                self.exchange = Exchange(sim, self.in_slot, self.in_counts, self.fail)
+                self.rows.attach(self.exchange.out)
+                # held unconnected inputs (a hook) start from the FMUs' values, not zero
+                self.exchange.transfer([self.exchange.held_gets])
+                self.exchange.exchange()
+                self.rows.record(sim.start)
+                bar = progress_bar(self.progress, sim.n, sim.system.name)
+                t_step0 = _time.perf_counter()
+                if self.real_time is not None or self.hook is not None:
+                    self.hil = Hil(self)
+                    if self.hil.pacer is not None:
+                        self.hil.pacer.start()
+                    self.hil.point(sim.start, 0, False)
+                    if self.hook is not None:
+                        self.exchange.transfer(self.exchange.sets)
                 try:
-                    if self.csv_path is not None:
-                        self.csv = CsvWriter(self.csv_path, self.rows.names)
-                    self._initialize(callbacks)
-                    self.exchange = Exchange(sim, self.in_slot, self.in_counts, self.fail)
-                    self.rows.attach(self.exchange.out)
-                    # held unconnected inputs (a hook) start from the FMUs' values, not zero
-                    self.exchange.transfer([self.exchange.held_gets])
-                    self.exchange.exchange()
-                    self.rows.record(sim.start)
-                    bar = progress_bar(self.progress, sim.n, sim.system.name)
-                    t_step0 = _time.perf_counter()
-                    if self.real_time is not None or self.hook is not None:
-                        self.hil = Hil(self)
-                        if self.hil.pacer is not None:
-                            self.hil.pacer.start()
-                        self.hil.point(sim.start, 0, False)
-                        if self.hook is not None:
-                            self.exchange.transfer(self.exchange.sets)
-                    try:
-                        self._step(STEPPERS[sim.algorithm](self), bar)
-                    finally:
-                        step_wall = _time.perf_counter() - t_step0
-                except (FMUError, HookError) as exc:
-                    failure = exc
-                except KeyboardInterrupt:
-                    # between FMI calls: every instance is in a state where terminate is allowed
-                    failure = Interrupted(self.t)
-        finally:
-            if bar is not None:
-                bar.close()
-            for inst in reversed(sim.instances):
-                inst.shutdown()
-            if self.csv is not None:
-                self.csv.catch_up(self.rows)
-                self.csv.close()
+                    self._step(STEPPERS[sim.algorithm](self), bar)
+                finally:
+                    step_wall = _time.perf_counter() - t_step0
+            except (FMUError, HookError) as exc:
+                failure = exc
+            except KeyboardInterrupt:
+                # between FMI calls: every instance is in a state where terminate is allowed
+                failure = Interrupted(self.t, self.interrupt.signum or signal.SIGINT)
+            finally:
+                # still under the flag: a signal now does not cut the shutdown short
+                self._close(bar)
+            if failure is None and self.interrupt.raised:     # came after the last check
+                failure = Interrupted(self.t, self.interrupt.signum)
         result = self.rows.result()
         summary = self._summary(failure, _time.perf_counter() - t_wall0, step_wall)
         if failure is not None:
@@ -155,6 +153,18 @@ class Run:
             failure.summary = summary
             raise failure
         return RunResult(result, summary)
+
+    def _close(self, bar):
+        """Progress bar closed, the hook's view disabled, every FMU freed, the CSV flushed."""
+        if bar is not None:
+            bar.close()
+        if self.hil is not None:
+            self.hil.close(self.t)
+        for inst in reversed(self.sim.instances):
+            inst.shutdown()
+        if self.csv is not None:
+            self.csv.catch_up(self.rows)
+            self.csv.close()
 
     def _step(self, stepper, bar):
         """Every step, chunk by chunk; between chunks: Ctrl-C, CSV rows, progress bar."""

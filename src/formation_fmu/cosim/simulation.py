@@ -252,11 +252,15 @@ class Simulation:
             an FMU failed; ``.result`` holds the rows computed before.
         formation_fmu.hil.HookError
             *on_step* raised; ``.result`` holds the rows computed before.
+        Interrupted
+            Ctrl-C or SIGTERM (``.signum``); ``.result`` holds the rows computed before.
         """
         if real_time is not None or on_step is not None:
-            from ..hil import check_real_time
+            from ..hil import check_paced_span, check_real_time
             try:
                 real_time = check_real_time(real_time)
+                if real_time is not None:
+                    check_paced_span(real_time, self.start, self.stop)
             except ValueError as exc:
                 raise SetupError(str(exc)) from None
             if on_step is not None and not callable(on_step):
@@ -298,12 +302,15 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
         Real-time factor (1.0 = wall clock, 2.0 = twice as fast): each
         communication point is reached no earlier than its wall-clock target;
         late points are counted in the summary (see :mod:`formation_fmu.hil`).
-        Default: as fast as possible.
+        Default: as fast as possible.  The paced run may last at most
+        :data:`formation_fmu.hil.MAX_PACED_WALL` of wall clock (292 years).
     on_step : callable, optional
         ``on_step(step)`` with a :class:`formation_fmu.hil.Step` at the start
         time and after every communication step: ``step.time``,
         ``step.get("comp.var")`` (outputs), ``step.set("comp.var", value)``
-        (override an input for the next step).
+        (override an input for the next step).  The Step is valid only while
+        the hook runs: after the run every call on it raises
+        :class:`formation_fmu.hil.RunEndedError`.
 
     Returns
     -------
@@ -321,8 +328,9 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
         *on_step* raised (its exception is the ``__cause__``); ``.result``
         holds the rows computed before; every FMU was terminated and freed.
     Interrupted
-        Ctrl-C; ``.result`` holds the rows computed before; every FMU was
-        terminated and freed, the CSV flushed.
+        Ctrl-C or SIGTERM (``.signum``, ``.exit_code`` 130 or 143); ``.result``
+        holds the rows computed before; every FMU was terminated and freed,
+        the CSV flushed.
     """
     sim = Simulation(system, start_time, stop_time, step_size, algorithm, outputs,
                      output_interval, parameters)

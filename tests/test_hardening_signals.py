@@ -1,0 +1,172 @@
+"""Hardening (issue 9), signals: SIGINT and SIGTERM at any stage of a run, in a paced wait.
+
+Every case runs a child process (the signal goes to it, never to pytest) with
+its own TMPDIR, so that extraction folders left behind are seen; the parent
+waits for the rows the case needs in the CSV, sends the signal, and gives the
+child a bounded time to end.  Then: the exit code, the rows kept (CSV rows ==
+the rows the run reports), no traceback, no leftover temporary folder.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+#: [s] the most a child may take after the signal; a run that ignores it takes far longer.
+AFTER_SIGNAL = 60
+
+
+def _data_rows(csv):
+    """Data rows in the CSV so far (complete lines after the header)."""
+    try:
+        return max(csv.read_bytes().count(b"\n") - 1, 0)
+    except FileNotFoundError:
+        return 0
+
+
+def _start(args, tmp_path, script=None):
+    """The child: ``python -c script`` or ``python -m formation_fmu.cli args``, TMPDIR its own."""
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    env = dict(os.environ, TMPDIR=str(tmpdir))
+    cmd = [sys.executable, "-c", script] if script else [sys.executable, "-m",
+                                                          "formation_fmu.cli", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env), tmpdir
+
+
+def _signal_when(proc, csv, rows, signum, deadline=120):
+    """Send *signum* to *proc* once *csv* holds *rows* data rows (fail if it ends before)."""
+    t_end = time.monotonic() + deadline
+    while _data_rows(csv) < rows:
+        if proc.poll() is not None:
+            out, err = proc.communicate()
+            pytest.fail(f"the run ended (rc {proc.returncode}) before {rows} rows: {err}")
+        if time.monotonic() > t_end:
+            proc.kill()
+            pytest.fail(f"no {rows} rows in {csv} after {deadline} s")
+        time.sleep(0.05)
+    proc.send_signal(signum)
+    try:
+        out, err = proc.communicate(timeout=AFTER_SIGNAL)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        pytest.fail(f"still running {AFTER_SIGNAL} s after {signal.Signals(signum).name}")
+    return proc.returncode, out, err
+
+
+def _leftovers(tmpdir):
+    return sorted(p.name for p in tmpdir.iterdir())
+
+
+STOPS = [(signal.SIGINT, 130), (signal.SIGTERM, 143)]
+STOP_IDS = ["SIGINT", "SIGTERM"]
+
+# the Python API: simulate() stops at the next chunk, frees every FMU, raises Interrupted
+API_RUN = """
+import json, sys
+from formation_fmu.cosim import Interrupted, Simulation
+sim = Simulation({ssp!r}, stop_time=300.0)
+try:
+    sim.run(csv_path={csv!r}, progress=False, real_time={real_time!r})
+except Interrupted as exc:
+    print(json.dumps({{"signum": exc.signum, "exit_code": exc.exit_code, "message": str(exc),
+                      "rows": len(exc.result), "summary_rows": exc.summary.rows,
+                      "states": [i.state for i in sim.instances]}}))
+    sys.exit(exc.exit_code)
+"""
+
+
+@pytest.mark.parametrize("signum, code", STOPS, ids=STOP_IDS)
+def test_signal_in_the_stepping_loop_keeps_every_row_and_frees_the_fmus(paper_ssp, tmp_path,
+                                                                         signum, code):
+    """SIGTERM was not handled: the process died, unflushed rows and extraction folders lost."""
+    csv = tmp_path / "r.csv"
+    proc, tmpdir = _start(None, tmp_path, API_RUN.format(ssp=str(paper_ssp), csv=str(csv),
+                                                         real_time=None))
+    rc, out, err = _signal_when(proc, csv, 1000, signum)
+    assert rc == code, err
+    report = json.loads(out)
+    assert report["signum"] == signum and report["exit_code"] == code
+    assert report["message"].startswith("interrupted at t = ")
+    assert report["states"] == ["freed"] * 5
+    # every row computed is in the CSV, also those after the last chunk's flush
+    assert report["rows"] == report["summary_rows"] == _data_rows(csv) >= 1000
+    assert _leftovers(tmpdir) == []
+
+
+@pytest.mark.parametrize("signum, code", STOPS, ids=STOP_IDS)
+def test_signal_during_a_paced_wait_ends_it_at_once(paper_ssp, tmp_path, signum, code):
+    """--real-time 1e-6: a 1 ms step waits 1000 s for its target; the signal must cut the wait."""
+    csv = tmp_path / "r.csv"
+    proc, tmpdir = _start(None, tmp_path, API_RUN.format(ssp=str(paper_ssp), csv=str(csv),
+                                                         real_time=1e-6))
+    # rows t = 0 and 1 ms are written while the run waits for the target of 1 ms
+    rc, out, err = _signal_when(proc, csv, 2, signum)
+    assert rc == code, err
+    report = json.loads(out)
+    assert report["message"].startswith("interrupted at t = 0.001 s")
+    assert report["rows"] == _data_rows(csv) == 2
+    assert report["states"] == ["freed"] * 5
+    assert _leftovers(tmpdir) == []
+
+
+@pytest.mark.parametrize("pace", [[], ["--real-time", "1e-6"]], ids=["as-fast", "paced"])
+@pytest.mark.parametrize("signum, code", STOPS, ids=STOP_IDS)
+def test_signal_on_the_command_line_exits_128_plus_signum(paper_ssp, tmp_path, signum, code,
+                                                         pace):
+    out_dir = tmp_path / "out"
+    proc, tmpdir = _start(["run", str(paper_ssp), "--stop-time", "300", "--no-progress",
+                           "--out", str(out_dir), *pace], tmp_path)
+    rc, out, err = _signal_when(proc, out_dir / "results.csv", 2 if pace else 1000, signum)
+    assert rc == code, err
+    assert "Traceback" not in err
+    kept = _data_rows(out_dir / "results.csv")
+    assert f"interrupted at t = " in err and f"({kept} rows kept)" in err
+    assert _leftovers(tmpdir) == []
+
+
+HUNG_HOOK = """
+import time
+from formation_fmu.cosim import simulate
+def hook(step):
+    if step.index == 3:
+        print("hung", flush=True)
+        time.sleep(100)
+simulate({ssp!r}, stop_time=1.0, on_step=hook, echo=None)
+"""
+
+
+def test_a_second_sigterm_ends_a_hung_run(paper_ssp, tmp_path):
+    """The first SIGTERM waits for the next communication point; the second one does not."""
+    proc, _ = _start(None, tmp_path, HUNG_HOOK.format(ssp=str(paper_ssp)))
+    assert proc.stdout.readline() == "hung\n"
+    proc.send_signal(signal.SIGTERM)
+    time.sleep(0.5)
+    assert proc.poll() is None          # the flag only: the hook is still sleeping
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=AFTER_SIGNAL)
+    assert proc.returncode == -signal.SIGTERM
+
+
+def test_an_ignored_sigint_stays_ignored(paper_ssp, tmp_path):
+    """A run started with SIGINT ignored (a background job) is not made interruptible by it."""
+    script = textwrap.dedent(f"""
+        import os, signal
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        from formation_fmu.cosim import simulate
+        def hook(step):
+            if step.index == 3:
+                os.kill(os.getpid(), signal.SIGINT)
+        data = simulate({str(paper_ssp)!r}, stop_time=0.1, on_step=hook, echo=None)
+        print(len(data))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=AFTER_SIGNAL)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["101"]
