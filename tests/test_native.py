@@ -180,7 +180,7 @@ def test_a_corrupt_or_foreign_state_is_refused_with_a_message(native_fmus, model
         assert err.value.status == ERROR, what
     errors = " ".join(s.texts("error"))
     assert "not a serialized state" in errors and "another model or build" in errors
-    assert "time = nan s is not finite" in errors
+    assert "deSerializeFMUstate refused: state 'time' = nan is not a finite number" in errors
     _run(s, model, 0, 3)                           # the instance is unharmed
     s.close()
     o.close()
@@ -318,20 +318,76 @@ def test_leader_ignores_inputs_outside_input_mode(native_fmus):
     s.close()
 
 
-@pytest.mark.parametrize("h, words", [
-    (-1e-3, "communication step size = -0.001 s must be finite and > 0"),
-    (0.0, "communication step size = 0.0 s must be finite and > 0"),
-    (math.nan, "communication step size = nan s must be finite and > 0"),
-    (1e3, "needs more than 100000 RK4 sub-steps"),
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("t, h, words", [
+    (0.0, -1e-3, "communication step size = -0.001 s must be finite and > 0"),
+    (0.0, 0.0, "communication step size = 0.0 s must be finite and > 0"),
+    (0.0, math.nan, "communication step size = nan s must be finite and > 0"),
+    (0.0, math.inf, "communication step size = inf s must be finite and > 0"),
+    (math.nan, 1e-3, "current communication point = nan s is not finite"),
 ])
-def test_plant_refuses_a_step_it_cannot_take(native_fmus, h, words):
+def test_a_bad_step_argument_is_an_error_and_changes_nothing(native_fmus, model, t, h, words):
+    """fmi.py's check_step_arguments, with the standard's status for a bad argument."""
+    s = native(native_fmus, model, **PARAMS[model])
+    before = s.get(*s.names("output"))
+    with pytest.raises(FMICallException) as err:
+        s.fmu.doStep(t, h)
+    assert err.value.status == ERROR
+    assert s.texts("error") == [f"{s.fmu.instanceName}: doStep at t = {t!r} s refused: {words}; "
+                                "the instance keeps its state"]
+    assert s.get(*s.names("output")) == before
+    s.fmu.doStep(0.0, 1e-3)                       # the instance is unharmed
+    s.close()
+
+
+def test_plant_discards_a_step_too_long_for_its_sub_steps(native_fmus):
     s = native(native_fmus, "RobotPlant")
     before = s.get(*s.names("output"))
     with pytest.raises(FMICallException) as err:
-        s.fmu.doStep(0.0, h)
+        s.fmu.doStep(0.0, 1e3)
     assert err.value.status == DISCARD
-    assert words in s.texts("error")[0] and "doStep at t = 0.0 s refused" in s.texts("error")[0]
+    assert s.texts("error") == [
+        f"{s.fmu.instanceName}: doStep at t = 0.0 s refused: communication step size = 1000.0 s "
+        "needs more than 100000 RK4 sub-steps or disturbance samples (h / min(h_max, h_d) = 1e+06); "
+        "take steps of at most 100.0 s"]
     assert s.get(*s.names("output")) == before
+    s.close()
+
+
+@pytest.mark.parametrize("model, inputs, words", [
+    ("RobotPlant", dict(tau_l=1e308, tau_r=1e308), "state became non-finite at t = 0.001 s "
+     "(tau_l = 1e+308, tau_r = 1e+308); step discarded, the state and outputs keep their values"),
+    ("FormationController", dict(x_l=1e308, x_f=-1e308, v_l=1.0), "outputs became non-finite ("),
+])
+def test_non_finite_outputs_discard_the_step_and_keep_the_outputs(native_fmus, model, inputs, words):
+    s = native(native_fmus, model)
+    before = s.get(*s.names("output"))
+    s.set(**inputs)
+    with pytest.raises(FMICallException) as err:
+        s.fmu.doStep(0.0, 1e-3)
+    assert err.value.status == DISCARD
+    assert words in s.texts("error")[0]
+    assert s.get(*s.names("output")) == before
+    s.close()
+
+
+@pytest.mark.parametrize("model, name, value, words", [
+    ("RobotPlant", "m", -1.0, "state value m = -1.0 must be > 0"),
+    ("RobotPlant", "x", math.nan, "state value x = nan is not a finite number"),
+    ("RobotPlant", "seed", 0.5, "state value of seed = 0.5 is not a 32-bit integer"),
+    ("LeaderTrajectory", "profile", 7.0, "state value of profile = 7 must be 0 to 4"),
+    ("FormationController", "rho_d", 0.0, "state value rho_d = 0.0 must be > 0"),
+])
+def test_a_deserialized_state_is_validated_value_by_value(native_fmus, model, name, value, words):
+    import struct
+    s = native(native_fmus, model)
+    data = bytearray(s.fmu.serializeFMUstate(s.fmu.getFMUstate()))
+    offset = 80 + 8 * (3 + s.vr[name])          # header, then (time, phase, pending), variables
+    data[offset:offset + 8] = struct.pack("<d", value)
+    with pytest.raises(FMICallException) as err:
+        s.fmu.deSerializeFMUstate(bytes(data))
+    assert err.value.status == ERROR
+    assert s.texts("error") == [f"{s.fmu.instanceName}: deSerializeFMUstate refused: {words}"]
     s.close()
 
 

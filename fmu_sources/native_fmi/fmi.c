@@ -69,7 +69,7 @@ static const char *CATEGORY[] = {"logStatusOK", "logStatusWarning", "logStatusDi
 
 static void vlog(Instance *inst, fmi2Status status, const char *format, va_list args)
 {
-    char text[1024];
+    char text[2048];
     int n;
     if (inst == NULL || inst->logger == NULL) return;
     n = snprintf(text, sizeof text, "%s: ", inst->name);
@@ -193,6 +193,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (fmuGUID == NULL || strcmp(fmuGUID, m->guid) != 0) {
         log_error(&tmp, "fmi2Instantiate: GUID %s does not match %s's %s (another build of the "
                   "model description?)", fmuGUID ? fmuGUID : "(null)", m->identifier, m->guid);
+        return NULL;
+    }
+    if (m->n_variables > MAX_VARIABLES) {
+        log_error(&tmp, "fmi2Instantiate: %s has %zu variables, more than this FMI layer's %d",
+                  m->identifier, m->n_variables, MAX_VARIABLES);
         return NULL;
     }
     inst = (Instance *)calloc(1, sizeof *inst);
@@ -486,17 +491,62 @@ int bad_inputs(Instance *inst)
     return 0;
 }
 
+/* fmi.py's check_step_arguments: 0, or 1 with the message naming the argument. */
+static int check_step_arguments(double current_time, double step_size, char *message)
+{
+    char r[REPR_SIZE];
+    if (!finite_value(current_time)) {
+        snprintf(message, MESSAGE_SIZE, "current communication point = %s s is not finite",
+                 repr_real(current_time, r));
+        return 1;
+    }
+    if (!(finite_value(step_size) && step_size > 0.0)) {
+        snprintf(message, MESSAGE_SIZE, "communication step size = %s s must be finite and > 0",
+                 repr_real(step_size, r));
+        return 1;
+    }
+    return 0;
+}
+
+/* "name = value, ..." of the first *limit* variables of *kind* (non-finite ones only if
+ * *non_finite*), or "none"; text holds TEXT_SIZE chars. */
+#define TEXT_SIZE 768
+static const char *describe(const Instance *inst, VariableKind kind, int non_finite, int limit, char *text)
+{
+    const Model *m = inst->model;
+    char r[REPR_SIZE];
+    size_t k, n = 0;
+    int count = 0;
+    text[0] = '\0';
+    for (k = 0; k < m->n_variables && count < limit; k++) {
+        if (m->variables[k].kind != kind || m->variables[k].type != TYPE_REAL) continue;
+        if (non_finite && finite_value(inst->v[k])) continue;
+        n += (size_t)snprintf(text + n, n < TEXT_SIZE ? TEXT_SIZE - n : 0, "%s%s = %s",
+                              count ? ", " : "", m->variables[k].name, repr_real(inst->v[k], r));
+        if (n >= TEXT_SIZE) break;
+        count++;
+    }
+    return count ? text : "none";
+}
+
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     Instance *inst = INSTANCE(c);
     const Model *m;
-    char t[REPR_SIZE];
+    char t[REPR_SIZE], message[MESSAGE_SIZE], bad[TEXT_SIZE], inputs[TEXT_SIZE];
+    double saved[MAX_VARIABLES];
+    size_t k;
     Phase p;
     (void)noSetFMUStatePriorToCurrentPoint;
     CHECK_INSTANCE(c);
     m = inst->model;
     p = PHASE(inst);
+    if (check_step_arguments(currentCommunicationPoint, communicationStepSize, message)) {
+        log_error(inst, "doStep at t = %s s refused: %s; the instance keeps its state",
+                  repr_real(currentCommunicationPoint, t), message);
+        return fmi2Error;
+    }
     if (p == PHASE_INSTANTIATED || p == PHASE_INITIALIZATION) {
         log_error(inst, "doStep at t = %s s refused: the instance is not initialized "
                   "(exitInitializationMode was not called)", repr_real(currentCommunicationPoint, t));
@@ -509,16 +559,25 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         return fmi2Error;
     }
     if (refuse_phase(inst, "fmi2DoStep", BIT(PHASE_STEP_COMPLETE))) return fmi2Error;
-    if (!finite_value(currentCommunicationPoint)) {
-        log_error(inst, "doStep refused: current communication point = %s s is not finite",
-                  repr_real(currentCommunicationPoint, t));
-        return fmi2Error;
-    }
     inst->s[S_TIME] = currentCommunicationPoint;
+    memcpy(saved, inst->v, m->n_variables * sizeof(double));
     if ((m->bad_inputs != NULL ? m->bad_inputs(inst) : bad_inputs(inst))
         || !m->step(inst, currentCommunicationPoint, communicationStepSize)) {
         set_phase(inst, PHASE_STEP_FAILED);
         return fmi2Discard;
+    }
+    for (k = 0; k < m->n_variables; k++) {
+        if (m->variables[k].kind == KIND_OUTPUT && !finite_value(inst->v[k])) {
+            describe(inst, KIND_OUTPUT, 1, 3, bad);
+            for (k = 0; k < m->n_variables; k++)
+                if (m->variables[k].kind == KIND_OUTPUT) inst->v[k] = saved[k];
+            log_error(inst, "doStep at t = %s s: outputs became non-finite (%s) with inputs %s; "
+                      "step discarded, the outputs keep their values",
+                      repr_real(currentCommunicationPoint, t), bad,
+                      describe(inst, KIND_INPUT, 0, 1000, inputs));
+            set_phase(inst, PHASE_STEP_FAILED);
+            return fmi2Discard;
+        }
     }
     inst->s[S_TIME] = currentCommunicationPoint + communicationStepSize;
     return fmi2OK;
@@ -633,6 +692,8 @@ static const char MAGIC[8] = {'F', 'O', 'R', 'M', 'N', 'A', 'T', '1'};
 #define GUID_FIELD 64
 #define SERIAL_HEADER (sizeof MAGIC + GUID_FIELD + 8)
 
+static int refuse_state(const Instance *inst, const double *s, char *message);
+
 static Saved *saved_of(Instance *inst, fmi2FMUstate state, const char *function)
 {
     Saved *saved = (Saved *)state;
@@ -673,10 +734,15 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
     Instance *inst = INSTANCE(c);
+    char message[MESSAGE_SIZE];
     Saved *saved;
     CHECK_INSTANCE(c);
     saved = saved_of(inst, FMUstate, "fmi2SetFMUstate");
     if (saved == NULL) return fmi2Error;
+    if (refuse_state(inst, saved->s, message)) {
+        log_error(inst, "setFMUstate refused: %s; the instance keeps its state", message);
+        return fmi2Error;
+    }
     memcpy(inst->s, saved->s, inst->n_state * sizeof(double));
     return fmi2OK;
 }
@@ -730,52 +796,61 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
     return fmi2OK;
 }
 
-/* A deserialized state is admissible: every number what the instance could hold. */
-static int refuse_state(Instance *inst, const double *s)
+/* 1 for a double that is an fmi2Integer (32 bits; no conversion of an out-of-range value). */
+static int is_integer(double x)
+{
+    return x >= -2147483648.0 && x <= 2147483647.0 && x == floor(x);
+}
+
+/* fmi.py's check_state: a state is admissible when every number is what the instance could
+ * hold; in an initialized state every parameter passes its check, every output is finite
+ * and the model's own state passes the model's check (inputs may be non-finite: a doStep
+ * refuses them).  0, or 1 with the reason in message[MESSAGE_SIZE]. */
+static int refuse_state(const Instance *inst, const double *s, char *message)
 {
     const Model *m = inst->model;
     const double *v = s + S_HEADER, *extra = v + m->n_variables, *warned = extra + m->n_extra;
-    char message[MESSAGE_SIZE], r[REPR_SIZE];
+    char check[MESSAGE_SIZE], r[REPR_SIZE];
     double phase = s[S_PHASE];
+    int initialized;
     size_t k;
-    if (!(phase >= 0 && phase < N_PHASES && phase == (double)(int)phase)) {
-        log_error(inst, "fmi2DeSerializeFMUstate: phase = %s is not a state of the FMU", repr_real(phase, r));
+    if (!(phase >= 0 && phase < N_PHASES && phase == floor(phase))) {
+        snprintf(message, MESSAGE_SIZE, "state 'phase' = %s is not a state of the FMU", repr_real(phase, r));
         return 1;
     }
     if (!finite_value(s[S_TIME])) {
-        log_error(inst, "fmi2DeSerializeFMUstate: time = %s s is not finite", repr_real(s[S_TIME], r));
+        snprintf(message, MESSAGE_SIZE, "state 'time' = %s is not a finite number", repr_real(s[S_TIME], r));
         return 1;
     }
     if (s[S_INIT_PENDING] != 0.0 && s[S_INIT_PENDING] != 1.0) {
-        log_error(inst, "fmi2DeSerializeFMUstate: corrupt header");
+        snprintf(message, MESSAGE_SIZE, "state header is corrupt");
         return 1;
     }
+    initialized = (int)phase == PHASE_STEP_COMPLETE || (int)phase == PHASE_STEP_FAILED
+                  || (int)phase == PHASE_TERMINATED;
     for (k = 0; k < m->n_variables; k++) {
         const Variable *var = &m->variables[k];
-        if (var->type == TYPE_INTEGER && !(v[k] == (double)(fmi2Integer)v[k])) {
-            log_error(inst, "fmi2DeSerializeFMUstate: %s = %s is not an integer", var->name,
-                      repr_real(v[k], r));
-            return 1;
+        if (var->type == TYPE_INTEGER) {
+            if (!is_integer(v[k])) {
+                snprintf(message, MESSAGE_SIZE, "state value of %s = %s is not a 32-bit integer",
+                         var->name, repr_real(v[k], r));
+                return 1;
+            }
+            continue;
         }
-        if ((var->kind == KIND_PARAMETER || var->kind == KIND_TUNABLE) && var->type == TYPE_REAL
-            && (int)phase == PHASE_STEP_COMPLETE
-            && check_variable(var->check, var->name, v[k], message)) {
-            log_error(inst, "fmi2DeSerializeFMUstate: %s", message);
-            return 1;
-        }
-        if (var->kind == KIND_OUTPUT && !finite_value(v[k])) {
-            log_error(inst, "fmi2DeSerializeFMUstate: output %s = %s is not finite", var->name,
-                      repr_real(v[k], r));
+        if (!initialized || var->kind == KIND_INPUT) continue;
+        if (check_variable(var->check == CHECK_NONE ? CHECK_FINITE : var->check, var->name, v[k], check)) {
+            snprintf(message, MESSAGE_SIZE, "state value %.*s", MESSAGE_SIZE - 16, check);
             return 1;
         }
     }
     for (k = 0; k < m->n_warnings; k++) {
         if (warned[k] != 0.0 && warned[k] != 1.0) {
-            log_error(inst, "fmi2DeSerializeFMUstate: corrupt warning flags");
+            snprintf(message, MESSAGE_SIZE, "state warning flags are corrupt");
             return 1;
         }
     }
-    return m->check_extra != NULL && (int)phase == PHASE_STEP_COMPLETE ? m->check_extra(inst, extra) : 0;
+    return initialized && m->check_state != NULL ? m->check_state(inst, v, extra, message) : 0;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
@@ -786,7 +861,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     double *s;
     uint64_t n;
     size_t need;
-    char guid[GUID_FIELD];
+    char guid[GUID_FIELD], message[MESSAGE_SIZE];
     fmi2Status status = fmi2OK;
     CHECK_INSTANCE(c);
     need = SERIAL_HEADER + inst->n_state * sizeof(double);
@@ -818,7 +893,8 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         return fmi2Error;
     }
     memcpy(s, serializedState + SERIAL_HEADER, inst->n_state * sizeof(double));
-    if (refuse_state(inst, s)) {
+    if (refuse_state(inst, s, message)) {
+        log_error(inst, "deSerializeFMUstate refused: %s", message);
         status = fmi2Error;
     } else {
         if (*FMUstate != NULL) {

@@ -48,6 +48,9 @@ typedef enum {
 
 typedef struct Instance Instance;
 
+/* The most variables a model may have (a doStep keeps a copy of them on the stack). */
+#define MAX_VARIABLES 256
+
 /* What a model supplies (defined once per FMU, in fmu_sources/<Model>/c/<Model>.c). */
 typedef struct {
     const char *identifier;            /* modelIdentifier */
@@ -64,8 +67,9 @@ typedef struct {
     int (*bad_inputs)(Instance *inst);
     /* One doStep: 1 done, 0 discarded (logged; the outputs of the last good step kept). */
     int (*step)(Instance *inst, double current_time, double step_size);
-    /* A deserialized internal state is admissible: 0 = yes, else logged (NULL: always). */
-    int (*check_extra)(Instance *inst, const double *extra);
+    /* An initialized state's variables v and internal state extra are admissible (fmi.py's
+     * check_state, the model's part): 0, or 1 with the reason in message[MESSAGE_SIZE]. */
+    int (*check_state)(const Instance *inst, const double *v, const double *extra, char *message);
 } Model;
 
 /* The model of this FMU (its <Model>.c defines it). */

@@ -4,7 +4,10 @@
  * curves are trajectory.c (the port of core/trajectory.py), the variables model_variables.h
  * (generated from the Python wrapper's VARIABLES).
  */
+#include <stdio.h>
+
 #include "model_variables.h"
+#include "params.h"
 #include "trajectory.h"
 
 #define V(name) (inst->v[VR_##name])
@@ -74,16 +77,23 @@ static int step(Instance *inst, double current_time, double step_size)
     return 1;
 }
 
-static int check_extra(Instance *inst, const double *extra)
+/* LeaderTrajectory.py's check_state and check_extra_state: a profile, a finite start time. */
+static int check_state(const Instance *inst, const double *v, const double *extra, char *message)
 {
     char r[REPR_SIZE];
+    double p = v[VR_profile];
+    (void)inst;
+    if (!(p == 0 || p == 1 || p == 2 || p == 3 || p == 4)) {
+        snprintf(message, MESSAGE_SIZE, "state value of profile = %d must be 0 to 4", (int)p);
+        return 1;
+    }
     if (!finite_value(extra[EXTRA_T0])) {
-        log_error(inst, "fmi2DeSerializeFMUstate: start time t0 = %s s is not finite",
-                  repr_real(extra[EXTRA_T0], r));
+        snprintf(message, MESSAGE_SIZE, "state 'extra': start time t0 = %s s is not a finite number",
+                 repr_real(extra[EXTRA_T0], r));
         return 1;
     }
     return 0;
 }
 
 const Model MODEL = {MODEL_IDENTIFIER, MODEL_GUID, VARIABLES, N_VARIABLES, N_EXTRA, 0,
-                     validate, start, leader_bad_inputs, step, check_extra};
+                     validate, start, leader_bad_inputs, step, check_state};
