@@ -8,6 +8,7 @@ compressed MiB of zeros repeated (each piece ends in a full flush, so pieces
 can follow each other).
 """
 import re
+import shutil
 import struct
 import zipfile
 import zlib
@@ -102,6 +103,8 @@ FMU_BOMBS = {
                 r"{fmu}: 10002 entries \(more than 10000\)"),
     "zip slip": ([("../outside.txt", b"x")],
                  r"{fmu}: entry '\.\./outside.txt' would escape the extraction folder"),
+    "twice": ([("resources/a.txt", b"x"), ("resources/a.txt", b"y")],
+              r"{fmu}: entry 'resources/a.txt' appears twice \(an ambiguous archive\)"),
 }
 
 
@@ -154,3 +157,121 @@ def test_small_entries_may_compress_well(tmp_path):
     with zipfile.ZipFile(p) as z:
         assert z.getinfo("modelDescription.xml").compress_size * 200 < MiB
     assert zipsafe.check_file(p) == MiB
+
+
+# -- the .ssp and the FMUs inside it ----------------------------------------------------------
+def repack(src, dst, change):
+    """Copy the archive *src* to *dst*; *change*: ``{entry: bytes, or None to leave it out}``."""
+    with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zo:
+        for info in zi.infolist():
+            if info.filename in change:
+                if change[info.filename] is not None:
+                    zo.writestr(info.filename, change[info.filename])
+            else:
+                zo.writestr(info.filename, zi.read(info))
+        for name, data in change.items():
+            if data is not None and name not in zi.namelist():
+                zo.writestr(name, data)
+    return dst
+
+
+def _ssd(ssp):
+    with zipfile.ZipFile(ssp) as z:
+        return z.read("SystemStructure.ssd").decode()
+
+
+def _validate_and_run(ssp, tmp_path, capsys):
+    """``formation validate`` and ``formation run`` of *ssp*: (validate's output, run's stderr)."""
+    assert main(["validate", str(ssp)]) == 1
+    out = capsys.readouterr().out
+    assert main(["run", str(ssp), "--no-progress", "--stop-time", "0.002",
+                 "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "/formation_ssp_" not in out + err          # no temporary extraction folder
+    return out, err
+
+
+def test_a_bomb_in_the_ssp_is_refused_before_extraction(paper_ssp, tmp_path, capsys):
+    ssp = tmp_path / "bomb.ssp"
+    with zipfile.ZipFile(paper_ssp) as z:
+        entries = [(i.filename, z.read(i)) for i in z.infolist()]
+    write_zip(ssp, entries + [("resources/big.bin", ("zeros", 2**31))])
+    assert ssp.stat().st_size < 5 * MiB
+    out, err = _validate_and_run(ssp, tmp_path, capsys)
+    message = (f"{ssp}!/resources/big.bin: 2147483648 bytes uncompressed (more than "
+               "1073741824); refusing to extract")
+    assert message in out and message in err
+
+
+def test_a_bomb_fmu_nested_in_the_ssp_is_refused(paper_ssp, model_description, tmp_path,
+                                                 capsys):
+    inner = write_zip(tmp_path / "RobotPlant.fmu", [
+        ("modelDescription.xml", model_description),
+        ("binaries/linux64/RobotPlant.so", ("zeros", 64 * MiB))])
+    ssp = repack(paper_ssp, tmp_path / "nested.ssp",
+                 {"resources/RobotPlant.fmu": inner.read_bytes()})
+    out, err = _validate_and_run(ssp, tmp_path, capsys)
+    where = f"{ssp}!/resources/RobotPlant.fmu!/binaries/linux64/RobotPlant.so: 67108864 bytes"
+    assert where in out and where in err and "a zip bomb?" in err
+
+
+def test_nested_fmus_share_the_archive_budget(paper_ssp, model_description, tmp_path,
+                                              monkeypatch):
+    from formation_fmu.ssp import SSPError, read_system
+    # 3 FMUs of 0.6 MiB each in an archive of 2.1 MiB: within 3 MiB alone, not together
+    monkeypatch.setattr(zipsafe, "MAX_BYTES", 3 * MiB)
+    with pytest.raises(SSPError) as err:
+        read_system(paper_ssp)
+    assert "with the archive it is in" in str(err.value)
+    assert f"{paper_ssp}!/resources/" in str(err.value)
+
+
+@pytest.mark.parametrize("source", ["{fmu}", "file://{fmu}", "file:{fmu}"])
+def test_a_component_source_outside_the_archive_is_refused(paper_ssp, fmus, tmp_path, capsys,
+                                                           source):
+    source = source.format(fmu=fmus["LeaderTrajectory"])
+    ssd = _ssd(paper_ssp).replace('source="resources/LeaderTrajectory.fmu"',
+                                  f'source="{source}"')
+    ssp = repack(paper_ssp, tmp_path / "outside.ssp", {"SystemStructure.ssd": ssd.encode()})
+    out, err = _validate_and_run(ssp, tmp_path, capsys)
+    message = f"Component 'leader': source {source!r} points outside the archive"
+    assert message in out and message in err
+
+
+def test_an_ssp_without_its_fmu_is_refused(paper_ssp, fmus, tmp_path, capsys, monkeypatch):
+    # build/fmus of the working directory holds the FMU: an archive must not use it
+    (tmp_path / "build" / "fmus").mkdir(parents=True)
+    shutil.copy(fmus["LeaderTrajectory"], tmp_path / "build" / "fmus")
+    monkeypatch.chdir(tmp_path)
+    ssp = repack(paper_ssp, tmp_path / "lacking.ssp", {"resources/LeaderTrajectory.fmu": None})
+    out, err = _validate_and_run(ssp, tmp_path, capsys)
+    message = (f"Component 'leader': FMU 'resources/LeaderTrajectory.fmu' is not in the archive "
+               f"({ssp}!/resources/LeaderTrajectory.fmu)")
+    assert message in out and message in err
+
+
+def test_messages_name_the_fmu_inside_the_archive(paper_ssp, fmus, tmp_path, capsys):
+    # an FMU without its binary: the reader accepts it, the runner cannot load it
+    broken = tmp_path / "RobotPlant.fmu"
+    with zipfile.ZipFile(fmus["RobotPlant"]) as zi, zipfile.ZipFile(broken, "w") as zo:
+        for info in zi.infolist():
+            if not info.filename.startswith("binaries/"):
+                zo.writestr(info, zi.read(info))
+    ssp = repack(paper_ssp, tmp_path / "nobinary.ssp",
+                 {"resources/RobotPlant.fmu": broken.read_bytes()})
+    assert main(["run", str(ssp), "--no-progress", "--stop-time", "0.002",
+                 "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert f"{ssp}!/resources/RobotPlant.fmu: cannot load the FMU's binary" in err
+    assert "/formation_ssp_" not in err
+
+
+def test_messages_about_a_corrupt_nested_fmu_name_it_inside_the_archive(paper_ssp, fmus,
+                                                                       tmp_path, capsys):
+    data = fmus["RobotPlant"].read_bytes()
+    ssp = repack(paper_ssp, tmp_path / "corrupt.ssp",
+                 {"resources/RobotPlant.fmu": data[:len(data) // 2]})
+    out, err = _validate_and_run(ssp, tmp_path, capsys)
+    message = f"{ssp}!/resources/RobotPlant.fmu: not a zip archive"
+    assert message in out and message in err

@@ -3,7 +3,7 @@
 An fmi2Integer is a C ``int``: ``leader.profile = 2**32 + 1`` arrived as 1 (the
 circle) and a seed of ``2**40 + 3`` as 3.  Every place a value enters refuses
 it, naming the variable and the value: the runner's parameters, the on_step
-hook, scenario files and the SSP reader.
+hook and scenario files; in an SSP file the schema (xs:int) refuses it.
 """
 from importlib import resources
 
@@ -75,3 +75,27 @@ def test_a_scenario_file_takes_the_largest_seed():
     from formation_fmu.scenario_file import loads
     sf = loads(SCENARIO + "seed = 2147483647\n")
     assert sf.scenario.component("follower2").parameters["seed"] == INTEGER_MAX
+
+
+@pytest.mark.parametrize("ssv, name", [("leader.ssv", "profile"), ("follower1.ssv", "seed")])
+@pytest.mark.parametrize("value", TOO_LARGE)
+def test_the_ssp_reader_refuses_an_integer_beyond_32_bits(ssp_folder, tmp_path, ssv, name,
+                                                           value):
+    # the SSP 1.0 schema types an Integer value xs:int: the reader refuses it already there
+    import re
+    import shutil
+
+    from formation_fmu.ssp import SSPError, read_system, validate_system
+    d = tmp_path / "system"
+    shutil.copytree(ssp_folder, d)
+    path = d / ssv
+    text, n = re.subn(rf'(<ssv:Parameter name="{name}">\s*<ssv:Integer value=")[-0-9]+"',
+                      rf'\g<1>{value}"', path.read_text())
+    assert n == 1
+    path.write_text(text)
+    message = f"'{value}' is not a valid value of the atomic type 'xs:int'"
+    with pytest.raises(SSPError) as err:
+        read_system(d)
+    assert re.match(rf"{re.escape(str(path))}:\d+: ", str(err.value))
+    assert message in str(err.value)
+    assert any(message in p for p in validate_system(d))

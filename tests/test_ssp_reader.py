@@ -112,8 +112,10 @@ def test_default_fmu_search_is_build_fmus_for_folders_only(paper_dir, fmu_dir, t
         read_system(ROOT / "ssp", fmu_search=())
     # an archive without its FMUs does not silently pick up build/fmus
     ssp = pack({SSD: (ROOT / "ssp" / SSD).read_bytes()}, {}, tmp_path / "bare.ssp")
-    with pytest.raises(SSPError, match="not found"):
+    with pytest.raises(SSPError, match="is not in the archive"):
         read_system(ssp)
+    with pytest.raises(SSPError, match="is not in the archive"):
+        read_system(ssp, fmu_search=["build/fmus"])
 
 
 def test_without_fmu_checks_names_come_from_the_ssd(paper_dir):
@@ -298,7 +300,7 @@ FOLDER_CASES = [
      {"fmu_search": ()}, SSD,
      ["'resources/RobotPlant.fmu'", "not found", "follower1"]),
     ("corrupt-fmu", lambda d: (d / "resources" / "LeaderTrajectory.fmu").write_bytes(b"junk" * 9),
-     {}, SSD, ["leader", "corrupt"]),
+     {}, SSD, ["leader", "not a zip archive"]),
     ("network-source", _ssd_edit('source="resources/LeaderTrajectory.fmu"',
                                  'source="http://example.com/LeaderTrajectory.fmu"'), {}, SSD,
      ["http://example.com/LeaderTrajectory.fmu", "no network"]),
@@ -446,7 +448,7 @@ def test_problem_inside_an_archive_names_archive_and_member(paper_dir, tmp_path)
     ssp = _zip_folder(d, tmp_path / "bad.ssp")
     with pytest.raises(SSPError) as info:
         read_system(ssp)
-    assert re.match(re.escape(f"{ssp}[controller1.ssv]") + r":\d+: ", str(info.value))
+    assert re.match(re.escape(f"{ssp}!/controller1.ssv") + r":\d+: ", str(info.value))
 
 
 def test_source_escaping_the_archive_is_refused(paper_dir, tmp_path):

@@ -31,10 +31,13 @@ def _cmd_validate(args):
             print(f"formation validate: {path}: no such file or folder", file=sys.stderr)
             status = 2
             continue
+        notes = []
         if p.suffix == ".fmu":
             problems = validate_fmu_file(p)
         else:
-            problems = validate_system(p, fmu_search=(Path("build/fmus"),))
+            problems = validate_system(p, fmu_search=(Path("build/fmus"),), notes=notes)
+        for note in notes:
+            print(f"note: {note}")
         if problems:
             status = max(status, 1)
             print(f"{path}: {len(problems)} problem(s)")
@@ -165,7 +168,9 @@ def _cmd_run(args):
         else:
             # a folder such as the committed ssp/ holds no FMUs: look in build/fmus too
             system = read_system(args.path, fmu_search=(Path("build/fmus"),))
-            out = Path(args.out or Path("results") / system.name)
+            for note in system.notes:
+                print(f"note: {note}")
+            out = Path(args.out) if args.out else _results_folder(system.name)
             result, summary = run_system(system, out, csv_path=Path(args.csv) if args.csv else None,
                                          progress=progress, real_time=real_time, **options)
         print(f"wrote {out}/ (results.csv, summary.json"
@@ -183,6 +188,18 @@ def _cmd_run(args):
         return fail(1, f"build failed: {exc}")
     except OSError as exc:
         return fail(2, exc)
+
+
+def _results_folder(name):
+    """``results/<name>`` for a system's name read from a file, made safe (and said so)."""
+    from pathlib import Path
+
+    from .paths import folder_name
+    safe = folder_name(name or "")
+    if safe != name:
+        print(f"note: the system's name {name!r} is not a safe folder name; the results go to "
+              f"results/{safe}/")
+    return Path("results") / safe
 
 
 def _cmd_export_container(args):

@@ -56,7 +56,7 @@ _EXTRACTED = {}          # sha256 of an .fmu file -> its extracted folder (for t
 _EXTRACT_ROOT = []
 
 
-def extracted(path):
+def extracted(path, display=None):
     """The folder an .fmu is extracted to: one per content, kept until the process ends.
 
     pythonfmu FMUs import their bundled modules into the host interpreter by
@@ -71,7 +71,8 @@ def extracted(path):
     (confined, bounded in size and compression ratio).
 
     Raises ValueError (:class:`formation_fmu.zipsafe.ArchiveError` for an unsafe,
-    too large or corrupt archive) naming the file when it cannot be extracted.
+    too large or corrupt archive) naming the file (as *display*, default its
+    path) when it cannot be extracted.
     """
     from . import zipsafe
     key = hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -81,13 +82,13 @@ def extracted(path):
             atexit.register(remove_extractions)
         dest = tempfile.mkdtemp(prefix=Path(path).stem + "_", dir=_EXTRACT_ROOT[0])
         try:
-            zipsafe.extract(path, dest)
+            zipsafe.extract(path, dest, display)
         except zipsafe.ArchiveError:
             shutil.rmtree(dest, ignore_errors=True)
             raise
         except OSError as exc:
             shutil.rmtree(dest, ignore_errors=True)
-            raise ValueError(f"{path}: cannot extract the FMU: {exc}") from None
+            raise ValueError(f"{display or path}: cannot extract the FMU: {exc}") from None
         _EXTRACTED[key] = dest
     return _EXTRACTED[key]
 

@@ -1,4 +1,5 @@
 """Where the package's own files are: the core package and the FMU sources."""
+import re
 from pathlib import Path
 
 from .errors import BuildError
@@ -30,3 +31,25 @@ def find_sources(start=None):
             return c
     raise BuildError("fmu_sources/ not found (looked beside the package and in the "
                      "working directory); run from a checkout of formation-fmu")
+
+
+#: Longest folder name made from a name read from a file.
+MAX_FOLDER_NAME = 100
+
+
+def folder_name(name):
+    """A name read from a file (an SSP's ``System/@name``) as one safe folder name.
+
+    Every run of characters other than ASCII letters, digits, ``_``, ``-`` and
+    ``.`` becomes one ``_``; leading dots go (no ``..``, no hidden folder); at
+    most :data:`MAX_FOLDER_NAME` characters; nothing left gives ``"system"``.
+    The result never holds a separator, so ``Path("results") / folder_name(x)``
+    stays inside ``results/``.
+
+    Examples
+    --------
+    >>> folder_name("paper"), folder_name("../../etc"), folder_name("/tmp/x"), folder_name("..")
+    ('paper', '_.._etc', '_tmp_x', 'system')
+    """
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).lstrip(".")[:MAX_FOLDER_NAME]
+    return safe or "system"

@@ -4,7 +4,7 @@ Every archive the package opens goes through this module first, the .ssp and
 each FMU inside it alike:
 
 * the entries must stay inside the extraction folder (no absolute path, drive
-  letter, ``..``, backslash, NUL or symbolic link: zip slip);
+  letter, ``..``, backslash, NUL or symbolic link: zip slip), each name once;
 * at most :data:`MAX_ENTRIES` entries and :data:`MAX_BYTES` uncompressed bytes
   per archive; one :class:`Budget` can also bound an archive and everything
   nested in it together (an .ssp and its FMUs);
@@ -66,12 +66,12 @@ class Budget:
 
     Parameters
     ----------
-    limit : int
+    limit : int, optional
         Total bytes (default :data:`MAX_BYTES`).
     """
 
-    def __init__(self, limit=MAX_BYTES):
-        self.limit = limit
+    def __init__(self, limit=None):
+        self.limit = MAX_BYTES if limit is None else limit
         self.used = 0
 
     def take(self, nbytes, display):
@@ -130,11 +130,16 @@ def check(zf, display, budget=None):
     if len(infos) > MAX_ENTRIES:
         raise ArchiveError(f"{len(infos)} entries (more than {MAX_ENTRIES})", display)
     total = 0
+    seen = set()
     for info in infos:
         name = info.filename
         if _unsafe(name):
             raise ArchiveError(f"entry {name!r} would escape the extraction folder (zip slip); "
                                "refusing to extract", display, name)
+        if name in seen:         # tools differ in which copy they take
+            raise ArchiveError(f"entry {name!r} appears twice (an ambiguous archive); refusing "
+                               "to extract", display, name)
+        seen.add(name)
         if stat.S_ISLNK(info.external_attr >> 16):
             raise ArchiveError(f"entry {name!r} is a symbolic link; refusing to extract",
                                display, name)

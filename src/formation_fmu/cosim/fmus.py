@@ -28,27 +28,32 @@ def kind_of(var):
 
 
 class Unit:
-    """One FMU file: model description, extracted folder, direct feedthrough."""
+    """One FMU file: model description, extracted folder, direct feedthrough.
 
-    def __init__(self, path):
+    *display* names the file in messages (default: its path); inside an .ssp
+    the reader's ``archive.ssp!/resources/X.fmu``, not the temporary path.
+    """
+
+    def __init__(self, path, display=None):
         from fmpy import read_model_description
         from .. import zipsafe
         path = Path(path)
+        self.display = display = str(path) if display is None else display
         if not path.exists():
-            raise SetupError(f"{path}: FMU not found")
+            raise SetupError(f"{display}: FMU not found")
         try:
             if not path.is_dir():
-                zipsafe.check_file(path)      # before fmpy reads anything of it
+                zipsafe.check_file(path, display)      # before fmpy reads anything of it
             self.md = read_model_description(str(path))
         except zipsafe.ArchiveError as exc:
             raise SetupError(str(exc)) from None
         except Exception as exc:       # fmpy raises plain Exceptions on bad files
-            raise SetupError(f"{path}: not a readable FMU: {exc}") from None
+            raise SetupError(f"{display}: not a readable FMU: {exc}") from None
         if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
-            raise SetupError(f"{path}: FMI {self.md.fmiVersion} FMU without FMI 2.0 co-simulation; "
-                             "the runner needs FMI 2.0 co-simulation FMUs")
+            raise SetupError(f"{display}: FMI {self.md.fmiVersion} FMU without FMI 2.0 "
+                             "co-simulation; the runner needs FMI 2.0 co-simulation FMUs")
         self.path = path
-        self.unzipdir = str(path) if path.is_dir() else extracted(path)
+        self.unzipdir = str(path) if path.is_dir() else extracted(path, display)
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.feedthrough = self._dependencies()
 
@@ -77,11 +82,11 @@ class Unit:
         return {name: ins for name, ins in deps.items() if name in outputs}
 
 
-def extracted(path):
+def extracted(path, display=None):
     """The folder the .fmu is extracted to, shared for the process (see fmuhost.extracted)."""
     from ..fmuhost import extracted as shared_extraction
     try:
-        return shared_extraction(path)
+        return shared_extraction(path, display)
     except ValueError as exc:
         raise SetupError(str(exc)) from None
 
@@ -105,7 +110,7 @@ class Instance:
                                    modelIdentifier=md.coSimulation.modelIdentifier,
                                    instanceName=self.name)
         except Exception as exc:
-            raise SetupError(f"{self.unit.path}: cannot load the FMU's binary for "
+            raise SetupError(f"{self.unit.display}: cannot load the FMU's binary for "
                              f"{self.name}: {exc}") from None
         self.fn = self.slave._functions
         try:

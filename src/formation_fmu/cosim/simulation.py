@@ -99,7 +99,7 @@ class Simulation:
             comp = self.system.components[name]
             key = Path(comp.fmu).resolve()
             if key not in units:
-                units[key] = Unit(comp.fmu)
+                units[key] = Unit(comp.fmu, comp.fmu_display)
             self.instances.append(Instance(name, units[key]))
         self._by_name = {inst.name: inst for inst in self.instances}
 

@@ -7,8 +7,6 @@ with a ``source`` (.ssv file, relative or ``file:``) or inline
 """
 import math
 from dataclasses import dataclass
-from pathlib import Path
-from urllib.parse import unquote, urlparse
 
 from lxml import etree
 
@@ -64,16 +62,9 @@ def bindings(el, owner, src, display, report):
         found = []
         source = b.get("source")
         if source:
-            parsed = urlparse(source)
-            rel = Path(unquote(parsed.path if len(parsed.scheme) > 1 else source))
-            if len(parsed.scheme) > 1 and parsed.scheme != "file":
-                report(f"{where}: source {source!r}: only relative paths and file: URIs are "
-                       "supported", display, b.sourceline)
-                continue
-            path = rel if rel.is_absolute() else src.ssd.parent / rel
-            if src.archive is not None and src.base.resolve() not in path.resolve().parents:
-                report(f"{where}: source {source!r} points outside the archive",
-                       display, b.sourceline)
+            path, problem = src.locate(source, src.ssd.parent)
+            if problem is not None:
+                report(f"{where}: source {source!r} {problem}", display, b.sourceline)
                 continue
             if not path.is_file():
                 report(f"{where}: parameter file {source!r} not found", display, b.sourceline)
@@ -118,7 +109,7 @@ def convert(p, var_type, component, report):
                 return None
             return value
         if var_type == "Integer":
-            return int(text)
+            return int(text)     # the schema's xs:int: within 32 bits
         if var_type == "Boolean":
             return text.strip() in ("true", "1")
         if var_type == "String":

@@ -1,43 +1,45 @@
 """The FMUs of a system: a component's ``source`` resolved to a local file, its model description.
 
 A source is a relative path or a ``file:`` URI (no network); inside an
-archive it may not point outside it.  Model descriptions are parsed safely
-(:func:`formation_fmu.ssp.safexml.parse_xml`) before fmpy reads them, and
-must be FMI 2.0 co-simulation.
+archive it may not point outside it, however written
+(:meth:`formation_fmu.ssp.source.Source.locate`), and the FMU must be there.
+Model descriptions are parsed safely (:func:`formation_fmu.ssp.safexml.parse_xml`)
+after the FMU archive was checked (:mod:`formation_fmu.zipsafe`) and before
+fmpy reads them, and must be FMI 2.0 co-simulation.
 """
-import zipfile
 from pathlib import Path
-from urllib.parse import unquote, urlparse
 
+from .. import zipsafe
 from .errors import SSPError
-from .safexml import parse_xml
+from .safexml import MAX_XML_BYTES, parse_xml
 
 
-def resolve_fmu(source, src, fmu_search, where, report):
-    """Local path of a component's FMU, or None (reported)."""
-    parsed = urlparse(source)
-    if len(parsed.scheme) > 1:
-        if parsed.scheme != "file":
-            report(f"{where}: source {source!r}: only relative paths and file: URIs are "
-                   "supported (no network access)", *where_loc(where))
-            return None
-        rel = Path(unquote(parsed.path))
-    else:
-        rel = Path(unquote(source))
-    cand = rel if rel.is_absolute() else src.base / rel
-    if src.archive is not None and not rel.is_absolute():
-        root = src.base.resolve()
-        if root not in cand.resolve().parents:
-            report(f"{where}: source {source!r} points outside the archive",
-                   *where_loc(where))
-            return None
+def resolve_fmu(source, src, fmu_search, where, report, note=None):
+    """Local path of a component's FMU, or None (reported).
+
+    Inside an archive the FMU must be in the archive (any ``source`` pointing
+    elsewhere is refused, and *fmu_search* is not used: an .ssp carries its
+    FMUs).  For a folder or an .ssd, a source that does not exist is looked
+    for by file name in the *fmu_search* folders, and *note* (a callable)
+    is told which file is used instead.
+    """
+    cand, problem = src.locate(source)
+    if problem is not None:
+        report(f"{where}: source {source!r} {problem}", *where_loc(where))
+        return None
     if cand.exists():
         return cand
+    if src.archive is not None:
+        report(f"{where}: FMU {source!r} is not in the archive ({src.display(cand)}); an .ssp "
+               "carries its FMUs", *where_loc(where))
+        return None
     for d in fmu_search:
-        c = Path(d) / rel.name
+        c = Path(d) / cand.name
         if c.exists():
+            if note is not None:
+                note(f"{where}: {source!r} is not in {src.label}; using {c}")
             return c
-    looked = [str(cand)] + [str(Path(d) / rel.name) for d in fmu_search]
+    looked = [str(cand)] + [str(Path(d) / cand.name) for d in fmu_search]
     report(f"{where}: FMU {source!r} not found (looked for {', '.join(looked)}; "
            "run `formation build`)", *where_loc(where))
     return None
@@ -57,31 +59,37 @@ class Where(str):
         return s
 
 
-def model_description(fmu, where, report, cache):
-    """fmpy's ModelDescription of *fmu* (cached), or None (reported)."""
+def model_description(fmu, where, report, cache, src=None):
+    """fmpy's ModelDescription of *fmu* (cached), or None (reported).
+
+    The FMU archive is checked first (:mod:`formation_fmu.zipsafe`; inside an
+    .ssp against the archive's budget); messages name it as *src* displays it
+    (``archive.ssp!/resources/X.fmu``).
+    """
     key = str(Path(fmu).resolve())
     if key in cache:
         return cache[key]
     from fmpy import read_model_description
+    display = src.display(fmu) if src is not None else str(fmu)
+    budget = src.budget if src is not None and src.archive is not None else None
     md = None
     try:
         if Path(fmu).is_dir():
             data = (Path(fmu) / "modelDescription.xml").read_bytes()
         else:
-            with zipfile.ZipFile(fmu) as z:
-                data = z.read("modelDescription.xml")
-        parse_xml(data, f"{fmu}[modelDescription.xml]")
+            data = zipsafe.read(fmu, "modelDescription.xml", display, budget, MAX_XML_BYTES)
+        parse_xml(data, zipsafe.member(display, "modelDescription.xml"))
         md = read_model_description(str(fmu), validate=False)
-    except SSPError as exc:
+    except (SSPError, zipsafe.ArchiveError) as exc:
         report(f"{where}: {exc}", *where_loc(where))
-    except (zipfile.BadZipFile, KeyError, OSError, EOFError) as exc:
-        report(f"{where}: FMU {fmu} is corrupt or has no modelDescription.xml ({exc})",
-               *where_loc(where))
+    except OSError as exc:
+        report(f"{where}: FMU {display} has no readable modelDescription.xml "
+               f"({exc.strerror or exc})", *where_loc(where))
     except Exception as exc:   # fmpy raises plain Exception for a bad modelDescription
-        report(f"{where}: fmpy cannot read the model description of {fmu}: {exc}",
+        report(f"{where}: fmpy cannot read the model description of {display}: {exc}",
                *where_loc(where))
     if md is not None and (md.fmiVersion != "2.0" or md.coSimulation is None):
-        report(f"{where}: {fmu} is not an FMI 2.0 co-simulation FMU "
+        report(f"{where}: {display} is not an FMI 2.0 co-simulation FMU "
                f"(fmiVersion {md.fmiVersion}, co-simulation "
                f"{'yes' if md.coSimulation else 'no'})", *where_loc(where))
         md = None

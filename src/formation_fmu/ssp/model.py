@@ -29,6 +29,9 @@ class Component:
     connectors: List[Connector] = field(default_factory=list)
     parameters: Dict[str, Value] = field(default_factory=dict)   # name -> value, bindings applied
     model: Optional[str] = None   # the FMU's co-simulation modelIdentifier (None if not read)
+    # how messages name the FMU: "paper.ssp!/resources/RobotPlant.fmu" inside an
+    # archive (fmu is then a temporary path, gone after the run), else str(fmu)
+    fmu_display: Optional[str] = None
 
 
 @dataclass
@@ -59,3 +62,5 @@ class System:
     # the temporary folder an .ssp was extracted to (removed when the System is
     # garbage collected): keeps Component.fmu paths valid while the System lives
     workdir: Optional[object] = field(default=None, repr=False, compare=False)
+    # what the reader did that the user should know (an FMU taken from build/fmus, ...)
+    notes: List[str] = field(default_factory=list, compare=False)

@@ -20,6 +20,7 @@ rather than silently ignored): nested systems, system connectors, signal
 dictionaries, ParameterMapping, connection transformations, unit conversion.
 """
 import math
+import unicodedata
 from pathlib import Path
 
 from lxml import etree
@@ -83,6 +84,7 @@ class _SsdReader:
         self.components = {}
         self.variables = {}      # component -> {name: fmpy ScalarVariable} (if the FMU was read)
         self.params = {}         # component -> list of bindings.Param
+        self.notes = []
 
     def read(self, path):
         """The System, or None when the .ssd does not conform to the schema (reported)."""
@@ -95,6 +97,7 @@ class _SsdReader:
             return None
         sys_el = root.find("ssd:System", NS)
         name = sys_el.get("name")
+        _check_name(name, "System", sys_el, display, report)
         for tag, what in UNSUPPORTED:
             for el in sys_el.findall(tag, NS):
                 report(f"System {name!r}: {what} are not supported "
@@ -107,7 +110,7 @@ class _SsdReader:
         connections = self.connections(sys_el)
         return System(name=name, components=self.components, connections=connections,
                       experiment=_experiment(root, display, report), path=Path(path),
-                      workdir=self.src.archive)
+                      workdir=self.src.archive, notes=self.notes)
 
     # -- components --------------------------------------------------------------
     def component(self, el):
@@ -118,16 +121,18 @@ class _SsdReader:
         if name in self.components:
             report(f"{where}: duplicate component name", display, el.sourceline)
             return
+        if not _check_name(name, "Component", el, display, report):
+            return
         ctype = el.get("type", FMU_TYPE)
         if ctype != FMU_TYPE:
             report(f"{where}: type {ctype!r} is not supported (only FMUs, {FMU_TYPE})",
                    display, el.sourceline)
             return
         source = el.get("source")
-        fmu = resolve_fmu(source, self.src, self.fmu_search, where, report)
+        fmu = resolve_fmu(source, self.src, self.fmu_search, where, report, self.notes.append)
         md = None
         if fmu is not None and self.check_fmus:
-            md = model_description(fmu, where, report, self.md_cache)
+            md = model_description(fmu, where, report, self.md_cache, self.src)
         mvars = {v.name: v for v in md.modelVariables} if md is not None else None
         connectors = []
         seen = set()
@@ -142,7 +147,9 @@ class _SsdReader:
                 connectors.append(connector)
         self.components[name] = Component(name=name, source=source, fmu=fmu,
                                           connectors=connectors,
-                                          model=md.coSimulation.modelIdentifier if md else None)
+                                          model=md.coSimulation.modelIdentifier if md else None,
+                                          fmu_display=None if fmu is None
+                                          else self.src.display(fmu))
         self.variables[name] = mvars
         self.params[name] = bindings(el, f"Component {name!r}", self.src, display, report)
 
@@ -278,6 +285,20 @@ class _SsdReader:
         return None
 
 
+def _check_name(name, element, el, display, report):
+    """False (reported) if the System's or a Component's *name* holds a control character.
+
+    A line break or another control character (C0, DEL, C1) in a name would
+    break the one-line messages, the CSV header and the summary.
+    """
+    bad = next((ch for ch in name or "" if unicodedata.category(ch) == "Cc"), None)
+    if bad is None:
+        return True
+    report(f"{element} {name!r}: the name holds the control character {bad!r} "
+           f"(U+{ord(bad):04X}); names must be printable", display, el.sourceline)
+    return False
+
+
 def _connector_type(c):
     t = next((x for x in c if etree.QName(x).namespace == NS["ssc"] and local_name(x) in TYPES),
              None)
@@ -338,8 +359,9 @@ def read_system(path, fmu_search=None, check_fmus=True):
         ``source`` does not exist relative to the .ssd.  Default: for a folder
         or an .ssd, :data:`DEFAULT_FMU_SEARCH` (``build/fmus`` of the working
         directory, so the committed ``ssp/`` folder, which holds no FMUs, runs
-        after ``formation build``); for an .ssp, nothing (an archive carries
-        its FMUs).  ``()`` turns the search off.
+        after ``formation build``), and ``System.notes`` says which FMU was
+        taken from where.  Never for an .ssp: an archive carries its FMUs,
+        one missing is an error.  ``()`` turns the search off.
     check_fmus : bool
         Read every FMU's modelDescription.xml and check connectors and
         parameters against it (default).  With False, names and types are
@@ -364,23 +386,26 @@ def read_system(path, fmu_search=None, check_fmus=True):
     Raises
     ------
     SSPError
-        At the first problem, naming the file (``archive.ssp[member]`` for
+        At the first problem, naming the file (``archive.ssp!/member`` for
         files inside an archive), the line and the offending element and value.
     """
     return _read(path, fmu_search, _Report(strict=True), check_fmus)
 
 
-def validate_system(path, fmu_search=None, check_fmus=True):
+def validate_system(path, fmu_search=None, check_fmus=True, notes=None):
     """Every problem of an SSP system, as readable strings (empty if it is fine).
 
     Same checks as :func:`read_system` but collecting the problems instead of
     stopping at the first one (a problem that makes the rest unreadable, such
     as malformed XML, ends the list).  Each string starts with
-    ``file:line:``.
+    ``file:line:``.  *notes*, a list, receives the reader's notes
+    (``System.notes``).
     """
     report = _Report(strict=False)
     try:
         system = _read(path, fmu_search, report, check_fmus)
+        if system is not None and notes is not None:
+            notes += system.notes
         if system is not None and system.workdir is not None:
             system.workdir.cleanup()
     except SSPError as exc:

@@ -1,78 +1,42 @@
 """Opening a system: an .ssp archive extracted safely, a folder, or an .ssd file (:class:`Source`).
 
-An .ssp is extracted entry by entry into a private temporary folder, refusing
-entries that would escape it (absolute paths, ``..``, symbolic links) and
-archives whose uncompressed size or entry count is implausible.
+An .ssp is checked and extracted by :mod:`formation_fmu.zipsafe` into a
+private temporary folder: entries that would escape it (absolute paths,
+``..``, symbolic links) are refused, and so are archives too large or too
+compressed (zip bombs).  One :class:`~formation_fmu.zipsafe.Budget` bounds the
+archive and the FMUs inside it together.  Inside an archive every file is
+named ``archive.ssp!/member`` in messages, never by its temporary path, and
+every ``source`` must stay inside the archive.
 """
-import re
-import shutil
-import stat
 import tempfile
-import zipfile
-import zlib
-from dataclasses import dataclass
-from pathlib import Path, PurePosixPath
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import unquote, urlparse
 
+from .. import zipsafe
 from .errors import SSPError
 from .writer import SSD_NAME
 
-#: Largest total uncompressed size of an .ssp archive (bytes) and entry count.
-MAX_ARCHIVE_BYTES = 4 * 2**30
-MAX_ARCHIVE_ENTRIES = 10000
 
-
-def safe_extract(zip_path, dest, display=None):
+def safe_extract(zip_path, dest, display=None, budget=None):
     """Extract the zip *zip_path* into the folder *dest*, refusing unsafe entries.
 
     Raises
     ------
     SSPError
         Not a zip file, a corrupt entry, an entry escaping *dest* (absolute
-        path, drive letter, ``..``, backslash, symbolic link), too many entries
-        or too many bytes.
+        path, drive letter, ``..``, backslash, symbolic link), a name twice,
+        too many entries, too many bytes or too high a compression ratio
+        (:func:`formation_fmu.zipsafe.check`); the message names the entry.
     """
     display = display or str(zip_path)
-    dest = Path(dest)
-    root = dest.resolve()
     try:
-        zf = zipfile.ZipFile(zip_path)
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
-        raise SSPError(f"not a valid .ssp (zip) archive: {exc}", display) from None
-    with zf:
-        infos = zf.infolist()
-        if len(infos) > MAX_ARCHIVE_ENTRIES:
-            raise SSPError(f"archive has {len(infos)} entries (more than "
-                           f"{MAX_ARCHIVE_ENTRIES})", display)
-        total = sum(i.file_size for i in infos)
-        if total > MAX_ARCHIVE_BYTES:
-            raise SSPError(f"archive would extract to {total} bytes (more than "
-                           f"{MAX_ARCHIVE_BYTES})", display)
-        for info in infos:
-            name = info.filename
-            parts = PurePosixPath(name).parts
-            bad = ("\\" in name or name.startswith("/") or re.match(r"^[A-Za-z]:", name)
-                   or ".." in parts or "\x00" in name)
-            if not bad:
-                target = (dest / name).resolve()
-                bad = target != root and root not in target.parents
-            if bad:
-                raise SSPError(f"zip entry {name!r} would escape the extraction folder "
-                               "(zip slip); refusing to extract", display)
-            if stat.S_ISLNK(info.external_attr >> 16):
-                raise SSPError(f"zip entry {name!r} is a symbolic link; refusing to extract",
-                               display)
-        for info in infos:
-            target = dest / info.filename
-            if info.is_dir():
-                target.mkdir(parents=True, exist_ok=True)
-                continue
-            target.parent.mkdir(parents=True, exist_ok=True)
-            try:
-                with zf.open(info) as src, open(target, "wb") as out:
-                    shutil.copyfileobj(src, out, 2**20)
-            except (zipfile.BadZipFile, zlib.error, OSError, EOFError,
-                    NotImplementedError) as exc:
-                raise SSPError(f"corrupt zip entry {info.filename!r}: {exc}", display) from None
+        zipsafe.extract(zip_path, dest, display, budget)
+    except zipsafe.ArchiveError as exc:
+        problem = exc.problem.replace("not a zip archive", "not a valid .ssp (zip) archive", 1)
+        raise SSPError(problem, exc.file) from None
+    except OSError as exc:
+        raise SSPError(f"cannot extract: {exc.strerror or exc}", display) from None
 
 
 @dataclass
@@ -82,16 +46,40 @@ class Source:
     base: Path                # folder relative sources resolve against
     archive: object = None    # TemporaryDirectory of an extracted .ssp
     label: str = ""           # how the origin is named in messages
+    budget: zipsafe.Budget = field(default_factory=zipsafe.Budget)   # bytes the archive may use
 
     def display(self, path):
-        """Name of *path* in messages: inside an archive, ``archive[member]``."""
+        """Name of *path* in messages: inside an archive, ``archive.ssp!/member``."""
         if self.archive is None:
             return str(path)
         try:
             rel = Path(path).resolve().relative_to(self.base.resolve())
         except ValueError:
             return str(path)
-        return f"{self.label}[{rel.as_posix()}]"
+        return zipsafe.member(self.label, rel.as_posix())
+
+    def locate(self, source, folder=None):
+        """The local file a ``source`` attribute names: ``(path, None)`` or ``(None, problem)``.
+
+        *source* is a relative path or a ``file:`` URI (no host), relative to
+        *folder* (default: :attr:`base`).  Inside an archive it must name a
+        file inside the archive, however written (``../``, an absolute path,
+        ``file:///...``); *problem* completes ``source '...' ...``.
+        """
+        parsed = urlparse(source)
+        if len(parsed.scheme) > 1:              # (one letter: a drive, not a scheme)
+            if parsed.scheme != "file":
+                return None, ("is not a relative path or a file: URI (only those are "
+                              "supported: no network access)")
+            if parsed.netloc not in ("", "localhost"):
+                return None, f"names the host {parsed.netloc!r} (no network access)"
+            rel = Path(unquote(parsed.path))
+        else:
+            rel = Path(unquote(source))
+        path = rel if rel.is_absolute() else Path(folder or self.base) / rel
+        if self.archive is not None and self.base.resolve() not in path.resolve().parents:
+            return None, "points outside the archive"
+        return path, None
 
 
 def open_source(path):
@@ -106,15 +94,14 @@ def open_source(path):
         return Source(ssd, path, label=str(path))
     if path.suffix.lower() == ".ssd":
         return Source(path, path.parent, label=str(path))
-    if not zipfile.is_zipfile(path):
-        raise SSPError("not a valid .ssp (zip) archive (file is corrupt or not a zip)", path)
     tmp = tempfile.TemporaryDirectory(prefix="formation_ssp_")
+    budget = zipsafe.Budget()
     try:
-        safe_extract(path, tmp.name, str(path))
+        safe_extract(path, tmp.name, str(path), budget)
         ssd = Path(tmp.name) / SSD_NAME
         if not ssd.is_file():
             raise SSPError(f"archive has no {SSD_NAME} at its root", path)
     except BaseException:
         tmp.cleanup()
         raise
-    return Source(ssd, Path(tmp.name), archive=tmp, label=str(path))
+    return Source(ssd, Path(tmp.name), archive=tmp, label=str(path), budget=budget)
