@@ -5,6 +5,7 @@ Usage: python benchmarks/bench_native.py [--rounds 3] [--steps 20000] [--tools r
 
 1. Per FMU: one communication step through fmpy's FMU2Slave = setReal(all inputs) +
    doStep (1 ms) + getReal(all outputs) (benchmarks/bench_fmus.py's measurement),
+   and the raw ctypes ``fmi2DoStep`` alone (the FMU's own cost plus one ctypes call),
    ``--steps`` steps per run; the native and the Python FMU of a model alternate,
    one run each per round.
 2. The paper's system (5 FMUs, 0-20 s at 1 ms) on build/ssp/paper.ssp and
@@ -93,6 +94,22 @@ def measure_system(tool, ssp, impl):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def time_raw_dostep(path, name, steps, inputs):
+    """Seconds per raw fmi2DoStep call (inputs set once), in us."""
+    from formation_fmu.fmuhost import Slave
+    s = Slave(path, name)
+    s.initialize()
+    if inputs:
+        s.set(**inputs)
+    do_step, c = s.fmu._functions["fmi2DoStep"], s.fmu.component
+    t0 = time.perf_counter()
+    for k in range(steps):
+        do_step(c, k * 1e-3, 1e-3, 1)
+    dt = (time.perf_counter() - t0) / steps * 1e6
+    s.close()
+    return dt
+
+
 def bench_fmus(rounds, steps):
     from bench_fmus import INPUTS, time_steps
 
@@ -101,15 +118,20 @@ def bench_fmus(rounds, steps):
     fmu = {"python": ROOT / "build" / "fmus", "native": ROOT / "build" / "fmus-native"}
     print(f"per FMU step through fmpy (setReal + doStep + getReal), {steps} steps per run, "
           f"{rounds} alternating rounds; median of the run medians (min-max) [us]")
-    print(f"{'FMU':<22}{'Python':>24}{'native':>24}{'Python / native':>18}")
+    print(f"{'FMU':<22}{'':<9}{'Python':>22}{'native':>22}{'Python / native':>18}")
     for model in MODELS:
-        meds = {"python": [], "native": []}
+        meds = {(k, i): [] for k in ("fmpy", "raw") for i in ("python", "native")}
         for r in range(rounds):
             for impl in (("python", "native") if r % 2 == 0 else ("native", "python")):
-                dt = time_steps(fmu[impl] / f"{model}.fmu", f"{impl}{model}{r}", steps, INPUTS[model])[0]
-                meds[impl].append(float(np.median(dt)))
-        (mp, lp, hp), (mn, ln, hn) = _stats(meds["python"]), _stats(meds["native"])
-        print(f"{model:<22}{mp:>8.2f} ({lp:.2f}-{hp:.2f}){mn:>12.2f} ({ln:.2f}-{hn:.2f}){mp / mn:>12.1f}")
+                path = fmu[impl] / f"{model}.fmu"
+                dt = time_steps(path, f"{impl}{model}{r}", steps, INPUTS[model])[0]
+                meds["fmpy", impl].append(float(np.median(dt)))
+                meds["raw", impl].append(time_raw_dostep(path, f"raw{impl}{model}{r}", steps,
+                                                         INPUTS[model]))
+        for kind, label in (("fmpy", "set+do+get"), ("raw", "raw doStep")):
+            (mp, lp, hp), (mn, ln, hn) = _stats(meds[kind, "python"]), _stats(meds[kind, "native"])
+            print(f"{model:<22}{label:<11}{mp:>8.2f} ({lp:.2f}-{hp:.2f}){mn:>10.2f} "
+                  f"({ln:.2f}-{hn:.2f}){mp / mn:>12.1f}")
 
 
 def bench_system(rounds, tools, ssps):
