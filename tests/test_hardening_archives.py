@@ -275,3 +275,18 @@ def test_messages_about_a_corrupt_nested_fmu_name_it_inside_the_archive(paper_ss
     out, err = _validate_and_run(ssp, tmp_path, capsys)
     message = f"{ssp}!/resources/RobotPlant.fmu: not a zip archive"
     assert message in out and message in err
+
+
+def test_a_folder_without_its_fmus_says_which_it_uses(fmus, tmp_path, capsys, monkeypatch):
+    from pathlib import Path
+    (tmp_path / "build" / "fmus").mkdir(parents=True)
+    for p in fmus.values():
+        shutil.copy(p, tmp_path / "build" / "fmus")
+    shutil.copytree(Path(__file__).resolve().parents[1] / "ssp", tmp_path / "ssp")
+    monkeypatch.chdir(tmp_path)
+    notes = [f"note: FMU 'resources/{m}.fmu' is not in ssp; using build/fmus/{m}.fmu"
+             for m in ("LeaderTrajectory", "RobotPlant", "FormationController")]
+    assert main(["validate", "ssp"]) == 0
+    assert capsys.readouterr().out.splitlines() == notes + ["ssp: no problems"]
+    assert main(["run", "ssp", "--no-progress", "--stop-time", "0.002", "--out", "out"]) == 0
+    assert capsys.readouterr().out.splitlines()[:3] == notes

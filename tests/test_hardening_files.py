@@ -125,3 +125,11 @@ def test_a_component_named_with_a_comma_gives_a_readable_csv(ssp_folder, tmp_pat
         rows = list(csv.reader(f))
     assert rows[0][:3] == ["time", "lead,er.x", "lead,er.y"]
     assert {len(r) for r in rows} == {len(rows[0])} and len(rows) == 1 + 6       # header, t = 0 .. 5 ms
+
+
+def test_run_into_an_unwritable_folder(paper_ssp, unwritable, capsys):
+    out = unwritable / "results"
+    assert main(["run", str(paper_ssp), "--stop-time", "0.002", "--no-progress",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"formation run: {out}") and "[Errno" not in err and "\n" not in err

@@ -187,7 +187,8 @@ def _cmd_run(args):
     except BuildError as exc:
         return fail(1, f"build failed: {exc}")
     except OSError as exc:
-        return fail(2, exc)
+        from .errors import os_problem
+        return fail(2, os_problem(exc))
 
 
 def _results_folder(name):

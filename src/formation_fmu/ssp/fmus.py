@@ -37,7 +37,7 @@ def resolve_fmu(source, src, fmu_search, where, report, note=None):
         c = Path(d) / cand.name
         if c.exists():
             if note is not None:
-                note(f"{where}: {source!r} is not in {src.label}; using {c}")
+                note(f"FMU {source!r} is not in {src.label}; using {c}")
             return c
     looked = [str(cand)] + [str(Path(d) / cand.name) for d in fmu_search]
     report(f"{where}: FMU {source!r} not found (looked for {', '.join(looked)}; "

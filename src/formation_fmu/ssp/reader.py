@@ -112,6 +112,11 @@ class _SsdReader:
                       experiment=_experiment(root, display, report), path=Path(path),
                       workdir=self.src.archive, notes=self.notes)
 
+    def note(self, text):
+        """Keep *text* for ``System.notes`` (once: components share FMU files)."""
+        if text not in self.notes:
+            self.notes.append(text)
+
     # -- components --------------------------------------------------------------
     def component(self, el):
         """One ssd:Component: its FMU, its connectors (checked against the FMU), its bindings."""
@@ -129,7 +134,7 @@ class _SsdReader:
                    display, el.sourceline)
             return
         source = el.get("source")
-        fmu = resolve_fmu(source, self.src, self.fmu_search, where, report, self.notes.append)
+        fmu = resolve_fmu(source, self.src, self.fmu_search, where, report, self.note)
         md = None
         if fmu is not None and self.check_fmus:
             md = model_description(fmu, where, report, self.md_cache, self.src)
