@@ -30,6 +30,7 @@ LAYERS = (
     ("report", "convergence", "container", "external"),  # figures/summary; studies; adapters
     ("pipeline",),                                       # the main job
     ("scenario_run",),                                   # a scenario file's run (uses pipeline)
+    ("netlink",),                                        # robots over UDP (runs systems, scenarios)
     ("cli", "__init__"),                                 # the command line, the package API
 )
 LAYER = {unit: i for i, units in enumerate(LAYERS) for unit in units}

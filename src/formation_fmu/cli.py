@@ -3,6 +3,9 @@ import argparse
 import os
 import sys
 
+from .netlink.cli import add_parsers as add_hil_parsers
+from .netlink.cli import add_run_options
+
 
 def _cmd_build(args):
     from .build import BuildError, build_all
@@ -131,6 +134,9 @@ def _cmd_run(args):
     are kept in the CSV and counted in the message.  A scenario file (or a
     built-in scenario's name) goes to :func:`formation_fmu.scenario_run.command`.
     """
+    if getattr(args, "robots", None):
+        from .netlink.cli import run_linked_command
+        return run_linked_command(args)
     from pathlib import Path
 
     from .cosim import FMUError, Interrupted, SetupError
@@ -285,7 +291,9 @@ def main(argv=None):
     p.add_argument("--real-time", type=float, nargs="?", const=1.0, metavar="FACTOR",
                    help="pace the run to the wall clock (FACTOR 1 = real time, the default; "
                    "2 = twice as fast); the summary counts late steps (docs/hil.md)")
+    add_run_options(p)
     p.set_defaults(func=_cmd_run)
+    add_hil_parsers(sub)
     p = sub.add_parser("export-container", help="the system (default: the paper's) as one "
                        "FMI 2.0 co-simulation FMU (fmpy container)")
     p.add_argument("path", nargs="?", default="paper", metavar="PATH|paper",

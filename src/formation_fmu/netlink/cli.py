@@ -1,0 +1,343 @@
+"""``formation hil robot`` and ``formation hil proxy``; ``formation run --robots`` options."""
+import signal
+import sys
+from pathlib import Path
+
+DEFAULT_PORT = 47000          #: robot N listens on DEFAULT_PORT + N unless --port is given
+
+
+def add_run_options(p):
+    """The link's options of ``formation run``."""
+    p.add_argument("--robots", metavar="URL[,URL...]",
+                   help="run the controllers against robots on the network instead of the "
+                   "system's plants: udp://127.0.0.1:PORT per robot (ids 1, 2, ... in order; "
+                   "#component to choose the plant replaced), paced at the wall clock "
+                   "(docs/hil.md)")
+    p.add_argument("--hold-time", type=float, default=0.02,
+                   help="[s] hold the last torque this long without fresh state, then zero "
+                   "(default 0.02)")
+    p.add_argument("--max-age", type=float, default=0.002,
+                   help="[s] a state older than this (simulated time) is stale (default 0.002)")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="local address of the controller side (default 127.0.0.1; another "
+                   "only to reach robots off this machine, docs/hil.md)")
+    p.add_argument("--connect-timeout", type=float, default=10.0,
+                   help="[s] wait this long for every robot to answer (default 10)")
+
+
+def add_parsers(sub):
+    """``formation hil robot|proxy``."""
+    hil = sub.add_parser("hil", help="hardware in the loop over UDP: a simulated robot, a "
+                         "fault-injecting proxy (docs/hil.md)")
+    hs = hil.add_subparsers(dest="hil_command", required=True)
+    p = hs.add_parser("robot", help="one simulated robot: a RobotPlant FMU behind a UDP port")
+    p.add_argument("--id", type=int, required=True, help="robot id (1 .. 65535)")
+    p.add_argument("--port", type=int, help=f"UDP port (default {DEFAULT_PORT} + id)")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="local address (default 127.0.0.1; another only when the controller "
+                   "runs on another machine, docs/hil.md)")
+    p.add_argument("--system", default="paper",
+                   help="the system whose plant this robot is (.ssp, folder, .ssd, or 'paper', "
+                   "a scenario file; built when missing; default paper)")
+    p.add_argument("--component", help="the plant component (default: the id-th robot plant)")
+    p.add_argument("--build-dir", default="build", help="where 'paper' and scenario files are "
+                   "built (default: build)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a plant parameter (repeatable), e.g. --set x0=1.5")
+    p.add_argument("--step-size", type=float, help="[s] one tick (default: the system's)")
+    p.add_argument("--timeout", type=float, default=0.05,
+                   help="[s] zero torque when no command arrived for this long (default 0.05)")
+    p.add_argument("--duration", type=float, help="[s] stop after this wall time (default: "
+                   "until Ctrl-C or SIGTERM)")
+    p.add_argument("--once", action="store_true",
+                   help="exit at the controller's END or at the first command timeout")
+    p.add_argument("--log", help="write the robot's report (JSON) here at exit")
+    p.add_argument("--trace", help="write every tick (CSV: t, torques applied, command, "
+                   "flags) here at exit")
+    p.set_defaults(func=robot_command)
+    add_proxy_parser(hs)
+
+
+def _fail(message, code=2):
+    print(f"formation hil robot: {message}", file=sys.stderr)
+    return code
+
+
+def _value(text):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _system_path(text, build_dir):
+    """``(path, scenario file or None)``: 'paper' (built when missing), a scenario file or
+    name (its .ssp written to BUILD_DIR/ssp), else *text* itself.  ValueError: a bad file."""
+    from ..build import ensure_built
+    if text == "paper" and not Path(text).exists():
+        return ensure_built(build_dir, echo=None), None
+    from ..scenario_file import ScenarioFileError, resolve
+    try:
+        sf = resolve(text)
+    except ScenarioFileError as exc:
+        raise ValueError(str(exc)) from None
+    if sf is None:
+        return text, None
+    from ..scenario_run import fmu_folder
+    from ..ssp.archive import build_ssp
+    return build_ssp(sf.scenario, Path(build_dir) / "ssp", fmu_folder(build_dir)), sf
+
+
+def _plants(text, build_dir):
+    """``({plant: (fmu, parameters, start time, step size)}, where, keep)`` of a system or
+    scenario; *keep* must live as long as the FMUs are used (an .ssp's extracted folder).
+
+    A scenario file's plants come from the file itself (nothing is written, so
+    several robots can start at once); a system's from its components."""
+    from ..scenario_file import ScenarioFileError, resolve
+    from .controller import _is_robot
+    if not (text == "paper" and not Path(text).exists()):
+        try:
+            sf = resolve(text)
+        except ScenarioFileError as exc:
+            raise ValueError(str(exc)) from None
+        if sf is not None:
+            from ..scenario_run import fmu_folder
+            fmus = fmu_folder(build_dir)
+            exp = sf.scenario.experiment
+            return {c.name: (fmus / f"{c.model}.fmu", dict(c.parameters), exp.start_time,
+                             exp.step_size)
+                    for c in sf.scenario.components if c.model == "RobotPlant"}, text, None
+    path, _ = _system_path(text, build_dir)
+    from ..ssp.reader import read_system
+    system = read_system(path, fmu_search=(Path(build_dir) / "fmus",))
+    exp = system.experiment
+    return {n: (c.fmu, dict(c.parameters), exp.start_time or 0.0, exp.step_size)
+            for n, c in system.components.items() if _is_robot(c)}, path, system
+
+
+def robot_command(args):
+    """``formation hil robot``: exit 0 when stopped, 1 when the plant failed, 2 bad input."""
+    from ..build import BuildError
+    from ..cosim import SetupError
+    from ..ssp.errors import SSPError
+    from . import protocol as P
+    from .robot import FmuPlant, RobotSide, dump
+
+    if not 1 <= args.id <= 65535:
+        return _fail(f"--id {args.id}: must be in 1 .. 65535")
+    port = args.port if args.port is not None else DEFAULT_PORT + args.id
+    if not 0 <= port <= 65535:
+        return _fail(f"--port {port}: must be in 0 .. 65535")
+    overrides = {}
+    for item in args.set:
+        name, eq, value = item.partition("=")
+        if not eq or not name:
+            return _fail(f"--set {item!r}: expected NAME=VALUE")
+        overrides[name] = _value(value)
+    try:
+        plants, path, keep = _plants(args.system, args.build_dir)
+    except BuildError as exc:
+        return _fail(f"build failed: {exc} (robots started together: run `formation build` "
+                     "first)", 1)
+    except (SSPError, SetupError, OSError, ValueError) as exc:
+        return _fail(exc)
+    name = args.component
+    if name is None:
+        if args.id > len(plants):
+            return _fail(f"--id {args.id}: {path} has {len(plants)} robot plant(s) "
+                         f"({', '.join(plants) or 'none'}); give --component")
+        name = list(plants)[args.id - 1]
+    elif name not in plants:
+        return _fail(f"--component {name!r}: not a robot plant of {path} "
+                     f"(plants: {', '.join(plants) or 'none'})")
+    fmu, parameters, start, step = plants[name]
+    h = args.step_size if args.step_size is not None else step
+    if h is None:
+        return _fail(f"{path}: no step size; give --step-size")
+    if not P.is_loopback(args.bind):
+        print(f"robot {args.id}: listening on {args.bind}, reachable from other machines "
+              "(asked for with --bind)", flush=True)
+    params = {**parameters, **overrides}
+    try:
+        plant = FmuPlant(fmu, params, name=f"robot{args.id}", start_time=start)
+    except (ValueError, RuntimeError, OSError) as exc:
+        return _fail(f"{name} ({fmu}): {exc}")
+    try:
+        robot = RobotSide(args.id, plant, (args.bind, port), h, args.timeout)
+    except (ValueError, OSError) as exc:
+        plant.close()
+        return _fail(f"udp://{args.bind}:{port}: {exc}")
+
+    def stop(signum, frame):
+        robot.stop_requested = True
+
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    host, bound = robot.address
+    print(f"robot {args.id} ({name}): listening on udp://{host}:{bound}, step {h:g} s, "
+          f"timeout {args.timeout:g} s", flush=True)
+    code = 0
+    try:
+        report = robot.serve(args.duration, args.once)
+    except RuntimeError as exc:
+        print(f"formation hil robot: {name}: {exc}", file=sys.stderr)
+        report, code = robot.report(), 1
+    finally:
+        for s, h_ in previous.items():
+            signal.signal(s, h_)
+        plant.close()
+        del keep                      # the .ssp's extracted FMUs may go now
+    from .stats import format_us
+    faults = ", ".join(f"{k} {v}" for k, v in report["faults"].items() if v) or "none"
+    print(f"robot {args.id}: ticks {report['ticks']} (late {report['ticks_late']}, max "
+          f"{report['max_lateness'] * 1e3:.3f} ms), commands {report['accepted']}/"
+          f"{report['received']}, faults: {faults}; round trip "
+          f"{format_us(report['round_trip'])}", flush=True)
+    if args.log:
+        dump(report, args.log)
+    if args.trace:
+        robot.write_trace(args.trace)
+    return code
+
+
+def run_linked_command(args):
+    """``formation run PATH|paper --robots URL,...``: exit codes as ``formation run``, and 1
+    when a robot does not answer."""
+    import json
+
+    from ..build import BuildError
+    from ..hil import HookError
+    from ..cosim import FMUError, Interrupted, SetupError
+    from ..report import write_report
+    from ..ssp.errors import SSPError
+    from ..ssp.reader import read_system
+    from .controller import LinkError, run
+
+    def fail(code, message):
+        print(f"formation run: {message}", file=sys.stderr)
+        return code
+
+    if args.real_time is not None and args.real_time != 1.0:
+        return fail(2, f"--real-time {args.real_time:g}: with --robots the link paces the run "
+                    "at the wall clock (factor 1); robots do not run faster")
+    urls = [u.strip() for u in args.robots.split(",") if u.strip()]
+    build_dir = getattr(args, "build_dir", "build")
+    schedule = None
+    try:
+        path, sf = _system_path(args.path, build_dir)
+        if sf is not None and sf.schedule:
+            from ..scenario_file import ScheduleHook
+            schedule = ScheduleHook(sf)
+        system = read_system(path, fmu_search=(Path(build_dir) / "fmus",))
+        out = Path(args.out or Path("results") / f"{system.name}_hil")
+        csv = Path(args.csv) if args.csv else out / "results.csv"
+        result, link = run(system, urls, stop_time=args.stop_time, step_size=args.step_size,
+                           algorithm=args.algorithm or (sf.algorithm if sf else "jacobi"),
+                           output_interval=args.output_interval, outputs=args.outputs,
+                           hold_time=args.hold_time, max_age=args.max_age, bind=args.bind,
+                           connect_timeout=args.connect_timeout, csv_path=csv,
+                           on_step=schedule)
+    except (SetupError, SSPError, ValueError) as exc:
+        return fail(2, exc)
+    except BuildError as exc:
+        return fail(1, f"build failed: {exc}")
+    except LinkError as exc:
+        return fail(1, exc)
+    except (FMUError, HookError, Interrupted) as exc:
+        if exc.summary is not None:
+            print(exc.summary.format())
+        if getattr(exc, "link", None) is not None:
+            print(exc.link.format())
+        code = 130 if isinstance(exc, Interrupted) else 1
+        return fail(code, f"{exc} ({len(exc.result) if exc.result is not None else 0} rows kept)")
+    except OSError as exc:
+        return fail(2, exc)
+    print(result.summary.format())
+    print(link.format())
+    pairs = None
+    if schedule is not None:
+        from ..report import formation_pairs
+        pairs = schedule.pairs(formation_pairs(system), result.data["time"])
+    summary = write_report(system, result, out, pairs=pairs)
+    summary["link"] = link.report()
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"wrote {out}/ (results.csv, summary.json"
+          + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "") + ")")
+    return 0
+
+
+def _window(text):
+    a, sep, b = text.partition("-")
+    try:
+        a, b = float(a), float(b)
+    except ValueError:
+        raise ValueError(f"--silent {text!r}: expected FROM-TO in seconds, e.g. 1.0-1.5") from None
+    if not (0 <= a < b):
+        raise ValueError(f"--silent {text!r}: need 0 <= FROM < TO")
+    return a, b
+
+
+def add_proxy_parser(sub):
+    """``formation hil proxy``."""
+    p = sub.add_parser("proxy", help="a UDP proxy between the controller side and one robot "
+                       "that injects faults (loss, bursts, duplicates, ...)")
+    p.add_argument("--robot", required=True, metavar="URL", help="the robot: udp://HOST:PORT")
+    p.add_argument("--listen", default="udp://127.0.0.1:0", metavar="URL",
+                   help="where the controller sends (default udp://127.0.0.1:0: a free port, "
+                   "printed)")
+    p.add_argument("--to-robot", default="", metavar="FAULTS",
+                   help="faults towards the robot, e.g. loss=0.1,duplicate=0.01 "
+                   "(names: loss, duplicate, reorder, late, truncate, oversize, bad_version, "
+                   "bad_magic, garbage, corrupt, foreign_id, stranger; late_delay, burst_every, "
+                   "burst_len)")
+    p.add_argument("--to-controller", default="", metavar="FAULTS",
+                   help="faults towards the controller (same names)")
+    p.add_argument("--silent", action="append", default=[], metavar="FROM-TO",
+                   help="[s] after the run's first command: nothing passes (repeatable)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--duration", type=float, help="[s] stop after this wall time")
+    p.add_argument("--report", help="write what was injected (JSON) here at exit")
+    p.set_defaults(func=proxy_command)
+
+
+def proxy_command(args):
+    """``formation hil proxy``: exit 0 when stopped, 2 bad input."""
+    import json
+    import socket
+
+    from . import protocol as P
+    from .proxy import FaultProxy, Faults
+    try:
+        host, port, _ = P.parse_address(args.robot, "--robot")
+        lhost, lport, _ = P.parse_address(args.listen, "--listen")
+        for h in (host, lhost):
+            if not P.is_loopback(h):
+                raise ValueError(f"{h}: the proxy is for rehearsals on this machine "
+                                 "(127.0.0.1 only)")
+        proxy = FaultProxy((socket.gethostbyname(host), port), (lhost, lport),
+                           Faults.parse(args.to_robot), Faults.parse(args.to_controller),
+                           [_window(w) for w in args.silent], args.seed)
+    except (ValueError, OSError) as exc:
+        print(f"formation hil proxy: {exc}", file=sys.stderr)
+        return 2
+
+    def stop(signum, frame):
+        proxy.stop_requested = True
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, stop)
+    h, p = proxy.address
+    print(f"proxy: listening on udp://{h}:{p}, forwarding to udp://{host}:{port}", flush=True)
+    try:
+        report = proxy.run(args.duration)
+    finally:
+        proxy.close()
+    print("proxy: " + "; ".join(f"{n}: {r['datagrams']} datagrams, injected "
+                                f"{r['injected'] or 'nothing'}" for n, r in report.items()),
+          flush=True)
+    if args.report:
+        with open(args.report, "w") as f:
+            json.dump(report, f, indent=2)
+    return 0

@@ -1,0 +1,161 @@
+"""The same answer as the offline run: a system through the robot link against the runner alone.
+
+``python -m formation_fmu.netlink.compare --out docs/hil`` runs the paper's
+scenario twice: offline (the runner with the plants in the system) and through
+the link at 1 kHz in real time (one ``formation hil robot`` process per
+follower, optionally a proxy losing ``--loss`` of the datagrams each way), and
+writes ``hil_vs_offline.png`` (``hil_loss10_vs_offline.png`` with --loss 0.1)
+and ``.json``: the formation errors of both, their differences, the link's
+report and how far the two runs agree bit for bit (docs/hil.md, "Same answer").
+"""
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..report import formation_errors, formation_metrics, formation_pairs
+from . import launch
+from .controller import _is_robot
+from .controller import run as run_linked
+
+
+def exact_prefix(offline, hil, link, traces):
+    """Points from the start up to which nothing was late: each state used was the one of its
+    point and each robot applied the command of its tick.  Returns ``(k, identical)``:
+    ``k`` the first point where that failed (the run's length if never) and whether every
+    follower's pose agrees bit for bit with the offline run's before it."""
+    k = link.k + 1
+    for p, trace in zip(link.peers, traces):
+        f = p.spec.component
+        bad = np.flatnonzero((hil[f"{f}.state_age"] != 0) | (hil[f"{f}.link_mode"] != 0))
+        if len(bad):
+            k = min(k, int(bad[0]))
+        if trace is not None and len(trace):
+            wrong = np.flatnonzero(np.abs(trace["t"] - trace["command_t"]) > 1e-9)
+            if len(wrong):       # tick j moves the robot to t_(j+1): row j+1 is the first off
+                k = min(k, int(round(trace["t"][wrong[0]] / link.h)) + 1)
+    same = all(np.array_equal(offline[f"{p.spec.component}.{v}"][:k],
+                              hil[f"{p.spec.component}.{v}"][:k])
+               for p in link.peers for v in ("x", "y", "theta"))
+    return k, same
+
+
+def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_age=0.002,
+            work=None):
+    """Run offline and through the link; return ``(offline, hil, link, summary dict)``."""
+    from ..cosim import Simulation
+    from ..ssp.reader import read_system
+    system = read_system(system_path)
+    offline = Simulation(system, stop_time=stop_time).run(progress=False).data
+    work = Path(work) if work is not None else None
+    traces = []
+    with launch.children() as kids:
+        n = len([c for c in system.components.values() if _is_robot(c)])
+        opts = (lambda i: ["--trace", str(work / f"robot{i}.csv")]) if work else (lambda i: [])
+        robots = [launch.robot(system_path, i, *opts(i)) for i in range(1, n + 1)]
+        kids += robots
+        urls = [r.url for r in robots]
+        if loss:
+            spec = f"loss={loss}"
+            proxies = [launch.proxy(u, "--to-robot", spec, "--to-controller", spec, "--seed",
+                                    str(seed + i)) for i, u in enumerate(urls)]
+            kids += proxies
+            urls = [p.url for p in proxies]
+        result, link = run_linked(system, urls, stop_time=stop_time, hold_time=hold_time,
+                                  max_age=max_age, echo=None)
+        for r in robots:
+            launch.stop(r)
+    if work:
+        traces = [np.genfromtxt(work / f"robot{i}.csv", delimiter=",", names=True)
+                  for i in range(1, n + 1)]
+    hil = result.data
+    pairs = formation_pairs(system)
+    m_off, m_hil = formation_metrics(offline, pairs), formation_metrics(hil, pairs)
+    diff = {}
+    for p in pairs:
+        (ro, po), (rh, ph) = formation_errors(offline, p), formation_errors(hil, p)
+        late = offline["time"] >= 12.0 - 1e-12
+        diff[p.follower] = {
+            "max_abs_diff_rho_error": float(np.max(np.abs(ro - rh))),
+            "max_abs_diff_phi_error": float(np.max(np.abs(po - ph))),
+            "max_abs_diff_rho_error_t_ge_12": float(np.max(np.abs(ro - rh)[late]))
+            if late.any() else None,
+            "max_abs_diff_phi_error_t_ge_12": float(np.max(np.abs(po - ph)[late]))
+            if late.any() else None}
+    k, same = exact_prefix(offline, hil, link, traces if work else [None] * len(link.peers))
+    summary = {"stop_time": stop_time, "loss": loss, "hold_time": hold_time,
+               "max_age": max_age, "offline": m_off, "hil": m_hil, "difference": diff,
+               "exact_until_point": k, "exact_until_time": k * link.h,
+               "bit_identical_before": same, "link": link.report()}
+    return offline, hil, link, summary
+
+
+def plot(offline, hil, system_path, path, title):
+    """Formation errors of both runs over time (top rho, bottom phi) and their zoom."""
+    from ..report import _plt
+    from ..ssp.reader import read_system
+    plt = _plt()
+    pairs = formation_pairs(read_system(system_path))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.2), sharex="col",
+                             gridspec_kw={"width_ratios": (1.6, 1)})
+    colors = ("tab:blue", "tab:red", "tab:green", "tab:purple")
+    for i, p in enumerate(pairs):
+        eo, eh = formation_errors(offline, p), formation_errors(hil, p)
+        for r in (0, 1):
+            for c, zoom in ((0, slice(None)), (1, offline["time"] >= 10.0)):
+                ax = axes[r, c]
+                ax.plot(offline["time"][zoom], eo[r][zoom], color=colors[i], lw=1.4,
+                        label=f"{p.follower} offline")
+                ax.plot(hil["time"][zoom], eh[r][zoom], color="k" if i == 0 else "0.45",
+                        lw=0.9, ls="--", label=f"{p.follower} through the link")
+    for r, label in ((0, "rho_d - rho [m]"), (1, "phi_d - phi [rad]")):
+        for a in axes[r]:
+            a.set_ylabel(label)
+            a.grid(True, alpha=0.3)
+    for a in axes[1]:
+        a.set_xlabel("time [s]")
+    axes[0, 0].set_title(title, fontsize=10)
+    axes[0, 1].set_title("zoom, t >= 10 s", fontsize=10)
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def main(argv=None):
+    """``python -m formation_fmu.netlink.compare [--out DIR] [--loss P] [--stop-time S]``."""
+    ap = argparse.ArgumentParser(prog="python -m formation_fmu.netlink.compare",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--system", default="paper", help="a system (default: the paper's, built)")
+    ap.add_argument("--out", default="docs/hil", help="folder for the figure and JSON")
+    ap.add_argument("--stop-time", type=float, default=20.0)
+    ap.add_argument("--loss", type=float, default=0.0, help="datagrams lost each way (0 .. 1)")
+    ap.add_argument("--seed", type=int, default=1)
+    a = ap.parse_args(argv)
+    from ..build import ensure_built
+    path = ensure_built("build", echo=None) if a.system == "paper" else a.system
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    name = f"hil_loss{round(a.loss * 100)}_vs_offline" if a.loss else "hil_vs_offline"
+    offline, hil, link, summary = compare(path, a.stop_time, a.loss, a.seed, work=out)
+    for i in range(1, len(link.peers) + 1):
+        (out / f"robot{i}.csv").unlink()
+    r = summary["link"]
+    title = ("paper scenario, offline and through the link at 1 kHz"
+             + (f", {a.loss:.0%} datagrams lost each way" if a.loss else "")
+             + f"\n(points late {r['points_late']}/{r['points']}, held or stopped "
+             + f"{sum(rb['points']['holding'] + rb['points']['safe_stop'] for rb in r['robots'])})")
+    plot(offline, hil, path, out / f"{name}.png", title)
+    (out / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    d = summary["difference"]
+    print(f"wrote {out / name}.png and .json; exact until t = {summary['exact_until_time']:.3f} s "
+          f"(bit identical before: {summary['bit_identical_before']}); max |difference| of the "
+          "errors: " + ", ".join(f"{f} rho {v['max_abs_diff_rho_error']:.2e} m, phi "
+                                 f"{v['max_abs_diff_phi_error']:.2e} rad" for f, v in d.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,663 @@
+"""The controller side of the link: robots on the network instead of plants in the system.
+
+:func:`plan` takes a system (the paper's .ssp, a scenario) and the robots'
+addresses and returns the system without the robot plants it replaces, plus one
+:class:`RobotSpec` per robot saying which controller inputs its state feeds and
+which outputs give its torques.  :class:`Link` is an ``on_step`` hook of the
+project's runner (:func:`formation_fmu.simulate`): the runner stays generic
+and steps the leader and the controllers; at every communication point ``t_k``
+the link
+
+1. sends each robot the torque command for ``t_k`` (the controller's output,
+   computed from the state received at ``t_(k-1)``), held or zero as below;
+2. waits until a state for ``t_k`` has arrived from every robot, or until the
+   point's deadline ``S0 + (k + 1/2) h`` (``S0``: the wall time of the first
+   command), never proceeding before ``S0 + (k - 1/2) h``: the run is paced to
+   the wall clock at one point per step;
+3. validates every datagram (:func:`.protocol.decode`, the sender's address and
+   robot id, the session and sequence numbers, the age) and sets the newest
+   fresh state as the controller's inputs for the step from ``t_k``.
+
+Fault handling, per robot.  A state is *fresh* at ``t_k`` when ``t_k - t_state
+<= max_age``; a message older than that is *stale* and dropped, as are
+duplicates and out-of-order sequence numbers (:class:`.protocol.SeqTracker`),
+malformed datagrams, other robots' ids and other senders.  The command at
+``t_k`` is the controller's torque when the inputs of ``t_(k-1)`` were fresh
+(mode *connected*); otherwise the last such torque is held (mode *holding*)
+while less than ``hold_time`` [s] of wall time has passed since the last fresh
+state, and zero torque (mode *safe_stop*, flag SAFE_STOP) follows until a fresh
+state arrives.  Each change of mode is logged with its time.  At the stop time
+every robot gets END (zero torque).
+
+The state at ``t_k`` reaches the controller's step from ``t_k`` and its torque
+the robot's step from ``t_(k+1)``: the same exchange as a Jacobi run with the
+plants inside the system (docs/architecture.md), so with every message in time
+the link computes what the offline run computes.
+"""
+import math
+import select
+import socket
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import List, Tuple
+
+import numpy as np
+
+from . import protocol as P
+from .timing import SPIN, new_session, quiet_gc
+
+STATE_NAMES = tuple(n for n, _ in P.VALUES[P.STATE])
+COMMAND_NAMES = tuple(n for n, _ in P.VALUES[P.COMMAND])
+MODES = ("connected", "holding", "safe_stop")
+#: Fault classes the controller side counts (every one drops the datagram but "lost").
+FAULTS = P.DECODE_FAULTS + ("foreign_source", "foreign_id", "duplicate", "out_of_order",
+                            "stale", "lost")
+
+
+class LinkError(RuntimeError):
+    """The link could not be set up or a robot did not answer (the run did not start)."""
+
+
+@dataclass
+class RobotSpec:
+    """One robot of the link.
+
+    Attributes
+    ----------
+    url : str
+        ``udp://HOST:PORT`` as given.
+    address : (str, int)
+    robot_id : int
+        1-based position in the robot list (``formation hil robot --id``).
+    component : str
+        The plant component it replaces.
+    feeds : list of (int, str)
+        ``(index into the state values, "component.input")`` for each connection
+        the plant's outputs had.
+    torque : (str, str)
+        The outputs that were connected to the plant's ``tau_l`` and ``tau_r``.
+    """
+    url: str
+    address: Tuple[str, int]
+    robot_id: int
+    component: str
+    feeds: List[Tuple[int, str]] = field(default_factory=list)
+    torque: Tuple[str, str] = ("", "")
+
+
+def _is_robot(comp):
+    names = {c.name: c.kind for c in comp.connectors}
+    return all(names.get(n) == "output" for n in STATE_NAMES) and all(
+        names.get(n) == "input" for n in COMMAND_NAMES)
+
+
+def plan(system, urls, bind="127.0.0.1"):
+    """The system without the plants the robots replace, and the robots.
+
+    Parameters
+    ----------
+    system : formation_fmu.ssp.model.System
+    urls : list of str
+        ``udp://HOST:PORT`` (optionally ``#component``), robot ids 1, 2, ... in
+        this order.  Without ``#component`` the i-th robot replaces the i-th
+        plant in SSD order (a component with outputs x, y, theta, v, omega and
+        inputs tau_l, tau_r); plants left over stay simulated in the system.
+    bind : str
+        The controller side's local address; a robot address that is not on
+        the loopback needs a *bind* that is not either (docs/hil.md).
+
+    Returns
+    -------
+    (System, list of RobotSpec)
+
+    Raises
+    ------
+    ValueError
+        a bad URL, an unknown or duplicate component, a plant connection the
+        link cannot carry; the message names it.
+    """
+    from ..ssp.model import System
+    if not urls:
+        raise ValueError("--robots: no robot address given")
+    plants = [name for name, comp in system.components.items() if _is_robot(comp)]
+    specs, used = [], set()
+    for i, url in enumerate(urls, start=1):
+        host, port, comp = P.parse_address(url, "--robots")
+        if P.is_loopback(host) != P.is_loopback(bind) and bind not in ("0.0.0.0", "::"):
+            raise ValueError(f"--robots {url}: the controller side is bound to {bind}; a robot "
+                             f"at {host} needs --bind with an address of the interface towards "
+                             "it (docs/hil.md, 'Addresses')")
+        if comp is None:
+            free = [p for p in plants if p not in used]
+            if not free:
+                raise ValueError(f"--robots {url}: robot {i}, but the system has only "
+                                 f"{len(plants)} robot plant(s) ({', '.join(plants) or 'none'})")
+            comp = free[0]
+        elif comp not in system.components or not _is_robot(system.components[comp]):
+            raise ValueError(f"--robots {url}: {comp!r} is not a robot plant of the system "
+                             f"(plants: {', '.join(plants) or 'none'})")
+        if comp in used:
+            raise ValueError(f"--robots {url}: {comp} is already replaced by another robot")
+        used.add(comp)
+        specs.append(RobotSpec(url, (host, port), i, comp))
+    kept = []
+    by_comp = {s.component: s for s in specs}
+    for con in system.connections:
+        src, dst = by_comp.get(con.start_element), by_comp.get(con.end_element)
+        where = (f"connection {con.start_element}.{con.start_connector} -> "
+                 f"{con.end_element}.{con.end_connector}")
+        if src is not None and dst is not None:
+            raise ValueError(f"{where}: connects two robots; the link carries robot <-> "
+                             "controller only")
+        if src is not None:
+            if con.start_connector not in STATE_NAMES:
+                raise ValueError(f"{where}: the link carries {', '.join(STATE_NAMES)} from a "
+                                 f"robot, not {con.start_connector}")
+            src.feeds.append((STATE_NAMES.index(con.start_connector),
+                              f"{con.end_element}.{con.end_connector}"))
+        elif dst is not None:
+            if con.end_connector not in COMMAND_NAMES:
+                raise ValueError(f"{where}: the link carries {', '.join(COMMAND_NAMES)} to a "
+                                 f"robot, not {con.end_connector}")
+            t = list(dst.torque)
+            t[COMMAND_NAMES.index(con.end_connector)] = f"{con.start_element}.{con.start_connector}"
+            dst.torque = tuple(t)
+        else:
+            kept.append(con)
+    for s in specs:
+        missing = [n for n, src in zip(COMMAND_NAMES, s.torque) if not src]
+        if missing:
+            raise ValueError(f"{s.component}: input(s) {', '.join(missing)} not connected; "
+                             "the robot's torques must come from the system")
+    comps = {n: c for n, c in system.components.items() if n not in by_comp}
+    reduced = System(system.name, comps, kept, system.experiment, system.path, system.workdir)
+    return reduced, specs
+
+
+class _Peer:
+    """One robot's link state on the controller side."""
+
+    def __init__(self, spec, bind, n_points):
+        self.spec = spec
+        self.id = spec.robot_id
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((bind, 0))
+            self.addr = socket.getaddrinfo(spec.address[0], spec.address[1], socket.AF_INET,
+                                           socket.SOCK_DGRAM)[0][4]
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"robot {self.id} ({spec.url}): {exc}") from None
+        self.sock.setblocking(False)
+        self.seq = 0
+        self.track = P.SeqTracker()
+        self.counts = dict.fromkeys(FAULTS, 0)
+        self.received = self.accepted = self.sent = 0
+        self.state = None            # newest accepted Message
+        self.queue = deque(maxlen=64)  # accepted, not yet used (t ascending)
+        self.current = None          # the state of this point
+        self.state_rx_ns = 0
+        self.used = None             # the Message last set as inputs
+        self.fresh = False           # inputs of this point fresh
+        self.fresh_wall = 0.0
+        self.good = (0.0, 0.0)
+        self.mode = "connected"
+        self.transitions = []
+        self.sessions = 1
+        self.one_way_ns = []
+        n = n_points
+        self.rec = {name: np.full(n, np.nan) for name in STATE_NAMES}
+        self.rec["tau_l"], self.rec["tau_r"] = np.full(n, np.nan), np.full(n, np.nan)
+        self.rec["link_mode"] = np.full(n, np.nan)
+        self.rec["state_age"] = np.full(n, np.nan)
+
+    def send(self, kind_flags, t, tau, now_ns):
+        self.seq += 1
+        used = self.used
+        msg = P.encode(P.COMMAND, self.id, self.session, self.seq, now_ns, t, tau,
+                       echo_seq=used.seq if used else 0, echo_ns=used.sent_ns if used else 0,
+                       flags=kind_flags)
+        try:
+            self.sock.sendto(msg, self.addr)
+            self.sent += 1
+        except OSError:               # buffer full, no route: the robot sees a gap
+            pass
+
+
+class Link:
+    """The ``on_step`` hook that puts robots on the network in the loop (module documentation).
+
+    Parameters
+    ----------
+    specs : list of RobotSpec
+        From :func:`plan`.
+    start_time, stop_time, step_size : float
+        [s] of the run (the runner's).
+    hold_time : float
+        [s] of wall time the last good torque is held without a fresh state.
+    max_age : float
+        [s] of simulated time a state may be older than the point using it.
+    bind : str
+        Local address of the controller side's sockets.
+    connect_timeout : float
+        [s] to wait for every robot's answer before the run.
+    echo : callable or None
+        Called with one line per mode change and at the end.
+    """
+
+    def __init__(self, specs, start_time, stop_time, step_size, hold_time=0.02, max_age=0.002,
+                 bind="127.0.0.1", connect_timeout=10.0, echo=print):
+        for name, v in (("hold_time", hold_time), ("max_age", max_age),
+                        ("connect_timeout", connect_timeout)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v < 0 or (v == 0 and name == "connect_timeout"):
+                raise ValueError(f"--{name.replace('_', '-')} = {v!r}: must be a finite number "
+                                 f"of seconds >= 0{' (> 0)' if name == 'connect_timeout' else ''}")
+        self.t0, self.h = start_time, step_size
+        self.n = int(round((stop_time - start_time) / step_size))
+        self.hold_time, self.max_age = float(hold_time), float(max_age)
+        self.connect_timeout = connect_timeout
+        self.echo = echo
+        self.session = new_session()
+        self.buf = bytearray(P.MAX_DATAGRAM)
+        self.mv = memoryview(self.buf)
+        self.peers = []
+        try:
+            for s in specs:
+                p = _Peer(s, bind, self.n + 1)
+                p.session = self.session
+                self.peers.append(p)
+        except LinkError:
+            self.close()
+            raise
+        n = self.n + 1
+        self.wake_ns = np.zeros(n, np.int64)      # the wait for point k ended
+        self.ready_ns = np.zeros(n, np.int64)     # inputs of point k set (hook returns)
+        self.entry_ns = np.zeros(n, np.int64)     # hook of point k entered
+        self.sent_ns = np.zeros(n, np.int64)      # commands of point k sent
+        self.missed = 0                           # points that went on at the deadline
+        self.late = 0                             # points entered after their deadline
+        self.max_lateness = 0.0
+        self.S0 = None
+        self.k = -1
+        self.t_point = start_time
+
+    # -- before the run ------------------------------------------------------------------
+    def connect(self):
+        """HELLO every robot (every 20 ms) until each answered with a valid state.
+
+        Raises
+        ------
+        LinkError
+            naming the robots that did not answer within ``connect_timeout``.
+        """
+        clock = time.perf_counter
+        end = clock() + self.connect_timeout
+        self.t_point = self.t0
+        waiting = list(self.peers)
+        next_hello = 0.0
+        while waiting:
+            now = clock()
+            if now >= end:
+                names = ", ".join(f"robot {p.id} at {p.spec.url}" for p in waiting)
+                raise LinkError(f"no answer within {self.connect_timeout:g} s from {names} "
+                                "(is `formation hil robot` running there?)")
+            if now >= next_hello:
+                for p in waiting:
+                    p.send(P.HELLO, self.t0, (0.0, 0.0), time.monotonic_ns())
+                next_hello = now + 0.02
+            select.select([p.sock for p in waiting], [], [], max(0.0, min(end, next_hello) - now))
+            for p in waiting:
+                self._drain(p, self.t0)
+            waiting = [p for p in waiting if p.state is None]
+        for p in self.peers:
+            p.fresh_wall = clock()
+
+    # -- the hook --------------------------------------------------------------------------
+    def __call__(self, step):
+        clock_ns = time.perf_counter_ns
+        entry = clock_ns()
+        k, t = step.index, step.time
+        self.k = k
+        self.entry_ns[k] = entry
+        peers = self.peers
+        if k == 0:                       # the robots start at the first command, sent
+            self.tau0 = [(step.get(p.spec.torque[0]), step.get(p.spec.torque[1]))
+                         for p in peers]          # with the second: after the first doStep
+        elif k == 1:
+            self.S0 = entry * 1e-9
+            for p, tau in zip(peers, self.tau0):
+                p.good = tau
+                p.send(0, self.t0, tau, time.monotonic_ns())
+                p.rec["tau_l"][0], p.rec["tau_r"][0] = tau
+                p.rec["link_mode"][0] = 0
+        if k and not step.last:
+            for p in peers:
+                self._command(p, step, t, entry * 1e-9)
+        self.sent_ns[k] = clock_ns()
+        self.t_point = t
+        if k:
+            self._wait(k, t)
+        self.wake_ns[k] = clock_ns()
+        limit = t - self.max_age - 1e-9 * self.h
+        due = t + 1e-9 * self.h
+        for p in peers:
+            self._drain(p, t)
+            q, m = p.queue, p.current
+            while q and q[0].t <= due:        # the newest state for t_k (a late point goes
+                m = q.popleft()               # through the queued states one by one)
+            if (m is None or m.t < limit) and q:
+                m = q.popleft()               # only newer ones: the earliest
+            p.current = m
+            p.fresh = m is not None and m.t >= limit
+            if p.fresh:
+                p.fresh_wall = self.wake_ns[k] * 1e-9
+            if p.fresh and m is not p.used:
+                values = m.values
+                for i, name in p.spec.feeds:
+                    step.set(name, values[i])
+                p.used = m
+            rec = p.rec
+            if m is not None:
+                for i, name in enumerate(STATE_NAMES):
+                    rec[name][k] = m.values[i]
+                rec["state_age"][k] = t - m.t
+        if step.last:
+            now_ns = time.monotonic_ns()
+            for p in peers:
+                p.send(P.END, t, (0.0, 0.0), now_ns)
+                p.rec["tau_l"][k] = p.rec["tau_r"][k] = 0.0
+                p.rec["link_mode"][k] = MODES.index(p.mode)
+        self.ready_ns[k] = clock_ns()
+
+    def _command(self, p, step, t, now):
+        """Send robot *p* its command for *t*: the controller's torque, held, or zero."""
+        if p.fresh:                   # still the previous point's: the inputs tau came from
+            tau = (step.get(p.spec.torque[0]), step.get(p.spec.torque[1]))
+            p.good = tau
+            mode, flags = "connected", 0
+        elif now - p.fresh_wall <= self.hold_time:
+            tau, mode, flags = p.good, "holding", 0
+        else:
+            tau, mode, flags = (0.0, 0.0), "safe_stop", P.SAFE_STOP
+        if mode != p.mode:
+            self._transition(p, t, now, mode)
+        p.send(flags, t, tau, time.monotonic_ns())
+        k = self.k
+        p.rec["tau_l"][k], p.rec["tau_r"][k] = tau
+        p.rec["link_mode"][k] = MODES.index(mode)
+
+    def _transition(self, p, t, now, mode):
+        age = (t - p.current.t) if p.current is not None else math.nan
+        why = {"connected": "fresh state again",
+               "holding": f"no fresh state (newest {age * 1e3:.1f} ms old): holding the last "
+                          "torque",
+               "safe_stop": f"no fresh state for {now - p.fresh_wall:.4f} s > hold time "
+                            f"{self.hold_time:g} s: zero torque"}[mode]
+        entry = {"robot": p.id, "t": t, "wall": now - self.S0, "from": p.mode, "to": mode,
+                 "why": why}
+        p.transitions.append(entry)
+        p.mode = mode
+        if self.echo is not None:
+            self.echo(f"link: robot {p.id} ({p.spec.component}) t = {t:.3f} s, wall "
+                      f"{entry['wall']:.3f} s: {p.mode}: {why}")
+
+    def _wait(self, k, t):
+        """Until every robot's newest state is for *t* (or later), within the point's window."""
+        clock = time.perf_counter
+        h = self.h
+        earliest = self.S0 + (k - 0.5) * h
+        deadline = self.S0 + (k + 0.5) * h
+        now = clock()
+        if now > deadline:
+            self.late += 1
+            self.max_lateness = max(self.max_lateness, now - deadline)
+            return
+        want = t - 1e-9 * h
+        socks = [p.sock for p in self.peers]
+        while True:
+            for p in self.peers:
+                self._drain(p, t)
+            if all(p.state is not None and p.state.t >= want for p in self.peers):
+                break
+            now = clock()
+            if now >= deadline:
+                self.missed += 1
+                return
+            select.select(socks, [], [], deadline - now)
+        now = clock()
+        if now < earliest:           # a robot ahead of the wall clock: keep the pace
+            if earliest - now > SPIN:
+                time.sleep(earliest - now - SPIN)
+            while clock() < earliest:
+                pass
+
+    def _drain(self, p, t):
+        """Read every datagram waiting for robot *p*; keep the newest valid fresh state."""
+        sock, buf, mv = p.sock, self.buf, self.mv
+        counts = p.counts
+        limit = t - self.max_age - 1e-9 * self.h
+        while True:
+            try:
+                n, addr = sock.recvfrom_into(buf)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:          # e.g. ICMP port unreachable reported on the socket
+                continue
+            rx = time.monotonic_ns()
+            p.received += 1
+            if addr != p.addr:
+                counts["foreign_source"] += 1
+                continue
+            try:
+                m = P.decode(mv[:n])
+            except P.ProtocolError as exc:
+                counts[exc.fault] += 1
+                continue
+            if m.robot_id != p.id:
+                counts["foreign_id"] += 1
+                continue
+            if m.kind != P.STATE:
+                counts["bad_kind"] += 1
+                continue
+            if m.session != p.track.session and m.t < limit:
+                counts["stale"] += 1         # an old session's leftover: not a restart
+                continue
+            new_session = m.session != p.track.session and p.track.session is not None
+            verdict = p.track.classify(m.session, m.seq)
+            if verdict != "new":
+                counts[verdict] += 1
+                continue
+            if m.t < limit:
+                counts["stale"] += 1
+                continue
+            if new_session:
+                p.sessions += 1
+            if new_session and self.echo is not None:
+                self.echo(f"link: robot {p.id} ({p.spec.component}) t = {t:.3f} s: new robot "
+                          f"session {m.session:#010x} (the robot restarted)")
+            p.accepted += 1
+            p.state, p.state_rx_ns = m, rx
+            p.queue.append(m)
+            if len(p.one_way_ns) < 1_000_000:
+                p.one_way_ns.append(rx - m.sent_ns)
+
+    # -- after the run -------------------------------------------------------------------
+    def end(self):
+        """Send END (zero torque) to every robot: after a failed or interrupted run."""
+        now_ns = time.monotonic_ns()
+        for p in self.peers:
+            p.send(P.END, self.t_point, (0.0, 0.0), now_ns)
+
+    def close(self):
+        """Close every socket (idempotent)."""
+        for p in self.peers:
+            p.sock.close()
+
+    def latencies(self):
+        """Per-step controller latency [ns] from the end of the wait of point k to the
+        commands of point k+1 sent (receive, set, doStep, get, send), and its parts."""
+        k = self.k
+        if k < 1:
+            return {}
+        wake, ready, entry, sent = self.wake_ns, self.ready_ns, self.entry_ns, self.sent_ns
+        return {"step": sent[1:k + 1] - wake[:k],
+                "receive_set": ready[:k] - wake[:k],
+                "runner": entry[1:k + 1] - ready[:k],
+                "send": sent[1:k + 1] - entry[1:k + 1]}
+
+    def report(self):
+        """Plain data: per robot counts, transitions and one-way latency; the step latency."""
+        from .stats import describe_ns
+        robots = []
+        for p in self.peers:
+            counts = dict(p.counts)
+            counts["lost"] = p.track.lost
+            modes = p.rec["link_mode"][:self.k + 1]
+            robots.append({
+                "robot_id": p.id, "url": p.spec.url, "component": p.spec.component,
+                "received": p.received, "accepted": p.accepted, "sent": p.sent,
+                "faults": counts, "transitions": p.transitions, "sessions": p.sessions,
+                "points": {m: int(np.sum(modes == i)) for i, m in enumerate(MODES)},
+                "one_way_us": describe_ns(p.one_way_ns)})
+        lat = {name: describe_ns(v) for name, v in self.latencies().items()}
+        return {"hold_time": self.hold_time, "max_age": self.max_age, "step_size": self.h,
+                "points": self.k + 1, "points_missed_deadline": self.missed,
+                "points_late": self.late, "max_lateness": self.max_lateness,
+                "robots": robots, "latency": lat}
+
+    def format(self):
+        """A few lines for the terminal: faults and modes per robot, the step latency."""
+        from .stats import format_us
+        r = self.report()
+        lines = [f"  link: {len(self.peers)} robot(s), hold time {self.hold_time:g} s, max age "
+                 f"{self.max_age:g} s; points {r['points']}, went on at the deadline "
+                 f"{r['points_missed_deadline']}, late {r['points_late']} (max "
+                 f"{r['max_lateness'] * 1e3:.3f} ms)"]
+        for rb in r["robots"]:
+            faults = ", ".join(f"{k} {v}" for k, v in rb["faults"].items() if v) or "none"
+            modes = ", ".join(f"{k} {v}" for k, v in rb["points"].items())
+            lines.append(f"  robot {rb['robot_id']} ({rb['component']}, {rb['url']}): "
+                         f"received {rb['received']}, used {rb['accepted']}; faults: {faults}; "
+                         f"points {modes}; transitions {len(rb['transitions'])}")
+        if "step" in r["latency"]:
+            lines.append("  controller step (receive, set, doStep, get, send): "
+                         + format_us(r["latency"]["step"]))
+        return "\n".join(lines)
+
+    def columns(self):
+        """``{"component.var": array over the points}``: the state used, the command sent,
+        the mode (0 connected, 1 holding, 2 safe stop) and the state's age [s]."""
+        out = {}
+        for p in self.peers:
+            for name, a in p.rec.items():
+                out[f"{p.spec.component}.{name}"] = a
+        return out
+
+
+def merge(data, link, start_time, step_size):
+    """The runner's rows with the link's columns added (matched by the point of each row)."""
+    cols = link.columns()
+    k = np.rint((data["time"] - start_time) / step_size).astype(np.intp)
+    names = list(data.dtype.names) + [c for c in cols if c not in data.dtype.names]
+    out = np.zeros(len(data), np.dtype([(n, np.float64) for n in names]))
+    for n in data.dtype.names:
+        out[n] = data[n]
+    for n, a in cols.items():
+        out[n] = a[np.clip(k, 0, len(a) - 1)]
+    return out
+
+
+def write_csv(data, path):
+    """Rows of a structured array as CSV (header: the field names; 17 significant digits)."""
+    from pathlib import Path
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = data.dtype.names
+    table = data.view(np.float64).reshape(len(data), len(names)) if len(data) else \
+        np.zeros((0, len(names)))
+    np.savetxt(path, table, fmt="%.17g", delimiter=",", header=",".join(names), comments="")
+
+
+def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
+        output_interval=None, outputs=None, parameters=None, hold_time=0.02, max_age=0.002,
+        bind="127.0.0.1", connect_timeout=10.0, csv_path=None, echo=print, on_step=None):
+    """Run *system* with robots on the network in place of its plants.
+
+    Parameters
+    ----------
+    system : System
+    robots : list of str
+        ``udp://HOST:PORT`` of each robot (:func:`plan`).
+    stop_time, step_size, algorithm, output_interval, outputs, parameters
+        As for :class:`formation_fmu.cosim.Simulation`; outputs of a replaced
+        plant are the link's columns (always recorded).
+    hold_time, max_age, bind, connect_timeout
+        See :class:`Link`.
+    csv_path : path, optional
+        Written at the end (the rows kept on a failure too).
+    echo : callable or None
+    on_step : callable, optional
+        Another ``on_step`` hook (e.g. a scenario's schedule), called after the link's.
+
+    Returns
+    -------
+    (formation_fmu.cosim.RunResult, Link)
+        ``data`` holds the system's rows and the link's columns
+        (``follower1.x`` ... as received, the commands, modes and ages).
+
+    Raises
+    ------
+    ValueError
+        bad robots or options (before anything ran).
+    LinkError
+        a robot did not answer.
+    formation_fmu.cosim.FMUError, formation_fmu.hil.HookError, formation_fmu.cosim.Interrupted
+        as :func:`formation_fmu.simulate`; ``.result`` holds the merged rows,
+        ``.link`` the link; every robot was sent END.
+    """
+    from ..hil import HookError
+    from ..cosim import FMUError, Interrupted, RunResult, Simulation
+    reduced, specs = plan(system, robots, bind)
+    replaced = {s.component for s in specs}
+    if outputs is not None:
+        outputs = [o for o in ([outputs] if isinstance(outputs, str) else outputs)
+                   if o.partition(".")[0] not in replaced]
+    if parameters:
+        bad = [k for k in parameters if k.partition(".")[0] in replaced]
+        if bad:
+            raise ValueError(f"parameter {bad[0]}: {bad[0].partition('.')[0]} is a robot on the "
+                             "link; give its parameters to `formation hil robot --set`")
+    sim = Simulation(reduced, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
+                     outputs=outputs or None, output_interval=output_interval,
+                     parameters=parameters)
+    link = Link(specs, sim.start, sim.stop, sim.h, hold_time=hold_time, max_age=max_age,
+                bind=bind, connect_timeout=connect_timeout, echo=echo)
+    done = False
+    try:
+        link.connect()
+        try:
+            def both(step):
+                link(step)
+                on_step(step)
+            hook = link if on_step is None else both
+            with quiet_gc():
+                res = sim.run(progress=False, on_step=hook)
+            done = True
+        except (FMUError, HookError, Interrupted) as exc:
+            if exc.result is not None:
+                exc.result = merge(exc.result, link, sim.start, sim.h)
+                if csv_path is not None:
+                    write_csv(exc.result, csv_path)
+            exc.link = link
+            raise
+    finally:
+        if not done:
+            link.end()
+        link.close()
+    data = merge(res.data, link, sim.start, sim.h)
+    if csv_path is not None:
+        write_csv(data, csv_path)
+        res.summary.csv_path = str(csv_path)
+    return RunResult(data, res.summary), link

@@ -1,0 +1,112 @@
+"""Start robot sides and proxies as child processes and stop them (tests, benchmarks, figures).
+
+Every child is started with its own ``--duration`` bound, waited for until it
+prints its address (bounded), and stopped by :func:`stop` (SIGTERM, then
+SIGKILL after a bounded wait), so nothing is left running.
+"""
+import re
+import select
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+
+_ADDRESS = re.compile(r"listening on (udp://[\d.]+:\d+)")
+
+
+class Child:
+    """A child process with the URL it printed and every line of its output so far."""
+
+    def __init__(self, args, ready_timeout=30.0):
+        self.args = list(args)
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, bufsize=1)
+        self.lines = []
+        self.url = None
+        try:
+            self.url = self.wait_for(_ADDRESS, ready_timeout).group(1)
+        except BaseException:
+            stop(self)
+            raise
+
+    def wait_for(self, pattern, timeout):
+        """The first match of *pattern* in a new output line, waiting at most *timeout* [s]."""
+        pattern = re.compile(pattern) if isinstance(pattern, str) else pattern
+        end = time.monotonic() + timeout
+        for line in self.lines:
+            m = pattern.search(line)
+            if m:
+                return m
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"{' '.join(self.args[:6])}...: no line matching "
+                                   f"{pattern.pattern!r} within {timeout:g} s; output: "
+                                   f"{self.lines[-5:]}")
+            r, _, _ = select.select([self.proc.stdout], [], [], left)
+            if not r:
+                continue
+            line = self.proc.stdout.readline()
+            if not line:
+                raise RuntimeError(f"{' '.join(self.args[:6])}... exited "
+                                   f"({self.proc.wait()}) before printing {pattern.pattern!r}; "
+                                   f"output: {self.lines[-5:]}")
+            self.lines.append(line.rstrip("\n"))
+            m = pattern.search(line)
+            if m:
+                return m
+
+    def wait(self, timeout):
+        """Wait for the exit (bounded); collect the rest of the output; return the exit code."""
+        try:
+            out, _ = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            stop(self)
+            raise
+        self.lines += out.splitlines()
+        return self.proc.returncode
+
+
+def stop(child, timeout=10.0):
+    """SIGTERM, wait up to *timeout* [s], then SIGKILL; collect the output.  Idempotent."""
+    p = child.proc
+    if p.poll() is None:
+        p.send_signal(signal.SIGTERM)
+        try:
+            out, _ = p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            out, _ = p.communicate(timeout=timeout)
+    else:
+        out, _ = p.communicate()
+    child.lines += (out or "").splitlines()
+    return p.returncode
+
+
+def _cli():
+    return [sys.executable, "-m", "formation_fmu.cli"]
+
+
+def robot(system, robot_id, *options, port=0, duration=120.0):
+    """``formation hil robot --id ROBOT_ID --port PORT --system SYSTEM --duration ...``."""
+    return Child(_cli() + ["hil", "robot", "--id", str(robot_id), "--port", str(port),
+                           "--system", str(system), "--duration", str(duration), *options])
+
+
+def proxy(url, *options, duration=120.0):
+    """``formation hil proxy --robot URL ...`` (prints the URL the controller should use)."""
+    return Child(_cli() + ["hil", "proxy", "--robot", url, "--duration", str(duration),
+                           *options])
+
+
+@contextmanager
+def children():
+    """A list to append children to; every one is stopped when the block ends."""
+    started = []
+    try:
+        yield started
+    finally:
+        for c in reversed(started):
+            stop(c)
+

@@ -1,0 +1,382 @@
+"""The robot side of the link: one process per robot, a RobotPlant FMU standing in for the robot.
+
+:class:`RobotSide` is what a real robot's driver does (docs/hil.md shows it in a
+dozen lines), with the robot replaced by a *plant*: any object with
+``state()`` (x [m], y [m], theta [rad], v [m/s], omega [rad/s]), ``apply(tau_l,
+tau_r)`` [N.m] and ``advance(h)`` [s].  :class:`FmuPlant` is a RobotPlant FMU
+driven through fmpy.
+
+The loop, paced by the robot's own clock at one tick per step ``h``:
+
+1. before the first command the robot is idle: it answers each HELLO with its
+   state (stamped with the HELLO's ``t``) and starts on the first other command,
+   its tick ``j`` then due at ``a0 + j h`` (``a0``: that command's arrival) with
+   simulated time ``t_j = t_cmd + j h``;
+2. at each tick: read every datagram waiting (validated as in
+   :mod:`.protocol`; only the locked controller session's newer sequence numbers
+   are taken), send the state at ``t_j``, apply the newest command whose ``t``
+   is not after ``t_j`` (later ones wait for their tick), or zero
+   torque when none arrived within ``timeout`` [s] of wall time (flag TIMEOUT;
+   the transition is logged with its time) or after the controller's END, and
+   advance the plant by ``h``;
+3. a tick found past its due time is *late* (counted; due times never move).
+
+The robot's round trip is ``now - echo_ns`` at the arrival of a command whose
+``echo_seq`` names a state this robot sent: from sending a state to receiving
+the command computed from it, on the robot's own clock.
+"""
+import ctypes
+import json
+import math
+import select
+import socket
+import time
+from array import array
+from collections import deque
+
+from . import protocol as P
+from .timing import MAX_SAMPLES, new_session, quiet_gc
+
+class FmuPlant:
+    """A RobotPlant FMU as the robot: one fmi2SetReal, fmi2DoStep, fmi2GetReal per tick.
+
+    Parameters
+    ----------
+    fmu : path
+        RobotPlant.fmu (or any FMU with inputs tau_l, tau_r and outputs x, y,
+        theta, v, omega).
+    parameters : dict
+        Parameter values by variable name (e.g. a system component's bindings).
+    name : str
+        FMI instance name.
+    start_time : float
+        [s] the FMU's own start time (its time goes on in steps of ``h``).
+    """
+
+    def __init__(self, fmu, parameters=None, name="robot", start_time=0.0):
+        from ..fmuhost import Slave
+        self.slave = Slave(fmu, name)
+        ints = {k for k, v in self.slave.types.items() if v in ("Integer", "Boolean")}
+        params = {k: (int(v) if k in ints else float(v)) for k, v in (parameters or {}).items()}
+        for k in params:
+            if k not in self.slave.vr:
+                raise ValueError(f"{fmu}: no variable {k!r}")
+        self.slave.initialize(start_time=start_time, parameters=params)
+        fn = self.slave.fmu._functions
+        self._c = self.slave.fmu.component
+        self._set, self._do, self._get = fn["fmi2SetReal"], fn["fmi2DoStep"], fn["fmi2GetReal"]
+        vr = self.slave.vr
+        self._in_vr = (ctypes.c_uint * 2)(vr["tau_l"], vr["tau_r"])
+        self._in = (ctypes.c_double * 2)()
+        names = [n for n, _ in P.VALUES[P.STATE]]
+        self._out_vr = (ctypes.c_uint * len(names))(*[vr[n] for n in names])
+        self._out = (ctypes.c_double * len(names))()
+        self.t = start_time
+        self._read()
+
+    def _read(self):
+        if self._get(self._c, self._out_vr, len(self._out), self._out) > 1:
+            raise RuntimeError(f"fmi2GetReal failed: {self.slave.texts()[-3:]}")
+        self._state = tuple(self._out)
+
+    def state(self):
+        """(x [m], y [m], theta [rad], v [m/s], omega [rad/s]) now."""
+        return self._state
+
+    def apply(self, tau_l, tau_r):
+        """Wheel torques [N.m] for the next :meth:`advance`."""
+        self._in[0], self._in[1] = tau_l, tau_r
+        if self._set(self._c, self._in_vr, 2, self._in) > 1:
+            raise RuntimeError(f"fmi2SetReal failed: {self.slave.texts()[-3:]}")
+
+    def advance(self, h):
+        """Integrate over *h* [s] (one fmi2DoStep)."""
+        st = self._do(self._c, self.t, h, 1)
+        if st > 1:
+            raise RuntimeError(f"fmi2DoStep at t = {self.t!r} s returned status "
+                               f"{st}: {' | '.join(self.slave.texts()[-3:])}")
+        self.t += h
+        self._read()
+
+    def close(self):
+        self.slave.close()
+
+
+class RobotSide:
+    """One robot on the link (see the module documentation).
+
+    Parameters
+    ----------
+    robot_id : int
+        1 .. 65535; commands for another id are foreign.
+    plant : object
+        ``state()``, ``apply(tau_l, tau_r)``, ``advance(h)``.
+    bind : (str, int)
+        Local address; 127.0.0.1 unless asked otherwise (docs/hil.md).
+    step_size : float
+        [s] one tick.
+    timeout : float
+        [s] of wall time without a command after which the robot applies zero torque.
+    echo : callable or None
+        Called with one line per transition (default print).
+    """
+
+    def __init__(self, robot_id, plant, bind=("127.0.0.1", 0), step_size=1e-3, timeout=0.05,
+                 echo=print):
+        if not 1 <= robot_id <= 65535:
+            raise ValueError(f"robot id {robot_id!r} must be in 1 .. 65535")
+        if not (step_size > 0 and math.isfinite(step_size)):
+            raise ValueError(f"step size {step_size!r} s must be a finite number > 0")
+        if not (timeout > 0 and math.isfinite(timeout)):
+            raise ValueError(f"timeout {timeout!r} s must be a finite number > 0")
+        self.id, self.plant, self.h, self.timeout = robot_id, plant, step_size, timeout
+        self.echo = echo
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(bind)
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+        self.session = new_session()
+        self.seq = 0
+        self.buf = bytearray(P.MAX_DATAGRAM)
+        self.counts = dict.fromkeys(P.DECODE_FAULTS + (
+            "foreign_id", "foreign_session", "duplicate", "out_of_order", "lost"), 0)
+        self.received = self.accepted = self.sent = self.hellos = 0
+        self.transitions = []
+        self.rtt_ns = array("q")
+        self.rtt_count = 0
+        self.ticks = self.late = 0
+        self.max_lateness = 0.0
+        self.trace = deque(maxlen=600_000)
+        self.stop_requested = False
+        self._once = False
+        # link state
+        self.peer = None
+        self.ctl_session = None
+        self.track = P.SeqTracker()
+        self.cmd = None                  # the command applied (Message)
+        self.pending = deque()           # accepted commands for later ticks (t ascending)
+        self.cmd_wall = None             # its arrival, perf_counter [s]
+        self.rtt_seen = 0                # highest echo_seq already counted
+        self.running = False
+        self.ended = False
+        self.mode = "idle"
+        self.wall0 = None
+
+    # -- messages ---------------------------------------------------------------------
+    def _send_state(self, t, flags):
+        self.seq += 1
+        cmd = self.pending[-1] if self.pending else self.cmd
+        msg = P.encode(P.STATE, self.id, self.session, self.seq, time.monotonic_ns(), t,
+                       self.plant.state(), echo_seq=cmd.seq if cmd else 0,
+                       echo_ns=cmd.sent_ns if cmd else 0, flags=flags)
+        try:
+            self.sock.sendto(msg, self.peer)
+            self.sent += 1
+        except OSError:          # no route, buffer full: the controller sees a gap
+            pass
+
+    def _drain(self, now):
+        """Take every waiting datagram; return the first command that starts an idle robot."""
+        start = None
+        while True:
+            try:
+                n, addr = self.sock.recvfrom_into(self.buf)
+            except (BlockingIOError, InterruptedError):
+                return start
+            except OSError:
+                continue
+            self.received += 1
+            try:
+                m = P.decode(memoryview(self.buf)[:n])
+            except P.ProtocolError as exc:
+                self.counts[exc.fault] += 1
+                continue
+            if m.robot_id != self.id:
+                self.counts["foreign_id"] += 1
+                continue
+            if m.kind != P.COMMAND:
+                self.counts["bad_kind"] += 1
+                continue
+            if m.flags & P.HELLO:
+                if not self.running or m.session == self.ctl_session:
+                    self.hellos += 1
+                    self.peer = addr
+                    self._send_state(m.t if not self.running else self._t(), 0)
+                continue
+            if m.flags & P.END and not self.running:
+                continue                 # the end of a run that never started here
+            if m.session != self.ctl_session:
+                if self.ctl_session is not None and self.running and \
+                        now - self.cmd_wall <= self.timeout:
+                    self.counts["foreign_session"] += 1     # another controller, ours is alive
+                    continue
+                self._lock(m, addr, now)
+                if start is None and not self.running:
+                    start = m
+                continue
+            verdict = self.track.classify(m.session, m.seq)
+            if verdict != "new":
+                self.counts[verdict] += 1
+                continue
+            self._take(m, addr, now)
+        return start
+
+    def _lock(self, m, addr, now):
+        """Follow controller session ``m.session`` from command *m* on."""
+        if self.running:
+            self.j_base, self.t_base = self.j, m.t      # a new controller: its time from now
+            self._log(f"new controller session {m.session:#010x} from {addr[0]}:{addr[1]}")
+        self.pending.clear()
+        self.ctl_session = m.session
+        self.rtt_seen = 0
+        self.track.classify(m.session, m.seq)
+        self._take(m, addr, now)
+
+    def _take(self, m, addr, now):
+        self.accepted += 1
+        self.cmd_wall, self.peer = now, addr
+        self.pending.append(m)
+        if self.cmd is None:
+            self.cmd = m
+        if m.echo_seq > self.rtt_seen and m.echo_ns:
+            self.rtt_seen = m.echo_seq
+            self.rtt_count += 1
+            if len(self.rtt_ns) < MAX_SAMPLES:
+                self.rtt_ns.append(time.monotonic_ns() - m.echo_ns)
+        if m.flags & P.END:
+            self.ended = True
+
+    def _t(self):
+        return self.t_base + (self.j - self.j_base) * self.h
+
+    def _log(self, text):
+        t = self._t() if self.running else None
+        wall = time.perf_counter() - self.wall0 if self.wall0 is not None else 0.0
+        self.transitions.append({"t": t, "wall": wall, "event": text})
+        if self.echo is not None:
+            where = f"t = {t:.3f} s" if t is not None else "idle"
+            self.echo(f"robot {self.id}: {where}, wall {wall:.3f} s: {text}")
+
+    def _set_mode(self, mode, why):
+        if mode != self.mode:
+            self.mode = mode
+            self._log(f"{mode}: {why}")
+
+    # -- the loop ------------------------------------------------------------------------
+    def run(self, duration=None, once=False):
+        """Serve until stopped (:attr:`stop_requested`), *duration* [s] of wall time, or
+        with *once*: the controller's END or the first command timeout after the start.
+
+        Returns
+        -------
+        dict
+            :meth:`report`.
+        """
+        clock = time.perf_counter
+        self._once = once
+        self.wall0 = clock()
+        end = self.wall0 + duration if duration is not None else math.inf
+        while not self.stop_requested:
+            now = clock()
+            if now >= end:
+                break
+            if not self.running:
+                select.select([self.sock], [], [], min(0.05, max(0.0, end - now)))
+                first = self._drain(clock())
+                if first is not None:
+                    self._start(first)
+                continue
+            if not self._tick(clock()):
+                break
+            self._wait(self.a0 + (self.j - self.j_start) * self.h)
+        return self.report()
+
+    def _start(self, m):
+        self.running, self.ended = True, False
+        self.a0 = self.cmd_wall
+        self.j = self.j_start = self.j_base = 0
+        self.t_base = m.t
+        self._set_mode("commanded", f"first command from {self.peer[0]}:{self.peer[1]}")
+
+    def _tick(self, now):
+        """One tick; False when the run is over (*once*)."""
+        due = self.a0 + (self.j - self.j_start) * self.h
+        if now - due > 0.5 * self.h:
+            self.late += 1
+            self.max_lateness = max(self.max_lateness, now - due)
+        self._drain(now)
+        self.ticks += 1
+        flags = 0
+        if self.ended:
+            tau = (0.0, 0.0)
+            self._set_mode("ended", "END from the controller: zero torque")
+            flags = P.END
+        elif now - self.cmd_wall > self.timeout:
+            tau = (0.0, 0.0)
+            self._set_mode("timeout", f"no command for {now - self.cmd_wall:.4f} s "
+                           f"(timeout {self.timeout:g} s): zero torque")
+            flags = P.TIMEOUT
+        else:
+            t = self._t() + 1e-9 * self.h
+            pending = self.pending
+            while pending and pending[0].t <= t:       # the newest command due by now
+                self.cmd = pending.popleft()
+            tau = self.cmd.values
+            self._set_mode("commanded", "commands again")
+        t = self._t()
+        self._send_state(t, flags)
+        self.plant.apply(*tau)
+        self.trace.append((t, tau[0], tau[1], self.cmd.seq, self.cmd.t, flags))
+        self.plant.advance(self.h)
+        self.j += 1
+        if self.ended or flags:
+            if self._once:
+                return False
+            if self.ended:
+                self.running = False        # idle: wait for the next controller
+                self.ctl_session = None
+        return True
+
+    def _wait(self, target):
+        """Sleep in select() until *target* (no spinning: the robot's tick may be up to the
+        timer slack late, well inside the half step the link allows)."""
+        clock = time.perf_counter
+        now = clock()
+        while now < target:
+            r, _, _ = select.select([self.sock], [], [], target - now)
+            if r:                        # read early, so the tick finds little to do
+                self._drain(clock())
+            now = clock()
+
+    def serve(self, duration=None, once=False):
+        """:meth:`run` (no cyclic garbage collection meanwhile), then close the socket."""
+        try:
+            with quiet_gc():
+                return self.run(duration, once)
+        finally:
+            self.sock.close()
+
+    def report(self):
+        """Counts, transitions, round-trip statistics and tick lateness, as plain data."""
+        from .stats import describe_ns
+        return {"robot_id": self.id, "address": f"udp://{self.address[0]}:{self.address[1]}",
+                "session": self.session, "ticks": self.ticks, "ticks_late": self.late,
+                "max_lateness": self.max_lateness, "received": self.received,
+                "accepted": self.accepted, "sent": self.sent, "hellos": self.hellos,
+                "faults": {**self.counts, "lost": self.track.lost},
+                "seq_first": self.track.first, "seq_last": self.track.last, "transitions": self.transitions,
+                "round_trip": describe_ns(self.rtt_ns, self.rtt_count)}
+
+    def write_trace(self, path):
+        """CSV of every tick kept: t [s], tau_l, tau_r [N.m] applied, command seq, flags."""
+        with open(path, "w") as f:
+            f.write("t,tau_l,tau_r,command_seq,command_t,flags\n")
+            for row in self.trace:
+                f.write("%r,%r,%r,%d,%r,%d\n" % row)
+
+
+def dump(report, path):
+    """Write a report (plain data) as JSON."""
+    with open(path, "w") as f:
+        json.dump(report, f, indent=2)
+        f.write("\n")

@@ -1,0 +1,309 @@
+"""Hardware in the loop over UDP on 127.0.0.1: robot sides in child processes, the controller side
+in this process, faults injected by the proxy (docs/hil.md, section (d)).
+
+Every child is bounded in time (``--duration``) and stopped by the test; every
+socket is on 127.0.0.1.  Real time on a shared machine: the checks are the
+link's rules, re-derived from its records (a late point may add a hold, never
+a wrong command), and fault counts against what the proxy says it injected.
+"""
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation_fmu.netlink import launch
+from formation_fmu.netlink import protocol as P
+from formation_fmu.netlink.controller import MODES, LinkError, run
+from formation_fmu.ssp.reader import read_system
+
+PLAIN_ROBOT = Path(__file__).resolve().parent / "netlink_plain_robot.py"
+HOLD, MAX_AGE = 0.02, 0.002
+CONTROLLER = {"follower1": "controller1", "follower2": "controller2"}
+
+
+@pytest.fixture(scope="module")
+def paper(paper_ssp):
+    return read_system(paper_ssp)
+
+
+def _check_rules(data, link):
+    """The link's rules, from its records: what each command was, given the states it had."""
+    wake = link.wake_ns[:link.k + 1] * 1e-9
+    entry = link.entry_ns[:link.k + 1] * 1e-9
+    for p in link.peers:
+        f = p.spec.component
+        mode = data[f"{f}.link_mode"][1:-1].astype(int)         # commands of points 1 .. n-1
+        tau = np.column_stack([data[f"{f}.tau_l"], data[f"{f}.tau_r"]])[1:-1]
+        ctl = np.column_stack([data[f"{CONTROLLER[f]}.tau_l"],
+                               data[f"{CONTROLLER[f]}.tau_r"]])[1:-1]
+        age = data[f"{f}.state_age"]
+        fresh = age <= MAX_AGE + 1e-12
+        good = None
+        for i, m in enumerate(mode):
+            k = i + 1
+            if MODES[m] == "connected":           # the controller's torque, from a fresh state
+                assert fresh[k - 1] and np.array_equal(tau[i], ctl[i]), k
+                good = tau[i]
+            else:
+                assert not fresh[k - 1], k
+                last_fresh = wake[np.flatnonzero(fresh[:k])[-1]]
+                if MODES[m] == "holding":
+                    assert np.array_equal(tau[i], good) and entry[k] - last_fresh <= HOLD, k
+                else:
+                    assert np.all(tau[i] == 0.0) and entry[k] - last_fresh > HOLD, k
+        prev = "connected"
+        for tr in p.transitions:
+            assert tr["from"] == prev and tr["to"] != prev and tr["wall"] >= 0
+            prev = tr["to"]
+        assert data[f"{f}.tau_l"][-1] == 0.0               # END: zero torque
+
+
+def modes_seen(rb):
+    return {t["to"] for t in rb["transitions"]}
+
+
+def _robot_log(path):
+    return json.loads(Path(path).read_text())
+
+
+def _trace(path):
+    return np.genfromtxt(path, delimiter=",", names=True)
+
+
+def _run(paper, urls, stop, **kw):
+    return run(paper, urls, stop_time=stop, hold_time=HOLD, max_age=MAX_AGE, echo=None, **kw)
+
+
+def test_plain_robot_without_the_package_interoperates(paper, tmp_path):
+    """A robot side written from the byte table (socket, struct, zlib) against the controller."""
+    out = tmp_path / "plain.json"
+    with launch.children() as kids:
+        kids.append(launch.Child([sys.executable, str(PLAIN_ROBOT), "--id", "1",
+                                  "--duration", "20", "--out", str(out)]))
+        res, link = _run(paper, [kids[0].url], 0.5)
+        assert kids[0].wait(10) == 0
+    got = json.loads(out.read_text())
+    assert got["bad"] == 0
+    rep = link.report()["robots"][0]
+    assert all(v == 0 for k, v in rep["faults"].items() if k not in ("stale", "lost")), rep
+    sent = {round(row[1] * 1000): row[2:] for row in got["sent"]}
+    d = res.data
+    k = np.rint((d["time"] - d["follower1.state_age"]) * 1000).astype(int)
+    used = np.column_stack([d[f"follower1.{n}"] for n, _ in P.VALUES[P.STATE]])
+    assert len(sent) > 300
+    for i in range(len(d)):                 # every state used is bit for bit one it sent
+        assert tuple(used[i]) == tuple(sent[k[i]]), i
+    taken = {c[0]: c for c in got["taken"]}
+    sent_cmds = {round(t * 1000): (a, b) for t, a, b in zip(d["time"], d["follower1.tau_l"],
+                                                            d["follower1.tau_r"])}
+    assert len(taken) > 300
+    for seq, t, a, b, flags in taken.values():     # every command it took is one we sent
+        assert sent_cmds[round(t * 1000)] == (a, b) or flags & P.END
+    _check_rules(d, link)
+
+
+FAULTS = {
+    "loss 1 %": ("loss=0.01", "loss=0.01", ()),
+    "loss 10 %": ("loss=0.1", "loss=0.1", ()),
+    "bursts": ("burst_every=400,burst_len=40", "burst_every=300,burst_len=30", ()),
+    "duplicated, reordered, late": ("duplicate=0.03,reorder=0.03,late=0.01",
+                                    "duplicate=0.03,reorder=0.03,late=0.01", ()),
+    "malformed, foreign": (
+        "truncate=0.01,oversize=0.01,bad_version=0.01,bad_magic=0.01,garbage=0.01,"
+        "corrupt=0.01,foreign_id=0.01,stranger=0.01",
+        "truncate=0.01,oversize=0.01,bad_version=0.01,bad_magic=0.01,garbage=0.01,"
+        "corrupt=0.01,foreign_id=0.01,stranger=0.01", ()),
+    "every state late": ("", "late=1,late_delay=0.3", ()),
+    "silent peer that comes back": ("", "", ("--silent", "0.3-1.3")),
+}
+def _expect(report, kinds, first, last):
+    """(low, high): datagrams the proxy spoilt with one of *kinds*: with a seq in
+    [first, last] (the receiver saw them for sure), and all (some may come after the end)."""
+    seqs = [s for k in kinds for s in report["seqs"].get(k, []) if s is not None]
+    return sum(1 for s in seqs if first <= s <= last), len(seqs)
+
+
+#: proxy faults -> the count they must show up in, controller side and robot side
+COUNTED = {"truncated": ("truncate",), "oversized": ("oversize",), "bad_version": ("bad_version",),
+           "bad_magic": ("bad_magic", "garbage"), "bad_crc": ("corrupt",),
+           "foreign_id": ("foreign_id",)}
+#: faults after which the datagram never arrives whole: lost
+GONE = ("loss", "burst", "silent", "truncate", "oversize", "bad_version", "bad_magic", "garbage",
+        "corrupt", "foreign_id")
+
+
+@pytest.mark.parametrize("name", list(FAULTS))
+def test_faults_through_the_proxy(paper, paper_ssp, tmp_path, name):
+    to_robot, to_ctl, extra = FAULTS[name]
+    stop = 2.5 if extra else 1.5
+    with launch.children() as kids:
+        robots = [launch.robot(paper_ssp, i, "--log", str(tmp_path / f"r{i}.json"),
+                               "--trace", str(tmp_path / f"r{i}.csv")) for i in (1, 2)]
+        kids += robots
+        proxies = [launch.proxy(r.url, "--to-robot", to_robot, "--to-controller", to_ctl,
+                                "--seed", str(i), "--report", str(tmp_path / f"p{i}.json"),
+                                *extra) for i, r in enumerate(robots, 1)]
+        kids += proxies
+        res, link = _run(paper, [p.url for p in proxies], stop)
+        time.sleep(0.1)                      # the END and the last states through the proxy
+        for c in robots + proxies:
+            assert launch.stop(c) == 0, c.lines[-3:]
+    _check_rules(res.data, link)
+    rep = link.report()
+    for i, (rb, peer) in enumerate(zip(rep["robots"], link.peers), 1):
+        proxy = json.loads((tmp_path / f"p{i}.json").read_text())
+        robot = _robot_log(tmp_path / f"r{i}.json")
+        trace = _trace(tmp_path / f"r{i}.csv")
+        # the robot applies zero torque whenever it flags a timeout or the end
+        flagged = (trace["flags"].astype(int) & (P.TIMEOUT | P.END)) != 0
+        assert np.all(trace["tau_l"][flagged] == 0) and np.all(trace["tau_r"][flagged] == 0)
+        ctl_in, rob_in = proxy["to_controller"], proxy["to_robot"]
+        ctl_seen = (peer.track.first, peer.track.last)
+        rob_seen = (robot["seq_first"], robot["seq_last"])
+        for count, kinds in COUNTED.items():
+            lo, hi = _expect(ctl_in, kinds, *ctl_seen)
+            assert lo <= rb["faults"][count] <= hi, (count, rb["faults"], ctl_in["injected"])
+            lo, hi = _expect(rob_in, kinds, *rob_seen)
+            assert lo <= robot["faults"][count] <= hi, (count, robot["faults"], rob_in["injected"])
+        lo, hi = _expect(ctl_in, ("duplicate",), *ctl_seen)
+        assert lo <= rb["faults"]["duplicate"] <= hi
+        lo, hi = _expect(ctl_in, ("stranger",), *ctl_seen)
+        assert lo <= rb["faults"]["foreign_source"] <= hi
+        lo, hi = _expect(rob_in, ("duplicate", "stranger"), *rob_seen)   # the robot takes any
+        assert lo <= robot["faults"]["duplicate"] <= hi                  # sender: a copy
+        # every datagram that never arrived whole is lost, and only those (a delayed one
+        # may still be on its way at the end)
+        for side, counted, report, seen in (("controller", rb, ctl_in, ctl_seen),
+                                            ("robot", robot, rob_in, rob_seen)):
+            gone = _expect(report, GONE, *seen)[0]
+            delayed = _expect(report, ("late", "reorder"), *seen)[0]
+            assert gone <= counted["faults"]["lost"] <= gone + delayed, \
+                (side, seen, counted["faults"], report["injected"])
+        if "reorder" in to_ctl:
+            lo, hi = _expect(ctl_in, ("reorder",), *ctl_seen)
+            late = _expect(ctl_in, ("late",), *ctl_seen)[1]
+            # classified by sequence number before any age: timing cannot change it
+            assert lo <= rb["faults"]["out_of_order"] <= hi + late and lo >= 1
+        if name == "every state late":        # 0.3 s late: fresh only if we lag that much
+            lag = (link.wake_ns[:link.k + 1] * 1e-9 - link.S0) - np.arange(link.k + 1) * 1e-3
+            age = res.data[f"{peer.spec.component}.state_age"]
+            behind = (lag < 0.25) & (np.arange(link.k + 1) >= 3)
+            assert not np.any(age[behind] <= MAX_AGE) and rb["faults"]["stale"] > 0
+            if np.any(behind[30:]):
+                assert "safe_stop" in modes_seen(rb)
+        if name == "silent peer that comes back":
+            # 1 s without a datagram: safe stop; the robot's states come again, and once one
+            # is fresh the link is connected again (on a starved machine the robot may lag
+            # the controller by more than max_age all along: then it stays stopped)
+            modes = [t["to"] for t in rb["transitions"]]
+            assert "safe_stop" in modes
+            stopped = next(t for t in rb["transitions"] if t["to"] == "safe_stop")
+            k_stop = int(round(stopped["t"] / 1e-3))
+            assert peer.state.t > stopped["t"] + 0.9            # states after the silence
+            age = res.data[f"{peer.spec.component}.state_age"][k_stop:]
+            assert "connected" in modes[modes.index("safe_stop"):] or np.all(age > MAX_AGE)
+            events = [t["event"] for t in robot["transitions"]]
+            assert any(e.startswith("timeout") for e in events)
+            assert any(e.startswith("commanded: commands again") for e in events)
+        if name.startswith("loss") or name == "bursts":
+            assert rb["faults"]["lost"] > 0 and robot["faults"]["lost"] > 0
+            assert rb["points"]["connected"] > 0
+
+
+def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path):
+    """A robot process killed and started again on its port: hold, safe stop, a new session."""
+    import threading
+    with launch.children() as kids:
+        kids.append(launch.robot(paper_ssp, 1))
+        url = kids[0].url
+        port = url.rsplit(":", 1)[1]
+
+        def restart():
+            kids[0].wait_for("first command", 60)
+            time.sleep(0.3)
+            kids[0].proc.kill()
+            kids.append(launch.robot(paper_ssp, 1, port=int(port)))   # 1 to 4 s to start
+
+        timer = threading.Thread(target=restart)
+        timer.start()
+        try:
+            res, link = _run(paper, [url], 8.0, connect_timeout=10.0)
+        finally:
+            timer.join()
+    rb = link.report()["robots"][0]
+    assert rb["sessions"] == 2
+    modes = [t["to"] for t in rb["transitions"]]
+    assert "safe_stop" in modes and modes[-1] == "connected"
+    _check_rules(res.data, link)
+
+
+def test_robot_stops_by_itself_when_the_controller_dies(paper_ssp, tmp_path):
+    """SIGKILL the controller process: the robot commands zero torque after its timeout."""
+    log, trace = tmp_path / "r.json", tmp_path / "r.csv"
+    with launch.children() as kids:
+        robot = launch.robot(paper_ssp, 1, "--once", "--timeout", "0.05", "--log", str(log),
+                             "--trace", str(trace))
+        kids.append(robot)
+        ctl = subprocess.Popen([sys.executable, "-m", "formation_fmu.cli", "run", str(paper_ssp),
+                                "--robots", robot.url, "--stop-time", "30", "--out",
+                                str(tmp_path / "out")], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+        try:
+            robot.wait_for("first command", 30)
+            time.sleep(0.5)
+        finally:
+            ctl.send_signal(signal.SIGKILL)
+            ctl.wait(10)
+        assert robot.wait(10) == 0                     # --once: exits at the timeout
+    rep = _robot_log(log)
+    events = [t for t in rep["transitions"] if t["event"].startswith("timeout")]
+    assert len(events) == 1
+    waited = float(events[0]["event"].split("no command for ")[1].split(" s")[0])
+    assert 0.05 < waited < 0.05 + 0.05          # noticed at the first tick past the timeout
+    tr = _trace(trace)
+    assert tr["flags"][-1] == P.TIMEOUT and tr["tau_l"][-1] == tr["tau_r"][-1] == 0.0
+    assert np.any(tr["tau_l"][:-1] != 0.0)      # it was commanded before
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--robots", "udp://10.1.2.3:47001"], "needs --bind"),
+    (["--robots", "tcp://127.0.0.1:1"], "expected udp://HOST:PORT"),
+    (["--robots", "udp://127.0.0.1:1,udp://127.0.0.1:2,udp://127.0.0.1:3"], "only 2 robot"),
+    (["--robots", "udp://127.0.0.1:1#leader"], "not a robot plant"),
+    (["--robots", "udp://127.0.0.1:1", "--real-time", "2"], "factor 1"),
+    (["--robots", "udp://127.0.0.1:1", "--hold-time", "nan"], "--hold-time"),
+])
+def test_bad_link_options_exit_2(paper_ssp, tmp_path, args, message):
+    p = subprocess.run([sys.executable, "-m", "formation_fmu.cli", "run", str(paper_ssp),
+                        "--out", str(tmp_path), *args], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and message in p.stderr and p.stderr.count("\n") == 1, p.stderr
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--id", "0"], "--id 0"), (["--id", "3"], "2 robot plant"),
+    (["--id", "1", "--component", "leader"], "not a robot plant"),
+    (["--id", "1", "--set", "x0"], "NAME=VALUE"), (["--id", "1", "--set", "nope=1"], "nope"),
+    (["--id", "1", "--timeout", "0"], "timeout"),
+])
+def test_bad_robot_options_exit_2(paper_ssp, args, message):
+    p = subprocess.run([sys.executable, "-m", "formation_fmu.cli", "hil", "robot", "--system",
+                        str(paper_ssp), "--port", "0", "--duration", "1", *args],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and message in p.stderr, (p.returncode, p.stderr)
+
+
+def test_a_robot_that_does_not_answer_is_an_error(paper):
+    import socket
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))                    # a port where nobody answers
+    try:
+        with pytest.raises(LinkError, match=r"no answer within 0.3 s from robot 1"):
+            _run(paper, [f"udp://127.0.0.1:{s.getsockname()[1]}"], 0.1, connect_timeout=0.3)
+    finally:
+        s.close()
