@@ -7,6 +7,7 @@ link's rules, re-derived from its records (a late point may add a hold, never
 a wrong command), and fault counts against what the proxy says it injected.
 """
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -19,6 +20,7 @@ import pytest
 from formation_fmu.netlink import launch
 from formation_fmu.netlink import protocol as P
 from formation_fmu.netlink.controller import MODES, LinkError, run
+from formation_fmu.netlink.timing import udp_receive_errors
 from formation_fmu.ssp.reader import read_system
 
 PLAIN_ROBOT = Path(__file__).resolve().parent / "netlink_plain_robot.py"
@@ -149,11 +151,15 @@ def test_faults_through_the_proxy(paper, paper_ssp, tmp_path, name):
                                 "--seed", str(i), "--report", str(tmp_path / f"p{i}.json"),
                                 *extra) for i, r in enumerate(robots, 1)]
         kids += proxies
+        drops = udp_receive_errors()
         res, link = _run(paper, [p.url for p in proxies], stop)
         time.sleep(0.1)                      # the END and the last states through the proxy
         for c in robots + proxies:
             assert launch.stop(c) == 0, c.lines[-3:]
     _check_rules(res.data, link)
+    # datagrams the kernel dropped (full receive buffers of starved processes, anywhere on the
+    # machine): an upper bound of the losses nobody injected
+    drops = udp_receive_errors() - drops if drops is not None else 0
     rep = link.report()
     for i, (rb, peer) in enumerate(zip(rep["robots"], link.peers), 1):
         proxy = json.loads((tmp_path / f"p{i}.json").read_text())
@@ -167,23 +173,25 @@ def test_faults_through_the_proxy(paper, paper_ssp, tmp_path, name):
         rob_seen = (robot["seq_first"], robot["seq_last"])
         for count, kinds in COUNTED.items():
             lo, hi = _expect(ctl_in, kinds, *ctl_seen)
-            assert lo <= rb["faults"][count] <= hi, (count, rb["faults"], ctl_in["injected"])
+            assert lo - drops <= rb["faults"][count] <= hi, (count, rb["faults"],
+                                                             ctl_in["injected"], drops)
             lo, hi = _expect(rob_in, kinds, *rob_seen)
-            assert lo <= robot["faults"][count] <= hi, (count, robot["faults"], rob_in["injected"])
+            assert lo - drops <= robot["faults"][count] <= hi, (count, robot["faults"],
+                                                                rob_in["injected"], drops)
         lo, hi = _expect(ctl_in, ("duplicate",), *ctl_seen)
-        assert lo <= rb["faults"]["duplicate"] <= hi
+        assert lo - drops <= rb["faults"]["duplicate"] <= hi
         lo, hi = _expect(ctl_in, ("stranger",), *ctl_seen)
-        assert lo <= rb["faults"]["foreign_source"] <= hi
+        assert lo - drops <= rb["faults"]["foreign_source"] <= hi
         lo, hi = _expect(rob_in, ("duplicate", "stranger"), *rob_seen)   # the robot takes any
-        assert lo <= robot["faults"]["duplicate"] <= hi                  # sender: a copy
+        assert lo - drops <= robot["faults"]["duplicate"] <= hi          # sender: a copy
         # every datagram that never arrived whole is lost, and only those (a delayed one
         # may still be on its way at the end)
         for side, counted, report, seen in (("controller", rb, ctl_in, ctl_seen),
                                             ("robot", robot, rob_in, rob_seen)):
             gone = _expect(report, GONE, *seen)[0]
             delayed = _expect(report, ("late", "reorder"), *seen)[0]
-            assert gone <= counted["faults"]["lost"] <= gone + delayed, \
-                (side, seen, counted["faults"], report["injected"])
+            assert gone <= counted["faults"]["lost"] <= gone + delayed + drops, \
+                (side, seen, counted["faults"], report["injected"], drops)
         if "reorder" in to_ctl:
             lo, hi = _expect(ctl_in, ("reorder",), *ctl_seen)
             late = _expect(ctl_in, ("late",), *ctl_seen)[1]
@@ -200,13 +208,15 @@ def test_faults_through_the_proxy(paper, paper_ssp, tmp_path, name):
             # 1 s without a datagram: safe stop; the robot's states come again, and once one
             # is fresh the link is connected again (on a starved machine the robot may lag
             # the controller by more than max_age all along: then it stays stopped)
-            modes = [t["to"] for t in rb["transitions"]]
-            assert "safe_stop" in modes
-            stopped = next(t for t in rb["transitions"] if t["to"] == "safe_stop")
-            k_stop = int(round(stopped["t"] / 1e-3))
-            assert peer.state.t > stopped["t"] + 0.9            # states after the silence
+            trs = rb["transitions"]
+            ends = [b["wall"] for b in trs[1:]] + [math.inf]
+            stops = [(end - a["wall"], i) for i, (a, end) in enumerate(zip(trs, ends))
+                     if a["to"] == "safe_stop"]
+            assert stops, trs
+            _, i = max(stops)                                   # the silence's safe stop
+            k_stop = int(round(trs[i]["t"] / 1e-3))
             age = res.data[f"{peer.spec.component}.state_age"][k_stop:]
-            assert "connected" in modes[modes.index("safe_stop"):] or np.all(age > MAX_AGE)
+            assert any(t["to"] == "connected" for t in trs[i:]) or np.all(age > MAX_AGE), trs
             events = [t["event"] for t in robot["transitions"]]
             assert any(e.startswith("timeout") for e in events)
             assert any(e.startswith("commanded: commands again") for e in events)

@@ -210,6 +210,7 @@ def run_linked_command(args):
     from ..build import BuildError
     from ..hil import HookError
     from ..cosim import FMUError, Interrupted, SetupError
+    from ..metrics import formation_metrics, formation_pairs, measurable
     from ..report import write_report
     from ..ssp.errors import SSPError
     from ..ssp.reader import read_system
@@ -256,11 +257,11 @@ def run_linked_command(args):
         return fail(2, exc)
     print(result.summary.format())
     print(link.format())
-    pairs = None
+    pairs = formation_pairs(system, link.simulation.value)
     if schedule is not None:
-        from ..report import formation_pairs
-        pairs = schedule.pairs(formation_pairs(system), result.data["time"])
-    summary = write_report(system, result, out, pairs=pairs)
+        pairs = schedule.pairs(pairs, result.data["time"])
+    metrics = formation_metrics(result.data, pairs) if measurable(result.data, pairs) else {}
+    summary = write_report(out, result, pairs, metrics)
     summary["link"] = link.report()
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"wrote {out}/ (results.csv, summary.json"

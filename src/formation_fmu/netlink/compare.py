@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..report import formation_errors, formation_metrics, formation_pairs
+from ..metrics import formation_errors, formation_metrics, formation_pairs
 from . import launch
 from .controller import _is_robot
 from .controller import run as run_linked
@@ -47,7 +47,8 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
     from ..cosim import Simulation
     from ..ssp.reader import read_system
     system = read_system(system_path)
-    offline = Simulation(system, stop_time=stop_time).run(progress=False).data
+    sim = Simulation(system, stop_time=stop_time)
+    offline = sim.run(progress=False).data
     work = Path(work) if work is not None else None
     traces = []
     with launch.children() as kids:
@@ -70,7 +71,7 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
         traces = [np.genfromtxt(work / f"robot{i}.csv", delimiter=",", names=True)
                   for i in range(1, n + 1)]
     hil = result.data
-    pairs = formation_pairs(system)
+    pairs = formation_pairs(system, sim.value)
     m_off, m_hil = formation_metrics(offline, pairs), formation_metrics(hil, pairs)
     diff = {}
     for p in pairs:
@@ -88,15 +89,14 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
                "max_age": max_age, "offline": m_off, "hil": m_hil, "difference": diff,
                "exact_until_point": k, "exact_until_time": k * link.h,
                "bit_identical_before": same, "link": link.report()}
+    link.pairs = pairs
     return offline, hil, link, summary
 
 
-def plot(offline, hil, system_path, path, title):
+def plot(offline, hil, pairs, path, title):
     """Formation errors of both runs over time (top rho, bottom phi) and their zoom."""
     from ..report import _plt
-    from ..ssp.reader import read_system
     plt = _plt()
-    pairs = formation_pairs(read_system(system_path))
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.2), sharex="col",
                              gridspec_kw={"width_ratios": (1.6, 1)})
     colors = ("tab:blue", "tab:red", "tab:green", "tab:purple")
@@ -147,7 +147,7 @@ def main(argv=None):
              + (f", {a.loss:.0%} datagrams lost each way" if a.loss else "")
              + f"\n(points late {r['points_late']}/{r['points']}, held or stopped "
              + f"{sum(rb['points']['holding'] + rb['points']['safe_stop'] for rb in r['robots'])})")
-    plot(offline, hil, path, out / f"{name}.png", title)
+    plot(offline, hil, link.pairs, out / f"{name}.png", title)
     (out / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
     d = summary["difference"]
     print(f"wrote {out / name}.png and .json; exact until t = {summary['exact_until_time']:.3f} s "

@@ -45,7 +45,7 @@ from typing import List, Tuple
 import numpy as np
 
 from . import protocol as P
-from .timing import SPIN, new_session, quiet_gc
+from .timing import SPIN, new_session, quiet_gc, udp_socket
 
 STATE_NAMES = tuple(n for n, _ in P.VALUES[P.STATE])
 COMMAND_NAMES = tuple(n for n, _ in P.VALUES[P.COMMAND])
@@ -181,15 +181,12 @@ class _Peer:
     def __init__(self, spec, bind, n_points):
         self.spec = spec
         self.id = spec.robot_id
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self.sock.bind((bind, 0))
             self.addr = socket.getaddrinfo(spec.address[0], spec.address[1], socket.AF_INET,
                                            socket.SOCK_DGRAM)[0][4]
+            self.sock = udp_socket((bind, 0))
         except OSError as exc:
-            self.sock.close()
             raise LinkError(f"robot {self.id} ({spec.url}): {exc}") from None
-        self.sock.setblocking(False)
         self.seq = 0
         self.track = P.SeqTracker()
         self.counts = dict.fromkeys(FAULTS, 0)
@@ -634,6 +631,7 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
                      parameters=parameters)
     link = Link(specs, sim.start, sim.stop, sim.h, hold_time=hold_time, max_age=max_age,
                 bind=bind, connect_timeout=connect_timeout, echo=echo)
+    link.simulation = sim             # its parameter values (sim.value), for the metrics
     done = False
     try:
         link.connect()

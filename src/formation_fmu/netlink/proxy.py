@@ -39,13 +39,13 @@ import heapq
 import math
 import random
 import select
-import socket
 import struct
 import time
 import zlib
 from dataclasses import dataclass, field, fields
 
 from . import protocol as P
+from .timing import udp_socket
 
 KINDS = ("loss", "duplicate", "reorder", "late", "truncate", "oversize", "bad_version",
          "bad_magic", "garbage", "corrupt", "foreign_id", "stranger")
@@ -136,13 +136,9 @@ class FaultProxy:
     def __init__(self, target, listen=("127.0.0.1", 0), to_robot=None, to_controller=None,
                  silent=(), seed=1):
         self.target = target
-        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        for s, addr in ((self.front, listen), (self.back, (listen[0], 0)),
-                        (self.stranger, (listen[0], 0))):
-            s.bind(addr)
-            s.setblocking(False)
+        self.front = udp_socket(listen)
+        self.back = udp_socket((listen[0], 0))
+        self.stranger = udp_socket((listen[0], 0))
         self.address = self.front.getsockname()
         rng = random.Random(seed)
         self.dirs = {"to_robot": _Direction(to_robot or Faults(), random.Random(rng.random())),

@@ -29,13 +29,12 @@ import ctypes
 import json
 import math
 import select
-import socket
 import time
 from array import array
 from collections import deque
 
 from . import protocol as P
-from .timing import MAX_SAMPLES, new_session, quiet_gc
+from .timing import MAX_SAMPLES, new_session, quiet_gc, udp_socket
 
 class FmuPlant:
     """A RobotPlant FMU as the robot: one fmi2SetReal, fmi2DoStep, fmi2GetReal per tick.
@@ -131,9 +130,7 @@ class RobotSide:
             raise ValueError(f"timeout {timeout!r} s must be a finite number > 0")
         self.id, self.plant, self.h, self.timeout = robot_id, plant, step_size, timeout
         self.echo = echo
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(bind)
-        self.sock.setblocking(False)
+        self.sock = udp_socket(bind)
         self.address = self.sock.getsockname()
         self.session = new_session()
         self.seq = 0
