@@ -146,6 +146,7 @@ class RobotSide:
         self.trace = deque(maxlen=600_000)
         self.stop_requested = False
         self._once = False
+        self._rebase = False
         # link state
         self.peer = None
         self.ctl_session = None
@@ -220,9 +221,9 @@ class RobotSide:
 
     def _lock(self, m, addr, now):
         """Follow controller session ``m.session`` from command *m* on."""
-        if self.running:
-            self.j_base, self.t_base = self.j, m.t      # a new controller: its time from now
+        if self.running:                  # a new controller: its time from the next tick on
             self._log(f"new controller session {m.session:#010x} from {addr[0]}:{addr[1]}")
+        self._rebase = True
         self.pending.clear()
         self.ctl_session = m.session
         self.rtt_seen = 0
@@ -290,10 +291,20 @@ class RobotSide:
 
     def _start(self, m):
         self.running, self.ended = True, False
-        self.a0 = self.cmd_wall
+        self.a0 = time.perf_counter()
         self.j = self.j_start = self.j_base = 0
         self.t_base = m.t
         self._set_mode("commanded", f"first command from {self.peer[0]}:{self.peer[1]}")
+
+    def _take_time(self):
+        """Take the controller's time: the oldest waiting command sent together with the
+        newest (within half a step: the first two of a run), not one that waited in the
+        socket while this robot was starting (those are older by whole steps)."""
+        newest = self.pending[-1]
+        while newest.sent_ns - self.pending[0].sent_ns > 0.5 * self.h * 1e9:
+            self.pending.popleft()
+        self.j_base, self.t_base = self.j, self.pending[0].t
+        self._rebase = False
 
     def _tick(self, now):
         """One tick; False when the run is over (*once*)."""
@@ -302,6 +313,8 @@ class RobotSide:
             self.late += 1
             self.max_lateness = max(self.max_lateness, now - due)
         self._drain(now)
+        if self._rebase and self.pending:
+            self._take_time()
         self.ticks += 1
         flags = 0
         if self.ended:
