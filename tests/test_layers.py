@@ -31,6 +31,8 @@ LAYERS = (
     ("pipeline",),                                       # the main job
     ("scenario_run",),                                   # a scenario file's run (uses pipeline)
     ("netlink",),                                        # robots over UDP (runs systems, scenarios)
+    ("sweep",),                                          # Monte Carlo sweeps on dask
+    ("ablations",),                                      # the paper's ablations (on the sweeps)
     ("cli", "__init__"),                                 # the command line, the package API
 )
 LAYER = {unit: i for i, units in enumerate(LAYERS) for unit in units}

@@ -209,6 +209,18 @@ def _results_folder(name):
     return Path("results") / safe
 
 
+def _cmd_sweep(args):
+    """``formation sweep``: see :func:`formation_fmu.sweep.command`."""
+    from .sweep import command
+    return command(args)
+
+
+def _cmd_ablations(args):
+    """``formation ablations``: see :func:`formation_fmu.ablations.command`."""
+    from .ablations import command
+    return command(args)
+
+
 def _cmd_export_container(args):
     """``formation export-container [PATH|paper]``: exit 0, 1 (the container failed), 2 (bad input)."""
     from pathlib import Path
@@ -294,6 +306,41 @@ def main(argv=None):
     add_run_options(p)
     p.set_defaults(func=_cmd_run)
     add_hil_parsers(sub)
+    p = sub.add_parser("sweep", help="Monte Carlo sweep of a scenario file on dask "
+                       "(docs/results.md): runs.parquet, sweep.json, distributions.png")
+    p.add_argument("scenario", metavar="FILE.toml|NAME")
+    p.add_argument("--runs", type=int, required=True, help="number of runs")
+    p.add_argument("--vary", action="append", metavar="KEY=DIST",
+                   help="KEY=uniform(a, b) | normal(mu, sigma) | list(v1, ...), KEY a key path "
+                   "of the file (controller.p1, followers[0].x0); repeatable; none: the "
+                   "followers' disturbance seeds vary")
+    p.add_argument("--seed", type=int, default=0, help="the sweep's seed (default 0)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="worker processes of the LocalCluster (default 2)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing dask scheduler (tcp://host:port) instead of a LocalCluster")
+    p.add_argument("--stop-time", type=float, help="[s] (default: the file's)")
+    p.add_argument("--t-from", type=float,
+                   help="[s] end of the transient for the metrics (default 12 s, or 60 %% of "
+                   "a shorter run)")
+    p.add_argument("--out", help="output folder (default: results/sweep-<name>)")
+    p.add_argument("--build-dir", default="build")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_sweep)
+    p = sub.add_parser("ablations", help="the paper's ablations (switching term, boundary layer, "
+                       "model mismatch, disturbance above P, circles): docs/results.md tables, "
+                       "docs/results/*.png")
+    p.add_argument("--groups", nargs="+", metavar="GROUP",
+                   help="switching boundary mismatch disturbance circle (default: all)")
+    p.add_argument("--seeds", type=int, default=4,
+                   help="disturbance seeds per random case (default 4)")
+    p.add_argument("--seed", type=int, default=0, help="seed that draws them (default 0)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--scheduler", metavar="ADDRESS")
+    p.add_argument("--docs", default="docs", help="folder of results.md (default: docs)")
+    p.add_argument("--build-dir", default="build")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_ablations)
     p = sub.add_parser("export-container", help="the system (default: the paper's) as one "
                        "FMI 2.0 co-simulation FMU (fmpy container)")
     p.add_argument("path", nargs="?", default="paper", metavar="PATH|paper",

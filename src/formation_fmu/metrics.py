@@ -5,8 +5,11 @@ structured array (``time`` and ``component.variable`` fields).  The errors are
 computed from the recorded poses with
 :func:`formation_fmu.core.formation.formation_measures`, not from the
 controllers' own ``rho``/``phi`` outputs (those are one step late: the
-controller shows at ``t_(k+1)`` what it measured at ``t_k``).
+controller shows at ``t_(k+1)`` what it measured at ``t_k``).  For sweep tables
+and ablations, :func:`run_metrics` gives one flat dict per run, with the torque
+chattering (:func:`chattering`) beside the errors and the settling time.
 """
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,4 +133,98 @@ def formation_metrics(data, pairs, t_from=T_REQUIREMENT):
         m["settling_time_rho"] = settling_time(t, e_rho, RHO_TOLERANCE)
         m["settling_time_phi"] = settling_time(t, e_phi, PHI_TOLERANCE)
         out[p.follower] = m
+    return out
+
+
+# -- flat figures of one run (sweep tables, ablations) ---------------------------------------
+
+#: Output variables a metrics run needs of each pair (beyond the poses).
+CONTROLLER_OUTPUTS = ("tau_l", "tau_r", "theta_e")
+
+
+def needed_outputs(pairs):
+    """``component.variable`` names :func:`run_metrics` reads, for ``Simulation(outputs=...)``."""
+    names = []
+    for p in pairs:
+        names += [f"{p.leader}.{v}" for v in ("x", "y", "theta")]
+        names += [f"{p.follower}.{v}" for v in ("x", "y")]
+        names += [f"{p.controller}.{v}" for v in CONTROLLER_OUTPUTS]
+    return list(dict.fromkeys(names))
+
+
+def chattering(time, tau, t_from=None):
+    """Total variation of *tau* per second [N.m/s] over ``time >= t_from`` (default: all).
+
+    ``sum |tau_(k+1) - tau_k| / (t_end - t_from)``: 0 for a constant torque,
+    about ``2 A / h`` for a torque switching by A at every step h.
+
+    Examples
+    --------
+    >>> chattering(np.array([0.0, 0.5, 1.0]), np.array([1.0, -1.0, 1.0]))
+    4.0
+    """
+    time, tau = np.asarray(time), np.asarray(tau)
+    keep = slice(None) if t_from is None else time >= t_from - 1e-12
+    t, x = time[keep], tau[keep]
+    if len(t) < 2 or t[-1] <= t[0]:
+        return math.nan
+    return float(np.sum(np.abs(np.diff(x))) / (t[-1] - t[0]))
+
+
+def _settle(time, e_rho, e_phi):
+    """Settling time of both errors (NaN: not settled by the end)."""
+    a = settling_time(time, e_rho, RHO_TOLERANCE)
+    b = settling_time(time, e_phi, PHI_TOLERANCE)
+    return math.nan if a is None or b is None else max(a, b)
+
+
+def run_metrics(data, pairs, t_from):
+    """Per follower and worst over the formation, as one flat dict.
+
+    Parameters
+    ----------
+    data : numpy.ndarray
+        The runner's rows (with :func:`needed_outputs`).
+    pairs : list of formation_fmu.report.Pair
+    t_from : float
+        [s] the end of the transient: RMS errors, chattering and the mean
+        heading error are taken over ``t >= t_from``.
+
+    Returns
+    -------
+    dict
+        ``<follower>.<name>`` and ``worst.<name>`` for: ``final_rho_error`` [m],
+        ``final_phi_error`` [rad] (absolute values), ``rms_rho_error`` [m],
+        ``rms_phi_error`` [rad], ``settling_time`` [s] (both errors within 0.01
+        to the end; NaN: not settled), ``chattering`` [N.m/s] (the larger of
+        tau_l's and tau_r's), ``theta_e`` [rad] (the controller's heading error,
+        mean over the window, signed; ``worst`` is the largest in size).
+    """
+    t = data["time"]
+    late = t >= t_from - 1e-12
+    out = {}
+    worst = {}
+    for p in pairs:
+        e_rho, e_phi = formation_errors(data, p)
+        m = {
+            "final_rho_error": abs(float(e_rho[-1])),
+            "final_phi_error": abs(float(e_phi[-1])),
+            "rms_rho_error": float(np.sqrt(np.mean(e_rho[late] ** 2))) if late.any() else math.nan,
+            "rms_phi_error": float(np.sqrt(np.mean(e_phi[late] ** 2))) if late.any() else math.nan,
+            "settling_time": _settle(t, e_rho, e_phi),
+            "chattering": max(chattering(t, data[f"{p.controller}.{v}"], t_from)
+                              for v in ("tau_l", "tau_r")),
+            "theta_e": (float(np.mean(data[f"{p.controller}.theta_e"][late])) if late.any()
+                        else math.nan),
+        }
+        for k, v in m.items():
+            out[f"{p.follower}.{k}"] = v
+            worst.setdefault(k, []).append(v)
+    for k, values in worst.items():
+        if any(math.isnan(v) for v in values):      # not settled / no window: the worst
+            out[f"worst.{k}"] = math.nan
+        elif k == "theta_e":
+            out[f"worst.{k}"] = max(values, key=abs)
+        else:
+            out[f"worst.{k}"] = max(values)
     return out

@@ -56,10 +56,11 @@ def check_robot(p, prefix=""):
 
 
 def check_gains(g):
-    """Check a :data:`Gains`: every gain > 0, epsilon >= 0."""
-    for name in ("k1", "k2", "k3", "l1", "l2", "p1", "p2", "kappa1"):
+    """Check a :data:`Gains`: every gain > 0; p1, p2 and epsilon >= 0 (P = 0: no switching term)."""
+    for name in ("k1", "k2", "k3", "l1", "l2", "kappa1"):
         check_positive(name, getattr(g, name))
-    check_nonnegative("epsilon", g.epsilon)
+    for name in ("p1", "p2", "epsilon"):
+        check_nonnegative(name, getattr(g, name))
 
 
 #: The range of an FMI 2.0 Integer (``fmi2Integer`` is a C ``int``: 32 bits).

@@ -1,0 +1,75 @@
+"""The ablation cases: each is a valid scenario, and the parts that are not the paper's
+(P = 0, a constant disturbance through f1_ext/f2_ext, plant values off the nominal ones)
+reach the FMUs. Short runs only; the full study is `formation ablations` (docs/results.md)."""
+import math
+import shutil
+
+import pytest
+
+from formation_fmu import scenario_run
+from formation_fmu.ablations import GROUPS, case_data, cases, heading_gap, table
+from formation_fmu.scenario_file import from_data
+
+
+@pytest.fixture(scope="module")
+def build_dir(fmu_dir, tmp_path_factory):
+    d = tmp_path_factory.mktemp("build")
+    shutil.copytree(fmu_dir, d / "fmus")
+    return d
+
+
+def test_every_group_has_cases_and_every_case_is_a_valid_scenario():
+    cs = cases()
+    assert [g for g in GROUPS if any(c.group == g for c in cs)] == list(GROUPS)
+    for c in cs:
+        from_data(case_data(c, (11, 12) if c.random else None), c.label)
+
+
+def _case(label_part):
+    return next(c for c in cases() if label_part in c.label)
+
+
+def _short(case, build_dir, tmp_path, stop=0.02):
+    sf = from_data(case_data(case, (1, 2) if case.random else None), case.label)
+    res, _ = scenario_run.run(sf, tmp_path, build_dir=build_dir, stop_time=stop, echo=None,
+                              progress=False)
+    return sf, res.data
+
+
+def test_constant_disturbance_reaches_the_plants_through_f_ext(build_dir, tmp_path):
+    _, d = _short(_case("constant, f1 = f2 = 2"), build_dir, tmp_path)
+    for f in ("follower1", "follower2"):
+        assert (d[f"{f}.f1"][1:] == 2.0).all() and (d[f"{f}.f2"][1:] == 2.0).all()
+
+
+def test_p_zero_is_accepted_and_changes_the_torques(build_dir, tmp_path):
+    _, off = _short(_case("P = 0"), build_dir, tmp_path / "a")
+    _, on = _short(_case("P = diag"), build_dir, tmp_path / "b")
+    assert (off["controller1.tau_l"][2:] != on["controller1.tau_l"][2:]).all()
+
+
+def test_mismatch_sets_the_plant_not_the_controller():
+    c = _case("plant m +30 %, I -30 %")
+    sc = from_data(case_data(c, (1, 2)), "m").scenario
+    assert sc.component("follower1").parameters["m"] == pytest.approx(13.0)
+    assert sc.component("follower1").parameters["I"] == pytest.approx(0.238)
+    assert sc.component("controller1").parameters["m"] == 10.0
+    assert sc.component("controller1").parameters["I"] == 0.34
+
+
+@pytest.mark.parametrize("d_f, d_l, radius, want", [
+    (1.5, 0.0, 10.0, -math.asin(0.15)),                   # docs/control-law.md section 7
+    (math.sqrt(2), math.sqrt(2), 5.0, -math.asin(math.sqrt(2) / (5 + math.sqrt(2)))),
+])
+def test_heading_gap(d_f, d_l, radius, want):
+    assert heading_gap(d_f, d_l, radius) == pytest.approx(want, abs=1e-15)
+
+
+def test_table_gives_median_and_range_and_counts_unsettled():
+    c = _case("P = 0")
+    rows = [{"status": "ok", "worst.rms_rho_error": v, "worst.rms_phi_error": 0.1,
+             "worst.settling_time": s, "worst.chattering": 5.0}
+            for v, s in ((1e-3, 9.0), (3e-3, math.nan), (2e-3, 10.0))]
+    text = table("switching", [(c, rows)])
+    assert "2.00e-03 [1.00e-03, 3.00e-03]" in text
+    assert "9.50 [9.00, 10.00] (1 of 3: none)" in text

@@ -1,0 +1,194 @@
+"""Monte Carlo sweeps on dask: draws, failures as rows, a LocalCluster, and a cluster of
+separate processes started with dask's own command-line tools, one worker killed mid-sweep."""
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation_fmu.cli import main
+from formation_fmu.scenario_file import builtin
+from formation_fmu.sweep import (SweepError, Vary, apply_draw, draw_runs, read_table, run_one,
+                                 read_fmus, set_path, sweep)
+
+DASK = Path(sys.executable).with_name("dask")
+
+
+@pytest.mark.parametrize("text, kind, args", [
+    ("controller.p1=uniform(0.5, 1.5)", "uniform", (0.5, 1.5)),
+    ("followers[0].seed=uniform(1, 10)", "uniform", (1, 10)),
+    ("followers[1].x0 = normal(1.0, 0.1)", "normal", (1.0, 0.1)),
+    ('leader.profile=list("line", "circle")', "list", ("line", "circle")),
+    ("controller.epsilon=list(0.0, 0.01, 0.1)", "list", (0.0, 0.01, 0.1)),
+])
+def test_vary_parses(text, kind, args):
+    v = Vary.parse(text)
+    assert (v.kind, v.args) == (kind, args)
+
+
+@pytest.mark.parametrize("text, words", [
+    ("controller.p1", "expected KEY="),
+    ("controller.p1=beta(1, 2)", "expected KEY="),
+    ("controller.p1=uniform(2, 1)", "a <= b"),
+    ("controller.p1=uniform(1)", "two finite numbers"),
+    ("controller.p1=normal(0, -1)", "sigma >= 0"),
+    ("controller.p1=list()", "at least one"),
+    ("followers[x].x0=list(1)", "not a key"),
+    ("controller.p1=list(abc)", "not a value"),
+])
+def test_bad_vary_is_one_clear_error(text, words):
+    with pytest.raises(SweepError, match=words):
+        Vary.parse(text)
+
+
+def test_draws_are_reproducible_and_seeds_vary_alone():
+    data = builtin("paper").data
+    a, b = draw_runs(data, 5, [], seed=3), draw_runs(data, 5, [], seed=3)
+    assert a == b
+    assert sorted(a[0]) == ["followers[0].seed", "followers[1].seed"]
+    assert len({d["followers[0].seed"] for d in a}) == 5
+    assert draw_runs(data, 5, [], seed=4) != a
+    ints = draw_runs(data, 50, [Vary.parse("followers[0].seed=uniform(1, 3)")], 0)
+    assert {d["followers[0].seed"] for d in ints} == {1, 2, 3}
+    cyc = draw_runs(data, 4, [Vary.parse("controller.p1=list(1.0, 0.0)")], 0)
+    assert [d["controller.p1"] for d in cyc] == [1.0, 0.0, 1.0, 0.0]
+
+
+def test_set_path_creates_tables_and_checks_indices():
+    data = {"followers": [{"x0": 0.0}]}
+    set_path(data, "controller.p1", 2.0)
+    set_path(data, "followers[0].x0", 1.5)
+    assert data == {"followers": [{"x0": 1.5}], "controller": {"p1": 2.0}}
+    with pytest.raises(SweepError, match=r"followers\[3\] does not exist \(followers has 1"):
+        set_path(data, "followers[3].x0", 1.0)
+    assert apply_draw(data, {"controller.p1": 3.0})["controller"]["p1"] == 3.0
+    assert data["controller"]["p1"] == 2.0          # a copy
+
+
+def test_a_failing_run_is_a_row_with_its_error(fmu_dir):
+    """Run in this process: a value the controller refuses (p1 < 0)."""
+    data = apply_draw(builtin("paper").data, {"controller.p1": -1.0})
+    row = run_one(7, data, {m: str(fmu_dir / f"{m}.fmu") for m in read_fmus(fmu_dir)},
+                  stop_time=0.01)
+    assert row["status"] == "failed"
+    assert "controller.p1 = -1.0" in row["error"] and "run 7" in row["error"]
+
+
+def test_localcluster_sweep_reports_every_run(fmu_dir, tmp_path):
+    """4 runs of the paper (0.3 s) on a LocalCluster of 2 processes: p1 = 1, 0 run, -1 fails."""
+    res = sweep(builtin("paper"), 4, ["controller.p1=list(1.0, 0.0, -1.0)"], seed=1,
+                out_dir=tmp_path, workers=2, stop_time=0.3, fmu_dir=fmu_dir, progress=False,
+                echo=None)
+    rows = read_table(res.table)
+    assert [r["run"] for r in rows] == [0, 1, 2, 3]
+    assert [r["controller.p1"] for r in rows] == [1.0, 0.0, -1.0, 1.0]
+    assert [r["status"] for r in rows] == ["ok", "ok", "failed", "ok"]
+    assert "controller.p1 = -1.0" in rows[2]["error"]
+    assert rows[0]["worst.final_rho_error"] == rows[3]["worst.final_rho_error"]  # same values
+    assert rows[0]["worst.chattering"] > 0.0
+    assert len({r["worker"] for r in rows if r["worker"]}) >= 1
+    info = json.loads((tmp_path / "sweep.json").read_text())
+    assert info["finished"] == 4 and info["failed"] == 1 and not info["interrupted"]
+    assert (tmp_path / "distributions.png").is_file()
+
+
+def test_cli_sweep_bad_input_exit_2(tmp_path, capsys):
+    assert main(["sweep", "paper", "--runs", "2", "--vary", "controller.pp1=list(1.0)",
+                 "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller.pp1 = 1.0" in err[0] and "unknown key" in err[0]
+    assert main(["sweep", "paper", "--runs", "2", "--vary", "followers[5].x0=list(1.0)",
+                 "--out", str(tmp_path)]) == 2
+    assert "followers[5] does not exist" in capsys.readouterr().err
+
+
+def _stop(procs):
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+    deadline = time.monotonic() + 15
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout=10)
+
+
+@pytest.mark.slow
+def test_sweep_on_a_cli_cluster_survives_a_killed_worker(fmu_dir, tmp_path):
+    """`dask scheduler` and two `dask worker` processes on 127.0.0.1; after the first result the
+    worker that computed it is killed (its whole process group): every run is still reported."""
+    from dask.distributed import Client
+    sched_file = tmp_path / "scheduler.json"
+    log = open(tmp_path / "dask.log", "w")
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+             "--scheduler-file", str(sched_file)], stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True))
+        deadline = time.monotonic() + 60
+        while not sched_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        for name in ("wA", "wB"):
+            procs.append(subprocess.Popen(
+                [str(DASK), "worker", address, "--name", name, "--nworkers", "1",
+                 "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"],
+                stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
+        with Client(address, timeout=30) as c:
+            c.wait_for_workers(2, timeout=60)
+            names = {a: w["name"] for a, w in c.scheduler_info()["workers"].items()}
+        by_name = {"wA": procs[1], "wB": procs[2]}
+        killed = []
+
+        def kill_first(row):
+            if not killed and row["worker"] in names:
+                victim = by_name[names[row["worker"]]]
+                os.killpg(victim.pid, signal.SIGKILL)
+                killed.append(names[row["worker"]])
+
+        res = sweep(builtin("paper"), 10, [], seed=5, out_dir=tmp_path / "out",
+                    scheduler=address, stop_time=0.5, fmu_dir=fmu_dir, progress=False,
+                    on_result=kill_first, echo=None)
+    finally:
+        _stop(procs)
+        log.close()
+    assert killed
+    rows = read_table(res.table)
+    assert [r["run"] for r in rows] == list(range(10))
+    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+    survivor = next(a for a, n in names.items() if n != killed[0])
+    later = [r for r in rows[1:]]
+    assert any(r["worker"] == survivor for r in later)
+    assert all(p.poll() is not None for p in procs)
+    # the sweep's seed fixes the draws: the same seeds as a sweep drawn again
+    again = draw_runs(builtin("paper").data, 10, [], seed=5)
+    assert [r["followers[0].seed"] for r in rows] == [d["followers[0].seed"] for d in again]
+    assert all(math.isfinite(r["worst.final_rho_error"]) for r in rows)
+    assert np.all(np.array([r["wall_time"] for r in rows]) > 0)
+
+
+def test_ctrl_c_keeps_the_finished_runs(fmu_dir, tmp_path):
+    """A KeyboardInterrupt in the collecting loop (where Ctrl-C lands) after two results:
+    the two rows are written, the rest cancelled, the sweep says it was interrupted."""
+    seen = []
+
+    def interrupt(row):
+        seen.append(row["run"])
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    res = sweep(builtin("paper"), 8, [], seed=2, out_dir=tmp_path, workers=1, stop_time=0.3,
+                fmu_dir=fmu_dir, progress=False, on_result=interrupt, echo=None)
+    rows = read_table(res.table)
+    assert sorted(r["run"] for r in rows) == sorted(seen)
+    assert res.info["interrupted"] and res.info["finished"] == 2
+    assert json.loads((tmp_path / "sweep.json").read_text())["interrupted"] is True
