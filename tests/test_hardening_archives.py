@@ -290,3 +290,37 @@ def test_a_folder_without_its_fmus_says_which_it_uses(fmus, tmp_path, capsys, mo
     assert capsys.readouterr().out.splitlines() == notes + ["ssp: no problems"]
     assert main(["run", "ssp", "--no-progress", "--stop-time", "0.002", "--out", "out"]) == 0
     assert capsys.readouterr().out.splitlines()[:3] == notes
+
+
+# -- what the external-tool adapters hand to libcosim and ecos (they extract without bounds) --
+def test_the_external_adapters_check_the_archive_and_its_fmus(paper_ssp, model_description,
+                                                              tmp_path):
+    from formation_fmu.external.common import ExternalToolError, summary
+    assert summary(paper_ssp).step_size == 0.001
+    with zipfile.ZipFile(paper_ssp) as z:
+        entries = [(i.filename, z.read(i)) for i in z.infolist()]
+    bomb = write_zip(tmp_path / "bomb.ssp", entries + [("resources/big.bin", ("zeros", 2**31))])
+    with pytest.raises(ExternalToolError, match=re.escape(f"{bomb}!/resources/big.bin: "
+                                                          "2147483648 bytes uncompressed")):
+        summary(bomb)
+    inner = write_zip(tmp_path / "RobotPlant.fmu", [
+        ("modelDescription.xml", model_description),
+        ("binaries/linux64/RobotPlant.so", ("zeros", 64 * MiB))])
+    nested = repack(paper_ssp, tmp_path / "nested.ssp",
+                    {"resources/RobotPlant.fmu": inner.read_bytes()})
+    with pytest.raises(ExternalToolError, match=re.escape(
+            f"{nested}!/resources/RobotPlant.fmu!/binaries/linux64/RobotPlant.so: ")):
+        summary(nested)
+
+
+def test_the_external_adapters_keep_binding_sources_in_the_folder(tmp_path):
+    from pathlib import Path
+
+    from formation_fmu.external.common import ExternalToolError, summary
+    d = tmp_path / "ssp"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "ssp", d)
+    shutil.copy(d / "leader.ssv", tmp_path / "outside.ssv")
+    ssd = d / "SystemStructure.ssd"
+    ssd.write_text(ssd.read_text().replace('source="leader.ssv"', 'source="../outside.ssv"'))
+    with pytest.raises(ExternalToolError, match=r"'\.\./outside\.ssv' points outside the folder"):
+        summary(d)

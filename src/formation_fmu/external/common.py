@@ -13,6 +13,9 @@ from typing import Dict, List, Optional
 import numpy as np
 from defusedxml import ElementTree as ET
 
+from .. import zipsafe
+from ..ssp.safexml import MAX_XML_BYTES
+
 SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
 SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
 FFMU = "{urn:formation-fmu:ssp}"
@@ -71,19 +74,57 @@ class SspSummary:
 
 
 def _reader(path):
-    """A function ``read(name) -> bytes`` for a file inside the .ssp archive or folder."""
+    """A function ``read(name) -> bytes`` for a file inside the .ssp archive or folder.
+
+    The tools extract an archive themselves, without bounds: it is checked here
+    first, with every FMU inside it (:mod:`formation_fmu.zipsafe`, one budget).
+    A name (a binding's ``source``) may not leave the folder.
+    """
     path = Path(path)
     if path.is_dir():
-        return lambda name: (path / name).read_bytes()
+        root = path.resolve()
+
+        def read_file(name):
+            p = (path / name).resolve()
+            if root not in p.parents:
+                raise ExternalToolError(f"{path}: {name!r} points outside the folder")
+            return p.read_bytes()
+        return read_file
     if not path.is_file():
         raise ExternalToolError(f"{path}: no such .ssp file or folder")
     if not zipfile.is_zipfile(path):
         raise ExternalToolError(f"{path}: not an .ssp archive (not a zip file)")
+    _check_archive(path)
 
     def read(name):
         with zipfile.ZipFile(path) as z:
-            return z.read(name)
+            info = z.getinfo(name)
+            if info.file_size > MAX_XML_BYTES:
+                raise ExternalToolError(f"{zipsafe.member(path, name)}: {info.file_size} bytes "
+                                        f"(more than {MAX_XML_BYTES})")
+            return z.read(info)
     return read
+
+
+def _check_archive(path):
+    """ExternalToolError unless the .ssp and each FMU in it pass :func:`zipsafe.check`."""
+    budget = zipsafe.Budget()
+    try:
+        with zipsafe.open_zip(path) as z:
+            zipsafe.check(z, str(path), budget)
+            for info in z.infolist():
+                if not info.filename.lower().endswith(".fmu"):
+                    continue
+                inner = zipsafe.member(path, info.filename)
+                with z.open(info) as f:
+                    try:
+                        fmu = zipfile.ZipFile(f)
+                    except zipsafe.CORRUPT as exc:
+                        raise zipsafe.ArchiveError(f"not a zip archive ({exc})", inner) from None
+                    with fmu:
+                        zipsafe.check(fmu, inner, budget)
+    except zipsafe.ArchiveError as exc:
+        raise ExternalToolError(f"{exc} (not handed to the tool)") from None
 
 
 def summary(path):
