@@ -5,8 +5,9 @@ Usage: python benchmarks/bench_native.py [--rounds 3] [--steps 20000] [--tools r
 
 1. Per FMU: one communication step through fmpy's FMU2Slave = setReal(all inputs) +
    doStep (1 ms) + getReal(all outputs) (benchmarks/bench_fmus.py's measurement),
-   and the raw ctypes ``fmi2DoStep`` alone (the FMU's own cost plus one ctypes call),
-   ``--steps`` steps per run; the native and the Python FMU of a model alternate,
+   and the raw ctypes ``fmi2DoStep`` alone (the FMU's own cost plus one ctypes call; median),
+   ``--steps`` steps per run; and each native FMU's ``fmi2DoStep`` in a C loop without
+   Python (benchmarks/native_dostep.c, ten times ``--steps`` steps); the native and the Python FMU of a model alternate,
    one run each per round.
 2. The paper's system (5 FMUs, 0-20 s at 1 ms) on build/ssp/paper.ssp and
    build/ssp/paper-native.ssp (built if missing), each run in a fresh process,
@@ -95,19 +96,50 @@ def measure_system(tool, ssp, impl):
 
 
 def time_raw_dostep(path, name, steps, inputs):
-    """Seconds per raw fmi2DoStep call (inputs set once), in us."""
+    """Median [us] of the raw fmi2DoStep call (inputs set once), each call timed."""
+    import numpy as np
+
     from formation_fmu.fmuhost import Slave
     s = Slave(path, name)
     s.initialize()
     if inputs:
         s.set(**inputs)
     do_step, c = s.fmu._functions["fmi2DoStep"], s.fmu.component
-    t0 = time.perf_counter()
+    clock, dt = time.perf_counter, np.empty(steps)
     for k in range(steps):
+        t0 = clock()
         do_step(c, k * 1e-3, 1e-3, 1)
-    dt = (time.perf_counter() - t0) / steps * 1e6
+        dt[k] = clock() - t0
     s.close()
-    return dt
+    return float(np.median(dt)) * 1e6
+
+
+def c_loop(rounds, steps):
+    """us per fmi2DoStep of each native FMU in benchmarks/native_dostep.c, per round."""
+    import shutil
+    import tempfile
+    import zipfile
+    from xml.etree import ElementTree as ET
+
+    from formation_fmu.build import MODELS
+    out = {m: [] for m in MODELS}
+    with tempfile.TemporaryDirectory(prefix="bench_native_") as tmp:
+        tmp = Path(tmp)
+        exe = tmp / "native_dostep"
+        for model in MODELS:
+            with zipfile.ZipFile(ROOT / "build" / "fmus-native" / f"{model}.fmu") as z:
+                z.extractall(tmp / model)
+        subprocess.run([shutil.which("gcc") or "gcc", "-O2", "-I", str(tmp / MODELS[0] / "sources"),
+                        str(Path(__file__).with_name("native_dostep.c")), "-o", str(exe), "-ldl"],
+                       check=True)
+        for _ in range(rounds):
+            for model in MODELS:
+                guid = ET.parse(tmp / model / "modelDescription.xml").getroot().get("guid")
+                so = tmp / model / "binaries" / "linux64" / f"{model}.so"
+                res = subprocess.run([str(exe), str(so), guid, str(10 * steps)], check=True,
+                                     capture_output=True, text=True)
+                out[model].append(float(res.stdout.split()[-1]))
+    return out
 
 
 def bench_fmus(rounds, steps):
@@ -132,6 +164,10 @@ def bench_fmus(rounds, steps):
             (mp, lp, hp), (mn, ln, hn) = _stats(meds[kind, "python"]), _stats(meds[kind, "native"])
             print(f"{model:<22}{label:<11}{mp:>8.2f} ({lp:.2f}-{hp:.2f}){mn:>10.2f} "
                   f"({ln:.2f}-{hn:.2f}){mp / mn:>12.1f}")
+    print(f"native fmi2DoStep in a C loop without Python ({10 * steps} steps, {rounds} rounds) [us]")
+    for model, values in c_loop(rounds, steps).items():
+        m, lo, hi = _stats(values)
+        print(f"{model:<22}{m:>8.3f} ({lo:.3f}-{hi:.3f})")
 
 
 def bench_system(rounds, tools, ssps):
