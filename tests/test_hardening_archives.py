@@ -324,3 +324,14 @@ def test_the_external_adapters_keep_binding_sources_in_the_folder(tmp_path):
     ssd.write_text(ssd.read_text().replace('source="leader.ssv"', 'source="../outside.ssv"'))
     with pytest.raises(ExternalToolError, match=r"'\.\./outside\.ssv' points outside the folder"):
         summary(d)
+
+
+def test_a_zip_with_its_first_byte_cut_is_a_corrupt_archive_not_an_oserror(tmp_path):
+    # found by tests/test_hardening_fuzz.py: the header offset points before the file
+    good = write_zip(tmp_path / "good.zip", [("a.txt", b"hello" * 100)])
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(good.read_bytes()[1:])
+    with pytest.raises(zipsafe.ArchiveError, match=re.escape(f"{bad}!/a.txt: corrupt entry")):
+        zipsafe.extract(bad, tmp_path / "out")
+    with pytest.raises(zipsafe.ArchiveError, match=re.escape(f"{bad}!/a.txt: corrupt entry")):
+        zipsafe.read(bad, "a.txt")

@@ -184,3 +184,38 @@ def test_mutated_ssp_archives(paper_ssp, tmp_path, ops, raw):
     if raw is not None:
         path.write_bytes(_mutate_bytes(path.read_bytes(), *raw))
     check_property(path)
+
+
+# -- paths: a name from a file as a folder ---------------------------------------------------
+@settings(max_examples=300, deadline=None, derandomize=True, database=None)
+@given(name=st.text(max_size=300) | st.sampled_from(["..", ".", "../x", "/", "//x", "a/../..",
+                                                      "\\..\\x", "C:\\x", "~", "$HOME"]))
+def test_folder_name_stays_one_folder_inside(name):
+    from formation_fmu.paths import MAX_FOLDER_NAME, folder_name
+    safe = folder_name(name)
+    assert 0 < len(safe) <= MAX_FOLDER_NAME and not safe.startswith(".")
+    assert set(safe) <= set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_.-")
+    root = Path("/results")
+    assert (root / safe).resolve().parent == root
+
+
+# -- archives: any bytes given to zipsafe ----------------------------------------------------
+@SETTINGS
+@given(cut=st.tuples(st.integers(0, 4000), st.integers(0, 64)), insert=st.binary(max_size=32))
+def test_zipsafe_on_mutated_zips(tmp_path_factory, cut, insert):
+    from formation_fmu import zipsafe
+    d = tmp_path_factory.mktemp("z")
+    good = d / "good.zip"
+    with zipfile.ZipFile(good, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", b"<fmiModelDescription/>" * 20)
+        z.writestr("resources/a.txt", b"a" * 3000)
+        z.writestr("binaries/linux64/x.so", bytes(range(256)) * 4)
+    bad = d / "bad.zip"
+    bad.write_bytes(_mutate_bytes(good.read_bytes(), cut, insert))
+    try:
+        zipsafe.extract(bad, d / "out")
+        zipsafe.read(bad, "modelDescription.xml")
+    except zipsafe.ArchiveError as exc:
+        assert str(exc).startswith(str(bad)) and "\n" not in str(exc)
+    for p in (d / "out").rglob("*") if (d / "out").exists() else ():
+        assert (d / "out").resolve() in p.resolve().parents

@@ -20,7 +20,6 @@ Messages name the archive and the entry as ``outer.ssp!/resources/X.fmu!/entry``
 (see :func:`member`), never a temporary extraction folder.
 """
 import re
-import shutil
 import stat
 import zipfile
 import zlib
@@ -191,7 +190,7 @@ def read(path, name, display=None, budget=None, limit=None):
                                member(display, name), name)
         try:
             return zf.read(info)
-        except CORRUPT as exc:
+        except (*CORRUPT, OSError) as exc:
             raise ArchiveError(f"corrupt entry: {exc}", member(display, name), name) from None
 
 
@@ -222,9 +221,18 @@ def extract(path, dest, display=None, budget=None):
                 continue
             target.parent.mkdir(parents=True, exist_ok=True)
             try:
-                with zf.open(info) as src, open(target, "wb") as out:
-                    shutil.copyfileobj(src, out, 2**20)
-            except CORRUPT as exc:
+                src = zf.open(info)
+            except (*CORRUPT, OSError) as exc:     # OSError: a header offset out of the file
                 raise ArchiveError(f"corrupt entry: {exc}", member(display, info.filename),
                                    info.filename) from None
+            with src, open(target, "wb") as out:   # OSError here: *dest* cannot be written
+                while True:
+                    try:
+                        chunk = src.read(2**20)
+                    except (*CORRUPT, OSError) as exc:
+                        raise ArchiveError(f"corrupt entry: {exc}",
+                                           member(display, info.filename), info.filename) from None
+                    if not chunk:
+                        break
+                    out.write(chunk)
     return dest
