@@ -31,11 +31,16 @@ import tempfile
 from pathlib import Path
 
 
-def count(cmd, runs, ok_codes=(0,), env=None, cwd=None, timeout=600):
-    """Run *cmd* *runs* times; return (Counter of exit statuses, first bad stderr line)."""
+def count(cmd, runs, ok_codes=(0,), env=None, cwd=None, timeout=600, progress=0):
+    """Run *cmd* *runs* times; return (Counter of exit statuses, first bad stderr line).
+
+    With *progress* > 0, a line goes to stderr every *progress* runs.
+    """
     statuses = collections.Counter()
     first_bad = ""
-    for _ in range(runs):
+    for i in range(runs):
+        if progress and i and i % progress == 0:
+            print(f"  ... {i} runs: {dict(statuses)}", file=sys.stderr, flush=True)
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd,
                               timeout=timeout)
         statuses[proc.returncode] += 1
@@ -75,7 +80,7 @@ def main(argv=None):
                 report(f"fmpy simulate {fmu.name}", args.runs, statuses, first)
     if args.sessions:
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *args.tests]
-        statuses, first = count(cmd, args.sessions, ok_codes=(0, 1), timeout=3600)
+        statuses, first = count(cmd, args.sessions, ok_codes=(0, 1), timeout=3600, progress=5)
         report(f"pytest {' '.join(args.tests)}", args.sessions, statuses, first, (0, 1))
         if statuses.get(1):
             print(f"  ({statuses[1]} sessions had a failing test)")
