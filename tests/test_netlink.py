@@ -317,3 +317,28 @@ def test_a_robot_that_does_not_answer_is_an_error(paper):
             _run(paper, [f"udp://127.0.0.1:{s.getsockname()[1]}"], 0.1, connect_timeout=0.3)
     finally:
         s.close()
+
+
+@pytest.mark.slow
+def test_paper_scenario_through_the_link_gives_the_offline_answer(paper_ssp, tmp_path):
+    """20 s at 1 kHz in real time: bit for bit until the first late message; after it, on the
+    robots' time, within the paper's band of the offline errors when the controller side kept
+    pace (measured), else bounded (docs/hil.md, "Same answer")."""
+    from formation_fmu.netlink.compare import compare
+    offline, hil, link, s = compare(paper_ssp, 20.0, work=tmp_path)
+    assert s["bit_identical_before"] and s["exact_until_point"] >= 1
+    for f in ("follower1", "follower2"):
+        assert s["offline"][f]["requirement_met"]
+        d = s["difference"][f]
+        assert np.isfinite(d["max_abs_diff_rho_error"]) and np.isfinite(d["max_abs_diff_phi_error"])
+    r = s["link"]
+    kept_pace = r["max_lateness"] <= HOLD and r["points_missed_deadline"] <= 0.05 * r["points"]
+    if kept_pace and all(s["difference"][f]["rows_compared"] > 0.9 * r["points"]
+                         for f in ("follower1", "follower2")):
+        for f in ("follower1", "follower2"):
+            d = s["difference"][f]
+            assert d["max_abs_diff_rho_error_t_ge_12"] <= 0.01, d
+            assert d["max_abs_diff_phi_error_t_ge_12"] <= 0.01, d
+            assert s["hil"][f]["requirement_met"], s["hil"][f]
+    else:                  # a starved machine: the link's rules held all the same
+        _check_rules(hil, link)

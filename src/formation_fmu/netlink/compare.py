@@ -41,6 +41,28 @@ def exact_prefix(offline, hil, link, traces):
     return k, same
 
 
+def on_robot_time(hil, link, follower):
+    """*follower*'s rows of the link on the robot's time: row ``j`` holds the leader at
+    ``t_j`` and the follower's state stamped ``t_j`` (the one a point used; the last if
+    several).
+
+    While the controller side lags the wall clock, a point ``t_k`` uses a state the robot
+    measured later (negative age); comparing it with the leader at ``t_k`` would show the
+    lag, not where the robot was.  Returns ``(view, rows)``: the rows with a state of that
+    follower and their indices (the same rows of the offline run)."""
+    n = len(hil)
+    view = hil.copy()
+    ts = hil["time"] - hil[f"{follower}.state_age"]
+    ok = np.isfinite(ts)
+    j = np.rint(ts[ok] / link.h).astype(np.intp)
+    inside = (j >= 0) & (j < n)
+    src, j = np.flatnonzero(ok)[inside], j[inside]
+    for name in ("x", "y", "theta", "v", "omega"):
+        view[f"{follower}.{name}"][j] = hil[f"{follower}.{name}"][src]
+    rows = np.unique(j)
+    return view[rows], rows
+
+
 def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_age=0.002,
             work=None):
     """Run offline and through the link; return ``(offline, hil, link, summary dict)``."""
@@ -72,12 +94,16 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
                   for i in range(1, n + 1)]
     hil = result.data
     pairs = formation_pairs(system, sim.value)
-    m_off, m_hil = formation_metrics(offline, pairs), formation_metrics(hil, pairs)
-    diff = {}
+    m_off, m_hil, diff, aligned = formation_metrics(offline, pairs), {}, {}, {}
     for p in pairs:
-        (ro, po), (rh, ph) = formation_errors(offline, p), formation_errors(hil, p)
-        late = offline["time"] >= 12.0 - 1e-12
+        view, rows = on_robot_time(hil, link, p.follower)
+        aligned[p.follower] = view
+        m_hil.update(formation_metrics(view, [p]))
+        off = offline[rows]
+        (ro, po), (rh, ph) = formation_errors(off, p), formation_errors(view, p)
+        late = off["time"] >= 12.0 - 1e-12
         diff[p.follower] = {
+            "rows_compared": int(len(rows)),
             "max_abs_diff_rho_error": float(np.max(np.abs(ro - rh))),
             "max_abs_diff_phi_error": float(np.max(np.abs(po - ph))),
             "max_abs_diff_rho_error_t_ge_12": float(np.max(np.abs(ro - rh)[late]))
@@ -89,25 +115,28 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
                "max_age": max_age, "offline": m_off, "hil": m_hil, "difference": diff,
                "exact_until_point": k, "exact_until_time": k * link.h,
                "bit_identical_before": same, "link": link.report()}
-    link.pairs = pairs
+    link.pairs, link.aligned = pairs, aligned
     return offline, hil, link, summary
 
 
 def plot(offline, hil, pairs, path, title):
-    """Formation errors of both runs over time (top rho, bottom phi) and their zoom."""
+    """Formation errors of both runs over time (top rho, bottom phi) and their zoom;
+    *hil*: ``{follower: its rows on the robot's time}`` (:func:`on_robot_time`)."""
     from ..report import _plt
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.2), sharex="col",
                              gridspec_kw={"width_ratios": (1.6, 1)})
     colors = ("tab:blue", "tab:red", "tab:green", "tab:purple")
     for i, p in enumerate(pairs):
-        eo, eh = formation_errors(offline, p), formation_errors(hil, p)
+        data = hil[p.follower]
+        eo, eh = formation_errors(offline, p), formation_errors(data, p)
         for r in (0, 1):
-            for c, zoom in ((0, slice(None)), (1, offline["time"] >= 10.0)):
+            for c, t0 in ((0, -np.inf), (1, 10.0)):
                 ax = axes[r, c]
-                ax.plot(offline["time"][zoom], eo[r][zoom], color=colors[i], lw=1.4,
+                zo, zh = offline["time"] >= t0, data["time"] >= t0
+                ax.plot(offline["time"][zo], eo[r][zo], color=colors[i], lw=1.4,
                         label=f"{p.follower} offline")
-                ax.plot(hil["time"][zoom], eh[r][zoom], color="k" if i == 0 else "0.45",
+                ax.plot(data["time"][zh], eh[r][zh], color="k" if i == 0 else "0.45",
                         lw=0.9, ls="--", label=f"{p.follower} through the link")
     for r, label in ((0, "rho_d - rho [m]"), (1, "phi_d - phi [rad]")):
         for a in axes[r]:
@@ -133,21 +162,27 @@ def main(argv=None):
     ap.add_argument("--stop-time", type=float, default=20.0)
     ap.add_argument("--loss", type=float, default=0.0, help="datagrams lost each way (0 .. 1)")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--max-age", type=float, default=0.002, help="[s] (formation run's)")
+    ap.add_argument("--hold-time", type=float, default=0.02, help="[s] (formation run's)")
+    ap.add_argument("--name", help="file name (default: hil_vs_offline, hil_lossN_vs_offline)")
     a = ap.parse_args(argv)
     from ..build import ensure_built
     path = ensure_built("build", echo=None) if a.system == "paper" else a.system
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    name = f"hil_loss{round(a.loss * 100)}_vs_offline" if a.loss else "hil_vs_offline"
-    offline, hil, link, summary = compare(path, a.stop_time, a.loss, a.seed, work=out)
+    name = a.name or (f"hil_loss{round(a.loss * 100)}_vs_offline" if a.loss else
+                      "hil_vs_offline")
+    offline, hil, link, summary = compare(path, a.stop_time, a.loss, a.seed, a.hold_time,
+                                          a.max_age, work=out)
     for i in range(1, len(link.peers) + 1):
         (out / f"robot{i}.csv").unlink()
     r = summary["link"]
     title = ("paper scenario, offline and through the link at 1 kHz"
              + (f", {a.loss:.0%} datagrams lost each way" if a.loss else "")
+             + f", max age {a.max_age * 1e3:g} ms"
              + f"\n(points late {r['points_late']}/{r['points']}, held or stopped "
              + f"{sum(rb['points']['holding'] + rb['points']['safe_stop'] for rb in r['robots'])})")
-    plot(offline, hil, link.pairs, out / f"{name}.png", title)
+    plot(offline, link.aligned, link.pairs, out / f"{name}.png", title)
     (out / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
     d = summary["difference"]
     print(f"wrote {out / name}.png and .json; exact until t = {summary['exact_until_time']:.3f} s "
