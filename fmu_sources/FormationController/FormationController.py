@@ -78,6 +78,9 @@ class FormationController(Fmi2Slave):
                             self.kappa1, self.epsilon)
         self._robot = RobotParams(self.m, self.I, self.r, self.b, self.d)
 
+    def restored(self):
+        self.start(self.time)           # the gains and robot of the restored parameters
+
     def step(self, current_time, step_size):
         out = formation.control(
             self.x_l, self.y_l, self.theta_l, self.v_l, self.omega_l, self.v_dot_l,

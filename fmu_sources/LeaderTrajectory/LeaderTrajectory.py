@@ -6,7 +6,7 @@ renames ``formation_fmu.core`` to a version-specific bundled package.
 import math
 
 from formation_fmu.core import trajectory
-from formation_fmu.core.fmi import V, Fmi2Slave
+from formation_fmu.core.fmi import V, Fmi2Slave, StateError, finite_reals
 from formation_fmu.core.params import ParameterError, check_positive
 from pythonfmu.default_experiment import DefaultExperiment
 
@@ -88,5 +88,17 @@ class LeaderTrajectory(Fmi2Slave):
     def extra_state(self):
         return {"t0": self._t0}
 
+    def check_state(self, state):
+        super().check_state(state)
+        if state["initialized"]:
+            profile = state["values"][self._names.index("profile")]
+            if profile not in (0, 1, 2, 3, 4):
+                raise StateError(f"state value of profile = {profile!r} must be 0 to 4")
+
+    def check_extra_state(self, extra):
+        if not (isinstance(extra, dict) and set(extra) == {"t0"}
+                and finite_reals([extra["t0"]], 1)):
+            raise StateError(f"state 'extra' = {extra!r:.80} must be {{\"t0\": a finite number}}")
+
     def set_extra_state(self, extra):
-        self._t0 = extra["t0"]
+        self._t0 = float(extra["t0"])

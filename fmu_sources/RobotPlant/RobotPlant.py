@@ -6,7 +6,7 @@ A thin wrapper: the equations are formation_fmu.core.plant.  The build renames
 import math
 
 from formation_fmu.core import plant
-from formation_fmu.core.fmi import V, Fmi2Slave
+from formation_fmu.core.fmi import V, Fmi2Slave, StateError, finite_reals
 from formation_fmu.core.params import PAPER_F_MAX, PIONEER, check_nonnegative, check_positive
 from pythonfmu.default_experiment import DefaultExperiment
 
@@ -45,6 +45,7 @@ VARIABLES = (
     V("f1", "output", "m/s2", 0.0, "Disturbance f1 in effect at the end of the last step (random + external)"),
     V("f2", "output", "rad/s2", 0.0, "Disturbance f2 in effect at the end of the last step (random + external)"),
 )
+OUTPUTS = tuple(v.name for v in VARIABLES if v.kind == "output")
 
 
 class RobotPlant(Fmi2Slave):
@@ -76,19 +77,33 @@ class RobotPlant(Fmi2Slave):
         except plant.StepError as exc:
             self.error(f"doStep at t = {current_time!r} s refused: {exc}")
             return False
-        if not all(map(math.isfinite, state)):
-            self.error(f"state became non-finite at t = {current_time + step_size!r} s "
-                       f"(tau_l = {self.tau_l!r}, tau_r = {self.tau_r!r}); step discarded, "
-                       "the state and outputs keep their values at the start of the step")
-            return False
-        self._state = state
-        self.f1, self.f2 = f1, f2
-        self._outputs()
-        return True
+        except (ValueError, OverflowError):
+            # an infinite angle inside RK4 (math.cos(inf) raises; C's cos gives NaN)
+            state = (math.nan,) * 5
+        saved = self._state, [getattr(self, n) for n in OUTPUTS]
+        if all(map(math.isfinite, state)):
+            self._state = state
+            self.f1, self.f2 = f1, f2
+            self._outputs()
+            if all(math.isfinite(getattr(self, n)) for n in OUTPUTS):
+                return True
+        self._state = saved[0]
+        for name, value in zip(OUTPUTS, saved[1]):
+            setattr(self, name, value)
+        self.error(f"state became non-finite at t = {current_time + step_size!r} s "
+                   f"(tau_l = {self.tau_l!r}, tau_r = {self.tau_r!r}); step discarded, "
+                   "the state and outputs keep their values at the start of the step")
+        return False
 
     def extra_state(self):
         # the disturbance is a function of (seed, time): no generator state
         return {"state": list(self._state)}
 
+    def check_extra_state(self, extra):
+        if not (isinstance(extra, dict) and set(extra) == {"state"}
+                and finite_reals(extra["state"], 5)):
+            raise StateError(f"state 'extra' = {extra!r:.80} must be {{\"state\": [x, y, "
+                             "theta, v, omega]}} with five finite numbers")
+
     def set_extra_state(self, extra):
-        self._state = tuple(extra["state"])
+        self._state = tuple(float(x) for x in extra["state"])

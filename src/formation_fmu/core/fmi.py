@@ -16,7 +16,18 @@ native/pythonfmu-export): a Python exception raised from any callback becomes
 fmi2Error with the exception's text in the log (the instance stays intact: the
 host may restore a saved state, reset or free it); ``do_step`` returning False
 becomes fmi2Discard.  (pythonfmu's own library made every exception fmi2Fatal.)
+
+Refused calls (each logged with the variable and the value, nothing changed):
+
+* ``doStep`` with a current time that is not finite or a communication step
+  that is not finite and > 0 (:func:`check_step_arguments`): discarded;
+* ``setFMUstate`` with a state that is not one of this model's states
+  (:meth:`Fmi2Slave.check_state`: keys, types, sizes, finiteness, parameter
+  ranges): refused with :class:`StateError` (fmi2Error), the instance keeps its state;
+  a serialized state that is not such a JSON object is refused by
+  ``deSerializeFMUstate`` already.
 """
+import json
 import math
 from collections import namedtuple
 from operator import attrgetter
@@ -26,6 +37,77 @@ from pythonfmu import Fmi2Causality, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
 from .params import ParameterError
+
+#: Keys of an FMU state (:meth:`Fmi2Slave._get_fmu_state`).
+STATE_KEYS = ("values", "time", "initialized", "warned", "extra")
+#: Range of an FMI 2.0 Integer (fmi2Integer is a 32-bit int).
+INT32 = (-2**31, 2**31 - 1)
+
+
+class StateError(ValueError):
+    """An FMU state that is not one of this model's states (the message says why)."""
+
+
+def check_step_arguments(current_time, step_size):
+    """Refuse a doStep whose time is not finite or whose step is not finite and > 0.
+
+    Returns
+    -------
+    str or None
+        The message naming the argument and its value, or None if both are valid.
+
+    Examples
+    --------
+    >>> check_step_arguments(0.0, 1e-3) is None
+    True
+    >>> check_step_arguments(0.0, -1e-3)
+    'communication step size = -0.001 s must be finite and > 0'
+    >>> check_step_arguments(float("nan"), 1e-3)
+    'current communication point = nan s is not finite'
+    """
+    if not (is_real(current_time) and math.isfinite(current_time)):
+        return f"current communication point = {current_time!r} s is not finite"
+    if not (is_real(step_size) and math.isfinite(step_size) and step_size > 0.0):
+        return f"communication step size = {step_size!r} s must be finite and > 0"
+    return None
+
+
+def is_real(value):
+    """True for a float or an int that is not a bool (JSON may give either)."""
+    return isinstance(value, (float, int)) and not isinstance(value, bool)
+
+
+def finite_reals(value, size):
+    """True if *value* is a list of *size* finite reals."""
+    return (isinstance(value, list) and len(value) == size
+            and all(is_real(x) and math.isfinite(x) for x in value))
+
+
+def check_state_structure(state):
+    """Raise :class:`StateError` unless *state* has the shape of an FMU state.
+
+    A dict with exactly :data:`STATE_KEYS`: ``values`` a list, ``time`` a finite
+    number, ``initialized`` a bool, ``warned`` a list of str.  The model checks
+    the rest (:meth:`Fmi2Slave.check_state`).
+    """
+    if not isinstance(state, dict):
+        raise StateError(f"the FMU state is a {type(state).__name__}, not an object with "
+                         f"keys {', '.join(STATE_KEYS)}")
+    if set(state) != set(STATE_KEYS):
+        missing = [k for k in STATE_KEYS if k not in state]
+        extra = sorted(str(k) for k in state if k not in STATE_KEYS)
+        raise StateError(f"the FMU state's keys are wrong (missing: {', '.join(missing) or '-'}; "
+                         f"unknown: {', '.join(extra) or '-'})")
+    if not isinstance(state["values"], list):
+        raise StateError(f"state 'values' = {state['values']!r:.60} is not a list")
+    t = state["time"]
+    if not (is_real(t) and math.isfinite(t)):
+        raise StateError(f"state 'time' = {t!r:.60} is not a finite number")
+    if not isinstance(state["initialized"], bool):
+        raise StateError(f"state 'initialized' = {state['initialized']!r:.60} is not a boolean")
+    warned = state["warned"]
+    if not (isinstance(warned, list) and all(isinstance(w, str) for w in warned)):
+        raise StateError(f"state 'warned' = {warned!r:.60} is not a list of strings")
 
 #: One variable: ``kind`` is parameter, tunable, input or output; ``unit`` a
 #: unit name of :data:`UNITS` ("" for Integer); ``check`` a function
@@ -107,6 +189,11 @@ class Fmi2Slave(_PythonFmuSlave):
         # value references that may be set at any time without a check
         self._free = frozenset(vr for vr, v in enumerate(self.VARIABLES) if v.kind == "input")
         self._output_vrs = frozenset(vr for vr, v in enumerate(self.VARIABLES) if v.kind == "output")
+        self._output_names = tuple(v.name for v in self.VARIABLES
+                                   if v.kind == "output" and v.type == "Real")
+        getter = attrgetter(*self._output_names) if self._output_names else (lambda obj: ())
+        self._output_values = (lambda obj: (getter(obj),)) if len(self._output_names) == 1 \
+            else getter
         self._getters = {}
         self._setters = {}
         self._in_init = False
@@ -233,7 +320,10 @@ class Fmi2Slave(_PythonFmuSlave):
         self._initialized = True
 
     def step(self, current_time, step_size):
-        """Advance from *current_time* by *step_size*; return False to discard."""
+        """Advance from *current_time* by *step_size*; return False to discard.
+
+        Called only with a finite time and a finite step > 0.
+        """
         raise NotImplementedError
 
     def do_step(self, current_time, step_size):
@@ -243,6 +333,11 @@ class Fmi2Slave(_PythonFmuSlave):
         ecos and libcosim, do not survive a failed step); a discarded step lets
         the master stop cleanly.
         """
+        problem = check_step_arguments(current_time, step_size)
+        if problem is not None:
+            self.error(f"doStep at t = {current_time!r} s refused: {problem}; the instance "
+                       "keeps its state")
+            return False
         self.time = current_time
         if not self._initialized:
             # exitInitializationMode failed (or was never called) and the host
@@ -250,17 +345,37 @@ class Fmi2Slave(_PythonFmuSlave):
             self.error(f"doStep at t = {current_time!r} s refused: the instance is not "
                        "initialized (exitInitializationMode failed or was not called)")
             return False
+        saved = self._output_values(self)
         try:
             if self.bad_inputs():
                 return False
             ok = self.step(current_time, step_size)
         except Exception as exc:
+            self._restore_outputs(saved)
             self.error(f"doStep at t = {current_time!r} s failed: {type(exc).__name__}: "
-                       f"{exc}; step discarded")
+                       f"{exc} (communication step size = {step_size!r} s, inputs "
+                       f"{self._describe_inputs()}); step discarded, the outputs keep their "
+                       "values")
             return False
         if ok:
+            values = self._output_values(self)
+            total = sum(values)
+            if total - total != 0.0:          # an output is NaN or infinite
+                bad = [f"{n} = {v!r}" for n, v in zip(self._output_names, values)
+                       if not math.isfinite(v)]
+                self._restore_outputs(saved)
+                self.error(f"doStep at t = {current_time!r} s: outputs became non-finite "
+                           f"({', '.join(bad[:3])}) with inputs {self._describe_inputs()}; "
+                           "step discarded, the outputs keep their values")
+                return False
             self.time = current_time + step_size
         return ok
+
+    def _describe_inputs(self):
+        return ", ".join(f"{n} = {getattr(self, n)!r}" for n in self._inputs) or "none"
+
+    def _restore_outputs(self, values):
+        self.__dict__.update(zip(self._output_names, values))
 
     def bad_inputs(self):
         """Log and return True if an input is NaN or infinite (caller discards the step)."""
@@ -294,7 +409,57 @@ class Fmi2Slave(_PythonFmuSlave):
         return None
 
     def set_extra_state(self, state):
-        """Restore what :meth:`extra_state` returned."""
+        """Restore what :meth:`extra_state` returned (checked by :meth:`check_extra_state`)."""
+
+    def check_extra_state(self, extra):
+        """Raise :class:`StateError` unless *extra* is what :meth:`extra_state` returns."""
+        if extra is not None:
+            raise StateError(f"state 'extra' = {extra!r:.60} must be null for this model")
+
+    def restored(self):
+        """Called after an initialized state was restored (rebuild derived values)."""
+
+    def check_state(self, state):
+        """Raise :class:`StateError` unless *state* is a valid state of this model.
+
+        Checks the structure (:func:`check_state_structure`), one value per
+        variable of the right type (Real: a number, Integer: an int in the
+        32-bit range), and for an initialized state: every parameter passes its
+        check, every output is finite, ``extra`` passes
+        :meth:`check_extra_state`.  Inputs may be non-finite (a doStep refuses
+        them).  Nothing is changed.
+        """
+        check_state_structure(state)
+        values = state["values"]
+        if len(values) != len(self._names):
+            raise StateError(f"state 'values' has {len(values)} entries; this model has "
+                             f"{len(self._names)} variables")
+        init = state["initialized"]
+        for v, value in zip(self.VARIABLES, values):
+            if v.type == "Integer":
+                if not (isinstance(value, int) and not isinstance(value, bool)
+                        and INT32[0] <= value <= INT32[1]):
+                    raise StateError(f"state value of {v.name} = {value!r:.60} is not a 32-bit "
+                                     "integer")
+                continue
+            if not is_real(value):
+                raise StateError(f"state value of {v.name} = {value!r:.60} is not a number")
+            if not init or v.kind == "input":
+                continue
+            check = self._checks.get(v.name)
+            try:
+                if check is not None:
+                    check(v.name, value)
+                elif not math.isfinite(value):
+                    raise ParameterError(f"{v.name} = {value!r} is not a finite number")
+            except ParameterError as exc:
+                raise StateError(f"state value {exc}") from None
+        if init:
+            if state["extra"] is None and type(self).extra_state is not Fmi2Slave.extra_state:
+                raise StateError("state 'extra' is null in an initialized state")
+            self.check_extra_state(state["extra"])
+        elif state["extra"] is not None:
+            raise StateError("state 'extra' must be null in a state before initialization")
 
     def _get_fmu_state(self):
         return {"values": [getattr(self, n) for n in self._names],
@@ -304,10 +469,30 @@ class Fmi2Slave(_PythonFmuSlave):
                 "extra": self.extra_state() if self._initialized else None}
 
     def _set_fmu_state(self, state):
-        for name, value in zip(self._names, state["values"]):
-            setattr(self, name, value)
-        self.time = state["time"]
+        try:
+            self.check_state(state)
+        except StateError as exc:
+            self.error(f"setFMUstate refused: {exc}; the instance keeps its state")
+            raise StateError(f"{self.instance_name}: setFMUstate refused: {exc}") from None
+        for v, value in zip(self.VARIABLES, state["values"]):
+            setattr(self, v.name, int(value) if v.type == "Integer" else float(value))
+        self.time = float(state["time"])
         self._initialized = state["initialized"]
         self._warned = list(state["warned"])
         if state["extra"] is not None:
             self.set_extra_state(state["extra"])
+        if self._initialized:
+            self.restored()
+
+    @staticmethod
+    def _fmu_state_from_bytes(state):
+        try:
+            value = json.loads(bytes(state).decode("utf-8"))
+        except (UnicodeDecodeError, ValueError) as exc:
+            raise StateError(f"deSerializeFMUstate refused: not a serialized FMU state "
+                             f"(not JSON: {exc})") from None
+        try:
+            check_state_structure(value)
+        except StateError as exc:
+            raise StateError(f"deSerializeFMUstate refused: {exc}") from None
+        return value
