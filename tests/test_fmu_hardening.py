@@ -7,7 +7,7 @@ instance exactly as it was.  FMU level: the built FMUs through fmpy.
 * item 5: a doStep whose step needs more than ``plant.MAX_SUBSTEPS`` RK4
   sub-steps or disturbance samples is refused, naming the step size;
 * item 15: a communication step that is zero, negative or not finite (and a
-  current time that is not finite) is refused by every FMU;
+  current time that is not finite) is refused by every FMU (fmi2Error);
 * item 16: a state that is not one of the model's states is refused by
   setFMUstate (and a byte string that is not one by deSerializeFMUstate),
   the instance keeping its previous state;
@@ -30,7 +30,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from formation_fmu.core import plant
-from formation_fmu.core.fmi import StateError
+from formation_fmu.core.fmi import StateError, StepArgumentError
 from formation_fmu.core.params import ParameterError
 from formation_fmu.fmuhost import Slave
 
@@ -90,7 +90,8 @@ def test_a_bad_step_size_is_refused_and_changes_nothing(model, h):
     s = instance(model)
     assert s.do_step(0.0, 1e-3)
     before = snapshot(s)
-    assert s.do_step(1e-3, h) is False
+    with pytest.raises(StepArgumentError):
+        s.do_step(1e-3, h)
     assert snapshot(s) == before
     assert f"communication step size = {h!r} s must be finite and > 0" in errors(s)[-1]
     assert s.do_step(1e-3, 1e-3)                      # and it goes on normally
@@ -101,22 +102,24 @@ def test_a_bad_step_size_is_refused_and_changes_nothing(model, h):
 def test_a_non_finite_time_is_refused(model, t):
     s = instance(model)
     before = snapshot(s)
-    assert s.do_step(t, 1e-3) is False
+    with pytest.raises(StepArgumentError):
+        s.do_step(t, 1e-3)
     assert snapshot(s) == before
     assert f"current communication point = {t!r} s is not finite" in errors(s)[-1]
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_a_negative_step_through_fmpy_is_discarded_with_a_message(fmus, model):
+def test_a_negative_step_through_fmpy_is_an_error_with_a_message(fmus, model):
     s = Slave(fmus[model], f"neg_{model}_{next(_count)}")
     s.initialize()
     s.fmu.doStep(0.0, 1e-3)
     before = s.get(*OUTPUTS[model])
     with pytest.raises(FMICallException) as err:
         s.fmu.doStep(1e-3, -1e-3)
-    assert err.value.status == 2                      # fmi2Discard (pythonfmu 0.7.0)
+    assert err.value.status == 3                      # fmi2Error: a bad argument (as native)
     assert "communication step size = -0.001 s must be finite and > 0" in " ".join(s.texts("error"))
     assert s.get(*OUTPUTS[model]) == before
+    s.fmu.doStep(1e-3, 1e-3)                          # the instance is intact
     s.close()
 
 
@@ -270,9 +273,10 @@ def test_deserialize_refuses_what_is_not_a_state(data, message):
     assert message in str(err.value)
 
 
-# Through the FMU: a refused setFMUstate returns fmi2Fatal with pythonfmu 0.7.0's
-# wrapper (a Python exception), fmi2Error with the rebuilt one; no call is allowed on
-# a fatal instance, so this runs in a child process.
+# Through the FMU: a refused setFMUstate or deSerializeFMUstate is a Python exception,
+# fmi2Error with the wrapper library the build uses (native/pythonfmu-export; it was
+# fmi2Fatal with pythonfmu 0.7.0's, on which no further call is allowed, so this runs
+# in a child process).
 STATE_CHILD = textwrap.dedent("""
     import json, os, sys
     from fmpy.fmi1 import FMICallException
@@ -325,10 +329,9 @@ def fmu_state_cases(fmus):
 ])
 def test_a_bad_serialized_state_is_refused_through_the_fmu(fmu_state_cases, case, message):
     res = fmu_state_cases[case]
-    assert res["status"] in (3, 4)                    # fmi2Error (rebuilt wrapper) or fmi2Fatal (0.7.0)
+    assert res["status"] == 3                         # fmi2Error (the rebuilt wrapper library)
     assert message in " ".join(res["errors"])
-    if res["status"] == 3:                            # the instance answers with its previous state
-        assert res["after"] == res["before"]
+    assert res["after"] == res["before"]              # the instance keeps its previous state
 
 
 # -- fuzz: the FMU inputs, parameters, step sizes and states ---------------------------
@@ -362,7 +365,10 @@ def test_fuzz_inputs_and_step_sizes(model, data):
         for name in INPUTS[model]:
             setattr(s, name, data.draw(st.one_of(SMALL, ANY_FLOAT), label=name))
         h = data.draw(st.one_of(st.sampled_from([1e-3, 1e-2, 0.1]), ANY_FLOAT), label="h")
-        ok = s.do_step(t, h)
+        try:
+            ok = s.do_step(t, h)
+        except StepArgumentError:                     # fmi2Error, message checked below
+            ok = False
         _check_outcome(s, ok, INPUTS[model] + ("communication step size", "state became non-finite"))
         if ok:
             t += h

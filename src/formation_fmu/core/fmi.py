@@ -20,7 +20,8 @@ becomes fmi2Discard.  (pythonfmu's own library made every exception fmi2Fatal.)
 Refused calls (each logged with the variable and the value, nothing changed):
 
 * ``doStep`` with a current time that is not finite or a communication step
-  that is not finite and > 0 (:func:`check_step_arguments`): discarded;
+  that is not finite and > 0 (:func:`check_step_arguments`): a bad argument,
+  refused with :class:`StepArgumentError` (fmi2Error), as the native FMUs do;
 * ``setFMUstate`` with a state that is not one of this model's states
   (:meth:`Fmi2Slave.check_state`: keys, types, sizes, finiteness, parameter
   ranges): refused with :class:`StateError` (fmi2Error), the instance keeps its state;
@@ -46,6 +47,13 @@ INT32 = (-2**31, 2**31 - 1)
 
 class StateError(ValueError):
     """An FMU state that is not one of this model's states (the message says why)."""
+
+
+class StepArgumentError(ValueError):
+    """doStep called with a time that is not finite or a step that is not finite and > 0.
+
+    A bad argument from the host: raised (fmi2Error), the instance unchanged.
+    """
 
 
 def check_step_arguments(current_time, step_size):
@@ -335,9 +343,10 @@ class Fmi2Slave(_PythonFmuSlave):
         """
         problem = check_step_arguments(current_time, step_size)
         if problem is not None:
-            self.error(f"doStep at t = {current_time!r} s refused: {problem}; the instance "
-                       "keeps its state")
-            return False
+            message = f"doStep at t = {current_time!r} s refused: {problem}; the instance " \
+                      "keeps its state"
+            self.error(message)
+            raise StepArgumentError(f"{self.instance_name}: {message}")
         self.time = current_time
         if not self._initialized:
             # exitInitializationMode failed (or was never called) and the host
