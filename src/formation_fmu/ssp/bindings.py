@@ -45,52 +45,56 @@ def bindings(el, owner, src, display, report):
     """Parameters of every ParameterBinding of *el*, in order (later ones win)."""
     params = []
     for b in el.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-        where = f"{owner}: ParameterBinding"
-        btype = b.get("type", SSV_TYPE)
-        if btype != SSV_TYPE:
-            report(f"{where}: type {btype!r} is not supported (only {SSV_TYPE})",
-                   display, b.sourceline)
-            continue
-        if b.find("ssd:ParameterMapping", NS) is not None:
-            report(f"{where}: ParameterMapping is not supported", display, b.sourceline)
-            continue
-        if b.get("sourceBase", "SSD") != "SSD":
-            report(f"{where}: sourceBase {b.get('sourceBase')!r} is not supported",
-                   display, b.sourceline)
-            continue
+        found = _binding(b, f"{owner}: ParameterBinding", src, display, report)
         prefix = b.get("prefix", "")
-        found = []
-        source = b.get("source")
-        if source:
-            path, problem = src.locate(source, src.ssd.parent)
-            if problem is not None:
-                report(f"{where}: source {source!r} {problem}", display, b.sourceline)
-                continue
-            if not path.is_file():
-                report(f"{where}: parameter file {source!r} not found", display, b.sourceline)
-                continue
-            ssv_display = src.display(path)
-            tree = read_xml_file(path, ssv_display)
-            if etree.QName(tree.getroot()).localname != "ParameterSet":
-                report(f"root element is {tree.getroot().tag}, not ssv:ParameterSet",
-                       ssv_display, tree.getroot().sourceline)
-                continue
-            if not conforms(tree, "SystemStructureParameterValues.xsd", ssv_display, report):
-                continue
-            found = parameter_set(tree.getroot(), ssv_display)
-        else:
-            sets = b.findall("ssd:ParameterValues/ssv:ParameterSet", NS)
-            if not sets:
-                report(f"{where}: neither a source nor an inline ssv:ParameterSet",
-                       display, b.sourceline)
-                continue
-            for s in sets:
-                if conforms(s, "SystemStructureParameterValues.xsd", display, report):
-                    found += parameter_set(s, display)
         for p in found:
             p.name = prefix + p.name
         params += found
     return params
+
+
+def _binding(b, where, src, display, report):
+    """The parameters of one ParameterBinding *b* (none if it is not supported: reported)."""
+    btype = b.get("type", SSV_TYPE)
+    if btype != SSV_TYPE:
+        report(f"{where}: type {btype!r} is not supported (only {SSV_TYPE})",
+               display, b.sourceline)
+    elif b.find("ssd:ParameterMapping", NS) is not None:
+        report(f"{where}: ParameterMapping is not supported", display, b.sourceline)
+    elif b.get("sourceBase", "SSD") != "SSD":
+        report(f"{where}: sourceBase {b.get('sourceBase')!r} is not supported",
+               display, b.sourceline)
+    elif b.get("source"):
+        return _from_file(b, b.get("source"), where, src, display, report)
+    else:
+        sets = b.findall("ssd:ParameterValues/ssv:ParameterSet", NS)
+        if not sets:
+            report(f"{where}: neither a source nor an inline ssv:ParameterSet",
+                   display, b.sourceline)
+        return [p for s in sets
+                if conforms(s, "SystemStructureParameterValues.xsd", display, report)
+                for p in parameter_set(s, display)]
+    return []
+
+
+def _from_file(b, source, where, src, display, report):
+    """The parameters of the .ssv file *source* of binding *b* (none if it cannot be read)."""
+    path, problem = src.locate(source, src.ssd.parent)
+    if problem is not None:
+        report(f"{where}: source {source!r} {problem}", display, b.sourceline)
+        return []
+    if not path.is_file():
+        report(f"{where}: parameter file {source!r} not found", display, b.sourceline)
+        return []
+    ssv_display = src.display(path)
+    tree = read_xml_file(path, ssv_display)
+    if etree.QName(tree.getroot()).localname != "ParameterSet":
+        report(f"root element is {tree.getroot().tag}, not ssv:ParameterSet",
+               ssv_display, tree.getroot().sourceline)
+        return []
+    if not conforms(tree, "SystemStructureParameterValues.xsd", ssv_display, report):
+        return []
+    return parameter_set(tree.getroot(), ssv_display)
 
 
 def convert(p, var_type, component, report):
