@@ -25,14 +25,22 @@ Usage: python benchmarks/bench_runner.py [--repeat 3] [--overhead-repeat 5]
    * overhead = runner - bare: what the master adds per FMU step (status
      checks, the numpy copy of outputs to inputs, the row written into the
      result array, the loop).
+
+3. ``--against OTHER/src``: this checkout's runner against another version of
+   the package (e.g. ``git archive BASE src | tar -x -C /tmp/base``, then
+   ``--against /tmp/base/src``), both in this process (the other imported
+   under another name), in alternating rounds (old, new, new, old, ...)
+   after one warm-up run each, on the same paper.ssp and the same trivial
+   FMU.  Per version: the paper scenario's wall time (read + run), its
+   stepping loop and its CPU time (:func:`time.process_time`, which a loaded
+   machine disturbs less than wall time), the ring's stepping loop and CPU
+   time per FMU step; median (min-max), new / old of the medians, and the
+   median (min-max) of new / old within each round.
 """
 import argparse
 import ctypes
-import json
-import os
 import re
 import statistics
-import subprocess
 import sys
 import tempfile
 import textwrap
@@ -139,17 +147,8 @@ def _bare(fmu, n_fmus):
     return elapsed / (STEPS * n_fmus)
 
 
-def _simulation_class():
-    """The runner of whichever version is imported (formation_fmu.master before it was a package)."""
-    try:
-        from formation_fmu.cosim import Simulation
-    except ImportError:
-        from formation_fmu.master import Simulation
-    return Simulation
-
-
 def _runner(fmu, n_fmus):
-    Simulation = _simulation_class()
+    from formation_fmu.cosim import Simulation
     from formation_fmu.ssp.model import Component, Connection, Experiment, System
     names = [f"hold{i}" for i in range(n_fmus)]
     comps = {n: Component(n, "", fmu) for n in names}
@@ -169,52 +168,82 @@ def bench_overhead(repeat, n_fmus=5):
     return runner, bare
 
 
-def _child(ssp, fmu):
-    """One measurement of the imported version: prints a JSON line."""
-    import formation_fmu
-    from formation_fmu.ssp.reader import read_system
-    Simulation = _simulation_class()
-    t0 = time.perf_counter()
+def _other_version(src, alias="formation_fmu_other"):
+    """The package in *src* (another checkout's src/) imported as *alias*: Simulation, reader, model.
+
+    Its modules import each other relatively, so the other version runs in
+    this process beside this one (before the runner became a package it was
+    ``formation_fmu.master``).
+    """
+    import importlib
+    import importlib.util
+    root = Path(src) / "formation_fmu"
+    spec = importlib.util.spec_from_file_location(alias, root / "__init__.py",
+                                                  submodule_search_locations=[str(root)])
+    pkg = importlib.util.module_from_spec(spec)
+    sys.modules[alias] = pkg
+    spec.loader.exec_module(pkg)
+    try:
+        runner = importlib.import_module(f"{alias}.cosim")
+    except ImportError:
+        runner = importlib.import_module(f"{alias}.master")
+    reader = importlib.import_module(f"{alias}.ssp.reader")
+    model = importlib.import_module(f"{alias}.ssp.model")
+    return runner.Simulation, reader.read_system, model
+
+
+def _measure(Simulation, read_system, model, ssp, fmu):
+    """One round of one version: paper (read + run) and the ring; wall and CPU times."""
+    t0, c0 = time.perf_counter(), time.process_time()
     res = Simulation(read_system(ssp)).run(progress=False)
-    wall = time.perf_counter() - t0
+    out = {"paper_wall": time.perf_counter() - t0, "paper_cpu": time.process_time() - c0,
+           "paper_step": res.summary.step_wall_time}
     assert len(res.data) == STEPS + 1
-    ring = _runner(fmu, 5)
-    print(json.dumps({"package": formation_fmu.__file__, "paper_wall": wall,
-                      "paper_step": res.summary.step_wall_time, "ring_step": ring}))
+    names = [f"hold{i}" for i in range(5)]
+    system = model.System("ring", {n: model.Component(n, "", fmu) for n in names},
+                          [model.Connection(names[i - 1], "y", names[i], "u") for i in range(5)],
+                          model.Experiment(0.0, STEPS * H, H))
+    c0 = time.process_time()
+    ring = Simulation(system).run(progress=False)
+    out["ring_cpu"] = (time.process_time() - c0) / (STEPS * 5)
+    out["ring_step"] = ring.summary.step_wall_time / (STEPS * 5)
+    return out
 
 
 def compare(other_src, rounds):
-    """This checkout's runner against the package in *other_src*, alternating rounds."""
+    """This checkout's runner against the package in *other_src*: alternating rounds, one process."""
     from formation_fmu.build import ensure_built
-    here_src = str(Path(__file__).resolve().parents[1] / "src")
+    from formation_fmu.cosim import Simulation
+    from formation_fmu.ssp import model
+    from formation_fmu.ssp.reader import read_system
+    versions = {"old": _other_version(other_src), "new": (Simulation, read_system, model)}
     ssp = ensure_built(ROOT / "build", echo=None)
     results = {"old": [], "new": []}
     with tempfile.TemporaryDirectory(prefix="bench_runner_") as tmpd:
         fmu = _build_trivial(Path(tmpd))
+        for which in ("old", "new"):                 # warm-up: imports, FMU modules, caches
+            _measure(*versions[which], ssp, fmu)
         for r in range(rounds):
-            order = ("old", "new") if r % 2 == 0 else ("new", "old")
-            for which in order:
-                env = dict(os.environ, PYTHONPATH=other_src if which == "old" else here_src)
-                out = subprocess.run([sys.executable, __file__, "--child", str(ssp), str(fmu)],
-                                     env=env, capture_output=True, text=True, check=True,
-                                     timeout=600, cwd=tmpd)
-                results[which].append(json.loads(out.stdout.strip().splitlines()[-1]))
-    print(f"old = {other_src} ({results['old'][0]['package']}), new = "
-          f"{results['new'][0]['package']}; {rounds} alternating rounds, one fresh process per "
-          "measurement; median (min-max)")
+            for which in (("old", "new") if r % 2 == 0 else ("new", "old")):
+                results[which].append(_measure(*versions[which], ssp, fmu))
+    print(f"old = {other_src}, new = {Path(__file__).resolve().parents[1] / 'src'}; one process, "
+          f"{rounds} alternating rounds after one warm-up each; median (min-max)")
     for key, label, scale, unit in (("paper_wall", "paper scenario, read + run", 1, "s"),
                                     ("paper_step", "paper scenario, stepping loop", 1, "s"),
-                                    ("ring_step", "5 trivial FMUs, per FMU step", 1e6, "us")):
+                                    ("paper_cpu", "paper scenario, CPU time", 1, "s"),
+                                    ("ring_step", "5 trivial FMUs, per FMU step", 1e6, "us"),
+                                    ("ring_cpu", "5 trivial FMUs, CPU per FMU step", 1e6, "us")):
         (mo, lo_o, hi_o), (mn, lo_n, hi_n) = (_stats([x[key] * scale for x in results[w]])
                                               for w in ("old", "new"))
-        print(f"  {label:<32} old {mo:8.3f} ({lo_o:.3f}-{hi_o:.3f}) {unit}   new {mn:8.3f} "
-              f"({lo_n:.3f}-{hi_n:.3f}) {unit}   new/old {mn / mo:.3f}")
+        # the same round's two measurements are closest in machine load: their ratio
+        rm, rlo, rhi = _stats([n[key] / o[key] for o, n in zip(results["old"], results["new"])])
+        print(f"  {label:<34} old {mo:7.3f} ({lo_o:.3f}-{hi_o:.3f}) {unit}  new {mn:7.3f} "
+              f"({lo_n:.3f}-{hi_n:.3f}) {unit}  new/old: medians {mn / mo:.3f}, "
+              f"per round {rm:.3f} ({rlo:.3f}-{rhi:.3f})")
     return 0
 
 
 def main(argv=None):
-    if argv is None and len(sys.argv) == 4 and sys.argv[1] == "--child":
-        return _child(sys.argv[2], sys.argv[3])
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=3, help="paper-scenario runs of each master")
     ap.add_argument("--overhead-repeat", type=int, default=5, help="trivial-FMU runs")
