@@ -246,7 +246,7 @@ def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path):
         finally:
             timer.join()
     rb = link.report()["robots"][0]
-    assert rb["sessions"] == 2
+    assert rb["sessions"] == 2, (rb, kids[-1].lines[-3:])
     modes = [t["to"] for t in rb["transitions"]]
     assert "safe_stop" in modes and modes[-1] == "connected"
     _check_rules(res.data, link)
@@ -274,7 +274,8 @@ def test_robot_stops_by_itself_when_the_controller_dies(paper_ssp, tmp_path):
     events = [t for t in rep["transitions"] if t["event"].startswith("timeout")]
     assert len(events) == 1
     waited = float(events[0]["event"].split("no command for ")[1].split(" s")[0])
-    assert 0.05 < waited < 0.05 + 0.05          # noticed at the first tick past the timeout
+    # noticed at the first tick past the timeout: late by at most the robot's worst lateness
+    assert 0.05 < waited <= 0.05 + 1e-3 + rep["max_lateness"] + 1e-3, (waited, rep)
     tr = _trace(trace)
     assert tr["flags"][-1] == P.TIMEOUT and tr["tau_l"][-1] == tr["tau_r"][-1] == 0.0
     assert np.any(tr["tau_l"][:-1] != 0.0)      # it was commanded before

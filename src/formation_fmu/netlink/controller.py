@@ -280,6 +280,10 @@ class Link:
         self.k = -1
         self.t_point = start_time
 
+    def __repr__(self):
+        return "the robot link (" + ", ".join(f"{p.spec.component} = {p.spec.url}"
+                                          for p in self.peers) + ")"
+
     # -- before the run ------------------------------------------------------------------
     def connect(self):
         """HELLO every robot (every 20 ms) until each answered with a valid state.
@@ -639,6 +643,7 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
             def both(step):
                 link(step)
                 on_step(step)
+            both.__qualname__ = f"{link!r} + {on_step!r}"
             hook = link if on_step is None else both
             with quiet_gc():
                 res = sim.run(progress=False, on_step=hook)
