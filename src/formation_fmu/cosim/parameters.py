@@ -95,6 +95,8 @@ def parameter_value(where, inst, name, value):
             check_integer(where, conv)          # a larger one would wrap in the FMU
         except ParameterError as exc:
             raise SetupError(str(exc)) from None
+    elif kind == "Real" and not math.isfinite(conv):
+        raise SetupError(f"{where} = {value!r}: not a finite number")
     return kind, var.valueReference, conv
 
 
