@@ -111,3 +111,65 @@ def test_every_output_equals_the_python_fmu(fmus, native_fmus, model):
     print(f"{model}: {CASES} parameter sets, {points} input points, {values} values, "
           f"{identical} bit-identical, max relative difference {worst:.3g}")
     assert points >= 1000
+
+
+#: Values a fuzzing host sends: non-finite, huge, tiny, signed zeros.
+EXTREME = (math.nan, math.inf, -math.inf, 1e300, -1e300, 1e-300, 0.0, -0.0, 1e154, -7e153)
+FUZZ_CASES = 120
+DISCARD, ERROR = 2, 3
+
+
+def outcome(s, t, h):
+    """fmi2 status of one doStep (0 ok)."""
+    from fmpy.fmi1 import FMICallException
+    try:
+        s.fmu.doStep(t, h)
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
+@pytest.mark.parametrize("model", list(CASE_MAKERS))
+def test_extreme_inputs_and_steps_give_the_python_fmus_outcome(fmus, native_fmus, model):
+    """Fuzz: inputs and step sizes from EXTREME among normal ones; native and Python agree.
+
+    Both OK: the same outputs (relative 1e-12).  Otherwise both return the same status
+    (fmi2Error for a step argument that is not finite and > 0, else fmi2Discard), log an
+    error and keep the outputs they had, which agree.
+    A case ends at its first failed step (the standard allows no step after a discard).
+    """
+    rng = random.Random(f"native-fuzz-{model}")
+    tally = {"ok": 0, "discard": 0, "bad argument": 0}
+    for case in range(FUZZ_CASES):
+        params, inputs = CASE_MAKERS[model](rng)
+        if model == "LeaderTrajectory":
+            params["profile"] = rng.choice([4, 4, params["profile"]])
+        pair = [Slave(f[model], f"fz{model}_{next(_count)}") for f in (fmus, native_fmus)]
+        for s in pair:
+            s.initialize(parameters=params)
+        outs, t = pair[0].names("output"), 0.0
+        for k in range(STEPS):
+            x = {n: (rng.choice(EXTREME) if rng.random() < 0.3 else v) for n, v in inputs().items()}
+            h = rng.choice(EXTREME) if rng.random() < 0.2 else rng.choice([1e-3, u(rng, 1e-4, 0.05)])
+            for s in pair:
+                s.set(**x)
+            py, nat = (outcome(s, t, h) for s in pair)
+            a, b = (np.array(s.get(*outs)) for s in pair)
+            where = f"case {case} step {k}: h = {h!r}, inputs {x}, params {params}"
+            if py == 0:
+                assert nat == 0, (where, pair[1].texts("error"))
+                assert np.isfinite(a).all() and (relative(a, b) <= REL).all(), where
+                tally["ok"] += 1
+                t += h
+                continue
+            bad_argument = not (math.isfinite(h) and h > 0.0)
+            assert py == nat == (ERROR if bad_argument else DISCARD), \
+                (where, pair[0].texts("error"), pair[1].texts("error"))
+            assert pair[0].texts("error") and pair[1].texts("error"), where
+            assert (relative(a, b) <= REL).all() and np.isfinite(b).all(), where
+            tally["bad argument" if bad_argument else "discard"] += 1
+            break                       # the standard allows no step after a discard
+        for s in pair:
+            s.close()
+    print(f"{model}: {FUZZ_CASES} cases, {tally}")
+    assert min(tally.values()) > 0
