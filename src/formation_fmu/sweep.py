@@ -389,8 +389,13 @@ def run_tasks(tasks, fmus, scheduler=None, workers=2, progress=None, desc="runs"
     cluster = None
     if scheduler is None:
         import logging
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+
+        import dask
+        # the workers' statistical profiler samples the task thread every 10 ms, under the
+        # GIL the FMUs' Python code needs: off for our own cluster
+        with dask.config.set({"distributed.worker.profile.enabled": False}):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
     else:
         client = Client(scheduler, timeout=30)
