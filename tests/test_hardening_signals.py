@@ -12,7 +12,9 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
+import zipfile
 
 import pytest
 
@@ -123,11 +125,16 @@ def test_signal_on_the_command_line_exits_128_plus_signum(paper_ssp, tmp_path, s
     out_dir = tmp_path / "out"
     proc, tmpdir = _start(["run", str(paper_ssp), "--stop-time", "300", "--no-progress",
                            "--out", str(out_dir), *pace], tmp_path)
+    out_dir.mkdir()
+    (out_dir / "fig1_trajectories.png").write_text("an earlier run's figure")
     rc, out, err = _signal_when(proc, out_dir / "results.csv", 2 if pace else 1000, signum)
     assert rc == code, err
     assert "Traceback" not in err
     kept = _data_rows(out_dir / "results.csv")
-    assert f"interrupted at t = " in err and f"({kept} rows kept)" in err
+    assert "interrupted at t = " in err and f"({kept} rows kept)" in err
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["rows"] == kept and summary["failure"].startswith("interrupted at t = ")
+    assert sorted(p.name for p in out_dir.iterdir()) == ["results.csv", "summary.json"]
     assert _leftovers(tmpdir) == []
 
 
@@ -170,3 +177,93 @@ def test_an_ignored_sigint_stays_ignored(paper_ssp, tmp_path):
                           timeout=AFTER_SIGNAL)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["101"]
+
+
+# -- outside the stepping loop: loading, the report ------------------------------------------
+
+STAGE = """
+import sys, time
+import formation_fmu.{module} as m
+real = m.{name}
+def held(*args, **kwargs):
+    print("{marker}", flush=True)
+    time.sleep(100)
+    return real(*args, **kwargs)
+m.{name} = held
+from formation_fmu.cli import main
+sys.exit(main({argv!r}))
+"""
+
+
+def _signal_at(proc, marker, signum):
+    """Send *signum* once *proc* printed *marker* (the stage it is held in); its rc, out, err."""
+    watchdog = threading.Timer(120, proc.kill)
+    watchdog.start()
+    try:
+        lines = []
+        while True:
+            line = proc.stdout.readline()
+            if not line:
+                pytest.fail(f"ended before {marker!r}: {''.join(lines)} {proc.stderr.read()}")
+            lines.append(line)
+            if line.strip() == marker:
+                break
+        proc.send_signal(signum)
+        out, err = proc.communicate(timeout=AFTER_SIGNAL)
+    finally:
+        watchdog.cancel()
+    return proc.returncode, "".join(lines) + out, err
+
+
+@pytest.mark.parametrize("signum, code", STOPS, ids=STOP_IDS)
+def test_signal_while_loading_exits_without_traceback(paper_ssp, tmp_path, signum, code):
+    """Ctrl-C while the system was read ended in a KeyboardInterrupt traceback."""
+    out_dir = tmp_path / "out"
+    argv = ["run", str(paper_ssp), "--no-progress", "--out", str(out_dir)]
+    proc, tmpdir = _start(None, tmp_path, STAGE.format(module="ssp.reader", name="read_system",
+                                                       marker="loading", argv=argv))
+    rc, out, err = _signal_at(proc, "loading", signum)
+    assert rc == code, err
+    assert "Traceback" not in err
+    assert "interrupted" in err and "before the run began; nothing written" in err
+    assert not out_dir.exists()
+    assert _leftovers(tmpdir) == []
+
+
+@pytest.mark.parametrize("signum, code", STOPS, ids=STOP_IDS)
+def test_signal_while_the_figures_are_drawn_keeps_the_csv_summary_and_done_figures(
+        paper_ssp, tmp_path, signum, code):
+    """Ctrl-C while the figures were written: a traceback, and summary.json was never written."""
+    out_dir = tmp_path / "out"
+    argv = ["run", str(paper_ssp), "--stop-time", "1", "--no-progress", "--out", str(out_dir)]
+    proc, tmpdir = _start(None, tmp_path, STAGE.format(module="report", name="plot_errors",
+                                                       marker="drawing", argv=argv))
+    rc, out, err = _signal_at(proc, "drawing", signum)
+    assert rc == code, err
+    assert "Traceback" not in err
+    assert "while writing the report, after the run; kept " in err
+    # the CSV, summary.json (written first) and the first figure; the second one not begun
+    assert sorted(p.name for p in out_dir.iterdir()) == [
+        "fig1_trajectories.png", "results.csv", "summary.json"]
+    assert _data_rows(out_dir / "results.csv") == 1001
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["rows"] == 1001 and set(summary["followers"]) == {"follower1", "follower2"}
+    assert _leftovers(tmpdir) == []
+
+
+def test_sigterm_while_the_fmus_are_built_leaves_no_broken_fmu(tmp_path):
+    """``formation run paper`` into an empty build folder: SIGTERM during the build."""
+    build = tmp_path / "build"
+    proc, tmpdir = _start(["run", "paper", "--build-dir", str(build), "--no-progress",
+                           "--out", str(tmp_path / "out")], tmp_path)
+    t_end = time.monotonic() + 120
+    while not any(p.name.startswith("formation_build_") for p in tmpdir.iterdir()):
+        assert proc.poll() is None and time.monotonic() < t_end
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=AFTER_SIGNAL)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err
+    for fmu in (build / "fmus").glob("*"):          # only complete FMUs, no part files
+        assert fmu.suffix == ".fmu" and zipfile.is_zipfile(fmu)
+    assert _leftovers(tmpdir) == []

@@ -19,6 +19,7 @@ the host Python is never used by an FMU.
 import hashlib
 import html
 import importlib.util
+import os
 import re
 import shutil
 import sys
@@ -201,15 +202,23 @@ def build_fmu(model, out_dir, sources=None, validate=True, core_dir=CORE_DIR):
                     "(an FMU ran in this process before formation_fmu.build was imported); "
                     "build in a fresh process")
         target = out_dir / f"{model}.fmu"
-        with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
-            for item in zin.infolist():
-                data = zin.read(item.filename)
-                if item.filename == "modelDescription.xml":
-                    data = complete_model_description(data, variables, UNITS)
-                zout.writestr(item, data)
-        # pythonfmu's linux64 library, replaced by the fixed one (clean exit, references)
-        from .pythonfmu_export import fix_fmu
-        fix_fmu(target)
+        # written under another name and renamed when complete: a build stopped
+        # half-way (Ctrl-C) leaves no truncated FMU for the next run to trip over
+        part = out_dir / f".{target.name}.part"
+        try:
+            with zipfile.ZipFile(raw) as zin, \
+                    zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zout:
+                for item in zin.infolist():
+                    data = zin.read(item.filename)
+                    if item.filename == "modelDescription.xml":
+                        data = complete_model_description(data, variables, UNITS)
+                    zout.writestr(item, data)
+            # pythonfmu's linux64 library, replaced by the fixed one (clean exit, references)
+            from .pythonfmu_export import fix_fmu
+            fix_fmu(part)
+            os.replace(part, target)
+        finally:
+            part.unlink(missing_ok=True)
     if validate:
         problems = validate_fmu_file(target)
         if problems:
@@ -266,12 +275,16 @@ def build_all(out_dir="build/fmus", sources=None, models=MODELS, validate=True, 
 
 
 def bundled_digest(fmu_path):
-    """The source digest an FMU was built from (read from its resources)."""
-    with zipfile.ZipFile(fmu_path) as z:
-        for n in z.namelist():
-            m = re.match(r"resources/_formation_fmu_core_([0-9a-f]+)/", n)
-            if m:
-                return m.group(1)
+    """The source digest an FMU was built from (read from its resources); None if unreadable."""
+    try:
+        with zipfile.ZipFile(fmu_path) as z:
+            names = z.namelist()
+    except zipfile.BadZipFile:          # e.g. truncated: built again
+        return None
+    for n in names:
+        m = re.match(r"resources/_formation_fmu_core_([0-9a-f]+)/", n)
+        if m:
+            return m.group(1)
     return None
 
 

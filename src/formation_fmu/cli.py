@@ -130,6 +130,7 @@ def _cmd_convergence(args):
 def _cmd_run(args):
     """``formation run PATH|FILE.toml|NAME|paper``: exit 0, 1 (an FMU failed, or a build failed), 2 (bad input).
 
+    130 (Ctrl-C) and 143 (SIGTERM) at any stage (:mod:`formation_fmu.pipeline`).
     Errors are one line on stderr; after a failure the rows computed before
     are kept in the CSV and counted in the message.  A scenario file (or a
     built-in scenario's name) goes to :func:`formation_fmu.scenario_run.command`.
@@ -139,9 +140,9 @@ def _cmd_run(args):
         return run_linked_command(args)
     from pathlib import Path
 
-    from .cosim import FMUError, Interrupted, SetupError
+    from .cosim import FMUError, HookError, Interrupted, SetupError
     from .errors import BuildError
-    from .pipeline import run_paper, run_system
+    from .pipeline import Stopped, run_paper, run_system, stop_status
     from .scenario_file import ScenarioFileError, resolve
     from .ssp import SSPError
     from .ssp.reader import read_system
@@ -170,7 +171,8 @@ def _cmd_run(args):
             out = Path(args.out or "results/paper")
             if args.csv:
                 return fail(2, "--csv: the main job writes OUT/results.csv; use --out")
-            result, summary = run_paper(out, progress=progress, real_time=real_time, **options)
+            result, summary = run_paper(out, build_dir=args.build_dir, progress=progress,
+                                        real_time=real_time, **options)
         else:
             # a folder such as the committed ssp/ holds no FMUs: look in build/fmus too
             system = read_system(args.path, fmu_search=(Path("build/fmus"),))
@@ -185,11 +187,10 @@ def _cmd_run(args):
         return 0
     except (SetupError, SSPError) as exc:
         return fail(2, exc)
-    except (FMUError, Interrupted) as exc:
-        if exc.summary is not None:
+    except (FMUError, HookError, Interrupted, Stopped, KeyboardInterrupt) as exc:
+        if getattr(exc, "summary", None) is not None:
             print(exc.summary.format())
-        code = exc.exit_code if isinstance(exc, Interrupted) else 1
-        return fail(code, f"{exc} ({len(exc.result) if exc.result is not None else 0} rows kept)")
+        return fail(*stop_status(exc))
     except BuildError as exc:
         return fail(1, f"build failed: {exc}")
     except OSError as exc:
@@ -351,7 +352,14 @@ def main(argv=None):
     p.add_argument("--build-dir", default="build", help="where 'paper' is built (default: build)")
     p.set_defaults(func=_cmd_export_container)
     args = parser.parse_args(argv)
-    return args.func(args)
+    from .signals import exit_code, raising, signal_name, signum_of
+    try:
+        with raising():                 # SIGTERM raises as Ctrl-C does
+            return args.func(args)
+    except KeyboardInterrupt as exc:    # any command: one line, no traceback
+        signum = signum_of(exc)
+        print(f"formation {args.command}: interrupted ({signal_name(signum)})", file=sys.stderr)
+        return exit_code(signum)
 
 
 if __name__ == "__main__":

@@ -6,14 +6,44 @@ one call into its own layer (:mod:`formation_fmu.build`,
 :mod:`formation_fmu.ssp`, :mod:`formation_fmu.cosim`,
 :mod:`formation_fmu.metrics`, :mod:`formation_fmu.report`); nothing here
 computes, draws or builds by itself.
+
+Stopping (Ctrl-C, SIGTERM) at any stage keeps what exists: before the run
+nothing is written; during the run the runner stops at the next step, frees
+every FMU and keeps the rows (:class:`formation_fmu.cosim.Interrupted`), and
+summary.json records the failure; while the report is written, the files
+already complete stay and :class:`Stopped` lists them.  The report files of
+an earlier run in the same folder are removed before the run, so that what
+is left after a stop belongs to this run.
 """
+import signal
 from pathlib import Path
 
 from .build import ensure_built
-from .cosim import Simulation
+from .cosim import FMUError, HookError, Interrupted, Simulation
 from .metrics import formation_metrics, formation_pairs, measurable
-from .report import write_report
+from .report import FIGURE_FILES, SUMMARY_FILE, summary_dict, write_report, write_summary
+from .signals import exit_code, signal_name, signum_of
 from .ssp.reader import read_system
+
+
+class Stopped(Exception):
+    """Ctrl-C or SIGTERM after the run, while its report was written.
+
+    Attributes
+    ----------
+    signum : int
+    exit_code : int
+        ``128 + signum`` (130, 143).
+    kept : list of Path
+        The run's files that are complete (CSV, summary.json, figures).
+    """
+
+    def __init__(self, signum, kept):
+        self.signum, self.kept = int(signum), list(kept)
+        self.exit_code = exit_code(signum)
+        sig = "" if signum == signal.SIGINT else f" ({signal_name(signum)})"
+        super().__init__(f"interrupted{sig} while writing the report, after the run; kept "
+                         + ", ".join(str(p) for p in self.kept))
 
 
 def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=print,
@@ -70,15 +100,69 @@ def run_system(system, out_dir, csv_path=None, progress=None, echo=print, real_t
     Raises
     ------
     SetupError, FMUError, Interrupted
-        From the runner; the CSV holds the rows computed before a failure.
+        From the runner; the CSV holds the rows computed before a failure,
+        summary.json the run's summary with the ``failure``.
+    Stopped
+        Ctrl-C or SIGTERM while the report was written (see :func:`run_and_report`).
+    """
+    sim = Simulation(system, **options)
+    return run_and_report(sim, out_dir, csv_path=csv_path, progress=progress, echo=echo,
+                          real_time=real_time)
+
+
+def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_time=None,
+                   on_step=None, pairs=None):
+    """Run *sim* and write its report: the stages after loading, each stopped cleanly.
+
+    Parameters
+    ----------
+    sim : formation_fmu.cosim.Simulation
+    out_dir, csv_path, progress, echo, real_time
+        See :func:`run_system`.
+    on_step : callable, optional
+        The run's hook (:func:`formation_fmu.cosim.simulate`).
+    pairs : callable, optional
+        ``pairs(result)`` -> the formation pairs of the report (default: the
+        system's, see :func:`report_run`).
+
+    Returns
+    -------
+    (RunResult, dict)
+
+    Raises
+    ------
+    FMUError, HookError, Interrupted
+        From the run; the CSV holds its rows and summary.json its summary
+        with the ``failure``.
+    Stopped
+        Ctrl-C or SIGTERM while the report was written.
     """
     out = Path(out_dir)
-    sim = Simulation(system, **options)
-    result = sim.run(csv_path=csv_path or out / "results.csv", progress=progress,
-                     real_time=real_time)
-    if echo is not None:
-        echo(result.summary.format())
-    return result, report_run(sim, result, out, echo=echo)
+    csv = Path(csv_path) if csv_path else out / "results.csv"
+    for name in (SUMMARY_FILE, *FIGURE_FILES):       # an earlier run's report
+        (out / name).unlink(missing_ok=True)
+    try:
+        result = sim.run(csv_path=csv, progress=progress, real_time=real_time, on_step=on_step)
+    except (FMUError, HookError, Interrupted) as exc:
+        if exc.summary is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            write_summary(out, summary_dict(exc.summary, {}))
+        raise
+    try:
+        if echo is not None:
+            echo(result.summary.format())
+        return result, report_run(sim, result, out, echo=echo,
+                                  pairs=pairs(result) if pairs is not None else None)
+    except KeyboardInterrupt as exc:
+        signum = signum_of(exc)
+        if not (out / SUMMARY_FILE).exists():
+            summary = summary_dict(result.summary, {})
+            summary["failure"] = (f"interrupted ({signal_name(signum)}) after the run, before "
+                                  "the report was complete")
+            write_summary(out, summary)
+        kept = [p for p in (csv, out / SUMMARY_FILE, *(out / f for f in FIGURE_FILES))
+                if p.exists()]
+        raise Stopped(signum, kept) from None
 
 
 def report_run(sim, result, out_dir, echo=print, pairs=None):
@@ -104,3 +188,28 @@ def report_run(sim, result, out_dir, echo=print, pairs=None):
         pairs = formation_pairs(sim.system, sim.value)
     metrics = formation_metrics(result.data, pairs) if measurable(result.data, pairs) else {}
     return write_report(out_dir, result, pairs, metrics, echo=echo)
+
+
+def stop_status(exc):
+    """``formation run``'s exit code and one-line message for a run that did not finish.
+
+    Parameters
+    ----------
+    exc : FMUError, HookError, Interrupted, Stopped or KeyboardInterrupt
+        A KeyboardInterrupt (or :class:`formation_fmu.signals.Stop`) that
+        reaches the command came before the run: nothing was written.
+
+    Returns
+    -------
+    (int, str)
+        1 for a failed FMU or hook, ``128 + signum`` for a stop signal.
+    """
+    if isinstance(exc, Stopped):
+        return exc.exit_code, str(exc)
+    if isinstance(exc, (FMUError, HookError, Interrupted)):
+        rows = len(exc.result) if exc.result is not None else 0
+        code = exc.exit_code if isinstance(exc, Interrupted) else 1
+        return code, f"{exc} ({rows} rows kept)"
+    signum = signum_of(exc)
+    sig = "" if signum == signal.SIGINT else f" ({signal_name(signum)})"
+    return exit_code(signum), f"interrupted{sig} before the run began; nothing written"

@@ -15,15 +15,39 @@ them together is :mod:`formation_fmu.pipeline`.  Written to the output folder
     over time, with a zoom on the end of the run and the 0.01 tolerance band;
 ``summary.json``
     final, RMS and maximum errors over ``t >= 12 s``, settling times, wall time
-    and real-time factor (see :func:`formation_fmu.metrics.formation_metrics`).
+    and real-time factor (see :func:`formation_fmu.metrics.formation_metrics`);
+    after a failed or interrupted run, ``failure`` says what stopped it.
+
+summary.json is written before the figures, and every file under its own
+name only once complete (a temporary name, then a rename): a run stopped
+while its report is written leaves complete files or none.
 """
 import json
 import math
+import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from .metrics import PHI_TOLERANCE, RHO_TOLERANCE, T_REQUIREMENT, formation_errors
+
+#: The report's files in the output folder, besides the CSV.
+SUMMARY_FILE = "summary.json"
+FIGURE_FILES = ("fig1_trajectories.png", "fig2_errors.png")
+
+
+@contextmanager
+def complete_file(path):
+    """A temporary name next to *path* to write to; renamed to *path* only if the block ends well."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.part{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
 
 # -- figures -------------------------------------------------------------------------------
 
@@ -143,6 +167,7 @@ def summary_dict(run_summary, metrics):
                                 if metrics and all(m["requirement_met"] is not None
                                                    for m in metrics.values()) else None)},
         "followers": metrics,
+        **({"failure": s.failure} if s.failure else {}),
     }
 
 
@@ -188,11 +213,18 @@ def write_report(out_dir, result, pairs, metrics, echo=print):
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if metrics:
-        plot_trajectories(result.data, pairs, out / "fig1_trajectories.png")
-        plot_errors(result.data, pairs, out / "fig2_errors.png")
     summary = summary_dict(result.summary, metrics)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(out, summary)
+    if metrics:
+        for draw, name in zip((plot_trajectories, plot_errors), FIGURE_FILES):
+            with complete_file(out / name) as tmp:
+                draw(result.data, pairs, tmp)
     if echo is not None and metrics:
         echo(format_table(metrics))
     return summary
+
+
+def write_summary(out_dir, summary):
+    """Write *summary* (a dict) to ``<out_dir>/summary.json``, complete or not at all."""
+    with complete_file(Path(out_dir) / SUMMARY_FILE) as tmp:
+        tmp.write_text(json.dumps(summary, indent=2) + "\n")

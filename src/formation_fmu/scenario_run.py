@@ -80,32 +80,32 @@ def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_tim
         The run and the content of summary.json.
     """
     from .metrics import formation_pairs
-    from .pipeline import report_run
+    from .pipeline import run_and_report
     out = Path(out_dir or Path("results") / sf.scenario.name)
     fmu_dir = fmu_folder(build_dir, echo)
     sim = simulation(sf, Path(build_dir) / "ssp", fmu_dir, **options)
     hook = ScheduleHook(sf, extra_schedule) if (sf.schedule or extra_schedule) else None
-    result = sim.run(csv_path=csv_path or out / "results.csv", progress=progress,
-                     real_time=real_time, on_step=hook)
-    if echo is not None:
-        echo(result.summary.format())
     pairs = None
     if hook is not None:
-        pairs = hook.pairs(formation_pairs(sim.system, sim.value), result.data["time"])
-    return result, report_run(sim, result, out, echo=echo, pairs=pairs)
+        def pairs(result):
+            return hook.pairs(formation_pairs(sim.system, sim.value), result.data["time"])
+    return run_and_report(sim, out, csv_path=csv_path, progress=progress, echo=echo,
+                          real_time=real_time, on_step=hook, pairs=pairs)
 
 
 def command(args, sf):
     """``formation run FILE.toml|NAME`` (see :mod:`formation_fmu.cli`) for the scenario file *sf*.
 
     Exit codes as for an .ssp: 0 done, 1 an FMU failed (rows kept) or the build
-    failed, 2 bad input, 130 Ctrl-C (rows kept).  Errors are one line on stderr.
+    failed, 2 bad input, 130 Ctrl-C and 143 SIGTERM (what exists kept, see
+    :mod:`formation_fmu.pipeline`).  Errors are one line on stderr.
     """
     import sys
 
     from .cosim import FMUError, Interrupted, SetupError
     from .errors import BuildError
     from .hil import HookError
+    from .pipeline import Stopped, stop_status
     from .ssp.errors import SSPError
 
     options = {k: getattr(args, k) for k in ("stop_time", "step_size", "algorithm",
@@ -115,15 +115,14 @@ def command(args, sf):
         result, summary = run(sf, out, build_dir=args.build_dir,
                               progress=False if args.no_progress else None, echo=print,
                               real_time=args.real_time, csv_path=args.csv, **options)
-    except (SetupError, SSPError, OSError, FMUError, HookError, Interrupted, BuildError) as exc:
+    except (SetupError, SSPError, OSError, FMUError, HookError, Interrupted, Stopped,
+            KeyboardInterrupt, BuildError) as exc:
         if isinstance(exc, BuildError):
             code, text = 1, f"build failed: {exc}"
-        elif isinstance(exc, (FMUError, HookError, Interrupted)):
-            if exc.summary is not None:
+        elif isinstance(exc, (FMUError, HookError, Interrupted, Stopped, KeyboardInterrupt)):
+            if getattr(exc, "summary", None) is not None:
                 print(exc.summary.format())
-            rows = len(exc.result) if exc.result is not None else 0
-            code = exc.exit_code if isinstance(exc, Interrupted) else 1
-            text = f"{exc} ({rows} rows kept)"
+            code, text = stop_status(exc)
         else:
             code, text = 2, str(exc)
         print(f"formation run: {text}", file=sys.stderr)

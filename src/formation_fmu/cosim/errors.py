@@ -9,7 +9,7 @@ is flushed).  After the failure no call the standard forbids is made (see
 """
 import signal
 
-from .interrupt import exit_code, signal_name
+from ..signals import exit_code, signal_name
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4

@@ -15,18 +15,7 @@ process).  A signal whose previous disposition is "ignore" stays ignored.
 import signal
 import threading
 
-#: The signals a run turns into a clean stop; exit code ``128 + signum`` (130, 143).
-SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-def exit_code(signum):
-    """The shell's exit code for a process stopped by *signum* (130 for SIGINT, 143 for SIGTERM)."""
-    return 128 + int(signum)
-
-
-def signal_name(signum):
-    """``"SIGINT"``, ``"SIGTERM"``, ..."""
-    return signal.Signals(signum).name
+from ..signals import SIGNALS
 
 
 class StopFlag:

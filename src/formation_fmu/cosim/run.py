@@ -18,11 +18,11 @@ Life cycle (FMI 2.0 section 4.2.4)
    as far as the standard allows; flush the CSV; build the summary.
 """
 import ctypes
-import signal
 import time as _time
 from collections import defaultdict
 
 from ..hil import HookError, hook_name
+from ..signals import signum_of
 from .algorithms import STEPPERS
 from .errors import STATUS, WARNING, FMUError, Interrupted
 from .exchange import Exchange
@@ -138,16 +138,16 @@ class Run:
                     step_wall = _time.perf_counter() - t_step0
             except (FMUError, HookError) as exc:
                 failure = exc
-            except KeyboardInterrupt:
+            except KeyboardInterrupt as exc:
                 # between FMI calls: every instance is in a state where terminate is allowed
-                failure = Interrupted(self.t, self.interrupt.signum or signal.SIGINT)
+                failure = Interrupted(self.t, self.interrupt.signum or signum_of(exc))
             finally:
                 # still under the flag: a signal now does not cut the shutdown short
                 self._close(bar)
             if failure is None and self.interrupt.raised:     # came after the last check
                 failure = Interrupted(self.t, self.interrupt.signum)
-        result = self.rows.result()
-        summary = self._summary(failure, _time.perf_counter() - t_wall0, step_wall)
+            result = self.rows.result()
+            summary = self._summary(failure, _time.perf_counter() - t_wall0, step_wall)
         if failure is not None:
             failure.result = result
             failure.summary = summary
