@@ -251,19 +251,31 @@ def test_signal_while_the_figures_are_drawn_keeps_the_csv_summary_and_done_figur
     assert _leftovers(tmpdir) == []
 
 
+def _staging(tmpdir):
+    """Whether a build's staging folder with content is in *tmpdir* (folders come and go)."""
+    try:
+        return any(any(p.iterdir()) for p in tmpdir.rglob("formation_build_*"))  # in the root
+    except FileNotFoundError:
+        return False
+
+
 def test_sigterm_while_the_fmus_are_built_leaves_no_broken_fmu(tmp_path):
     """``formation run paper`` into an empty build folder: SIGTERM during the build."""
     build = tmp_path / "build"
     proc, tmpdir = _start(["run", "paper", "--build-dir", str(build), "--no-progress",
                            "--out", str(tmp_path / "out")], tmp_path)
     t_end = time.monotonic() + 120
-    while not any(p.name.startswith("formation_build_") for p in tmpdir.iterdir()):
-        assert proc.poll() is None and time.monotonic() < t_end
+    # once the build's staging folder has content (a signal in the microseconds between
+    # mkdtemp's mkdir and the TemporaryDirectory taking it over would leak the folder)
+    while not _staging(tmpdir):
+        if proc.poll() is not None or time.monotonic() > t_end:
+            proc.kill()
+            pytest.fail(f"no build seen (rc {proc.returncode}): {proc.communicate()}")
         time.sleep(0.02)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=AFTER_SIGNAL)
     assert proc.returncode == 143, err
-    assert "Traceback" not in err
+    assert "Traceback" not in err, err
     for fmu in (build / "fmus").glob("*"):          # only complete FMUs, no part files
-        assert fmu.suffix == ".fmu" and zipfile.is_zipfile(fmu)
-    assert _leftovers(tmpdir) == []
+        assert fmu.suffix == ".fmu" and zipfile.is_zipfile(fmu), sorted(build.rglob("*"))
+    assert _leftovers(tmpdir) == [], err

@@ -358,9 +358,35 @@ def main(argv=None):
             return args.func(args)
     except KeyboardInterrupt as exc:    # any command: one line, no traceback
         signum = signum_of(exc)
-        print(f"formation {args.command}: interrupted ({signal_name(signum)})", file=sys.stderr)
+        print(f"formation {args.command}: interrupted by {signal_name(signum)}", file=sys.stderr)
         return exit_code(signum)
 
 
+def console(argv=None):
+    """The ``formation`` program: :func:`main` with every temporary folder under one root.
+
+    The root (``$TMPDIR/formation_<random>``, also ``TMPDIR`` for child
+    processes) is removed when the command ends, whatever ended it: a
+    library's own temporary folder is left behind when a signal lands while
+    the library removes it (pythonfmu's build folder, seen after SIGTERM), and
+    this removes it too.  Only for the program: a process that calls
+    :func:`main` itself keeps its FMUs' extracted folders (see
+    :func:`formation_fmu.fmuhost.extracted`).
+    """
+    import shutil
+    import signal
+    import tempfile
+    root = tempfile.mkdtemp(prefix="formation_")
+    tempfile.tempdir = os.environ["TMPDIR"] = root
+    try:
+        return main(argv)
+    finally:
+        from .fmuhost import remove_extractions
+        for signum in (signal.SIGINT, signal.SIGTERM):      # the clean-up is not cut short
+            signal.signal(signum, signal.SIG_IGN)
+        remove_extractions()
+        shutil.rmtree(root, ignore_errors=True)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

@@ -91,7 +91,7 @@ def check_real_time(factor):
 
 
 def check_paced_span(factor, start, stop):
-    """Whether a run from *start* to *stop* [s] paced at *factor* ends within :data:`MAX_PACED_WALL`.
+    """Check that a run from *start* to *stop* [s] paced at *factor* fits :data:`MAX_PACED_WALL`.
 
     Raises
     ------

@@ -15,14 +15,13 @@ already complete stay and :class:`Stopped` lists them.  The report files of
 an earlier run in the same folder are removed before the run, so that what
 is left after a stop belongs to this run.
 """
-import signal
 from pathlib import Path
 
 from .build import ensure_built
 from .cosim import FMUError, HookError, Interrupted, Simulation
 from .metrics import formation_metrics, formation_pairs, measurable
 from .report import FIGURE_FILES, SUMMARY_FILE, summary_dict, write_report, write_summary
-from .signals import exit_code, signal_name, signum_of
+from .signals import by_signal, exit_code, signal_name, signum_of
 from .ssp.reader import read_system
 
 
@@ -41,9 +40,8 @@ class Stopped(Exception):
     def __init__(self, signum, kept):
         self.signum, self.kept = int(signum), list(kept)
         self.exit_code = exit_code(signum)
-        sig = "" if signum == signal.SIGINT else f" ({signal_name(signum)})"
-        super().__init__(f"interrupted{sig} while writing the report, after the run; kept "
-                         + ", ".join(str(p) for p in self.kept))
+        super().__init__(f"interrupted{by_signal(signum)} while writing the report, after the "
+                         "run; kept " + ", ".join(str(p) for p in self.kept))
 
 
 def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=print,
@@ -157,7 +155,7 @@ def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_
         signum = signum_of(exc)
         if not (out / SUMMARY_FILE).exists():
             summary = summary_dict(result.summary, {})
-            summary["failure"] = (f"interrupted ({signal_name(signum)}) after the run, before "
+            summary["failure"] = (f"interrupted by {signal_name(signum)} after the run, before "
                                   "the report was complete")
             write_summary(out, summary)
         kept = [p for p in (csv, out / SUMMARY_FILE, *(out / f for f in FIGURE_FILES))
@@ -211,5 +209,5 @@ def stop_status(exc):
         code = exc.exit_code if isinstance(exc, Interrupted) else 1
         return code, f"{exc} ({rows} rows kept)"
     signum = signum_of(exc)
-    sig = "" if signum == signal.SIGINT else f" ({signal_name(signum)})"
-    return exit_code(signum), f"interrupted{sig} before the run began; nothing written"
+    return (exit_code(signum),
+            f"interrupted{by_signal(signum)} before the run began; nothing written")

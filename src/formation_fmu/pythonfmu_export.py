@@ -152,14 +152,17 @@ def fix_fmu(path, library=None):
     data = Path(library or export_library()).read_bytes()
     tmp = path.with_name(path.name + ".tmp")
     replaced = 0
-    with zipfile.ZipFile(path) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            content = zin.read(item.filename)
-            if item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
-                content, replaced = data, replaced + 1
-            zout.writestr(item, content)
-    if not replaced:
-        tmp.unlink()
-        raise BuildError(f"{path}: no binaries/linux64/*.so to replace (not a pythonfmu FMU?)")
-    os.replace(tmp, path)
+    try:
+        with zipfile.ZipFile(path) as zin, \
+                zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+            for item in zin.infolist():
+                content = zin.read(item.filename)
+                if item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
+                    content, replaced = data, replaced + 1
+                zout.writestr(item, content)
+        if not replaced:
+            raise BuildError(f"{path}: no binaries/linux64/*.so to replace (not a pythonfmu FMU?)")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)       # also after Ctrl-C: no half-written file left
     return path

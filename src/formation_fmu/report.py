@@ -39,7 +39,7 @@ FIGURE_FILES = ("fig1_trajectories.png", "fig2_errors.png")
 
 @contextmanager
 def complete_file(path):
-    """A temporary name next to *path* to write to; renamed to *path* only if the block ends well."""
+    """A temporary name next to *path* to write to; renamed to *path* if the block ends well."""
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.part{path.suffix}")
     try:

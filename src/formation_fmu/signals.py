@@ -25,6 +25,11 @@ def signal_name(signum):
     return signal.Signals(signum).name
 
 
+def by_signal(signum):
+    """How messages name a stop signal: ``""`` for Ctrl-C (SIGINT), else ``" by SIGTERM"``."""
+    return "" if signum == signal.SIGINT else f" by {signal_name(signum)}"
+
+
 class Stop(KeyboardInterrupt):
     """A stop signal other than SIGINT, raised where Ctrl-C raises KeyboardInterrupt."""
 

@@ -9,7 +9,7 @@ is flushed).  After the failure no call the standard forbids is made (see
 """
 import signal
 
-from ..signals import exit_code, signal_name
+from ..signals import by_signal, exit_code
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
@@ -29,10 +29,7 @@ class Interrupted(RuntimeError):
     """
 
     def __init__(self, time, signum=signal.SIGINT):
-        text = f"interrupted at t = {time!r} s"
-        if signum != signal.SIGINT:
-            text += f" ({signal_name(signum)})"
-        super().__init__(text)
+        super().__init__(f"interrupted at t = {time!r} s{by_signal(signum)}")
         self.time = time
         self.signum = int(signum)
         self.exit_code = exit_code(signum)

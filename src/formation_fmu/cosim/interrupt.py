@@ -1,4 +1,4 @@
-"""Ctrl-C and SIGTERM during a run: a flag checked between steps instead of an exception inside an FMU.
+"""Ctrl-C and SIGTERM during a run: a flag checked between steps, not an exception inside an FMU.
 
 The FMUs run Python in this interpreter: a KeyboardInterrupt raised while one
 of them executes would surface as fmi2Fatal from that FMU, and SIGTERM's
