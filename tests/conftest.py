@@ -78,52 +78,13 @@ def accumulating_clock(n, h=1e-3):
     return np.array(out)
 
 
-def _on_accumulating_clock(result, h=1e-3, first_row=0):
-    """A result on the grid k h as the plants report it when stepped on an accumulating clock.
-
-    The disturbance is a function of time (sample period h_d = 1 ms).  A clock
-    that adds h to itself (ecos's, fmpy simulate_ssp's) drifts from k h by up
-    to 3.4e-12 s over 20 s; in 401 of the paper's 20 000 steps (all after
-    t = 7.98 s) it is more than 1e-9 h_d past the sample boundary at the end of
-    the step, so the step ends with a piece of about 1e-12 s under the next
-    sample and the plants report that sample as f1, f2 (and in v_dot,
-    omega_dot); the states change by about 1e-12 only.  So here f1, f2 are the
-    sample of each step's last piece on that clock, and v_dot + f1,
-    omega_dot + f2 are the result's.  Row ``first_row + k + 1`` holds the
-    values after step k.
-
-    Returns
-    -------
-    (numpy.ndarray, int, numpy.ndarray)
-        The edited copy, the number of steps whose reported sample changed,
-        the clock (start time of every step).
-    """
-    from formation_fmu.core import plant
-    from formation_fmu.reference import DEFAULTS
-    from formation_fmu.scenario import PAPER
-    out = result.copy()
-    clock = accumulating_clock(len(result) - 1 - first_row, h)
-    shifted = set()
-    for comp in PAPER.components:
-        if comp.model != "RobotPlant":
-            continue
-        p = DEFAULTS["RobotPlant"] | dict(comp.parameters)
-        name = comp.name
-        for k, t in enumerate(clock):
-            last = plant.sample_pieces(t, h, p["h_d"])[-1][0]
-            if last != k:
-                f = plant.disturbance_sample(p["seed"], last, (p["f_m1"], p["f_m2"]),
-                                             (p["sigma1"], p["sigma2"]))
-                for acc, var, fi in (("v_dot", "f1", f[0]), ("omega_dot", "f2", f[1])):
-                    row = first_row + k + 1
-                    out[f"{name}.{acc}"][row] += out[f"{name}.{var}"][row] - fi
-                    out[f"{name}.{var}"][row] = fi
-                shifted.add(k)
-    return out, len(shifted), clock
-
-
 @pytest.fixture(scope="session")
-def on_accumulating_clock():
-    """:func:`_on_accumulating_clock`: a result as an accumulating-clock master sees it."""
-    return _on_accumulating_clock
+def master_clock():
+    """:func:`accumulating_clock`: the start times of a master whose clock adds h to itself.
+
+    Its drift (3.4e-12 s over 20 s at 1 ms) stays below the plant's sample-boundary
+    tolerance (``core.plant.BOUNDARY_TOL`` h_d = 1 ns), so such a master's plants feel
+    the runner's disturbance samples (tests/test_core_plant.py).
+    """
+    return accumulating_clock
 

@@ -186,8 +186,10 @@ def test_sample_index(t, h_d, k):
     (0.0, 0.5e-3, 1e-3, [(0, 0.5e-3)]),
     (0.0005, 0.5e-3, 1e-3, [(0, 0.5e-3)]),
     (0.001, 0.0025, 2e-3, [(0, 1e-3), (1, 1.5e-3)]),
-    # boundaries within 1e-9 h_d of either end are not split points
+    # boundaries within 1e-6 h_d of either end are not split points
     (1e-3 - 1e-13, 1e-3, 1e-3, [(1, 1e-3)]),
+    (1e-3 - 5e-10, 1e-3, 1e-3, [(1, 1e-3)]),
+    (1e-3 - 2e-9, 1e-3, 1e-3, [(0, 2e-9), (1, 1e-3 - 2e-9)]),
     (0.0, 2e-3 + 1e-13, 1e-3, [(0, 1e-3), (1, 1e-3 + 1e-13)]),
     (0.0, 2e-3 - 1e-13, 1e-3, [(0, 1e-3), (1, 1e-3 - 1e-13)]),
 ])
@@ -196,6 +198,17 @@ def test_sample_pieces(t, h, h_d, expect):
     assert [k for k, _ in got] == [k for k, _ in expect]
     assert [dt for _, dt in got] == pytest.approx([dt for _, dt in expect], abs=1e-15)
     assert sum(dt for _, dt in got) == pytest.approx(h, abs=1e-15)
+
+
+@pytest.mark.parametrize("h", [1e-3, 2e-3, 4e-3, 8e-3])
+def test_a_clock_that_adds_h_to_itself_feels_the_same_samples(h):
+    """ecos and fmpy's simulate_ssp step from t += h (drift 3.4e-12 s over 20 s at 1 ms):
+    every step is split into the same samples as on the exact grid k h."""
+    t, n = 0.0, round(20.0 / h)
+    for k in range(n):
+        got = [j for j, _ in plant.sample_pieces(t, h, 1e-3)]
+        assert got == [j for j, _ in plant.sample_pieces(k * h, h, 1e-3)], (k, t)
+        t += h
 
 
 def _drift(h, stop=2.0, h_d=1e-3, seed=1):

@@ -45,16 +45,14 @@ def assert_close(tool_result, runner_result, tol):
 @pytest.mark.slow
 @pytest.mark.parametrize("tool, tol", [("ecos", TOL), ("ecos-cli", CSV_TOL)])
 def test_paper_scenario_agrees_with_the_runner(paper_ssp, runner_20s, tool, tol,
-                                              on_accumulating_clock):
+                                              master_clock):
     """20 s at 1 ms, disturbances on; ecos-cli is the non-Python host (libpython preloaded)."""
     theirs = run_isolated(tool, paper_ssp)
     assert theirs["time"][-1] == pytest.approx(20.0, abs=1e-9)
-    # the plants' reported disturbance follows ecos's clock (conftest._on_accumulating_clock)
-    expect, shifted, clock = on_accumulating_clock(runner_20s)
-    assert shifted == 401                                # of 20 000 steps
-    assert_close(theirs, expect, tol)
+    # ecos's clock adds h to itself; its plants still feel the runner's disturbance samples
+    assert_close(theirs, runner_20s, tol)
     if tool == "ecos":
-        assert np.array_equal(theirs["time"][:-1], clock)
+        assert np.array_equal(theirs["time"][:-1], master_clock(len(runner_20s) - 1))
 
 
 @pytest.mark.parametrize("tool, tol", [("ecos", TOL), ("ecos-cli", CSV_TOL)])

@@ -111,14 +111,13 @@ def test_parameters_are_ignored_unless_passed_by_hand(paper_ssp):
 
 
 @pytest.mark.slow
-def test_only_the_first_sample_differs_over_the_paper_run(paper_ssp, on_accumulating_clock):
+def test_only_the_first_sample_differs_over_the_paper_run(paper_ssp, master_clock):
     """20 s: fmpy = the zero-first-sample reference to 1e-9 (measured 8.1e-12); != the runner."""
     theirs = run_isolated("fmpy-ssp", paper_ssp)
     assert len(theirs) == 20000 and theirs["time"][-1] == pytest.approx(20.0 - H, abs=1e-9)
-    # fmpy's clock adds h to itself: the plants' reported disturbance follows it
-    want, shifted, clock = on_accumulating_clock(zero_first_sample_reference(PAPER, 20.0),
-                                                 H, first_row=-1)
-    assert shifted == 401 and np.array_equal(theirs["time"], clock)
+    # fmpy's clock adds h to itself; its plants still feel the runner's disturbance samples
+    want = zero_first_sample_reference(PAPER, 20.0)
+    assert np.array_equal(theirs["time"], master_clock(len(want), H))
     assert np.max(np.abs(theirs["time"] + H - want["time"])) <= 1e-9
     diff = {n: float(np.max(np.abs(theirs[n] - want[n]))) for n in want.dtype.names[1:]}
     worst = max(diff, key=diff.get)

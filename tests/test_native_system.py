@@ -57,13 +57,13 @@ def test_the_paper_system_native_equals_python_in_closed_loop(runs):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("tool, tol", [("ecos-cli", CSV_TOL), ("ecos", TOL), ("libcosim", TOL)])
-def test_ecos_and_libcosim_run_the_native_system(paper_native_ssp, runs, on_accumulating_clock,
+def test_ecos_and_libcosim_run_the_native_system(paper_native_ssp, runs,
                                                  tool, tol):
     """ecos-cli is a C++ host with no libpython, run with no LD_PRELOAD and no PYTHONHOME.
 
     Formation errors (and every other output) as in the runner's Python run; ecos adds
-    the step to its clock, so its plants report the disturbance sample of that clock
-    (conftest._on_accumulating_clock), as with the Python FMUs (tests/test_ecos.py).
+    the step to its clock, and its plants still feel the runner's disturbance samples
+    (tests/test_core_plant.py), as with the Python FMUs (tests/test_ecos.py).
     """
     if tool == "ecos-cli":
         theirs = ecos.simulate_cli(paper_native_ssp, env=clean_env(), timeout=600)
@@ -71,8 +71,7 @@ def test_ecos_and_libcosim_run_the_native_system(paper_native_ssp, runs, on_accu
         theirs = run_isolated(tool, paper_native_ssp)
     assert theirs["time"][-1] == pytest.approx(20.0, abs=1e-9)
     for impl in ("native", "python"):
-        expect = runs[impl] if tool == "libcosim" else on_accumulating_clock(runs[impl])[0]
-        assert_close(theirs, expect, tol)
+        assert_close(theirs, runs[impl], tol)
 
 
 def test_a_bad_parameter_is_named_by_every_host(paper_native_ssp, tmp_path):

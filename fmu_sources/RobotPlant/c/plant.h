@@ -11,7 +11,7 @@
 
 /* plant.MASK64 is implicit in uint64_t arithmetic. */
 #define GOLDEN_GAMMA UINT64_C(0x9E3779B97F4A7C15)
-#define BOUNDARY_TOL 1e-9
+#define BOUNDARY_TOL 1e-6
 #define MAX_SUBSTEPS 100000
 
 /* out = (v_dot, omega_dot) */

@@ -188,8 +188,10 @@ MASK64 = 0xFFFFFFFFFFFFFFFF
 GOLDEN_GAMMA = 0x9E3779B97F4A7C15
 #: Default sample period of the disturbance [s] (the RobotPlant's ``h_d``).
 DEFAULT_H_D = 1e-3
-#: Tolerance, relative to ``h_d``, of a time on a sample boundary.
-BOUNDARY_TOL = 1e-9
+#: Tolerance, relative to ``h_d``, of a time on a sample boundary (1 ns at 1 ms): larger
+#: than the drift of a master clock that adds h to itself (3.4e-12 s over 20 s at 1 ms,
+#: ecos and fmpy's simulate_ssp), so such a master's plant sees the runner's samples.
+BOUNDARY_TOL = 1e-6
 #: Bound on the work of one doStep: a step with ``h / min(h_max, h_d)`` above
 #: this is refused (:func:`check_step`), so one doStep does at most
 #: ``2 * MAX_SUBSTEPS + 1`` RK4 sub-steps and draws at most ``MAX_SUBSTEPS + 2`` samples.
@@ -302,7 +304,7 @@ def disturbance_sample(seed, k, f_max, sigma):
 
 
 def sample_index(t, h_d):
-    """Index k of the disturbance sample in effect at time *t*: ``floor(t / h_d + 1e-9)``.
+    """Index k of the disturbance sample in effect at time *t*: ``floor(t / h_d + 1e-6)``.
 
     The tolerance puts a time a rounding error below a boundary into the next
     sample.
@@ -344,7 +346,7 @@ def check_step(h, h_max, h_d):
 def sample_pieces(t, h, h_d):
     """Split the step ``[t, t + h]`` at the sample boundaries ``k h_d`` strictly inside it.
 
-    A boundary within ``1e-9 h_d`` of ``t`` or ``t + h`` is not a split point.
+    A boundary within ``1e-6 h_d`` of ``t`` or ``t + h`` is not a split point.
 
     Parameters
     ----------
