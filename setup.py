@@ -1,11 +1,15 @@
 """Setuptools hook: a wheel carries fmu_sources/ as formation_fmu/fmu_sources and
 native/pythonfmu-export/ (the FMUs' wrapper library) as formation_fmu/pythonfmu_export,
 so that `formation build` works from an installed (non-editable) package too.  Metadata
-is in pyproject.toml."""
+is in pyproject.toml.
+
+The compiled stepping loop (formation_fmu.cosim._steploop, plain C) is an optional
+extension: without a C compiler the package installs without it and the runner uses its
+Python loop (docs/performance.md)."""
 import shutil
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import Extension, setup
 from setuptools.command.build_py import build_py
 
 
@@ -21,4 +25,9 @@ class BuildPyWithFmuSources(build_py):
                                 ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
 
 
-setup(cmdclass={"build_py": BuildPyWithFmuSources})
+STEPLOOP = Extension("formation_fmu.cosim._steploop", ["src/formation_fmu/cosim/_steploop.c"],
+                     optional=True,
+                     # no fused multiply-add: every time t0 + k h is the Python loop's double
+                     extra_compile_args=["-O2", "-ffp-contract=off"])
+
+setup(cmdclass={"build_py": BuildPyWithFmuSources}, ext_modules=[STEPLOOP])

@@ -32,6 +32,8 @@ exchange
     The typed output/input buffers and the preallocated get/set calls.
 algorithms
     The Jacobi and Gauss-Seidel steppers (``run_chunk(k0, k1)``).
+compiled
+    The same ``run_chunk`` in C (the optional ``_steploop`` extension); ``loop=``.
 output
     Rows in memory, the CSV writer, the progress bar.
 pacing

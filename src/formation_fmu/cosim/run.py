@@ -23,7 +23,7 @@ from collections import defaultdict
 
 from ..hil import HookError, hook_name
 from ..signals import signum_of
-from .algorithms import STEPPERS
+from .compiled import make_stepper
 from .errors import STATUS, WARNING, FMUError, Interrupted
 from .exchange import Exchange
 from .fmus import CTYPE, SET
@@ -39,8 +39,10 @@ CHUNK_ROWS = 1000
 class Run:
     """The state of one run: instances' messages, buffers, rows, the current time."""
 
-    def __init__(self, sim, csv_path, progress, real_time=None, on_step=None):
+    def __init__(self, sim, csv_path, progress, real_time=None, on_step=None, loop="auto"):
         self.sim = sim
+        self.loop = loop            # auto, python or compiled (cosim.compiled.resolve_loop)
+        self.notices = []
         self.csv_path = csv_path
         self.progress = progress
         self.real_time, self.hook = real_time, on_step
@@ -132,8 +134,11 @@ class Run:
                     self.hil.point(sim.start, 0, False)
                     if self.hook is not None:
                         self.exchange.transfer(self.exchange.sets)
+                stepper, notice = make_stepper(self, self.loop)
+                if notice is not None:
+                    self.notices.append(notice)
                 try:
-                    self._step(STEPPERS[sim.algorithm](self), bar)
+                    self._step(stepper, bar)
                 finally:
                     step_wall = _time.perf_counter() - t_step0
             except (FMUError, HookError) as exc:
@@ -188,7 +193,7 @@ class Run:
             stop_time=sim.stop, step_size=sim.h, steps=sim.n, steps_done=self.steps_done,
             rows=self.rows.row, components=len(sim.instances),
             wall_time=wall_time, step_wall_time=step_wall,
-            loops=sim.loops, notices=list(sim.notices), warnings=self._warnings(),
+            loops=sim.loops, notices=list(sim.notices) + self.notices, warnings=self._warnings(),
             order=list(sim.order) if sim.algorithm == "gauss-seidel" else
             [i.name for i in sim.instances],
             csv_path=str(self.csv_path) if self.csv_path is not None else None,

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ..hil import HookError
 from ..ssp.model import System
+from .compiled import resolve_loop
 from .errors import FMUError, Interrupted, SetupError
 from .fmus import TYPES, Instance, Unit, kind_of
 from .graph import feedthrough_passes, stepping_order
@@ -236,18 +237,18 @@ class Simulation:
         return None if var is None else var.start
 
     # -- running ---------------------------------------------------------------------
-    def run(self, csv_path=None, progress=None, real_time=None, on_step=None):
+    def run(self, csv_path=None, progress=None, real_time=None, on_step=None, loop=None):
         """Instantiate, initialize, step and free every FMU; return a :class:`RunResult`.
 
         Parameters
         ----------
-        csv_path, progress, real_time, on_step
+        csv_path, progress, real_time, on_step, loop
             See :func:`simulate`.
 
         Raises
         ------
         SetupError
-            a bad *real_time* or *on_step* (nothing was run).
+            a bad *real_time*, *on_step* or *loop* (nothing was run).
         FMUError
             an FMU failed; ``.result`` holds the rows computed before.
         formation_fmu.hil.HookError
@@ -265,12 +266,13 @@ class Simulation:
                 raise SetupError(str(exc)) from None
             if on_step is not None and not callable(on_step):
                 raise SetupError(f"on_step = {on_step!r} is not callable")
-        return Run(self, csv_path, progress, real_time, on_step).execute()
+        loop = resolve_loop(loop)
+        return Run(self, csv_path, progress, real_time, on_step, loop).execute()
 
 
 def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm="jacobi",
              outputs=None, output_interval=None, csv_path=None, progress=None, parameters=None,
-             echo=print, real_time=None, on_step=None):
+             echo=print, real_time=None, on_step=None, loop=None):
     """Run an SSP system of FMI 2.0 co-simulation FMUs with a fixed-step master.
 
     Parameters
@@ -336,7 +338,7 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
                      output_interval, parameters)
     try:
         res = sim.run(csv_path=csv_path, progress=progress, real_time=real_time,
-                      on_step=on_step)
+                      on_step=on_step, loop=loop)
     except (FMUError, HookError, Interrupted) as exc:
         if echo is not None:
             echo(exc.summary.format())

@@ -1,0 +1,231 @@
+/* The compiled stepping loop of the runner: one chunk of communication steps, Jacobi or
+ * Gauss-Seidel, straight through the FMUs' fmi2DoStep / fmi2Get* / fmi2Set* pointers.
+ *
+ * It is the body of formation_fmu.cosim.algorithms.JacobiStepper.run_chunk (and of
+ * GaussSeidelStepper.run_chunk) statement for statement, on the same buffers: the Python side
+ * (formation_fmu/cosim/compiled.py) fills one fl_run with the raw addresses of the runner's
+ * preallocated value-reference arrays, exchange buffers, connection map and result rows, and
+ * calls fl_jacobi / fl_gauss_seidel through ctypes.  A chunk returns at its end or at the first
+ * status worse than fmi2Warning, saying which call failed at which time; the Python side then
+ * raises the same FMUError the Python loop raises.  Times are t_k = t0 + k h, the last point
+ * exactly the stop time, as in the Python loop (built with -ffp-contract=off: no fused
+ * multiply-add, so every time is the same double).
+ *
+ * The module's only Python content is the two function addresses (and the layout version),
+ * so that `import formation_fmu.cosim._steploop` says whether the compiled loop was built.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#define FL_LAYOUT 1
+#define FL_WARNING 1
+
+typedef int (*fl_dostep_fn)(void *c, double t, double h, int no_prior);
+typedef int (*fl_xfer_fn)(void *c, const unsigned int *vr, size_t n, void *values);
+
+/* One FMI call: fn(c, vr, n, buf), or fn(c, t, h, 1) for doStep (vr, n, buf unused). */
+typedef struct {
+    void *fn;
+    void *c;
+    const unsigned int *vr;
+    size_t n;
+    void *buf;
+} fl_call;
+
+/* dst[i] = src[idx[i]] for i < n, elements of `size` bytes (numpy.take). */
+typedef struct {
+    const char *src;
+    const intptr_t *idx;
+    char *dst;
+    size_t n;
+    size_t size;
+} fl_prop;
+
+/* One recorded column: a double (is_real) or a 32-bit int of an output buffer. */
+typedef struct {
+    const char *buf;
+    intptr_t idx;
+    int64_t is_real;
+} fl_col;
+
+/* A range [a, b) of calls or propagations: per instance for Gauss-Seidel. */
+typedef struct {
+    int64_t a, b;
+} fl_range;
+
+typedef struct {
+    double t0, h, stop;
+    int64_t every, last, passes, simple;
+    /* one doStep per instance: SSD order (Jacobi) or stepping order (Gauss-Seidel) */
+    int64_t n_inst;
+    const fl_call *dosteps;
+    const fl_call *gets;
+    int64_t n_gets;
+    const fl_call *sets;
+    int64_t n_sets;
+    const fl_prop *props;
+    int64_t n_props;
+    /* Gauss-Seidel: per instance (in stepping order) its props, sets, gets */
+    const fl_range *gs_props, *gs_sets, *gs_gets;
+    /* the result rows: row-major, `width` doubles each, `rows_cap` rows */
+    double *data;
+    int64_t width, rows_cap;
+    const fl_col *cols;
+    int64_t n_cols;
+    /* state, in and out */
+    int64_t row, steps_done;
+    double t;
+    /* the failure, out: status, 0 doStep / 1 get / 2 set / 3 row overflow, index of the call */
+    int64_t status, call_kind, call_index;
+} fl_run;
+
+static void fl_take(const fl_prop *p)
+{
+    size_t i;
+    if (p->size == sizeof(double)) {
+        const double *s = (const double *)p->src;
+        double *d = (double *)p->dst;
+        for (i = 0; i < p->n; i++)
+            d[i] = s[p->idx[i]];
+    } else {
+        const int32_t *s = (const int32_t *)p->src;
+        int32_t *d = (int32_t *)p->dst;
+        for (i = 0; i < p->n; i++)
+            d[i] = s[p->idx[i]];
+    }
+}
+
+static int fl_record(fl_run *r, double t)
+{
+    int64_t i;
+    double *row;
+    if (r->row >= r->rows_cap) {
+        r->status = 3;      /* an error status: the caller raises */
+        r->call_kind = 3;
+        r->call_index = 0;
+        return 0;
+    }
+    row = r->data + r->row * r->width;
+    row[0] = t;
+    for (i = 0; i < r->n_cols; i++) {
+        const fl_col *c = &r->cols[i];
+        row[1 + i] = c->is_real ? ((const double *)c->buf)[c->idx]
+                                : (double)((const int32_t *)c->buf)[c->idx];
+    }
+    r->row++;
+    return 1;
+}
+
+static int fl_xfer(fl_run *r, const fl_call *calls, int64_t a, int64_t b, int64_t kind)
+{
+    int64_t i;
+    for (i = a; i < b; i++) {
+        const fl_call *x = &calls[i];
+        int st = ((fl_xfer_fn)x->fn)(x->c, x->vr, x->n, x->buf);
+        if (st > FL_WARNING) {
+            r->status = st;
+            r->call_kind = kind;
+            r->call_index = i;
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int fl_due(const fl_run *r, int64_t k)
+{
+    return (k + 1) % r->every == 0 || k + 1 == r->last;
+}
+
+/* Jacobi steps k0 .. k1 - 1; returns 0, or the status of the failing call. */
+int fl_jacobi(fl_run *r, int64_t k0, int64_t k1)
+{
+    int64_t k, i, p;
+    r->status = 0;
+    for (k = k0; k < k1; k++) {
+        double t = r->t0 + (double)k * r->h;
+        double t_next;
+        r->t = t;
+        for (i = 0; i < r->n_inst; i++) {
+            const fl_call *x = &r->dosteps[i];
+            int st = ((fl_dostep_fn)x->fn)(x->c, t, r->h, 1);
+            if (st > FL_WARNING) {
+                r->status = st;
+                r->call_kind = 0;
+                r->call_index = i;
+                return st;
+            }
+        }
+        r->steps_done = k + 1;
+        r->t = t_next = k + 1 < r->last ? r->t0 + (double)(k + 1) * r->h : r->stop;
+        for (p = 0; p < r->passes; p++) {
+            if (!fl_xfer(r, r->gets, 0, r->n_gets, 1))
+                return (int)r->status;
+            for (i = 0; i < r->n_props; i++)
+                fl_take(&r->props[i]);
+            /* one pass: the row is taken before the inputs are set, as in the Python loop */
+            if (r->simple && fl_due(r, k) && !fl_record(r, t_next))
+                return (int)r->status;
+            if (!fl_xfer(r, r->sets, 0, r->n_sets, 2))
+                return (int)r->status;
+        }
+        if (!r->simple && fl_due(r, k) && !fl_record(r, t_next))
+            return (int)r->status;
+    }
+    return 0;
+}
+
+/* Gauss-Seidel steps k0 .. k1 - 1; returns 0, or the status of the failing call. */
+int fl_gauss_seidel(fl_run *r, int64_t k0, int64_t k1)
+{
+    int64_t k, i, j;
+    r->status = 0;
+    for (k = k0; k < k1; k++) {
+        double t = r->t0 + (double)k * r->h;
+        double t_next = k + 1 < r->last ? r->t0 + (double)(k + 1) * r->h : r->stop;
+        for (i = 0; i < r->n_inst; i++) {
+            const fl_call *x = &r->dosteps[i];
+            int st;
+            r->t = t;
+            for (j = r->gs_props[i].a; j < r->gs_props[i].b; j++)
+                fl_take(&r->props[j]);
+            if (!fl_xfer(r, r->sets, r->gs_sets[i].a, r->gs_sets[i].b, 2))
+                return (int)r->status;
+            st = ((fl_dostep_fn)x->fn)(x->c, t, r->h, 1);
+            if (st > FL_WARNING) {
+                r->status = st;
+                r->call_kind = 0;
+                r->call_index = i;
+                return st;
+            }
+            r->t = t_next;
+            if (!fl_xfer(r, r->gets, r->gs_gets[i].a, r->gs_gets[i].b, 1))
+                return (int)r->status;
+        }
+        r->steps_done = k + 1;
+        if (fl_due(r, k) && !fl_record(r, t_next))
+            return (int)r->status;
+    }
+    return 0;
+}
+
+static struct PyModuleDef fl_module = {
+    PyModuleDef_HEAD_INIT, "_steploop",
+    "The compiled stepping loop: addresses of fl_jacobi and fl_gauss_seidel (see compiled.py).",
+    -1, NULL, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__steploop(void)
+{
+    PyObject *m = PyModule_Create(&fl_module);
+    if (m == NULL)
+        return NULL;
+    if (PyModule_AddObject(m, "jacobi", PyLong_FromVoidPtr((void *)&fl_jacobi)) < 0 ||
+        PyModule_AddObject(m, "gauss_seidel", PyLong_FromVoidPtr((void *)&fl_gauss_seidel)) < 0 ||
+        PyModule_AddIntConstant(m, "LAYOUT", FL_LAYOUT) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}
