@@ -83,7 +83,8 @@ def _functions():
     try:        # a compiled module: no .py file for the layer check to read
         _steploop = importlib.import_module(f"{__package__}._steploop")
     except ImportError as exc:
-        return None, f"formation_fmu.cosim._steploop not built ({exc})"
+        return None, (f"formation_fmu.cosim._steploop not built ({exc}); install the package "
+                      "again (pip install -e .) where a C compiler is")
     if getattr(_steploop, "LAYOUT", None) != _LAYOUT:
         return None, "formation_fmu.cosim._steploop is from another version; reinstall"
     proto = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(_Run), ctypes.c_int64, ctypes.c_int64)
