@@ -70,7 +70,8 @@ class FmuPlant:
         names = [n for n, _ in P.VALUES[P.STATE]]
         self._out_vr = (ctypes.c_uint * len(names))(*[vr[n] for n in names])
         self._out = (ctypes.c_double * len(names))()
-        self.t = start_time
+        self.t = self.t0 = start_time
+        self.steps = 0
         self._read()
 
     def _read(self):
@@ -94,7 +95,8 @@ class FmuPlant:
         if st > 1:
             raise RuntimeError(f"fmi2DoStep at t = {self.t!r} s returned status "
                                f"{st}: {' | '.join(self.slave.texts()[-3:])}")
-        self.t += h
+        self.steps += 1                # t_k = t_0 + k h, as the runner counts (no sum of h)
+        self.t = self.t0 + self.steps * h
         self._read()
 
     def close(self):
