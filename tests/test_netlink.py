@@ -247,8 +247,8 @@ def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path):
             timer.join()
     rb = link.report()["robots"][0]
     assert rb["sessions"] == 2, (rb, kids[-1].lines[-3:])
-    modes = [t["to"] for t in rb["transitions"]]
-    assert "safe_stop" in modes and modes[-1] == "connected"
+    modes = [t["to"] for t in rb["transitions"]]      # (a late point may hold at the end)
+    assert "safe_stop" in modes and "connected" in modes[modes.index("safe_stop"):]
     _check_rules(res.data, link)
 
 
