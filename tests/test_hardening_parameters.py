@@ -105,5 +105,5 @@ def test_the_ssp_reader_refuses_an_integer_beyond_32_bits(ssp_folder, tmp_path, 
 @pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf"), "nan"])
 def test_the_runner_refuses_a_real_that_is_not_finite(paper_system, name, value):
     from formation_fmu.cosim import SetupError, Simulation
-    with pytest.raises(SetupError, match=rf"{name} = {value!r}: not a finite number"):
+    with pytest.raises(SetupError, match=rf"{name} = {float(value)!r} is not a finite number"):
         Simulation(paper_system, stop_time=0.01, parameters={name: value})

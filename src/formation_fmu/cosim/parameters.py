@@ -2,7 +2,7 @@
 import math
 import numbers
 
-from ..core.params import ParameterError, check_integer
+from ..core.params import ParameterError, check_finite, check_integer
 from .errors import SetupError
 from .fmus import kind_of
 
@@ -90,13 +90,13 @@ def parameter_value(where, inst, name, value):
         conv = _convert(kind, value)
     except (TypeError, ValueError, OverflowError):
         raise SetupError(f"{where} = {value!r}: not a valid {var.type} value") from None
-    if kind == "Integer":
+    check = {"Integer": check_integer,      # a larger one would wrap in the FMU
+             "Real": check_finite}.get(kind)
+    if check is not None:
         try:
-            check_integer(where, conv)          # a larger one would wrap in the FMU
+            check(where, conv)
         except ParameterError as exc:
             raise SetupError(str(exc)) from None
-    elif kind == "Real" and not math.isfinite(conv):
-        raise SetupError(f"{where} = {value!r}: not a finite number")
     return kind, var.valueReference, conv
 
 
