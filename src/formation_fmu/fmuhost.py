@@ -12,7 +12,6 @@ Example (needs a built FMU)::
     s.get("x")        # 1.0
 """
 import atexit
-import hashlib
 import os
 import shutil
 import tempfile
@@ -52,11 +51,38 @@ _callbacks.freeMemory = _free
 addLoggerProxy(byref(_callbacks))
 
 
+class FMU2SlaveCached(FMU2Slave):
+    """fmpy's :class:`~fmpy.fmi2.FMU2Slave`, its table of FMI functions worked out once.
+
+    For every instance fmpy reads the signature of each of its ~50 ``fmi2...``
+    methods with :mod:`inspect` to set the ctypes argument and result types
+    (``_loadFunctions``: about 1.5 ms, most of what loading an FMU costs when its
+    library is loaded already).  The types depend on the class only, so this
+    class takes them from the first instance and sets them on the functions of
+    each later library handle directly; everything else is fmpy's.  (The name
+    must start with ``FMU2``: fmpy picks the FMI version by it.)
+    """
+
+    _table = None
+
+    def _loadFunctions(self):
+        table = FMU2SlaveCached._table
+        if table is None:
+            super()._loadFunctions()
+            FMU2SlaveCached._table = {name: (f.argnames, f.argtypes, f.restype)
+                                      for name, f in self._functions.items()}
+            return
+        for name, (argnames, argtypes, restype) in table.items():
+            f = getattr(self.dll, name)
+            f.argnames, f.argtypes, f.restype = argnames, argtypes, restype
+            self._functions[name] = f
+
+
 _EXTRACTED = {}          # sha256 of an .fmu file -> its extracted folder (for the process)
 _EXTRACT_ROOT = []
 
 
-def extracted(path, display=None):
+def extracted(path, display=None, digest=None):
     """The folder an .fmu is extracted to: one per content, kept until the process ends.
 
     pythonfmu FMUs import their bundled modules into the host interpreter by
@@ -70,12 +96,18 @@ def extracted(path, display=None):
     The archive is checked and extracted by :func:`formation_fmu.zipsafe.extract`
     (confined, bounded in size and compression ratio).
 
+    *digest*, the file's :func:`formation_fmu.zipsafe.digest` if the caller has it
+    already, saves hashing the file again.
+
     Raises ValueError (:class:`formation_fmu.zipsafe.ArchiveError` for an unsafe,
     too large or corrupt archive) naming the file (as *display*, default its
     path) when it cannot be extracted.
     """
     from . import zipsafe
-    key = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    try:
+        key = digest or zipsafe.digest(path)
+    except OSError as exc:
+        raise ValueError(f"{display or path}: cannot read the FMU: {exc.strerror or exc}") from None
     if key not in _EXTRACTED or not os.path.isdir(_EXTRACTED[key]):
         if not _EXTRACT_ROOT:
             _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="formation_fmus_"))
@@ -135,7 +167,7 @@ class Slave:
 
     Attributes
     ----------
-    fmu : fmpy.fmi2.FMU2Slave
+    fmu : FMU2SlaveCached
     md : fmpy.model_description.ModelDescription
     vr : dict
         variable name -> value reference.
@@ -150,7 +182,7 @@ class Slave:
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.types = {v.name: v.type for v in self.md.modelVariables}
         self.messages = message_log(instance_name)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
+        self.fmu = FMU2SlaveCached(guid=self.md.guid, unzipDirectory=self.unzip_dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=instance_name)
         self.fmu.instantiate(callbacks=_callbacks, loggingOn=True)

@@ -19,6 +19,7 @@ CRC check fails), so the bound holds for what is extracted.
 Messages name the archive and the entry as ``outer.ssp!/resources/X.fmu!/entry``
 (see :func:`member`), never a temporary extraction folder.
 """
+import hashlib
 import re
 import stat
 import zipfile
@@ -160,6 +161,24 @@ def check(zf, display, budget=None):
     if budget is not None:
         budget.take(total, display)
     return total
+
+
+def digest(path):
+    """The SHA-256 (hex) of the file *path*: the key under which what was checked in it is cached.
+
+    Caches keyed by it (the FMUs' model descriptions, an .ssp's extraction, schema checks)
+    serve a file only with the very bytes that were checked; any change of a byte misses.
+
+    Raises
+    ------
+    OSError
+        The file cannot be read.
+    """
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(2**20):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def check_file(path, display=None, budget=None):

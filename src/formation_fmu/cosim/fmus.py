@@ -22,6 +22,11 @@ GET = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBo
 SET = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean"}
 
 
+#: ``{SHA-256 of an .fmu file: (model description, extracted folder, variables, feedthrough)}``
+#: for the process: what :class:`Unit` read and checked of that content (shared, not changed).
+_READ = {}
+
+
 def kind_of(var):
     """The master's type of an fmpy ModelVariable (Enumeration moves as Integer)."""
     return "Integer" if var.type == "Enumeration" else var.type
@@ -32,18 +37,41 @@ class Unit:
 
     *display* names the file in messages (default: its path); inside an .ssp
     the reader's ``archive.ssp!/resources/X.fmu``, not the temporary path.
+
+    An .fmu file is checked, read and extracted once per content in a process
+    (:data:`_READ`, keyed by its SHA-256): a later Unit of a file with the same
+    bytes (another run, another .ssp holding the same FMU) takes the model
+    description, the folder and the feedthrough read then; a file whose bytes
+    changed is checked afresh.  *digest*, the file's SHA-256 as the SSP reader
+    found it (``Component.fmu_digest``), saves hashing it again when those bytes
+    are in the cache: the run then uses exactly the bytes the reader checked.
     """
 
-    def __init__(self, path, display=None):
-        from fmpy import read_model_description
+    def __init__(self, path, display=None, digest=None):
         from .. import zipsafe
         path = Path(path)
         self.display = display = str(path) if display is None else display
         if not path.exists():
             raise SetupError(f"{display}: FMU not found")
+        self.path = path
+        key = None
+        if not path.is_dir():
+            hit = _READ.get(digest) if digest is not None else None
+            if hit is None:
+                try:
+                    key = zipsafe.digest(path)
+                except OSError as exc:
+                    raise SetupError(f"{display}: cannot read the FMU: "
+                                     f"{exc.strerror or exc}") from None
+                hit = _READ.get(key)
+            if hit is not None and os.path.isdir(hit[1]):
+                self.md, self.unzipdir, self.variables, self.feedthrough = hit
+                return
+            key = key or zipsafe.digest(path)
         try:
-            if not path.is_dir():
+            if key is not None:
                 zipsafe.check_file(path, display)      # before fmpy reads anything of it
+            from fmpy import read_model_description
             self.md = read_model_description(str(path))
         except zipsafe.ArchiveError as exc:
             raise SetupError(str(exc)) from None
@@ -52,10 +80,11 @@ class Unit:
         if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
             raise SetupError(f"{display}: FMI {self.md.fmiVersion} FMU without FMI 2.0 "
                              "co-simulation; the runner needs FMI 2.0 co-simulation FMUs")
-        self.path = path
-        self.unzipdir = str(path) if path.is_dir() else extracted(path, display)
+        self.unzipdir = str(path) if key is None else extracted(path, display, key)
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.feedthrough = self._dependencies()
+        if key is not None:
+            _READ[key] = (self.md, self.unzipdir, self.variables, self.feedthrough)
 
     def _dependencies(self):
         """``{output: set of inputs it depends on directly}`` from ModelStructure/Outputs.
@@ -82,11 +111,11 @@ class Unit:
         return {name: ins for name, ins in deps.items() if name in outputs}
 
 
-def extracted(path, display=None):
+def extracted(path, display=None, digest=None):
     """The folder the .fmu is extracted to, shared for the process (see fmuhost.extracted)."""
     from ..fmuhost import extracted as shared_extraction
     try:
-        return shared_extraction(path, display)
+        return shared_extraction(path, display, digest)
     except ValueError as exc:
         raise SetupError(str(exc)) from None
 
@@ -103,10 +132,10 @@ class Instance:
         self.fn = None
 
     def instantiate(self, callbacks):
-        from fmpy.fmi2 import FMU2Slave
+        from ..fmuhost import FMU2SlaveCached
         md = self.unit.md
         try:
-            self.slave = FMU2Slave(guid=md.guid, unzipDirectory=self.unit.unzipdir,
+            self.slave = FMU2SlaveCached(guid=md.guid, unzipDirectory=self.unit.unzipdir,
                                    modelIdentifier=md.coSimulation.modelIdentifier,
                                    instanceName=self.name)
         except Exception as exc:

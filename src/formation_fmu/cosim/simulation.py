@@ -100,7 +100,7 @@ class Simulation:
             comp = self.system.components[name]
             key = Path(comp.fmu).resolve()
             if key not in units:
-                units[key] = Unit(comp.fmu, comp.fmu_display)
+                units[key] = Unit(comp.fmu, comp.fmu_display, comp.fmu_digest)
             self.instances.append(Instance(name, units[key]))
         self._by_name = {inst.name: inst for inst in self.instances}
 

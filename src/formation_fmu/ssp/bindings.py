@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from lxml import etree
 
-from .safexml import conforms, local_name, read_xml_file
+from .safexml import conforms, local_name, read_xml_digest
 from .writer import NS, SSV_TYPE
 
 #: SSP value types (the element names of a typed value).
@@ -87,12 +87,12 @@ def _from_file(b, source, where, src, display, report):
         report(f"{where}: parameter file {source!r} not found", display, b.sourceline)
         return []
     ssv_display = src.display(path)
-    tree = read_xml_file(path, ssv_display)
+    tree, digest = read_xml_digest(path, ssv_display)
     if etree.QName(tree.getroot()).localname != "ParameterSet":
         report(f"root element is {tree.getroot().tag}, not ssv:ParameterSet",
                ssv_display, tree.getroot().sourceline)
         return []
-    if not conforms(tree, "SystemStructureParameterValues.xsd", ssv_display, report):
+    if not conforms(tree, "SystemStructureParameterValues.xsd", ssv_display, report, digest):
         return []
     return parameter_set(tree.getroot(), ssv_display)
 

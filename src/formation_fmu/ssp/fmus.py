@@ -59,27 +59,39 @@ class Where(str):
         return s
 
 
+#: ``{SHA-256 of an .fmu file: (model description, uncompressed size)}`` for the process:
+#: model descriptions read and checked (safe XML, FMI 2.0 co-simulation) once per content.
+_CHECKED = {}
+
+
 def model_description(fmu, where, report, cache, src=None):
-    """fmpy's ModelDescription of *fmu* (cached), or None (reported).
+    """``(md, digest)``: fmpy's ModelDescription of *fmu* (cached) or None (reported), and
+    the SHA-256 of the .fmu file (None for a folder, or when it cannot be read).
 
     The FMU archive is checked first (:mod:`formation_fmu.zipsafe`; inside an
     .ssp against the archive's budget); messages name it as *src* displays it
-    (``archive.ssp!/resources/X.fmu``).
+    (``archive.ssp!/resources/X.fmu``).  *cache* (one reader's) is keyed by
+    the path; an .fmu file whose bytes were checked before in the process
+    (:data:`_CHECKED`, keyed by its SHA-256) is not read again, only charged
+    to the budget as its first reading was.
     """
     key = str(Path(fmu).resolve())
     if key in cache:
         return cache[key]
-    from fmpy import read_model_description
     display = src.display(fmu) if src is not None else str(fmu)
     budget = src.budget if src is not None and src.archive is not None else None
-    md = None
+    md = digest = None
     try:
         if Path(fmu).is_dir():
-            data = (Path(fmu) / "modelDescription.xml").read_bytes()
+            md = _read(fmu, display, None)
         else:
-            data = zipsafe.read(fmu, "modelDescription.xml", display, budget, MAX_XML_BYTES)
-        parse_xml(data, zipsafe.member(display, "modelDescription.xml"))
-        md = read_model_description(str(fmu), validate=False)
+            digest = zipsafe.digest(fmu)
+            if digest in _CHECKED:
+                md, size = _CHECKED[digest]
+                if budget is not None:
+                    budget.take(size, display)
+            else:
+                md = _read(fmu, display, budget)
     except (SSPError, zipsafe.ArchiveError) as exc:
         report(f"{where}: {exc}", *where_loc(where))
     except OSError as exc:
@@ -93,5 +105,18 @@ def model_description(fmu, where, report, cache, src=None):
                f"(fmiVersion {md.fmiVersion}, co-simulation "
                f"{'yes' if md.coSimulation else 'no'})", *where_loc(where))
         md = None
-    cache[key] = md
-    return md
+    if md is not None and digest is not None and digest not in _CHECKED:
+        _CHECKED[digest] = (md, zipsafe.check_file(fmu, display))
+    cache[key] = md, digest
+    return cache[key]
+
+
+def _read(fmu, display, budget):
+    """The model description of *fmu* (an .fmu or a folder), parsed safely, then by fmpy."""
+    from fmpy import read_model_description
+    if Path(fmu).is_dir():
+        data = (Path(fmu) / "modelDescription.xml").read_bytes()
+    else:
+        data = zipsafe.read(fmu, "modelDescription.xml", display, budget, MAX_XML_BYTES)
+    parse_xml(data, zipsafe.member(display, "modelDescription.xml"))
+    return read_model_description(str(fmu), validate=False)

@@ -32,6 +32,9 @@ class Component:
     # how messages name the FMU: "paper.ssp!/resources/RobotPlant.fmu" inside an
     # archive (fmu is then a temporary path, gone after the run), else str(fmu)
     fmu_display: Optional[str] = None
+    # the SHA-256 of the .fmu file the reader checked (None: not read); the runner
+    # takes what it read of those bytes from its cache instead of hashing the file again
+    fmu_digest: Optional[str] = field(default=None, compare=False)
 
 
 @dataclass

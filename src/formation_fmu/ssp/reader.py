@@ -29,7 +29,7 @@ from .bindings import TYPES, bindings, convert
 from .errors import SSPError
 from .fmus import Where, model_description, resolve_fmu
 from .model import Component, Connection, Connector, Experiment, System
-from .safexml import conforms, local_name, parse_xml, read_xml_file  # noqa: F401  (parse_xml)
+from .safexml import conforms, local_name, parse_xml, read_xml_digest  # noqa: F401  (parse_xml)
 from .source import open_source, safe_extract  # noqa: F401  (safe_extract: part of the interface)
 from .writer import EXPERIMENT_ANNOTATION, NS, OSP_ANNOTATION
 
@@ -89,11 +89,12 @@ class _SsdReader:
     def read(self, path):
         """The System, or None when the .ssd does not conform to the schema (reported)."""
         display, report = self.display, self.report
-        root = read_xml_file(self.src.ssd, display).getroot()
+        tree, digest = read_xml_digest(self.src.ssd, display)
+        root = tree.getroot()
         if root.tag != f"{{{NS['ssd']}}}SystemStructureDescription":
             raise SSPError(f"root element is {root.tag}, not ssd:SystemStructureDescription "
                            f"(namespace {NS['ssd']})", display, root.sourceline)
-        if not conforms(root.getroottree(), "SystemStructureDescription.xsd", display, report):
+        if not conforms(tree, "SystemStructureDescription.xsd", display, report, digest):
             return None
         sys_el = root.find("ssd:System", NS)
         name = sys_el.get("name")
@@ -135,9 +136,9 @@ class _SsdReader:
             return
         source = el.get("source")
         fmu = resolve_fmu(source, self.src, self.fmu_search, where, report, self.note)
-        md = None
+        md = digest = None
         if fmu is not None and self.check_fmus:
-            md = model_description(fmu, where, report, self.md_cache, self.src)
+            md, digest = model_description(fmu, where, report, self.md_cache, self.src)
         mvars = {v.name: v for v in md.modelVariables} if md is not None else None
         connectors = []
         seen = set()
@@ -154,7 +155,7 @@ class _SsdReader:
                                           connectors=connectors,
                                           model=md.coSimulation.modelIdentifier if md else None,
                                           fmu_display=None if fmu is None
-                                          else self.src.display(fmu))
+                                          else self.src.display(fmu), fmu_digest=digest)
         self.variables[name] = mvars
         self.params[name] = bindings(el, f"Component {name!r}", self.src, display, report)
 

@@ -6,6 +6,7 @@ DOCTYPE and entity declarations first, then lxml parses with
 messages).  The SSP 1.0 schemas are those shipped with fmpy.
 """
 import functools
+import hashlib
 import os
 from pathlib import Path
 
@@ -59,8 +60,13 @@ def _line_of(data, needle):
     return None if i < 0 else data.count(b"\n", 0, i) + 1
 
 
-def read_xml_file(path, display):
-    """:func:`parse_xml` of the file *path*, its size checked before it is read."""
+def read_xml_digest(path, display):
+    """``(tree, digest)``: :func:`parse_xml` of the file *path* (its size checked before it
+    is read) and the SHA-256 (hex) of the bytes parsed.
+
+    Give the digest to :func:`conforms`: a file with the same bytes is then
+    validated once per process.
+    """
     try:
         size = os.path.getsize(path)
         if size > MAX_XML_BYTES:
@@ -68,7 +74,7 @@ def read_xml_file(path, display):
         data = Path(path).read_bytes()
     except OSError as exc:
         raise SSPError(f"cannot read: {exc.strerror or exc}", display) from None
-    return parse_xml(data, display)
+    return parse_xml(data, display), hashlib.sha256(data).hexdigest()
 
 
 @functools.lru_cache(maxsize=None)
@@ -78,10 +84,24 @@ def _schema(name):
     return etree.XMLSchema(etree.parse(str(folder / name)))
 
 
-def conforms(tree_or_element, xsd, display, report):
-    """Validate against an SSP 1.0 schema of fmpy; report each error. True if valid."""
+#: ``(schema, SHA-256 of a file's bytes)`` of every file found valid in this process.
+_VALID = set()
+
+
+def conforms(tree_or_element, xsd, display, report, digest=None):
+    """Validate against an SSP 1.0 schema of fmpy; report each error. True if valid.
+
+    *digest*, the SHA-256 of the bytes *tree_or_element* was parsed from
+    (:func:`read_xml_digest`), skips the validation of bytes found valid
+    against *xsd* before in this process; bytes that differ in anything are
+    validated.  Invalid files are validated (and reported) every time.
+    """
+    if digest is not None and (xsd, digest) in _VALID:
+        return True
     schema = _schema(xsd)
     if schema.validate(tree_or_element):
+        if digest is not None:
+            _VALID.add((xsd, digest))
         return True
     for e in schema.error_log:
         report(f"not valid SSP 1.0 ({xsd}): {e.message}", display, e.line)

@@ -7,8 +7,16 @@ compressed (zip bombs).  One :class:`~formation_fmu.zipsafe.Budget` bounds the
 archive and the FMUs inside it together.  Inside an archive every file is
 named ``archive.ssp!/member`` in messages, never by its temporary path, and
 every ``source`` must stay inside the archive.
+
+An archive read once is kept in memory, keyed by the SHA-256 of its bytes
+(:data:`ARCHIVE_CACHE_BYTES` in all, the least recently used dropped first): reading
+the same bytes again writes the files it extracted to then into the new
+folder instead of checking and decompressing it again; an archive with any
+byte changed is checked and extracted afresh.
 """
+import os
 import tempfile
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import unquote, urlparse
@@ -37,6 +45,48 @@ def safe_extract(zip_path, dest, display=None, budget=None):
         raise SSPError(problem, exc.file) from None
     except OSError as exc:
         raise SSPError(f"cannot extract: {exc.strerror or exc}", display) from None
+
+
+#: Most bytes of extracted archives kept in memory for the process (:func:`open_source`).
+ARCHIVE_CACHE_BYTES = 32 * 2**20
+#: ``{SHA-256 of an .ssp: (folders, [(relative path, bytes)], budget used)}``, oldest first.
+_ARCHIVES = OrderedDict()
+
+
+def _extract_archive(path, dest, display, budget):
+    """Extract the .ssp *path* into *dest* (:func:`safe_extract`), or write what it extracted to."""
+    try:
+        key = zipsafe.digest(path)
+    except OSError as exc:
+        raise SSPError(f"cannot read: {exc.strerror or exc}", display) from None
+    hit = _ARCHIVES.get(key)
+    if hit is not None:
+        _ARCHIVES.move_to_end(key)
+        folders, files, used = hit
+        budget.take(used, display)           # as the check of the archive did
+        try:
+            for rel in folders:
+                os.makedirs(os.path.join(dest, rel), exist_ok=True)
+            for rel, data in files:
+                with open(os.path.join(dest, rel), "wb") as f:
+                    f.write(data)
+        except OSError as exc:
+            raise SSPError(f"cannot extract: {exc.strerror or exc}", display) from None
+        return
+    safe_extract(path, dest, display, budget)
+    if budget.used > ARCHIVE_CACHE_BYTES:
+        return
+    folders, files = [], []
+    for root, dirs, names in os.walk(dest):
+        rel = os.path.relpath(root, dest)
+        folders += [os.path.normpath(os.path.join(rel, d)) for d in dirs]
+        for name in names:
+            full = os.path.join(root, name)
+            with open(full, "rb") as f:
+                files.append((os.path.relpath(full, dest), f.read()))
+    _ARCHIVES[key] = (folders, files, budget.used)
+    while sum(sum(len(d) for _, d in v[1]) for v in _ARCHIVES.values()) > ARCHIVE_CACHE_BYTES:
+        _ARCHIVES.popitem(last=False)
 
 
 @dataclass
@@ -97,7 +147,7 @@ def open_source(path):
     tmp = tempfile.TemporaryDirectory(prefix="formation_ssp_")
     budget = zipsafe.Budget()
     try:
-        safe_extract(path, tmp.name, str(path), budget)
+        _extract_archive(path, tmp.name, str(path), budget)
         ssd = Path(tmp.name) / SSD_NAME
         if not ssd.is_file():
             raise SSPError(f"archive has no {SSD_NAME} at its root", path)
