@@ -91,6 +91,10 @@ def test_unchanged_ssp_is_extracted_once_changed_one_again(ssp, count):
      r"unknown connector follower1\.tau_x"),
     ("SystemStructure.ssd", b"<ssd:Connections>", b"<ssd:Connections bogus=\"1\">",
      r"not valid SSP 1\.0 \(SystemStructureDescription\.xsd\).*bogus"),
+    ("SystemStructure.ssd", b"?>\n<ssd:", b'?>\n<!DOCTYPE x [<!ENTITY a "b">]>\n<ssd:',
+     r"SystemStructure\.ssd:2: DTD/entity declarations are not allowed"),
+    ("leader.ssv", b"?>\n<ssv:", b'?>\n<!DOCTYPE x [<!ENTITY a "b">]>\n<ssv:',
+     r"leader\.ssv:2: DTD/entity declarations are not allowed"),
     ("leader.ssv", b"<ssv:Parameters>", b"<ssv:Parameters bogus=\"1\">",
      r"leader\.ssv:\d+: not valid SSP 1\.0 \(SystemStructureParameterValues\.xsd\).*bogus"),
 ])

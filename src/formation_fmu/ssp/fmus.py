@@ -73,7 +73,8 @@ def model_description(fmu, where, report, cache, src=None):
     (``archive.ssp!/resources/X.fmu``).  *cache* (one reader's) is keyed by
     the path; an .fmu file whose bytes were checked before in the process
     (:data:`_CHECKED`, keyed by its SHA-256) is not read again, only charged
-    to the budget as its first reading was.
+    to the budget as its first reading was.  The digest of a file an archive's
+    cached extraction just wrote is taken from it (``Source.digests``).
     """
     key = str(Path(fmu).resolve())
     if key in cache:
@@ -85,7 +86,7 @@ def model_description(fmu, where, report, cache, src=None):
         if Path(fmu).is_dir():
             md = _read(fmu, display, None)
         else:
-            digest = zipsafe.digest(fmu)
+            digest = (src.digests.get(key) if src is not None else None) or zipsafe.digest(fmu)
             if digest in _CHECKED:
                 md, size = _CHECKED[digest]
                 if budget is not None:

@@ -4,6 +4,13 @@ XML is parsed without DTDs, entities or network access: defusedxml rejects
 DOCTYPE and entity declarations first, then lxml parses with
 ``resolve_entities=False, no_network=True`` (lxml keeps line numbers for the
 messages).  The SSP 1.0 schemas are those shipped with fmpy.
+
+Both checks are made once per content in a process: the SHA-256 of bytes that
+passed defusedxml's check (:data:`_SAFE`) and of files found valid against a
+schema (:data:`_VALID`) are kept, and the same bytes are not checked again;
+bytes that differ in anything are.  Failures are not kept: they are reported
+every time.  (An on-disk cache of the schema checks would not pay: compiling
+both SSP schemas takes about 2 ms, validating the paper's files 0.5 ms.)
 """
 import functools
 import hashlib
@@ -26,19 +33,39 @@ def local_name(el):
     return etree.QName(el).localname
 
 
-def parse_xml(data, display):
+#: SHA-256 of every XML text defusedxml accepted in this process (not checked again).
+_SAFE = set()
+
+
+def parse_xml(data, display, digest=None):
     """Parse XML *data* (bytes) safely; *display* names the file in messages.
+
+    *digest*, the SHA-256 (hex) of *data* if the caller has it: bytes that
+    passed defusedxml's check before in this process are not checked again
+    (any other bytes are).
 
     Raises
     ------
     SSPError
         Malformed XML, a DOCTYPE or entity declaration, or a file that is too large.
     """
-    import defusedxml.ElementTree as DET
-    from defusedxml import DefusedXmlException
-
     if len(data) > MAX_XML_BYTES:
         raise SSPError(f"XML file of {len(data)} bytes is larger than {MAX_XML_BYTES}", display)
+    digest = digest or hashlib.sha256(data).hexdigest()
+    if digest not in _SAFE:
+        _defused(data, display)
+        _SAFE.add(digest)
+    try:
+        root = etree.fromstring(data, etree.XMLParser(**_PARSER))
+    except etree.XMLSyntaxError as exc:
+        raise SSPError(f"malformed XML: {exc.msg}", display, exc.lineno) from None
+    return root.getroottree()
+
+
+def _defused(data, display):
+    """SSPError unless defusedxml parses *data* (no DTD, no entities, no external references)."""
+    import defusedxml.ElementTree as DET
+    from defusedxml import DefusedXmlException
     try:
         DET.fromstring(data, forbid_dtd=True, forbid_entities=True, forbid_external=True)
     except DefusedXmlException as exc:
@@ -48,11 +75,6 @@ def parse_xml(data, display):
     except DET.ParseError as exc:
         raise SSPError(f"malformed XML: {exc}", display, getattr(exc, "position", (None,))[0]
                        ) from None
-    try:
-        root = etree.fromstring(data, etree.XMLParser(**_PARSER))
-    except etree.XMLSyntaxError as exc:
-        raise SSPError(f"malformed XML: {exc.msg}", display, exc.lineno) from None
-    return root.getroottree()
 
 
 def _line_of(data, needle):
@@ -74,7 +96,8 @@ def read_xml_digest(path, display):
         data = Path(path).read_bytes()
     except OSError as exc:
         raise SSPError(f"cannot read: {exc.strerror or exc}", display) from None
-    return parse_xml(data, display), hashlib.sha256(data).hexdigest()
+    digest = hashlib.sha256(data).hexdigest()
+    return parse_xml(data, display, digest), digest
 
 
 @functools.lru_cache(maxsize=None)

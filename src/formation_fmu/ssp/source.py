@@ -14,6 +14,7 @@ the same bytes again writes the files it extracted to then into the new
 folder instead of checking and decompressing it again; an archive with any
 byte changed is checked and extracted afresh.
 """
+import hashlib
 import os
 import tempfile
 from collections import OrderedDict
@@ -49,12 +50,17 @@ def safe_extract(zip_path, dest, display=None, budget=None):
 
 #: Most bytes of extracted archives kept in memory for the process (:func:`open_source`).
 ARCHIVE_CACHE_BYTES = 32 * 2**20
-#: ``{SHA-256 of an .ssp: (folders, [(relative path, bytes)], budget used)}``, oldest first.
+#: ``{SHA-256 of an .ssp: (folders, [(relative path, bytes, SHA-256)], budget used)}``,
+#: oldest first.
 _ARCHIVES = OrderedDict()
 
 
 def _extract_archive(path, dest, display, budget):
-    """Extract the .ssp *path* into *dest* (:func:`safe_extract`), or write what it extracted to."""
+    """Extract the .ssp *path* into *dest* (:func:`safe_extract`), or write what it extracted to.
+
+    Returns ``{resolved path of a file written from the cache: its SHA-256}`` (empty after
+    a real extraction).
+    """
     try:
         key = zipsafe.digest(path)
     except OSError as exc:
@@ -64,29 +70,31 @@ def _extract_archive(path, dest, display, budget):
         _ARCHIVES.move_to_end(key)
         folders, files, used = hit
         budget.take(used, display)           # as the check of the archive did
+        digests = {}
         try:
             for rel in folders:
                 os.makedirs(os.path.join(dest, rel), exist_ok=True)
-            for rel, data in files:
-                with open(os.path.join(dest, rel), "wb") as f:
-                    f.write(data)
+            for rel, data, digest in files:
+                target = Path(dest, rel)
+                target.write_bytes(data)
+                digests[str(target.resolve())] = digest
         except OSError as exc:
             raise SSPError(f"cannot extract: {exc.strerror or exc}", display) from None
-        return
+        return digests
     safe_extract(path, dest, display, budget)
-    if budget.used > ARCHIVE_CACHE_BYTES:
-        return
-    folders, files = [], []
-    for root, dirs, names in os.walk(dest):
-        rel = os.path.relpath(root, dest)
-        folders += [os.path.normpath(os.path.join(rel, d)) for d in dirs]
-        for name in names:
-            full = os.path.join(root, name)
-            with open(full, "rb") as f:
-                files.append((os.path.relpath(full, dest), f.read()))
-    _ARCHIVES[key] = (folders, files, budget.used)
-    while sum(sum(len(d) for _, d in v[1]) for v in _ARCHIVES.values()) > ARCHIVE_CACHE_BYTES:
-        _ARCHIVES.popitem(last=False)
+    if budget.used <= ARCHIVE_CACHE_BYTES:
+        folders, files = [], []
+        for root, dirs, names in os.walk(dest):
+            rel = os.path.relpath(root, dest)
+            folders += [os.path.normpath(os.path.join(rel, d)) for d in dirs]
+            for name in names:
+                data = Path(root, name).read_bytes()
+                files.append((os.path.relpath(os.path.join(root, name), dest), data,
+                              hashlib.sha256(data).hexdigest()))
+        _ARCHIVES[key] = (folders, files, budget.used)
+        while sum(v[2] for v in _ARCHIVES.values()) > ARCHIVE_CACHE_BYTES:
+            _ARCHIVES.popitem(last=False)
+    return {}
 
 
 @dataclass
@@ -97,6 +105,8 @@ class Source:
     archive: object = None    # TemporaryDirectory of an extracted .ssp
     label: str = ""           # how the origin is named in messages
     budget: zipsafe.Budget = field(default_factory=zipsafe.Budget)   # bytes the archive may use
+    # {resolved path: SHA-256} of the files an archive's cached extraction wrote just now
+    digests: dict = field(default_factory=dict)
 
     def display(self, path):
         """Name of *path* in messages: inside an archive, ``archive.ssp!/member``."""
@@ -147,11 +157,12 @@ def open_source(path):
     tmp = tempfile.TemporaryDirectory(prefix="formation_ssp_")
     budget = zipsafe.Budget()
     try:
-        _extract_archive(path, tmp.name, str(path), budget)
+        digests = _extract_archive(path, tmp.name, str(path), budget)
         ssd = Path(tmp.name) / SSD_NAME
         if not ssd.is_file():
             raise SSPError(f"archive has no {SSD_NAME} at its root", path)
     except BaseException:
         tmp.cleanup()
         raise
-    return Source(ssd, Path(tmp.name), archive=tmp, label=str(path), budget=budget)
+    return Source(ssd, Path(tmp.name), archive=tmp, label=str(path), budget=budget,
+                  digests=digests)
