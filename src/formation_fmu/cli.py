@@ -140,9 +140,9 @@ def _cmd_run(args):
         return run_linked_command(args)
     from pathlib import Path
 
-    from .cosim import FMUError, HookError, Interrupted, SetupError
+    from .cosim import FMUError, HookError, Interrupted, OutputError, SetupError
     from .errors import BuildError
-    from .pipeline import Stopped, run_paper, run_system, stop_status
+    from .pipeline import ReportError, Stopped, run_paper, run_system, stop_status
     from .scenario_file import ScenarioFileError, resolve
     from .ssp import SSPError
     from .ssp.reader import read_system
@@ -166,13 +166,16 @@ def _cmd_run(args):
                if getattr(args, k) is not None}
     progress = False if args.no_progress else None
     real_time = getattr(args, "real_time", None)
+    fmt = getattr(args, "output_format", "csv")
+    if args.csv and fmt != "csv":
+        return fail(2, f"--csv {args.csv}: --format {fmt} writes OUT/results.{fmt}; use --out")
     try:
         if args.path == "paper" and not Path(args.path).exists():
             out = Path(args.out or "results/paper")
             if args.csv:
                 return fail(2, "--csv: the main job writes OUT/results.csv; use --out")
             result, summary = run_paper(out, build_dir=args.build_dir, progress=progress,
-                                        real_time=real_time, **options)
+                                        real_time=real_time, output_format=fmt, **options)
         else:
             # a folder such as the committed ssp/ holds no FMUs: look in build/fmus too
             system = read_system(args.path, fmu_search=(Path("build/fmus"),))
@@ -180,14 +183,17 @@ def _cmd_run(args):
                 print(f"note: {note}")
             out = Path(args.out) if args.out else _results_folder(system.name)
             result, summary = run_system(system, out, csv_path=Path(args.csv) if args.csv else None,
-                                         progress=progress, real_time=real_time, **options)
-        print(f"wrote {out}/ (results.csv, summary.json"
+                                         progress=progress, real_time=real_time,
+                                         output_format=fmt, **options)
+        print(f"wrote {out}/ (results.{fmt}, summary.json"
               + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "")
               + ")")
         return 0
     except (SetupError, SSPError) as exc:
         return fail(2, exc)
-    except (FMUError, HookError, Interrupted, Stopped, KeyboardInterrupt) as exc:
+    except ReportError as exc:
+        return fail(1, exc)
+    except (FMUError, HookError, Interrupted, OutputError, Stopped, KeyboardInterrupt) as exc:
         if getattr(exc, "summary", None) is not None:
             print(exc.summary.format())
         return fail(*stop_status(exc))
@@ -296,7 +302,11 @@ def main(argv=None):
     p.add_argument("--output-interval", type=float, help="[s] record every ... (default: every step)")
     p.add_argument("--outputs", nargs="+", metavar="COMPONENT.VARIABLE",
                    help="variables to record (default: every output)")
-    p.add_argument("--csv", help="CSV file (default: OUT/results.csv)")
+    p.add_argument("--csv", help="CSV file (default: OUT/results.csv; not with --format npy)")
+    p.add_argument("--format", choices=("csv", "npy"), default="csv", dest="output_format",
+                   help="the rows' file: csv (OUT/results.csv, default) or npy (OUT/results.npy: "
+                   "a structured float64 array, numpy.load(path, mmap_mode='r')); written "
+                   "as the run goes, read back by the report")
     p.add_argument("--out", help="output folder (default: results/<system name>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--build-dir", default="build", help="where the FMUs are built for 'paper' "

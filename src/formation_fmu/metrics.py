@@ -62,10 +62,22 @@ def formation_pairs(system, value):
 
 
 def measurable(data, pairs):
-    """Whether *data* holds what :func:`formation_metrics` needs: poses of every pair, two rows."""
-    needed = {f"{p.leader}.{v}" for p in pairs for v in ("x", "y", "theta")} | {
-        f"{p.follower}.{v}" for p in pairs for v in ("x", "y")}
-    return bool(pairs) and needed <= set(data.dtype.names) and len(data) > 1
+    """Whether *data* holds what :func:`formation_metrics` needs: poses of every pair, two rows.
+
+    *data*: the runner's structured array, or its output file read back
+    (:class:`formation_fmu.cosim.rowfile.RowFile`).
+    """
+    names = data.dtype.names if hasattr(data, "dtype") else data.names
+    return bool(pairs) and set(pose_columns(pairs)) <= set(names) and len(data) > 1
+
+
+def pose_columns(pairs):
+    """``time`` and the recorded poses the metrics and figures of *pairs* read, in order."""
+    names = ["time"]
+    for p in pairs:
+        names += [f"{p.leader}.{v}" for v in ("x", "y", "theta")]
+        names += [f"{p.follower}.{v}" for v in ("x", "y")]
+    return list(dict.fromkeys(names))
 
 
 def formation_errors(data, pair):
@@ -103,6 +115,106 @@ def settling_time(time, error, tolerance):
     return float(time[outside[-1] + 1])
 
 
+class _Settling:
+    """:func:`settling_time` over blocks of rows: the row after the last one outside."""
+
+    def __init__(self, tolerance):
+        self.tolerance = tolerance
+        self.start = self.after = None
+        self.waiting = False        # the last row seen was outside: its successor decides
+
+    def add(self, time, error):
+        if self.start is None:
+            self.start = float(time[0])
+        if self.waiting:
+            self.after, self.waiting = float(time[0]), False
+        outside = np.flatnonzero(np.abs(error) > self.tolerance)
+        if len(outside):
+            if outside[-1] == len(time) - 1:
+                self.after, self.waiting = None, True
+            else:
+                self.after = float(time[outside[-1] + 1])
+        return self
+
+    def result(self):
+        if self.waiting:
+            return None
+        return self.start if self.after is None else self.after
+
+
+class _Window:
+    """Sum of squares, count and largest size of an error over the rows of the window."""
+
+    def __init__(self):
+        self.squares, self.n, self.largest = 0.0, 0, None
+
+    def add(self, error):
+        if len(error):
+            self.squares += np.sum(error ** 2)
+            self.n += len(error)
+            top = np.max(np.abs(error))
+            self.largest = top if self.largest is None else max(self.largest, top)
+
+    def rms(self):
+        return float(np.sqrt(self.squares / self.n))
+
+
+class FormationScan:
+    """:func:`formation_metrics` taken block by block, for runs read back from their file.
+
+    One block gives exactly :func:`formation_metrics` of its rows; over several
+    blocks the squares of the RMS errors are summed block by block (numpy's
+    pairwise sum inside a block), so the RMS may differ in its last bits from
+    one sum over the whole run.
+
+    Parameters
+    ----------
+    t_from : float
+        [s] start of the window of the RMS and maximum errors.
+    """
+
+    def __init__(self, t_from=T_REQUIREMENT):
+        self.t_from = t_from
+        self.state = {}
+
+    def add(self, block, pairs):
+        """The rows of *block* (structured: ``time`` and :func:`pose_columns`), with their *pairs*."""
+        t = block["time"]
+        late = t >= self.t_from - 1e-12
+        for p in pairs:
+            e_rho, e_phi = formation_errors(block, p)
+            st = self.state.get(p.follower)
+            if st is None:
+                st = self.state[p.follower] = {
+                    "window": (_Window(), _Window()),
+                    "settle": (_Settling(RHO_TOLERANCE), _Settling(PHI_TOLERANCE))}
+            st["pair"], st["final"] = p, (float(e_rho[-1]), float(e_phi[-1]))
+            for w, s, e in zip(st["window"], st["settle"], (e_rho, e_phi)):
+                w.add(e[late])
+                s.add(t, e)
+        return self
+
+    def result(self):
+        """``{follower: {...}}`` as :func:`formation_metrics` returns it."""
+        out = {}
+        for follower, st in self.state.items():
+            p, (w_rho, w_phi) = st["pair"], st["window"]
+            m = {"controller": p.controller, "leader": p.leader, "rho_d": p.rho_d,
+                 "phi_d": p.phi_d, "final_rho_error": st["final"][0],
+                 "final_phi_error": st["final"][1]}
+            if w_rho.n:
+                m.update(rms_rho_error=w_rho.rms(), rms_phi_error=w_phi.rms(),
+                         max_rho_error=float(w_rho.largest), max_phi_error=float(w_phi.largest))
+                m["requirement_met"] = bool(m["max_rho_error"] <= RHO_TOLERANCE
+                                            and m["max_phi_error"] <= PHI_TOLERANCE)
+            else:
+                m["requirement_met"] = None          # the run ends before t_from
+            m["settling_time_rho"] = st["settle"][0].result()
+            m["settling_time_phi"] = st["settle"][1].result()
+            out[follower] = m
+        return out
+
+
 def formation_metrics(data, pairs, t_from=T_REQUIREMENT):
     """Error figures of each follower.
 
@@ -114,26 +226,56 @@ def formation_metrics(data, pairs, t_from=T_REQUIREMENT):
         t_from), settling_time_rho, settling_time_phi (to 0.01 m / 0.01 rad),
         requirement_met}}``; errors in m and rad, times in s.
     """
-    t = data["time"]
-    late = t >= t_from - 1e-12
-    out = {}
-    for p in pairs:
-        e_rho, e_phi = formation_errors(data, p)
-        m = {"controller": p.controller, "leader": p.leader, "rho_d": p.rho_d, "phi_d": p.phi_d,
-             "final_rho_error": float(e_rho[-1]), "final_phi_error": float(e_phi[-1])}
-        if late.any():
-            m.update(rms_rho_error=float(np.sqrt(np.mean(e_rho[late] ** 2))),
-                     rms_phi_error=float(np.sqrt(np.mean(e_phi[late] ** 2))),
-                     max_rho_error=float(np.max(np.abs(e_rho[late]))),
-                     max_phi_error=float(np.max(np.abs(e_phi[late]))))
-            m["requirement_met"] = bool(m["max_rho_error"] <= RHO_TOLERANCE
-                                        and m["max_phi_error"] <= PHI_TOLERANCE)
-        else:
-            m["requirement_met"] = None          # the run ends before t_from
-        m["settling_time_rho"] = settling_time(t, e_rho, RHO_TOLERANCE)
-        m["settling_time_phi"] = settling_time(t, e_phi, PHI_TOLERANCE)
-        out[p.follower] = m
-    return out
+    return FormationScan(t_from).add(data, pairs).result()
+
+
+#: Rows the figures draw at most: a longer run is drawn from every k-th row,
+#: k = ceil(rows / MAX_PLOT_ROWS), and its last row.
+MAX_PLOT_ROWS = 50_000
+
+
+def scan_rows(rows, pairs, at=None, t_from=T_REQUIREMENT, max_plot=MAX_PLOT_ROWS,
+              block_rows=None):
+    """One pass over a run's rows: the formation metrics and the rows the figures draw.
+
+    Parameters
+    ----------
+    rows : formation_fmu.cosim.rowfile.RowFile or numpy.ndarray
+        The run's output file read back block by block, or its rows in memory.
+    pairs : list of Pair
+    at : callable, optional
+        ``at(time)`` -> *pairs* with their desired values at *time* (a
+        scenario file's schedule); default: *pairs* throughout.
+    max_plot : int
+        See :data:`MAX_PLOT_ROWS`.
+    block_rows : int, optional
+        Rows read at a time (default
+        :data:`formation_fmu.cosim.rowfile.BLOCK_ROWS`).
+
+    Returns
+    -------
+    (dict, numpy.ndarray)
+        :func:`formation_metrics` (exact for a run of up to one block,
+        :data:`formation_fmu.cosim.rowfile.BLOCK_ROWS` rows; see
+        :class:`FormationScan`) and the figures' rows (:func:`pose_columns`,
+        every row of a run of up to *max_plot* rows).
+    """
+    at = at or (lambda time: pairs)
+    n = len(rows)
+    k = max(1, -(-n // max_plot))
+    columns = pose_columns(pairs)
+    blocks = (rows.blocks(columns, *([block_rows] if block_rows else [])) if hasattr(rows, "blocks")
+              else [rows])
+    scan, drawn, first = FormationScan(t_from), [], 0
+    for block in blocks:
+        scan.add(block, at(block["time"]))
+        idx = np.arange((-first) % k, len(block), k)
+        if first + len(block) == n and (n - 1) % k:
+            idx = np.append(idx, len(block) - 1)        # the last row
+        drawn.append(block[idx] if k > 1 or hasattr(rows, "blocks") else block)
+        first += len(block)
+    plot = np.concatenate(drawn) if len(drawn) > 1 else drawn[0]
+    return scan.result(), plot
 
 
 # -- flat figures of one run (sweep tables, ablations) ---------------------------------------

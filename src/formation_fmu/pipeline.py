@@ -18,9 +18,10 @@ is left after a stop belongs to this run.
 from pathlib import Path
 
 from .build import ensure_built
-from .cosim import FMUError, HookError, Interrupted, Simulation
-from .metrics import formation_metrics, formation_pairs, measurable
+from .cosim import FMUError, HookError, Interrupted, OutputError, Simulation
+from .metrics import formation_pairs, measurable, scan_rows
 from .report import FIGURE_FILES, SUMMARY_FILE, summary_dict, write_report, write_summary
+from .errors import os_problem
 from .signals import by_signal, exit_code, signal_name, signum_of
 from .ssp.reader import read_system
 
@@ -44,8 +45,28 @@ class Stopped(Exception):
                          "run; kept " + ", ".join(str(p) for p in self.kept))
 
 
+class ReportError(Exception):
+    """summary.json or a figure could not be written, after a complete run.
+
+    Attributes
+    ----------
+    kept : list of Path
+        The run's files that are complete (the output file, summary.json if
+        it was written, the figures before the failing one).
+    exit_code : int
+        1: the environment failed, not the input.
+    """
+
+    exit_code = 1
+
+    def __init__(self, exc, kept):
+        self.kept = list(kept)
+        super().__init__(f"{os_problem(exc)} (writing the report, after the run); kept "
+                         + ", ".join(str(p) for p in self.kept))
+
+
 def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=print,
-              real_time=None, **options):
+              real_time=None, output_format="csv", **options):
     """The main job: build what is missing, run the paper's scenario, write the report.
 
     Parameters
@@ -59,6 +80,8 @@ def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=pr
     echo : callable or None
     real_time : float, optional
         Real-time factor (see :func:`formation_fmu.simulate`); default: as fast as possible.
+    output_format : {"csv", "npy"}
+        ``results.csv`` or ``results.npy`` (see :func:`run_system`).
     **options
         Passed to :class:`formation_fmu.cosim.Simulation` (``stop_time``,
         ``step_size``, ``algorithm``, ``output_interval``, ``outputs``,
@@ -73,11 +96,11 @@ def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=pr
     ssp = ensure_built(build_dir, echo=echo)
     system = read_system(ssp)
     return run_system(system, out_dir, progress=progress, echo=echo, real_time=real_time,
-                      **options)
+                      output_format=output_format, **options)
 
 
 def run_system(system, out_dir, csv_path=None, progress=None, echo=print, real_time=None,
-               **options):
+               output_format="csv", **options):
     """Run *system* and write its report to *out_dir*: the main job after the build.
 
     Parameters
@@ -85,7 +108,10 @@ def run_system(system, out_dir, csv_path=None, progress=None, echo=print, real_t
     system : formation_fmu.ssp.model.System
     out_dir : path
     csv_path : path, optional
-        The run's CSV (default: ``out_dir/results.csv``).
+        The run's output file (default: ``out_dir/results.csv``, or
+        ``results.npy`` for *output_format* ``"npy"``).
+    output_format : {"csv", "npy"}
+        The output file's format (:mod:`formation_fmu.cosim.sinks`).
     progress, echo, real_time, **options
         See :func:`run_paper`.
 
@@ -105,23 +131,33 @@ def run_system(system, out_dir, csv_path=None, progress=None, echo=print, real_t
     """
     sim = Simulation(system, **options)
     return run_and_report(sim, out_dir, csv_path=csv_path, progress=progress, echo=echo,
-                          real_time=real_time)
+                          real_time=real_time, output_format=output_format)
+
+
+def output_file(out_dir, path=None, output_format="csv"):
+    """The run's output file: *path*, else ``out_dir/results.csv`` (``results.npy``)."""
+    return Path(path) if path else Path(out_dir) / f"results.{output_format}"
 
 
 def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_time=None,
-                   on_step=None, pairs=None):
+                   on_step=None, pairs=None, output_format="csv"):
     """Run *sim* and write its report: the stages after loading, each stopped cleanly.
 
     Parameters
     ----------
     sim : formation_fmu.cosim.Simulation
-    out_dir, csv_path, progress, echo, real_time
+    out_dir, csv_path, progress, echo, real_time, output_format
         See :func:`run_system`.
     on_step : callable, optional
         The run's hook (:func:`formation_fmu.cosim.simulate`).
     pairs : callable, optional
-        ``pairs(result)`` -> the formation pairs of the report (default: the
-        system's, see :func:`report_run`).
+        ``pairs(time)`` -> the formation pairs with their desired values at
+        the rows at *time* (default: the system's, see :func:`report_run`).
+
+    The rows are not kept in memory: they go to the output file, and the
+    report reads back what it needs from there, block by block
+    (:func:`formation_fmu.metrics.scan_rows`), so memory stays bounded
+    however long the run; the returned result's ``rows`` is that file.
 
     Returns
     -------
@@ -129,28 +165,36 @@ def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_
 
     Raises
     ------
-    FMUError, HookError, Interrupted
-        From the run; the CSV holds its rows and summary.json its summary
-        with the ``failure``.
+    FMUError, HookError, Interrupted, OutputError
+        From the run; the output file holds its rows and summary.json its
+        summary with the ``failure``.
+    ReportError
+        summary.json or a figure could not be written.
     Stopped
         Ctrl-C or SIGTERM while the report was written.
     """
     out = Path(out_dir)
-    csv = Path(csv_path) if csv_path else out / "results.csv"
+    path = output_file(out, csv_path, output_format)
+    files = {"csv_path": path} if output_format == "csv" else {"npy_path": path}
     for name in (SUMMARY_FILE, *FIGURE_FILES):       # an earlier run's report
         (out / name).unlink(missing_ok=True)
     try:
-        result = sim.run(csv_path=csv, progress=progress, real_time=real_time, on_step=on_step)
-    except (FMUError, HookError, Interrupted) as exc:
+        result = sim.run(progress=progress, real_time=real_time, on_step=on_step, keep=False,
+                         **files)
+    except (FMUError, HookError, Interrupted, OutputError) as exc:
         if exc.summary is not None:
             out.mkdir(parents=True, exist_ok=True)
-            write_summary(out, summary_dict(exc.summary, {}))
+            try:
+                write_summary(out, summary_dict(exc.summary, {}))
+            except OSError:
+                pass            # the run's own failure is the one to report
         raise
     try:
         if echo is not None:
             echo(result.summary.format())
-        return result, report_run(sim, result, out, echo=echo,
-                                  pairs=pairs(result) if pairs is not None else None)
+        return result, report_run(sim, result, out, echo=echo, pairs=pairs)
+    except OSError as exc:
+        raise ReportError(exc, _kept(path, out)) from None
     except KeyboardInterrupt as exc:
         signum = signum_of(exc)
         if not (out / SUMMARY_FILE).exists():
@@ -158,9 +202,13 @@ def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_
             summary["failure"] = (f"interrupted by {signal_name(signum)} after the run, before "
                                   "the report was complete")
             write_summary(out, summary)
-        kept = [p for p in (csv, out / SUMMARY_FILE, *(out / f for f in FIGURE_FILES))
-                if p.exists()]
-        raise Stopped(signum, kept) from None
+        raise Stopped(signum, _kept(path, out)) from None
+
+
+def _kept(path, out):
+    """The run's files that exist: its output file, summary.json, the figures."""
+    return [p for p in (path, out / SUMMARY_FILE, *(out / f for f in FIGURE_FILES))
+            if p.exists()]
 
 
 def report_run(sim, result, out_dir, echo=print, pairs=None):
@@ -171,9 +219,12 @@ def report_run(sim, result, out_dir, echo=print, pairs=None):
     sim : formation_fmu.cosim.Simulation
         The run's system and the parameter values it used.
     result : formation_fmu.cosim.RunResult
+        Its rows are read back from ``result.rows`` (the output file) when
+        there is one, else taken from ``result.data``.
     out_dir : path
     echo : callable or None
-    pairs : list of formation_fmu.metrics.Pair, optional
+    pairs : callable, optional
+        ``pairs(time)`` -> the formation pairs at the rows at *time*.
         Default: :func:`formation_fmu.metrics.formation_pairs` of the system,
         with the values of ``rho_d`` and ``phi_d`` the run started with.
 
@@ -182,10 +233,13 @@ def report_run(sim, result, out_dir, echo=print, pairs=None):
     dict
         The content of summary.json.
     """
-    if pairs is None:
-        pairs = formation_pairs(sim.system, sim.value)
-    metrics = formation_metrics(result.data, pairs) if measurable(result.data, pairs) else {}
-    return write_report(out_dir, result, pairs, metrics, echo=echo)
+    base = formation_pairs(sim.system, sim.value)
+    rows = result.rows if result.rows is not None else result.data
+    metrics, plot = {}, None
+    if measurable(rows, base):
+        metrics, plot = scan_rows(rows, base, pairs)
+    drawn = (pairs or (lambda time: base))(plot["time"]) if plot is not None else base
+    return write_report(out_dir, result, drawn, metrics, echo=echo, plot_data=plot)
 
 
 def stop_status(exc):
@@ -193,19 +247,21 @@ def stop_status(exc):
 
     Parameters
     ----------
-    exc : FMUError, HookError, Interrupted, Stopped or KeyboardInterrupt
+    exc : FMUError, HookError, Interrupted, OutputError, Stopped or KeyboardInterrupt
         A KeyboardInterrupt (or :class:`formation_fmu.signals.Stop`) that
         reaches the command came before the run: nothing was written.
 
     Returns
     -------
     (int, str)
-        1 for a failed FMU or hook, ``128 + signum`` for a stop signal.
+        1 for a failed FMU or hook or an output file that could not be
+        written, ``128 + signum`` for a stop signal.
     """
-    if isinstance(exc, Stopped):
+    if isinstance(exc, (Stopped, OutputError)):
         return exc.exit_code, str(exc)
     if isinstance(exc, (FMUError, HookError, Interrupted)):
-        rows = len(exc.result) if exc.result is not None else 0
+        rows = (exc.summary.rows if exc.summary is not None else
+                len(exc.result) if exc.result is not None else 0)
         code = exc.exit_code if isinstance(exc, Interrupted) else 1
         return code, f"{exc} ({rows} rows kept)"
     signum = signum_of(exc)

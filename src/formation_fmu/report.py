@@ -39,14 +39,24 @@ FIGURE_FILES = ("fig1_trajectories.png", "fig2_errors.png")
 
 @contextmanager
 def complete_file(path):
-    """A temporary name next to *path* to write to; renamed to *path* if the block ends well."""
+    """A temporary name next to *path* to write to; renamed to *path* if the block ends well.
+
+    An OSError names *path* (not the temporary name).
+    """
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.part{path.suffix}")
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as exc:
+        if exc.filename in (None, str(tmp), tmp):
+            exc.filename, exc.filename2 = str(path), None
+        raise
     finally:
-        tmp.unlink(missing_ok=True)
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass            # not ours to remove (a folder of that name); the error said so
 
 
 # -- figures -------------------------------------------------------------------------------
@@ -192,7 +202,7 @@ def format_table(metrics):
     return "\n".join(lines)
 
 
-def write_report(out_dir, result, pairs, metrics, echo=print):
+def write_report(out_dir, result, pairs, metrics, echo=print, plot_data=None):
     """Figures, summary.json and the table of a run of a formation system.
 
     Parameters
@@ -205,6 +215,9 @@ def write_report(out_dir, result, pairs, metrics, echo=print):
         :func:`formation_fmu.metrics.formation_metrics` of the run, or ``{}``
         (not a formation system, or too few rows): no figures, no table.
     echo : callable or None
+    plot_data : numpy.ndarray, optional
+        The rows the figures draw (default ``result.data``): every row, or
+        for a long run every k-th (:func:`formation_fmu.metrics.scan_rows`).
 
     Returns
     -------
@@ -218,7 +231,7 @@ def write_report(out_dir, result, pairs, metrics, echo=print):
     if metrics:
         for draw, name in zip((plot_trajectories, plot_errors), FIGURE_FILES):
             with complete_file(out / name) as tmp:
-                draw(result.data, pairs, tmp)
+                draw(result.data if plot_data is None else plot_data, pairs, tmp)
     if echo is not None and metrics:
         echo(format_table(metrics))
     return summary

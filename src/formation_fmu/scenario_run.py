@@ -58,7 +58,7 @@ def simulation(sf, ssp_dir, fmu_dir, **options):
 
 
 def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_time=None,
-        csv_path=None, extra_schedule=(), **options):
+        csv_path=None, extra_schedule=(), output_format="csv", **options):
     """Run a scenario file as ``formation run paper`` runs the paper: CSV, figures, summary.
 
     Parameters
@@ -71,6 +71,8 @@ def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_tim
         archive written to ``<build_dir>/ssp/<name>.ssp``.
     extra_schedule : sequence of ScheduleEntry
         Changes added to the file's schedule.
+    output_format : {"csv", "npy"}
+        The rows' file (see :func:`formation_fmu.pipeline.run_system`).
     **options
         See :func:`simulation`.
 
@@ -87,39 +89,49 @@ def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_tim
     hook = ScheduleHook(sf, extra_schedule) if (sf.schedule or extra_schedule) else None
     pairs = None
     if hook is not None:
-        def pairs(result):
-            return hook.pairs(formation_pairs(sim.system, sim.value), result.data["time"])
+        def pairs(time):
+            return hook.pairs(formation_pairs(sim.system, sim.value), time)
     return run_and_report(sim, out, csv_path=csv_path, progress=progress, echo=echo,
-                          real_time=real_time, on_step=hook, pairs=pairs)
+                          real_time=real_time, on_step=hook, pairs=pairs,
+                          output_format=output_format)
 
 
 def command(args, sf):
     """``formation run FILE.toml|NAME`` (see :mod:`formation_fmu.cli`) for the scenario file *sf*.
 
-    Exit codes as for an .ssp: 0 done, 1 an FMU failed (rows kept) or the build
-    failed, 2 bad input, 130 Ctrl-C and 143 SIGTERM (what exists kept, see
+    Exit codes as for an .ssp: 0 done, 1 an FMU failed (rows kept), an output
+    file could not be written or the build failed, 2 bad input, 130 Ctrl-C and 143 SIGTERM (what exists kept, see
     :mod:`formation_fmu.pipeline`).  Errors are one line on stderr.
     """
     import sys
 
-    from .cosim import FMUError, Interrupted, SetupError
+    from .cosim import FMUError, Interrupted, OutputError, SetupError
     from .errors import BuildError
     from .hil import HookError
-    from .pipeline import Stopped, stop_status
+    from .pipeline import ReportError, Stopped, stop_status
     from .ssp.errors import SSPError
 
     options = {k: getattr(args, k) for k in ("stop_time", "step_size", "algorithm",
                                              "output_interval", "outputs")}
     out = Path(args.out or Path("results") / sf.scenario.name)
+    fmt = getattr(args, "output_format", "csv")
+    if args.csv and fmt != "csv":
+        print(f"formation run: --csv {args.csv}: --format {fmt} writes OUT/results.{fmt}; use "
+              "--out", file=sys.stderr)
+        return 2
     try:
         result, summary = run(sf, out, build_dir=args.build_dir,
                               progress=False if args.no_progress else None, echo=print,
-                              real_time=args.real_time, csv_path=args.csv, **options)
-    except (SetupError, SSPError, OSError, FMUError, HookError, Interrupted, Stopped,
-            KeyboardInterrupt, BuildError) as exc:
+                              real_time=args.real_time, csv_path=args.csv, output_format=fmt,
+                              **options)
+    except (SetupError, SSPError, OSError, FMUError, HookError, Interrupted, OutputError,
+            ReportError, Stopped, KeyboardInterrupt, BuildError) as exc:
         if isinstance(exc, BuildError):
             code, text = 1, f"build failed: {exc}"
-        elif isinstance(exc, (FMUError, HookError, Interrupted, Stopped, KeyboardInterrupt)):
+        elif isinstance(exc, ReportError):
+            code, text = 1, str(exc)
+        elif isinstance(exc, (FMUError, HookError, Interrupted, OutputError, Stopped,
+                              KeyboardInterrupt)):
             if getattr(exc, "summary", None) is not None:
                 print(exc.summary.format())
             code, text = stop_status(exc)
@@ -127,6 +139,6 @@ def command(args, sf):
             code, text = 2, str(exc)
         print(f"formation run: {text}", file=sys.stderr)
         return code
-    print(f"wrote {out}/ (results.csv, summary.json"
+    print(f"wrote {out}/ (results.{fmt}, summary.json"
           + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "") + ")")
     return 0

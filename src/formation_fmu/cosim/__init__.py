@@ -12,6 +12,7 @@ or a path) and returns the rows; ``Simulation(system, ...).run(...)`` gives the
 rows and the :class:`RunSummary`.  Algorithms: ``jacobi`` (default) and
 ``gauss-seidel`` (:mod:`.algorithms`).  Failures: :class:`SetupError` (bad
 system or options, nothing run), :class:`FMUError` (an FMU failed; rows kept),
+:class:`OutputError` (an output file could not be written; complete rows kept),
 :class:`formation_fmu.hil.HookError`, :class:`Interrupted` (Ctrl-C).
 
 Modules, in the order a run uses them
@@ -35,7 +36,11 @@ algorithms
 compiled
     The same ``run_chunk`` in C (the optional ``_steploop`` extension); ``loop=``.
 output
-    Rows in memory, the CSV writer, the progress bar.
+    The chunk buffer of rows and its sinks; the progress bar.
+sinks
+    The CSV file, the .npy file, the rows kept in memory.
+rowfile
+    An output file read back, block by block.
 pacing
     Real-time pacing and the on_step hook (formation_fmu.hil) inside a run.
 interrupt
@@ -44,12 +49,12 @@ summary
     RunSummary and RunResult.
 """
 from ..hil import HookError
-from .errors import STATUS, FMUError, Interrupted, SetupError
+from .errors import STATUS, FMUError, Interrupted, OutputError, SetupError
 from .graph import stepping_order, strongly_connected_components
 from .parameters import GRID_TOLERANCE
 from .simulation import ALGORITHMS, Simulation, simulate
 from .summary import RunResult, RunSummary
 
 __all__ = ["simulate", "Simulation", "RunResult", "RunSummary", "SetupError", "FMUError",
-           "Interrupted", "HookError", "ALGORITHMS", "STATUS", "GRID_TOLERANCE",
+           "Interrupted", "OutputError", "HookError", "ALGORITHMS", "STATUS", "GRID_TOLERANCE",
            "strongly_connected_components", "stepping_order"]

@@ -37,6 +37,41 @@ class Interrupted(RuntimeError):
         self.summary = None
 
 
+class OutputError(RuntimeError):
+    """Writing the rows to an output file failed: a full disk, a file size limit, an I/O error.
+
+    Raised after every FMU was terminated and freed.  The file ends with the
+    last complete chunk of rows (a CSV in a complete line, a .npy with a
+    header that counts exactly the rows it holds).
+
+    Attributes
+    ----------
+    path : str
+        The output file.
+    reason : str
+        The system's reason (``No space left on device``, ``File too large``).
+    rows : int
+        Rows the run had recorded when the write failed.
+    kept : int
+        Complete rows in the file.
+    result, summary
+        As for :class:`FMUError`.
+    exit_code : int
+        1: the environment failed, not the input.
+    """
+
+    exit_code = 1
+
+    def __init__(self, path, exc, rows, kept):
+        self.path, self.rows, self.kept = str(path), int(rows), int(kept)
+        self.reason = exc.strerror or str(exc)
+        self.errno = exc.errno
+        self.result = None
+        self.summary = None
+        super().__init__(f"{self.path}: {self.reason} after {self.rows} rows; kept {self.kept} "
+                         "complete rows")
+
+
 class FMUError(RuntimeError):
     """An FMU returned discard, error, fatal or pending.
 

@@ -1,34 +1,56 @@
-"""Where the rows go: the result array in memory (:class:`Rows`), the CSV file, the progress bar.
+"""Where the rows go: a fixed-size chunk buffer (:class:`Rows`) handed to the sinks (:class:`Output`).
 
 A row is the time and every recorded variable (as float) at one recorded
-communication point.  :class:`Rows` preallocates every row of the run and
-records from the exchange's output buffers; :class:`CsvWriter` appends rows
-to the CSV file as the run goes (the runner writes a chunk at a time and at
-the end, also after a failure).
+communication point.  :class:`Rows` holds one chunk of rows (the stepping
+loops, Python and compiled, fill it; the run calls them a chunk at a time),
+so a run's memory does not grow with its length.  After each chunk
+:class:`Output` hands the new rows to every sink
+(:mod:`formation_fmu.cosim.sinks`: the CSV file, the .npy file, the rows in
+memory when the caller keeps them) and the buffer starts over.  A sink
+that cannot write (a full disk, a file size limit) is cut back to its last
+complete chunk and the run stops with :class:`OutputError`; the other sinks
+go on receiving the rows until the end.
 """
-import csv
 import sys
-from pathlib import Path
 
 import numpy as np
 
+from .errors import OutputError
 from .fmus import TYPES
+
+#: Rows per chunk: the buffer holds a chunk and the row at the start time.
+CHUNK_ROWS = 1000
 
 
 class Rows:
-    """The result rows of a run, preallocated, and how a row is taken from the buffers.
+    """One chunk of result rows, and how a row is taken from the exchange's buffers.
 
     Parameters
     ----------
     sim : formation_fmu.cosim.Simulation
         ``recorded``, ``slot``, ``counts``, ``n`` and ``every`` are used.
+    capacity : int
+        Rows the buffer holds (a chunk of :data:`CHUNK_ROWS` and the first row).
+
+    Attributes
+    ----------
+    data : numpy.ndarray
+        ``(capacity, columns)`` float64, C order; rows ``0 .. row - 1`` are filled.
+    row : int
+        Rows in the buffer.
+    done : int
+        Rows of the buffer already handed to the sinks.
+    total : int
+        Rows handed over from earlier chunks.
+    count : int
+        Rows of the whole run.
     """
 
-    def __init__(self, sim):
+    def __init__(self, sim, capacity=CHUNK_ROWS + 1):
         self.names = ["time"] + [f"{c}.{v}" for c, v in sim.recorded]
-        count = sim.n // sim.every + 1 + (1 if sim.n % sim.every else 0)
-        self.data = np.zeros((count, len(self.names)))
-        self.row = 0
+        self.count = sim.n // sim.every + 1 + (1 if sim.n % sim.every else 0)
+        self.data = np.zeros((min(capacity, self.count), len(self.names)))
+        self.row = self.done = self.total = 0
         # per type: (columns of the row, indices into that type's output buffer)
         self.rec = {}
         for kind in TYPES:
@@ -41,6 +63,16 @@ class Rows:
         self.row_is_out = (list(self.rec) in (["Real"], []) and len(real_idx) == sim.counts["Real"]
                            and np.array_equal(real_idx, np.arange(sim.counts["Real"])))
         self.out = None
+
+    @property
+    def recorded(self):
+        """Rows recorded so far in the run."""
+        return self.total + self.row
+
+    @property
+    def pending(self):
+        """Rows in the buffer not handed to the sinks yet."""
+        return self.row - self.done
 
     def attach(self, out):
         """Record from *out*, the exchange's output buffers (``{type: ndarray}``)."""
@@ -57,41 +89,66 @@ class Rows:
                 r[cols] = self.out[kind][idx]
         self.row += 1
 
-    def result(self):
-        """The rows recorded so far as a structured array (``time`` and one field per name)."""
-        data = self.data[:self.row].copy()
-        dtype = np.dtype([(n, np.float64) for n in self.names])
-        return data.view(dtype).reshape(-1) if data.size else np.zeros(0, dtype)
 
+class Output:
+    """The sinks of a run's rows, fed from its :class:`Rows` buffer.
 
-class CsvWriter:
-    """CSV written as the run goes: header, then chunks of rows, flushed after each.
-
-    The header is written with :mod:`csv` (a name holding ``,``, ``"`` or a line
-    break is quoted), the rows as plain numbers.
+    Parameters
+    ----------
+    rows : Rows
+    sinks : list
+        Objects with ``path``, ``kept`` (complete rows written), ``write(block)``
+        (a 2-D float array; raises OSError after cutting the file back to
+        ``kept`` rows) and ``close()`` (:mod:`formation_fmu.cosim.sinks`).
     """
 
-    def __init__(self, path, names):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.f = open(self.path, "w", newline="")
-        # quoted where needed: an FMU variable may be named "x[1,2]", a component "lead,er"
-        csv.writer(self.f, lineterminator="\n").writerow(names)
-        self.written = 0
+    def __init__(self, rows, sinks):
+        self.rows, self.sinks = rows, list(sinks)
+        self.failed = set()
+        self.error = None
 
-    def write(self, rows):
-        """Append *rows* (a 2-D float array); every float written with ``repr`` (exact)."""
-        if len(rows):
-            self.f.write("\n".join(",".join(map(repr, r)) for r in rows.tolist()) + "\n")
-            self.f.flush()
-        self.written += len(rows)
+    @property
+    def files(self):
+        """Whether any sink writes a file."""
+        return any(s.path is not None for s in self.sinks)
 
-    def catch_up(self, rows):
-        """Write every row of *rows* (:class:`Rows`) not written yet."""
-        self.write(rows.data[self.written:rows.row])
+    def flush(self, limit=None):
+        """Hand the pending rows (at most *limit*) to every sink; a full buffer starts over.
+
+        Raises
+        ------
+        OutputError
+            the first time a sink fails (the others still got the rows).
+        """
+        rows = self.rows
+        end = rows.row if limit is None else min(rows.row, rows.done + limit)
+        error = None
+        if end > rows.done:
+            block = rows.data[rows.done:end]
+            for i, sink in enumerate(self.sinks):
+                if i in self.failed:
+                    continue
+                try:
+                    sink.write(block)
+                except OSError as exc:
+                    self.failed.add(i)
+                    error = OutputError(sink.path, exc, rows.total + end, sink.kept)
+            rows.done = end
+        if rows.done == rows.row:
+            rows.total += rows.row
+            rows.row = rows.done = 0
+        if error is not None and self.error is None:
+            self.error = error
+            raise error
 
     def close(self):
-        self.f.close()
+        """Close every sink (a sink's error on closing is the run's OutputError, if the first)."""
+        for i, sink in enumerate(self.sinks):
+            try:
+                sink.close()
+            except OSError as exc:
+                if i not in self.failed and self.error is None:
+                    self.error = OutputError(sink.path, exc, self.rows.recorded, sink.kept)
 
 
 def progress_bar(progress, total, desc):

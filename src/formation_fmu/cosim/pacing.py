@@ -4,7 +4,7 @@
 :class:`formation_fmu.hil.Pacer`, the hook's :class:`formation_fmu.hil.Step`
 view of the exchange buffers, the tunable-parameter setters, and what happens
 at every communication point (:meth:`Hil.point`).  While a paced run waits
-for a target it writes pending CSV rows in small batches (:meth:`Hil.idle`).
+for a target it writes pending rows to the files in small batches (:meth:`Hil.idle`).
 When the run ends the hook's view is closed (:meth:`Hil.close`): a ``Step``
 kept past the run cannot reach a freed FMU.
 """
@@ -34,7 +34,7 @@ class Hil:
         sim, ex = run.sim, run.exchange
         if run.real_time is not None:
             self.pacer = Pacer(run.real_time, sim.start,
-                               idle=self.idle if run.csv is not None else None,
+                               idle=self.idle if run.output.files else None,
                                stop=lambda: run.interrupt.raised)
             self._batch_cost = 1e-3
         if self.hook is not None:
@@ -92,15 +92,15 @@ class Hil:
             self.view._close(t)
 
     def idle(self, deadline):
-        """Write pending CSV rows in small batches while there is time before *deadline*."""
+        """Write pending rows to the files in small batches while there is time before *deadline*."""
         clock = _time.perf_counter
-        csv, rows = self.run.csv, self.run.rows
+        output, rows = self.run.output, self.run.rows
         self._batch_cost *= 0.99         # forget an old slow batch slowly
-        while rows.row > csv.written:
+        while rows.pending:
             t = clock()
             if t + 1.5 * self._batch_cost > deadline:
                 break
-            csv.write(rows.data[csv.written:min(rows.row, csv.written + IDLE_ROWS)])
+            output.flush(IDLE_ROWS)
             cost = clock() - t
             if cost > self._batch_cost:
                 self._batch_cost = cost

@@ -11,11 +11,13 @@ Life cycle (FMI 2.0 section 4.2.4)
    as many passes as the direct feedthrough of the FMUs (ModelStructure
    ``dependencies``) requires; record the row at ``t0``;
 5. step chunk by chunk with the algorithm's stepper
-   (:mod:`formation_fmu.cosim.algorithms`); between chunks, look at Ctrl-C,
-   write the CSV, move the progress bar (SIGINT and SIGTERM are flags
+   (:mod:`formation_fmu.cosim.algorithms`); between chunks, hand the chunk's
+   rows to the sinks (CSV, .npy, memory: :mod:`formation_fmu.cosim.output`),
+   look at Ctrl-C, move the progress bar (SIGINT and SIGTERM are flags
    meanwhile, :mod:`formation_fmu.cosim.interrupt`);
 6. ``terminate`` and ``freeInstance`` every instance, also after a failure,
-   as far as the standard allows; flush the CSV; build the summary.
+   as far as the standard allows; hand over the last rows, close the files;
+   build the summary.
 """
 import ctypes
 import time as _time
@@ -24,26 +26,30 @@ from collections import defaultdict
 from ..hil import HookError, hook_name
 from ..signals import signum_of
 from .compiled import make_stepper
-from .errors import STATUS, WARNING, FMUError, Interrupted
+from .errors import STATUS, WARNING, FMUError, Interrupted, OutputError
 from .exchange import Exchange
 from .fmus import CTYPE, SET
 from .interrupt import StopFlag
-from .output import CsvWriter, Rows, progress_bar
+from .output import CHUNK_ROWS, Output, Rows, progress_bar
 from .pacing import Hil
+from .rowfile import RowFile
+from .sinks import CsvSink, MemorySink, NpySink
 from .summary import RunResult, RunSummary
-
-#: Rows buffered before they are written to the CSV file and the progress bar moves.
-CHUNK_ROWS = 1000
 
 
 class Run:
-    """The state of one run: instances' messages, buffers, rows, the current time."""
+    """The state of one run: instances' messages, buffers, rows, the current time.
 
-    def __init__(self, sim, csv_path, progress, real_time=None, on_step=None, loop="auto"):
+    *keep*: the rows are kept in memory too (the result's ``data``); else only
+    the files *csv_path* and *npy_path* get them.
+    """
+
+    def __init__(self, sim, csv_path, progress, real_time=None, on_step=None, loop="auto",
+                 npy_path=None, keep=True):
         self.sim = sim
         self.loop = loop            # auto, python or compiled (cosim.compiled.resolve_loop)
         self.notices = []
-        self.csv_path = csv_path
+        self.csv_path, self.npy_path, self.keep = csv_path, npy_path, keep
         self.progress = progress
         self.real_time, self.hook = real_time, on_step
         # the hook may override any input: unconnected ones get slots too
@@ -53,7 +59,8 @@ class Run:
         self.t = sim.start
         self.steps_done = 0
         self.rows = Rows(sim)
-        self.csv = None
+        self.memory = MemorySink(self.rows.names) if keep else None
+        self.output = None
         self.exchange = None
         self.hil = None
         self.interrupt = StopFlag()
@@ -107,7 +114,7 @@ class Run:
 
     # -- the loop ------------------------------------------------------------------------
     def execute(self):
-        """Run; return a :class:`RunResult` or raise FMUError, HookError or Interrupted."""
+        """Run; return a :class:`RunResult` or raise FMUError, HookError, OutputError or Interrupted."""
         sim = self.sim
         t_wall0 = _time.perf_counter()
         callbacks = self._callbacks()
@@ -116,8 +123,7 @@ class Run:
         step_wall = 0.0
         with self.interrupt:
             try:
-                if self.csv_path is not None:
-                    self.csv = CsvWriter(self.csv_path, self.rows.names)
+                self.output = self._open()
                 self._initialize(callbacks)
                 self.exchange = Exchange(sim, self.in_slot, self.in_counts, self.fail)
                 self.rows.attach(self.exchange.out)
@@ -141,7 +147,7 @@ class Run:
                     self._step(stepper, bar)
                 finally:
                     step_wall = _time.perf_counter() - t_step0
-            except (FMUError, HookError) as exc:
+            except (FMUError, HookError, OutputError) as exc:
                 failure = exc
             except KeyboardInterrupt as exc:
                 # between FMI calls: every instance is in a state where terminate is allowed
@@ -149,40 +155,58 @@ class Run:
             finally:
                 # still under the flag: a signal now does not cut the shutdown short
                 self._close(bar)
+            if failure is None and self.output is not None and self.output.error is not None:
+                failure = self.output.error         # the last rows or the closing failed
             if failure is None and self.interrupt.raised:     # came after the last check
                 failure = Interrupted(self.t, self.interrupt.signum)
-            result = self.rows.result()
+            result = self.memory.result() if self.memory is not None else None
             summary = self._summary(failure, _time.perf_counter() - t_wall0, step_wall)
         if failure is not None:
             failure.result = result
             failure.summary = summary
             raise failure
-        return RunResult(result, summary)
+        path = self.npy_path if self.npy_path is not None else self.csv_path
+        return RunResult(result, summary, RowFile(path) if path is not None else None)
+
+    def _open(self):
+        """The sinks: the files asked for (opened here: OSError if they cannot be) and memory."""
+        names = self.rows.names
+        sinks = [self.memory] if self.memory is not None else []
+        if self.csv_path is not None:
+            sinks.append(CsvSink(self.csv_path, names))
+        if self.npy_path is not None:
+            sinks.append(NpySink(self.npy_path, names))
+        return Output(self.rows, sinks)
 
     def _close(self, bar):
-        """Progress bar closed, the hook's view disabled, every FMU freed, the CSV flushed."""
+        """Progress bar closed, the hook's view disabled, every FMU freed, the last rows written."""
         if bar is not None:
             bar.close()
         if self.hil is not None:
             self.hil.close(self.t)
         for inst in reversed(self.sim.instances):
             inst.shutdown()
-        if self.csv is not None:
-            self.csv.catch_up(self.rows)
-            self.csv.close()
+        if self.output is not None:
+            try:
+                self.output.flush()
+            except OutputError:
+                pass                    # kept in output.error
+            self.output.close()
 
     def _step(self, stepper, bar):
-        """Every step, chunk by chunk; between chunks: Ctrl-C, CSV rows, progress bar."""
+        """Every step, chunk by chunk; between chunks: the rows to the sinks, Ctrl-C, progress bar.
+
+        A chunk is :data:`CHUNK_ROWS` recorded rows (``CHUNK_ROWS * every``
+        steps): the row buffer holds one chunk and the first row.
+        """
         n = self.sim.n
         chunk = max(CHUNK_ROWS * self.sim.every, 1)
-        paced = self.hil is not None and self.hil.pacer is not None
+        output = self.output
         for k0 in range(0, n, chunk):
             k1 = min(k0 + chunk, n)
             stepper.run_chunk(k0, k1)
+            output.flush()
             self.interrupt.check()
-            if self.csv is not None and not paced and \
-                    self.rows.row - self.csv.written >= CHUNK_ROWS:
-                self.csv.catch_up(self.rows)
             if bar is not None:
                 bar.update(k1 - bar.n)
 
@@ -191,12 +215,13 @@ class Run:
         summary = RunSummary(
             system=sim.system.name, algorithm=sim.algorithm, start_time=sim.start,
             stop_time=sim.stop, step_size=sim.h, steps=sim.n, steps_done=self.steps_done,
-            rows=self.rows.row, components=len(sim.instances),
+            rows=self.rows.recorded, components=len(sim.instances),
             wall_time=wall_time, step_wall_time=step_wall,
             loops=sim.loops, notices=list(sim.notices) + self.notices, warnings=self._warnings(),
             order=list(sim.order) if sim.algorithm == "gauss-seidel" else
             [i.name for i in sim.instances],
             csv_path=str(self.csv_path) if self.csv_path is not None else None,
+            npy_path=str(self.npy_path) if self.npy_path is not None else None,
             failure=str(failure) if failure else None)
         if self.hook is not None:
             summary.hook = hook_name(self.hook)

@@ -12,7 +12,7 @@ from pathlib import Path
 from ..hil import HookError
 from ..ssp.model import System
 from .compiled import resolve_loop
-from .errors import FMUError, Interrupted, SetupError
+from .errors import FMUError, Interrupted, OutputError, SetupError
 from .fmus import TYPES, Instance, Unit, kind_of
 from .graph import feedthrough_passes, stepping_order
 from .parameters import grid, parameter_value, split_name
@@ -237,20 +237,27 @@ class Simulation:
         return None if var is None else var.start
 
     # -- running ---------------------------------------------------------------------
-    def run(self, csv_path=None, progress=None, real_time=None, on_step=None, loop=None):
+    def run(self, csv_path=None, progress=None, real_time=None, on_step=None, loop=None,
+            npy_path=None, keep=True):
         """Instantiate, initialize, step and free every FMU; return a :class:`RunResult`.
 
         Parameters
         ----------
-        csv_path, progress, real_time, on_step, loop
-            See :func:`simulate`.
+        csv_path, progress, real_time, on_step, loop, npy_path, keep
+            See :func:`simulate`.  With ``keep=False`` the result's ``rows``
+            reads the output file back block by block, and its ``data`` reads
+            the whole file back when first used.
 
         Raises
         ------
         SetupError
-            a bad *real_time*, *on_step* or *loop* (nothing was run).
+            a bad *real_time*, *on_step* or *loop*, or ``keep=False`` with no
+            output file (nothing was run).
         FMUError
             an FMU failed; ``.result`` holds the rows computed before.
+        OutputError
+            an output file could not be written (full disk, file size limit);
+            it holds ``.kept`` complete rows, ``.result`` every row computed.
         formation_fmu.hil.HookError
             *on_step* raised; ``.result`` holds the rows computed before.
         Interrupted
@@ -267,12 +274,15 @@ class Simulation:
             if on_step is not None and not callable(on_step):
                 raise SetupError(f"on_step = {on_step!r} is not callable")
         loop = resolve_loop(loop)
-        return Run(self, csv_path, progress, real_time, on_step, loop).execute()
+        if not keep and csv_path is None and npy_path is None:
+            raise SetupError("keep=False keeps the rows nowhere: give csv_path or npy_path")
+        return Run(self, csv_path, progress, real_time, on_step, loop, npy_path=npy_path,
+                   keep=keep).execute()
 
 
 def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm="jacobi",
              outputs=None, output_interval=None, csv_path=None, progress=None, parameters=None,
-             echo=print, real_time=None, on_step=None, loop=None):
+             echo=print, real_time=None, on_step=None, loop=None, npy_path=None, keep=True):
     """Run an SSP system of FMI 2.0 co-simulation FMUs with a fixed-step master.
 
     Parameters
@@ -292,7 +302,17 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
         Record every ``output_interval`` seconds (a multiple of the step size);
         default every step.  The last row is always the stop time.
     csv_path : path, optional
-        Write the rows to this CSV file as the run goes.
+        Write the rows to this CSV file as the run goes (every float exact).
+    npy_path : path, optional
+        Write the rows to this .npy file as the run goes: a structured
+        float64 array, one field per column, valid after every chunk
+        (``numpy.load(npy_path, mmap_mode="r")``; :mod:`formation_fmu.cosim.sinks`).
+    keep : bool
+        Keep every row in memory too (default), for the returned array.  A
+        long run keeps its memory bounded with ``keep=False`` and an output
+        file: the rows are then read back from that file (``npy_path`` if
+        given, else ``csv_path``) -- whole, by the returned array, or block by
+        block through ``Simulation.run(...).rows``.
     progress : bool, optional
         Progress bar on stderr; default: when stderr is a terminal.
     parameters : dict, optional
@@ -338,8 +358,8 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
                      output_interval, parameters)
     try:
         res = sim.run(csv_path=csv_path, progress=progress, real_time=real_time,
-                      on_step=on_step, loop=loop)
-    except (FMUError, HookError, Interrupted) as exc:
+                      on_step=on_step, loop=loop, npy_path=npy_path, keep=keep)
+    except (FMUError, HookError, Interrupted, OutputError) as exc:
         if echo is not None:
             echo(exc.summary.format())
         raise

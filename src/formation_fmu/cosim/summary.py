@@ -3,7 +3,6 @@ import math
 from dataclasses import dataclass, field
 from typing import List, Optional
 
-import numpy as np
 
 
 @dataclass
@@ -31,6 +30,7 @@ class RunSummary:
     warnings: List[str] = field(default_factory=list)
     order: List[str] = field(default_factory=list)
     csv_path: Optional[str] = None
+    npy_path: Optional[str] = None
     failure: Optional[str] = None
     real_time: Optional[float] = None
     steps_late: int = 0
@@ -78,13 +78,33 @@ class RunSummary:
         lines += ["  FMU warning: " + w for w in self.warnings]
         if self.csv_path:
             lines.append(f"  CSV: {self.csv_path}")
+        if self.npy_path:
+            lines.append(f"  NPY: {self.npy_path}")
         if self.failure:
             lines.append(f"  FAILED: {self.failure}")
         return "\n".join(lines)
 
 
-@dataclass
 class RunResult:
-    """``data``: structured array (``time`` and one field per recorded variable)."""
-    data: np.ndarray
-    summary: RunSummary
+    """A finished run: its rows (``data``) and its :class:`RunSummary` (``summary``).
+
+    Parameters
+    ----------
+    data : numpy.ndarray or None
+        Structured array (``time`` and one field per recorded variable); None
+        when the run kept no rows in memory (``keep=False``).
+    summary : RunSummary
+    rows : formation_fmu.cosim.rowfile.RowFile, optional
+        The run's output file, read back block by block (``rows.blocks``).
+        With ``data`` None, ``data`` reads the whole file back the first time
+        it is used (memory as large as the run).
+    """
+
+    def __init__(self, data, summary, rows=None):
+        self._data, self.summary, self.rows = data, summary, rows
+
+    @property
+    def data(self):
+        if self._data is None and self.rows is not None:
+            self._data = self.rows.read()
+        return self._data

@@ -1,0 +1,184 @@
+"""The sinks of a run's rows: the CSV file, the .npy file, the rows kept in memory.
+
+Each sink gets the rows chunk by chunk (:class:`formation_fmu.cosim.output.Output`)
+and knows how many complete rows it holds (``kept``).  A file sink that
+cannot write (``OSError``: a full disk, ``RLIMIT_FSIZE``, an I/O error) cuts
+its file back to the end of its last complete chunk before it raises, so a
+CSV always ends in a complete line and a .npy file's header counts exactly
+the rows that follow it.
+
+``.npy`` (NumPy's format, version 1.0, or 3.0 for names beyond Latin-1): a
+header of fixed size, rewritten after every chunk with the number of rows,
+then the rows as raw little-endian float64.  Its dtype is structured, one
+field per column (``time``, ``component.variable``), so
+``numpy.load(path, mmap_mode="r")`` gives the same structured array as
+:func:`formation_fmu.cosim.simulate`, mapped from the file.
+"""
+import csv
+import io
+import struct
+from pathlib import Path
+
+import numpy as np
+
+#: Output formats (``--format``), also the files' suffixes.
+FORMATS = ("csv", "npy")
+NPY_MAGIC = b"\x93NUMPY"
+
+
+def _write_all(f, data):
+    """Write every byte of *data* to the raw file *f* (a write may be partial)."""
+    view = memoryview(data)
+    while len(view):
+        n = f.write(view)
+        view = view[n:]
+
+
+class _FileSink:
+    """A file written in chunks; on an OSError cut back to the last complete chunk."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.f = open(self.path, "wb", buffering=0)
+        self.kept = 0           # complete rows in the file
+        self.end = 0            # its size after them [bytes]
+
+    def _append(self, data, rows):
+        """Append *data* (*rows* complete rows) at the end; cut back and raise on an OSError."""
+        try:
+            _write_all(self.f, data)
+        except OSError as exc:
+            self._cut_back()
+            if exc.filename is None:
+                exc.filename = str(self.path)
+            raise
+        self.end += len(data)
+        self.kept += rows
+
+    def _cut_back(self):
+        try:
+            self.f.truncate(self.end)
+            self.f.seek(self.end)
+        except OSError:
+            pass
+
+    def close(self):
+        self.f.close()
+
+
+class CsvSink(_FileSink):
+    """The CSV: a header (quoted where needed, :mod:`csv`), then rows of exact floats.
+
+    Every float is written as Python's ``repr`` writes it (the shortest string
+    that reads back to the same float), by the compiled formatter
+    (``formation_fmu.cosim._steploop.format_csv``) when it was built, else
+    with ``repr``: the same bytes either way.
+    """
+
+    def __init__(self, path, names, fmt=None):
+        super().__init__(path)
+        buf = io.StringIO()
+        # quoted where needed: an FMU variable may be named "x[1,2]", a component "lead,er"
+        csv.writer(buf, lineterminator="\n").writerow(names)
+        self.format = fmt or format_rows
+        self._append(buf.getvalue().encode("utf-8"), 0)
+
+    def write(self, block):
+        """Append *block* (a 2-D float array), flushed to the file."""
+        if len(block):
+            self._append(self.format(block), len(block))
+
+
+def format_rows(block):
+    """*block*'s rows as CSV lines (bytes): every float with ``repr``, ``,`` between, ``\\n`` after."""
+    return ("\n".join(",".join(map(repr, r)) for r in block.tolist()) + "\n").encode("ascii")
+
+
+class NpySink(_FileSink):
+    """A .npy file of a structured float64 array, one field per column, growing by chunks."""
+
+    #: Digits reserved for the row count in the header.
+    COUNT_DIGITS = 20
+
+    def __init__(self, path, names):
+        super().__init__(path)
+        self.descr = [(n, np.dtype(np.float64).str) for n in names]
+        self.width = len(names)
+        probe = self._text(10 ** self.COUNT_DIGITS - 1)
+        try:
+            probe.encode("latin1")
+            self.encoding, version = "latin1", 1
+        except UnicodeEncodeError:
+            self.encoding, version = "utf8", 3
+        raw = probe.encode(self.encoding)
+        length_bytes = 2 if version == 1 and len(raw) < 65000 else 4
+        if length_bytes == 4 and version == 1:
+            version = 2
+        self.prefix_len = len(NPY_MAGIC) + 2 + length_bytes
+        self.size = -(-(self.prefix_len + len(raw) + 1) // 64) * 64
+        self.prefix = NPY_MAGIC + bytes([version, 0]) + struct.pack(
+            "<H" if length_bytes == 2 else "<I", self.size - self.prefix_len)
+        self._append(self._header(0), 0)
+
+    def _text(self, count):
+        return f"{{'descr': {self.descr!r}, 'fortran_order': False, 'shape': ({count},), }}"
+
+    def _header(self, count):
+        raw = self._text(count).encode(self.encoding)
+        return self.prefix + raw + b" " * (self.size - self.prefix_len - len(raw) - 1) + b"\n"
+
+    def write(self, block):
+        """Append *block*'s rows and rewrite the header's count."""
+        if not len(block):
+            return
+        self._append(np.ascontiguousarray(block, dtype="<f8").tobytes(), len(block))
+        self._count()
+
+    def _count(self):
+        self.f.seek(0)
+        try:
+            _write_all(self.f, self._header(self.kept))
+        finally:
+            self.f.seek(self.end)
+
+    def _cut_back(self):
+        super()._cut_back()
+        try:
+            self._count()
+        except OSError:
+            pass
+
+
+class MemorySink:
+    """The rows kept in memory (``keep=True``): the run's result array."""
+
+    path = None
+
+    def __init__(self, names):
+        self.names = names
+        self.blocks = []
+        self.kept = 0
+
+    def write(self, block):
+        self.blocks.append(block.copy())
+        self.kept += len(block)
+
+    def close(self):
+        pass
+
+    def result(self):
+        """The rows as a structured array (``time`` and one field per name)."""
+        dtype = np.dtype([(n, np.float64) for n in self.names])
+        if not self.kept:
+            return np.zeros(0, dtype)
+        data = np.concatenate(self.blocks) if len(self.blocks) > 1 else self.blocks[0]
+        self.blocks = [data]
+        return data.view(dtype).reshape(-1)
+
+
+def check_format(fmt):
+    """*fmt* if it is one of :data:`FORMATS`, else ValueError naming it."""
+    if fmt not in FORMATS:
+        raise ValueError(f"format {fmt!r} unknown; use one of {', '.join(FORMATS)}")
+    return fmt
