@@ -15,6 +15,22 @@ The two alternate for ``--rounds`` rounds (serial, dask, serial, dask, ...) so
 that both see the same load on a shared machine; medians and min-max are
 printed, with the speedup = median serial / median dask.  The machine's other
 load is printed too (os.getloadavg before each round).
+
+Each dask round is also taken apart, from the rows (each run's ``wall_time``
+and ``worker``) and the time each row reached this process:
+
+* start: from creating the cluster to the first run's start (worker processes
+  spawned and importing dask, the FMUs scattered, the runs submitted);
+* per worker: runs, busy time (sum of the runs' wall times), the first run
+  against the median of the others (imports, FMU extraction and loading in a
+  fresh process), idle time between its runs (scheduling, results);
+* tail: how long one worker had nothing left while the other still ran;
+* close: from the last result to the cluster shut down;
+* CPU time: this process (the client, the scheduler and the nannies live in
+  it; ``os.times``; of it, the main thread that submits and waits for the
+  results), the worker processes (``os.times`` of children, counted
+  when they exit), against the serial round's CPU time.  On a machine shared
+  with other load the wall times move, these CPU times much less.
 """
 import argparse
 import os
@@ -31,6 +47,54 @@ from formation_fmu.scenario_run import fmu_folder  # noqa: E402
 from formation_fmu.sweep import apply_draw, draw_runs, read_fmus, run_one, run_tasks  # noqa: E402
 
 
+def cpu_times():
+    """(CPU time of this process, of its children that have exited) [s]."""
+    t = os.times()
+    return t.user + t.system, t.children_user + t.children_system
+
+
+def dask_round(datas, fmus, stop_time, workers):
+    """One dask round: (wall time, rows by index, breakdown dict)."""
+    arrived = []
+    c0 = cpu_times()
+    m0 = time.thread_time()
+    t0 = time.perf_counter()
+    got, _ = run_tasks([dict(data=d, stop_time=stop_time) for d in datas], fmus,
+                       workers=workers, progress=False,
+                       on_result=lambda row: arrived.append((time.perf_counter(), row)))
+    t_end = time.perf_counter()
+    main_cpu = time.thread_time() - m0
+    c1 = cpu_times()
+    by_worker = {}
+    for t, row in arrived:          # in the order they arrived: per worker, in its order
+        by_worker.setdefault(row["worker"], []).append((t - row["wall_time"], t, row["wall_time"]))
+    per = []
+    for runs in by_worker.values():
+        busy = sum(w for _, _, w in runs)
+        rest = [w for _, _, w in runs[1:]] or [runs[0][2]]
+        per.append({"runs": len(runs), "busy": busy, "first": runs[0][2],
+                    "median": statistics.median(rest),
+                    "idle": (runs[-1][1] - runs[0][0]) - busy, "end": runs[-1][1]})
+    ends = [p["end"] for p in per]
+    info = {"start": min(t - w for t, row in arrived for w in [row["wall_time"]]) - t0,
+            "workers": per, "tail": max(ends) - min(ends), "close": t_end - max(ends),
+            "cpu_client": c1[0] - c0[0], "cpu_main": main_cpu, "cpu_workers": c1[1] - c0[1]}
+    return t_end - t0, got, info
+
+
+def show(info, serial_cpu):
+    print(f"    start {info['start']:.2f} s (cluster, scatter, submit); tail {info['tail']:.2f} s; "
+          f"close {info['close']:.2f} s")
+    for k, p in enumerate(info["workers"]):
+        print(f"    worker {k}: {p['runs']} runs, busy {p['busy']:.1f} s, first run "
+              f"{p['first']:.2f} s against {p['median']:.2f} s (median of the others), "
+              f"idle between runs {p['idle']:.2f} s")
+    total = info["cpu_client"] + info["cpu_workers"]
+    print(f"    CPU: client process {info['cpu_client']:.1f} s (its main thread, which waits "
+          f"for the results: {info['cpu_main']:.2f} s), workers {info['cpu_workers']:.1f} s, "
+          f"total {total:.1f} s = {total / serial_cpu:.3f} x serial ({serial_cpu:.1f} s)")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=40)
@@ -44,30 +108,42 @@ def main(argv=None):
     fmu_dir = fmu_folder(args.build_dir)
     paths = {m: str(fmu_dir / f"{m}.fmu") for m in read_fmus(fmu_dir)}
     fmus = read_fmus(fmu_dir)
-    serial, dask = [], []
+    serial, dask, serial_cpu, infos, loads = [], [], [], [], []
     for r in range(args.rounds):
-        print(f"round {r + 1}: load average {os.getloadavg()[0]:.2f}", flush=True)
+        loads.append(os.getloadavg()[0])
+        print(f"round {r + 1}: load average {loads[-1]:.2f}", flush=True)
         t = time.perf_counter()
+        c = time.process_time()
         rows = [run_one(i, d, paths, stop_time=args.stop_time) for i, d in enumerate(datas)]
+        serial_cpu.append(time.process_time() - c)
         serial.append(time.perf_counter() - t)
         assert all(x["status"] == "ok" for x in rows), [x["error"] for x in rows]
-        print(f"  serial   {serial[-1]:7.1f} s", flush=True)
-        t = time.perf_counter()
-        got, _ = run_tasks([dict(data=d, stop_time=args.stop_time) for d in datas], fmus,
-                           workers=args.workers, progress=False)
-        dask.append(time.perf_counter() - t)
+        print(f"  serial   {serial[-1]:7.1f} s (CPU {serial_cpu[-1]:.1f} s)", flush=True)
+        loads.append(os.getloadavg()[0])
+        wall, got, info = dask_round(datas, fmus, args.stop_time, args.workers)
+        dask.append(wall)
+        infos.append(info)
         assert len(got) == args.runs and all(x["status"] == "ok" for x in got.values())
         same = all(got[i]["worst.final_rho_error"] == rows[i]["worst.final_rho_error"]
                    for i in range(args.runs))
         print(f"  dask x{args.workers} {dask[-1]:7.1f} s  (same metrics as serial: {same})",
               flush=True)
+        show(info, serial_cpu[-1])
+    loads.append(os.getloadavg()[0])
 
-    def fmt(v):
-        return f"{statistics.median(v):.1f} s [{min(v):.1f}, {max(v):.1f}]"
+    def fmt(v, unit=" s"):
+        return f"{statistics.median(v):.1f}{unit} [{min(v):.1f}, {max(v):.1f}]"
     print(f"\n{args.runs} runs of paper, {args.stop_time:g} s each, {args.rounds} rounds, "
-          f"{os.cpu_count()} CPUs")
+          f"{os.cpu_count()} CPUs, load average {min(loads):.2f} to {max(loads):.2f}")
     print(f"| serial | {fmt(serial)} |\n| dask, {args.workers} worker processes | {fmt(dask)} |")
     print(f"speedup (median / median): {statistics.median(serial) / statistics.median(dask):.2f}")
+    dask_cpu = [i["cpu_client"] + i["cpu_workers"] for i in infos]
+    print(f"CPU time: serial {fmt(serial_cpu)}, dask {fmt(dask_cpu)} (client process "
+          f"{fmt([i['cpu_client'] for i in infos])})")
+    print("dask overheads, median of the rounds: start "
+          f"{statistics.median(i['start'] for i in infos):.2f} s, tail "
+          f"{statistics.median(i['tail'] for i in infos):.2f} s, close "
+          f"{statistics.median(i['close'] for i in infos):.2f} s")
 
 
 if __name__ == "__main__":

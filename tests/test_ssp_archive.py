@@ -39,6 +39,25 @@ def test_archive_is_reproducible(ssp, fmu_dir, tmp_path):
     assert again.read_bytes() == ssp.read_bytes()
 
 
+def test_stored_fmus_same_system_and_files(ssp, fmu_dir, tmp_path):
+    """compress=False (a sweep's run): the FMUs stored, not deflated; the files, the bytes
+    inside and the system read are those of the deflated archive; reproducible too."""
+    stored = build_ssp(PAPER, tmp_path / "a", fmu_dir, compress=False)
+    assert build_ssp(PAPER, tmp_path / "b", fmu_dir, compress=False).read_bytes() == \
+        stored.read_bytes()
+    with zipfile.ZipFile(stored) as z, zipfile.ZipFile(ssp) as d:
+        assert z.namelist() == d.namelist()
+        for info in z.infolist():
+            assert info.compress_type == (zipfile.ZIP_STORED if info.filename in RESOURCES
+                                          else zipfile.ZIP_DEFLATED)
+            assert z.read(info) == d.read(info.filename)
+        assert d.getinfo(RESOURCES[0]).compress_type == zipfile.ZIP_DEFLATED
+    a, b = read_system(stored), read_system(ssp)
+    assert {n: c.parameters for n, c in a.components.items()} == \
+        {n: c.parameters for n, c in b.components.items()}
+    assert a.connections == b.connections
+
+
 def test_missing_fmu_is_a_clear_error(tmp_path):
     with pytest.raises(SSPError, match=r"LeaderTrajectory\.fmu.*formation build"):
         build_ssp(PAPER, tmp_path / "out", tmp_path / "no-fmus")

@@ -4,6 +4,7 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -14,8 +15,8 @@ import pytest
 
 from formation_fmu.cli import main
 from formation_fmu.scenario_file import builtin
-from formation_fmu.sweep import (SweepError, Vary, apply_draw, draw_runs, read_table, run_one,
-                                 read_fmus, set_path, sweep)
+from formation_fmu.sweep import (SweepError, Vary, apply_draw, draw_runs, expected_cost,
+                                 read_table, run_one, read_fmus, set_path, sweep)
 
 DASK = Path(sys.executable).with_name("dask")
 
@@ -80,8 +81,22 @@ def test_a_failing_run_is_a_row_with_its_error(fmu_dir):
     assert "controller.p1 = -1.0" in row["error"] and "run 7" in row["error"]
 
 
-def test_localcluster_sweep_reports_every_run(fmu_dir, tmp_path):
-    """4 runs of the paper (0.3 s) on a LocalCluster of 2 processes: p1 = 1, 0 run, -1 fails."""
+@pytest.fixture
+def port_8787_taken():
+    """127.0.0.1:8787 (dask's default dashboard port) bound here, unless another process has it."""
+    s = socket.socket()
+    try:
+        s.bind(("127.0.0.1", 8787))
+        s.listen()
+    except OSError:
+        pass                       # taken already: the condition holds either way
+    yield
+    s.close()
+
+
+def test_localcluster_sweep_reports_every_run(fmu_dir, tmp_path, port_8787_taken, recwarn):
+    """4 runs of the paper (0.3 s) on a LocalCluster of 2 processes: p1 = 1, 0 run, -1 fails.
+    With port 8787 taken, dask's "Port 8787 is already in use" warning is not given."""
     res = sweep(builtin("paper"), 4, ["controller.p1=list(1.0, 0.0, -1.0)"], seed=1,
                 out_dir=tmp_path, workers=2, stop_time=0.3, fmu_dir=fmu_dir, progress=False,
                 echo=None)
@@ -96,6 +111,18 @@ def test_localcluster_sweep_reports_every_run(fmu_dir, tmp_path):
     info = json.loads((tmp_path / "sweep.json").read_text())
     assert info["finished"] == 4 and info["failed"] == 1 and not info["interrupted"]
     assert (tmp_path / "distributions.png").is_file()
+    assert not [str(w.message) for w in recwarn if "8787" in str(w.message)]
+
+
+@pytest.mark.parametrize("edit, stop_time, cost", [
+    ({}, None, 20000 * 5),                                  # the file's 20 s at 1 ms, 5 FMUs
+    ({}, 2.0, 2000 * 5),
+    ({"experiment": {"stop_time": 4.0, "step_size": 0.01}}, None, 400 * 5),
+    ({"controller": {"p1": "x"}}, None, 0.0),               # fails at once in the worker
+])
+def test_expected_cost_orders_the_longest_runs_first(edit, stop_time, cost):
+    data = {**builtin("paper").data, **edit}
+    assert expected_cost({"data": data, "stop_time": stop_time}) == pytest.approx(cost)
 
 
 def test_cli_sweep_bad_input_exit_2(tmp_path, capsys):
@@ -122,9 +149,10 @@ def _stop(procs):
 
 
 @pytest.mark.slow
-def test_sweep_on_a_cli_cluster_survives_a_killed_worker(fmu_dir, tmp_path):
+def test_sweep_on_a_cli_cluster_survives_a_killed_worker(fmu_dir, tmp_path, port_8787_taken):
     """`dask scheduler` and two `dask worker` processes on 127.0.0.1; after the first result the
-    worker that computed it is killed (its whole process group): every run is still reported."""
+    worker that computed it is killed (its whole process group): every run is still reported.
+    Their HTTP servers on free ports: no "Port 8787 is already in use" in their log."""
     from dask.distributed import Client
     sched_file = tmp_path / "scheduler.json"
     log = open(tmp_path / "dask.log", "w")
@@ -132,7 +160,8 @@ def test_sweep_on_a_cli_cluster_survives_a_killed_worker(fmu_dir, tmp_path):
     try:
         procs.append(subprocess.Popen(
             [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-             "--scheduler-file", str(sched_file)], stdout=log, stderr=subprocess.STDOUT,
+             "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(sched_file)],
+            stdout=log, stderr=subprocess.STDOUT,
             start_new_session=True))
         deadline = time.monotonic() + 60
         while not sched_file.is_file() and time.monotonic() < deadline:
@@ -141,7 +170,8 @@ def test_sweep_on_a_cli_cluster_survives_a_killed_worker(fmu_dir, tmp_path):
         for name in ("wA", "wB"):
             procs.append(subprocess.Popen(
                 [str(DASK), "worker", address, "--name", name, "--nworkers", "1",
-                 "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"],
+                 "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard",
+                 "--dashboard-address", "127.0.0.1:0"],
                 stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
         with Client(address, timeout=30) as c:
             c.wait_for_workers(2, timeout=60)
@@ -162,6 +192,7 @@ def test_sweep_on_a_cli_cluster_survives_a_killed_worker(fmu_dir, tmp_path):
         _stop(procs)
         log.close()
     assert killed
+    assert "already in use" not in (tmp_path / "dask.log").read_text()
     rows = read_table(res.table)
     assert [r["run"] for r in rows] == list(range(10))
     assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]

@@ -41,17 +41,19 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None):
     return files, build_ssp(sf.scenario, out_dir, fmu_dir)
 
 
-def simulation(sf, ssp_dir, fmu_dir, **options):
+def simulation(sf, ssp_dir, fmu_dir, compress=True, **options):
     """A :class:`formation_fmu.cosim.Simulation` of the scenario, read from a fresh .ssp.
 
-    *options* go to the Simulation (``stop_time``, ``step_size``,
+    *compress* False stores the FMUs in the .ssp undeflated
+    (:func:`formation_fmu.ssp.archive.build_ssp`: for an archive in a
+    temporary folder).  *options* go to the Simulation (``stop_time``, ``step_size``,
     ``algorithm`` (default: the file's), ``outputs``, ``output_interval``,
     ``parameters``); None values are dropped.
     """
     from .cosim import Simulation
     from .ssp.archive import build_ssp
     from .ssp.reader import read_system
-    system = read_system(build_ssp(sf.scenario, ssp_dir, fmu_dir))
+    system = read_system(build_ssp(sf.scenario, ssp_dir, fmu_dir, compress=compress))
     options = {k: v for k, v in options.items() if v is not None}
     options.setdefault("algorithm", sf.algorithm)
     return Simulation(system, **options)

@@ -246,7 +246,8 @@ def run_one(index, data, fmus, stop_time=None, t_from=None, name="sweep", series
         else:
             folder = Path(next(iter(fmus.values()))).parent
         with tempfile.TemporaryDirectory(prefix="formation-run-") as tmp:
-            sim = simulation(sf, tmp, folder, stop_time=stop, outputs=needed_outputs(pairs))
+            sim = simulation(sf, tmp, folder, compress=False, stop_time=stop,
+                             outputs=needed_outputs(pairs))
             hook = ScheduleHook(sf) if sf.schedule else None
             result = sim.run(progress=False, on_step=hook)
         res = result.data
@@ -355,9 +356,60 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=2,
     return SweepResult(ordered, info, table)
 
 
+#: dask settings of the sweep's own LocalCluster (not of a cluster given by ``--scheduler``).
+#: Each periodic job of dask wakes its process and, in a worker, takes the GIL from the run;
+#: with these, on 2 workers running runs, the client's process (scheduler and nannies) uses
+#: 0.9 % of a core instead of 5.2 % and each worker's event loop 0.4 % instead of 2.6 %
+#: (docs/performance.md, "Sweeps on dask").
+CLUSTER_CONFIG = {
+    # the statistical profiler samples the task thread every 10 ms, under the GIL
+    "distributed.worker.profile.enabled": False,
+    # every server (scheduler, nannies, workers) measured its event loop's latency every 20 ms
+    "distributed.admin.tick.interval": "1s",
+    # psutil's CPU, memory, disk and network figures every 0.5 s, for a dashboard (there is none)
+    "distributed.admin.system-monitor.interval": "5s",
+    # the nannies' and workers' memory limits checked every 0.1 s: once a second is enough
+    "distributed.worker.memory.monitor-interval": "1s",
+    # a worker gets its next run when its thread is free (no second run queued in it): no
+    # run waits behind a long one in one worker while the other has nothing left
+    "distributed.scheduler.worker-saturation": 1.0,
+}
+
+
+def expected_cost(task):
+    """Steps times FMU instances of a task of :func:`run_tasks` (0 for data that fails at once)."""
+    try:
+        sf = from_data(task["data"])
+    except ScenarioFileError:
+        return 0.0
+    exp = sf.scenario.experiment
+    stop = exp.stop_time if task.get("stop_time") is None else task["stop_time"]
+    return (stop - exp.start_time) / exp.step_size * len(sf.scenario.components)
+
+
+def local_cluster(workers):
+    """A LocalCluster of *workers* processes, one thread each, set up for runs (CLUSTER_CONFIG).
+
+    No dashboard, and the scheduler's HTTP server (which dask starts anyway, on
+    port 8787 by default, warning when it is taken) on a free port of 127.0.0.1.
+    """
+    import logging
+
+    import dask
+    from dask.distributed import LocalCluster
+    with dask.config.set(CLUSTER_CONFIG):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            host="127.0.0.1", dashboard_address=None,
+                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                            silence_logs=logging.ERROR)
+
+
 def run_tasks(tasks, fmus, scheduler=None, workers=2, progress=None, desc="runs", name="sweep",
               label=None, on_result=None):
     """Run :func:`run_one` for every task on dask and collect the rows as they finish.
+
+    The tasks are submitted longest first (:func:`expected_cost`; equal ones in
+    their order), so that the last to finish are short ones.
 
     Parameters
     ----------
@@ -367,8 +419,8 @@ def run_tasks(tasks, fmus, scheduler=None, workers=2, progress=None, desc="runs"
     fmus : dict
         ``{model: bytes}``, scattered to every worker once.
     scheduler : str, optional
-        An existing scheduler's address; default a LocalCluster of *workers*
-        processes (one thread each: the FMUs run Python under the GIL).
+        An existing scheduler's address; default :func:`local_cluster` of
+        *workers* processes (one thread each: the FMUs run Python under the GIL).
     label : callable, optional
         ``label(index, row)`` returns the row to keep (e.g. with the drawn values).
     on_result : callable, optional
@@ -382,20 +434,13 @@ def run_tasks(tasks, fmus, scheduler=None, workers=2, progress=None, desc="runs"
         A task whose future failed (KilledWorker, ...) is a row with status
         ``failed`` and the error.
     """
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
     from tqdm import tqdm
     rows = {}
     interrupted = False
     cluster = None
     if scheduler is None:
-        import logging
-
-        import dask
-        # the workers' statistical profiler samples the task thread every 10 ms, under the
-        # GIL the FMUs' Python code needs: off for our own cluster
-        with dask.config.set({"distributed.worker.profile.enabled": False}):
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+        cluster = local_cluster(workers)
         client = Client(cluster)
     else:
         client = Client(scheduler, timeout=30)
@@ -403,8 +448,11 @@ def run_tasks(tasks, fmus, scheduler=None, workers=2, progress=None, desc="runs"
     try:
         fmus_f = client.scatter([fmus], broadcast=True)[0]
         token = hashlib.sha256(f"{time.time_ns()}".encode()).hexdigest()[:8]
-        futures = {client.submit(run_one, i, fmus=fmus_f, name=name, key=f"formation-run-{i}-{token}",
-                                 pure=False, **t): i for i, t in enumerate(tasks)}
+        costs = [expected_cost(t) for t in tasks]
+        order = sorted(range(len(tasks)), key=lambda i: -costs[i])
+        futures = {client.submit(run_one, i, fmus=fmus_f, name=name,
+                                 key=f"formation-run-{i}-{token}", pure=False, **tasks[i]): i
+                   for i in order}
         bar = tqdm(total=len(tasks), desc=desc, unit="run", disable=(progress is False),
                    leave=False)
         failed = 0
