@@ -2,6 +2,7 @@
 """Scale benchmark: wall time per robot-step for wedges of 2 to 50 followers.
 
 Usage: python benchmarks/bench_scale.py [--sizes 2 5 10 20 50] [--stop-time 2] [--rounds 3]
+                                        [--native] [--loop auto|python|compiled]
                                         [--plot docs/performance_scale.png]
 
 Each size n is ``formation_fmu.scenario_file.wedge_toml(n)`` (the shipped
@@ -15,9 +16,12 @@ included) per robot-step: on a shared machine the wall time also counts the
 time other processes held the CPU, the CPU time does not.  The sizes
 alternate within each round (2, 5, ..., 50, 2, 5, ...), so each size sees the
 same load; medians and min-max over the rounds, and the ratio of each median
-to the 2-follower median.
+to the 2-follower median.  ``--native``: the native C FMUs (``<build-dir>/fmus-native``,
+built when missing or stale; the .ssp as ``formation write-ssp FILE.toml --native``
+writes it); ``--loop``: the runner's stepping loop (default: auto, the compiled one).
 """
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -38,8 +42,17 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--build-dir", default=str(ROOT / "build"))
     ap.add_argument("--plot", help="write the plot here (PNG)")
+    ap.add_argument("--native", action="store_true", help="the native C FMUs")
+    ap.add_argument("--loop", default="auto", choices=("auto", "python", "compiled"))
     args = ap.parse_args(argv)
-    fmu_dir = fmu_folder(args.build_dir)
+    if args.native:
+        from formation_fmu.build_native import ensure_native
+        fmu_dir = ensure_native(args.build_dir)
+    else:
+        fmu_dir = fmu_folder(args.build_dir)
+    kind = "native" if args.native else "pythonfmu"
+    print(f"{kind} FMUs, {args.loop} loop; load average "
+          f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}", flush=True)
     cost = {n: [] for n in args.sizes}
     cpu = {n: [] for n in args.sizes}
     with tempfile.TemporaryDirectory() as tmp:
@@ -48,7 +61,7 @@ def main(argv=None):
                 sf = loads(wedge_toml(n), f"wedge{n}")
                 sim = simulation(sf, tmp, fmu_dir, stop_time=args.stop_time)
                 c0 = time.process_time()
-                res = sim.run(progress=False)
+                res = sim.run(progress=False, loop=args.loop)
                 c1 = time.process_time()
                 s = res.summary
                 cost[n].append(s.step_wall_time / (s.steps_done * n))
@@ -56,6 +69,7 @@ def main(argv=None):
                 print(f"round {r + 1}: {n:3d} followers ({s.components} FMUs): "
                       f"{cost[n][-1] * 1e6:7.1f} us wall, {cpu[n][-1] * 1e6:7.1f} us CPU "
                       "per robot-step", flush=True)
+    print(f"load average at the end: {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
     base = statistics.median(cost[args.sizes[0]])
     cbase = statistics.median(cpu[args.sizes[0]])
     print(f"\n| followers | FMU instances | wall time per robot-step [us] | ratio to "
@@ -83,7 +97,8 @@ def main(argv=None):
         a.set_ylabel("wall time per robot-step [us]")
         a.set_ylim(0, max(hi) * 1.2)
         a.legend(fontsize=8)
-        a.set_title(f"scale: wedges, {args.stop_time:g} s at 1 ms, {args.rounds} rounds")
+        a.set_title(f"scale: wedges, {kind} FMUs, {args.stop_time:g} s at 1 ms, "
+                    f"{args.rounds} rounds")
         fig.tight_layout()
         fig.savefig(args.plot, dpi=120)
         print(f"wrote {args.plot}")

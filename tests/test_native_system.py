@@ -91,3 +91,25 @@ def test_a_bad_parameter_is_named_by_every_host(paper_native_ssp, tmp_path):
         run_isolated("libcosim", bad, stop_time=0.01)
     res = ecos.simulate_cli(bad, stop_time=0.01, env=clean_env(), variables=["follower1.x", "follower1.y"])
     assert np.all(res["follower1.x"] == 0.0) and np.all(res["follower1.y"] == -0.5)
+
+
+def test_write_ssp_native_writes_a_scenarios_ssp_with_the_native_fmus(native_build, native_fmus,
+                                                                       tmp_path, capsys):
+    """``formation write-ssp FILE.toml DIR --native``: the scenario's .ssp with the native FMUs."""
+    from formation_fmu.cli import main
+    from formation_fmu.ssp.reader import read_system
+    build_dir = native_build[0].parent           # holds fmus-native/, current: not rebuilt
+    stamps = {m: p.stat().st_mtime_ns for m, p in native_fmus.items()}
+    assert main(["write-ssp", "wedge6", str(tmp_path / "w"), "--native",
+                 "--build-dir", str(build_dir)]) == 0
+    assert f"wrote {tmp_path / 'w' / 'wedge6.ssp'}" in capsys.readouterr().out
+    assert {m: p.stat().st_mtime_ns for m, p in native_fmus.items()} == stamps
+    system = read_system(tmp_path / "w" / "wedge6.ssp")
+    assert len(system.components) == 13
+    for comp in system.components.values():
+        assert open(comp.fmu, "rb").read() == native_fmus[comp.model].read_bytes()
+    assert main(["write-ssp", "paper", str(tmp_path / "p"), "--native",
+                 "--build-dir", str(build_dir)]) == 0      # a shipped scenario's name
+    paper = read_system(tmp_path / "p" / "paper.ssp")           # (its folder lives with it)
+    assert paper.components["leader"].fmu.read_bytes() == \
+        native_fmus["LeaderTrajectory"].read_bytes()

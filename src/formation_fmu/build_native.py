@@ -272,6 +272,29 @@ def build_native_fmu(model, out_dir, sources=None, validate=True):
     return target
 
 
+def built_guid(fmu_path):
+    """The guid in the modelDescription.xml of the FMU at *fmu_path*; None if unreadable."""
+    try:
+        with zipfile.ZipFile(fmu_path) as z:
+            return ET.fromstring(z.read("modelDescription.xml")).get("guid")
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        return None
+
+
+def ensure_native(build_dir="build", echo=print):
+    """``<build_dir>/fmus-native``, its FMUs built where missing or built from other sources.
+
+    An FMU is current when its guid is :func:`native_guid` of the sources now (the guid
+    digests every source it is made from).
+    """
+    sources = find_sources()
+    out = Path(build_dir) / "fmus-native"
+    stale = tuple(m for m in MODELS if built_guid(out / f"{m}.fmu") != native_guid(m, sources))
+    if stale:
+        build_all_native(out, sources, models=stale, echo=echo)
+    return out
+
+
 def build_all_native(out_dir="build/fmus-native", sources=None, models=MODELS, validate=True,
                      echo=print, ssp_dir=None):
     """Build every native FMU; with *ssp_dir*, also ``<ssp_dir>/<scenario>-native.ssp``.

@@ -66,8 +66,8 @@ def _cmd_write_ssp(args):
     spec = where.pop(0) if len(where) == 2 or (where and where[0].endswith(".toml")) \
         else args.scenario
     try:
-        sf = None if spec in SCENARIOS else resolve(spec)
-        if sf is None and spec not in SCENARIOS:
+        sf = None if spec in SCENARIOS and not args.native else resolve(spec)
+        if sf is None and (spec not in SCENARIOS or args.native):
             print(f"formation write-ssp: unknown scenario {spec!r}; known: "
                   f"{', '.join(_builtin_names())}, or a .toml file", file=sys.stderr)
             return 2
@@ -77,9 +77,11 @@ def _cmd_write_ssp(args):
         else:
             from .build import BuildError
             from .scenario_run import write_ssp
-            out = where[0] if where else f"build/ssp/{sf.scenario.name}"
+            out = where[0] if where else \
+                f"build/ssp/{sf.scenario.name}{'-native' if args.native else ''}"
             try:
-                files, archive = write_ssp(sf, out, build_dir=args.build_dir)
+                files, archive = write_ssp(sf, out, build_dir=args.build_dir,
+                                           native=args.native)
             except BuildError as exc:
                 print(f"formation write-ssp: build failed: {exc}", file=sys.stderr)
                 return 1
@@ -277,6 +279,9 @@ def main(argv=None):
     p.add_argument("--scenario", default="paper", help="scenario name (default: paper)")
     p.add_argument("--build-dir", default="build", help="where the FMUs a scenario file's "
                    ".ssp needs are (built when missing; default: build)")
+    p.add_argument("--native", action="store_true",
+                   help="the .ssp holds the native C FMUs of <build-dir>/fmus-native (built "
+                   "when missing or stale); default folder build/ssp/<name>-native")
     p.set_defaults(func=_cmd_write_ssp)
     p = sub.add_parser("convergence", help="convergence study in the communication step "
                        "(reference model, paper scenario)")

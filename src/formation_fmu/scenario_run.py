@@ -16,7 +16,7 @@ def fmu_folder(build_dir="build", echo=None):
     return Path(build_dir) / "fmus"
 
 
-def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None):
+def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=False):
     """Write the scenario's SSP files into *out_dir* and the archive ``<out_dir>/<name>.ssp``.
 
     Parameters
@@ -26,7 +26,10 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None):
         Gets ``SystemStructure.ssd``, one ``.ssv`` per component and the
         ``.ssp`` (those files and ``resources/<Model>.fmu``).
     fmu_dir : path, optional
-        The built FMUs (default: ``<build_dir>/fmus``, built when missing).
+        The built FMUs (default: ``<build_dir>/fmus``, built when missing or stale;
+        with *native*, ``<build_dir>/fmus-native``, the native C FMUs, likewise).
+    native : bool
+        The archive holds the native FMUs (docs/native.md).
 
     Returns
     -------
@@ -35,7 +38,10 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None):
     """
     from .ssp.archive import build_ssp
     from .ssp.writer import write_ssp_folder
-    if fmu_dir is None:
+    if fmu_dir is None and native:
+        from .build_native import ensure_native
+        fmu_dir = ensure_native(build_dir, echo)
+    elif fmu_dir is None:
         fmu_dir = fmu_folder(build_dir, echo)
     files = write_ssp_folder(sf.scenario, out_dir)
     return files, build_ssp(sf.scenario, out_dir, fmu_dir)

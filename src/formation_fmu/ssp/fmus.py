@@ -74,7 +74,7 @@ def model_description(fmu, where, report, cache, src=None):
     the path; an .fmu file whose bytes were checked before in the process
     (:data:`_CHECKED`, keyed by its SHA-256) is not read again, only charged
     to the budget as its first reading was.  The digest of a file an archive's
-    cached extraction just wrote is taken from it (``Source.digests``).
+    extraction just wrote is taken from it (``Source.digests``).
     """
     key = str(Path(fmu).resolve())
     if key in cache:
@@ -92,7 +92,10 @@ def model_description(fmu, where, report, cache, src=None):
                 if budget is not None:
                     budget.take(size, display)
             else:
+                budget = budget or zipsafe.Budget()
+                used = budget.used
                 md = _read(fmu, display, budget)
+                size = budget.used - used           # the archive's uncompressed size
     except (SSPError, zipsafe.ArchiveError) as exc:
         report(f"{where}: {exc}", *where_loc(where))
     except OSError as exc:
@@ -107,7 +110,7 @@ def model_description(fmu, where, report, cache, src=None):
                f"{'yes' if md.coSimulation else 'no'})", *where_loc(where))
         md = None
     if md is not None and digest is not None and digest not in _CHECKED:
-        _CHECKED[digest] = (md, zipsafe.check_file(fmu, display))
+        _CHECKED[digest] = (md, size)
     cache[key] = md, digest
     return cache[key]
 

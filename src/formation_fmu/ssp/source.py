@@ -58,8 +58,8 @@ _ARCHIVES = OrderedDict()
 def _extract_archive(path, dest, display, budget):
     """Extract the .ssp *path* into *dest* (:func:`safe_extract`), or write what it extracted to.
 
-    Returns ``{resolved path of a file written from the cache: its SHA-256}`` (empty after
-    a real extraction).
+    Returns ``{resolved path of a file extracted: its SHA-256}`` (empty when the archive
+    is too large to be cached).
     """
     try:
         key = zipsafe.digest(path)
@@ -82,19 +82,21 @@ def _extract_archive(path, dest, display, budget):
             raise SSPError(f"cannot extract: {exc.strerror or exc}", display) from None
         return digests
     safe_extract(path, dest, display, budget)
-    if budget.used <= ARCHIVE_CACHE_BYTES:
-        folders, files = [], []
-        for root, dirs, names in os.walk(dest):
-            rel = os.path.relpath(root, dest)
-            folders += [os.path.normpath(os.path.join(rel, d)) for d in dirs]
-            for name in names:
-                data = Path(root, name).read_bytes()
-                files.append((os.path.relpath(os.path.join(root, name), dest), data,
-                              hashlib.sha256(data).hexdigest()))
-        _ARCHIVES[key] = (folders, files, budget.used)
-        while sum(v[2] for v in _ARCHIVES.values()) > ARCHIVE_CACHE_BYTES:
-            _ARCHIVES.popitem(last=False)
-    return {}
+    if budget.used > ARCHIVE_CACHE_BYTES:
+        return {}
+    folders, files, digests = [], [], {}
+    for root, dirs, names in os.walk(dest):
+        rel = os.path.relpath(root, dest)
+        folders += [os.path.normpath(os.path.join(rel, d)) for d in dirs]
+        for name in names:
+            target = Path(root, name)
+            data = target.read_bytes()
+            digest = digests[str(target.resolve())] = hashlib.sha256(data).hexdigest()
+            files.append((os.path.relpath(target, dest), data, digest))
+    _ARCHIVES[key] = (folders, files, budget.used)
+    while sum(v[2] for v in _ARCHIVES.values()) > ARCHIVE_CACHE_BYTES:
+        _ARCHIVES.popitem(last=False)
+    return digests
 
 
 @dataclass
@@ -105,7 +107,7 @@ class Source:
     archive: object = None    # TemporaryDirectory of an extracted .ssp
     label: str = ""           # how the origin is named in messages
     budget: zipsafe.Budget = field(default_factory=zipsafe.Budget)   # bytes the archive may use
-    # {resolved path: SHA-256} of the files an archive's cached extraction wrote just now
+    # {resolved path: SHA-256} of the files an archive's extraction wrote just now
     digests: dict = field(default_factory=dict)
 
     def display(self, path):
