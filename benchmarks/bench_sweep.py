@@ -2,6 +2,7 @@
 """Sweep benchmark: N runs of the paper's scenario, serial against 2 dask worker processes.
 
 Usage: python benchmarks/bench_sweep.py [--runs 40] [--stop-time 20] [--rounds 2] [--workers 2]
+                                        [--plain]
 
 * serial: the N runs one after another in this process, each through
   :func:`formation_fmu.sweep.run_one` (what a worker executes: the scenario
@@ -9,10 +10,15 @@ Usage: python benchmarks/bench_sweep.py [--runs 40] [--stop-time 20] [--rounds 2
 * dask: the same N runs (the same drawn seeds) through
   :func:`formation_fmu.sweep.run_tasks` on a LocalCluster of ``--workers``
   worker processes (one thread each), wall time from creating the cluster to
-  the last result, cluster start-up and shutdown included.
+  the last result, cluster start-up and shutdown included;
+* plain (with ``--plain``): the same N runs on a ``concurrent.futures``
+  ProcessPoolExecutor of ``--workers`` spawned processes (FMUs by path, one run
+  per call, pool start and shutdown included): what two processes give
+  without dask's machinery, so that the gap between serial and dask is split
+  into what the machine gives two processes and what dask costs.
 
-The two alternate for ``--rounds`` rounds (serial, dask, serial, dask, ...) so
-that both see the same load on a shared machine; medians and min-max are
+The modes alternate for ``--rounds`` rounds (serial, [plain,] dask, serial, ...)
+so that all see the same load on a shared machine; medians and min-max are
 printed, with the speedup = median serial / median dask.  The machine's other
 load is printed too (os.getloadavg before each round).
 
@@ -82,6 +88,21 @@ def dask_round(datas, fmus, stop_time, workers):
     return t_end - t0, got, info
 
 
+def plain_round(datas, paths, stop_time, workers):
+    """One round on a ProcessPoolExecutor: (wall time, rows in order, CPU of the processes)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    c0 = cpu_times()
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+        futures = [ex.submit(run_one, i, d, paths, stop_time=stop_time)
+                   for i, d in enumerate(datas)]
+        rows = [f.result() for f in futures]
+    wall = time.perf_counter() - t0
+    c1 = cpu_times()
+    return wall, rows, (c1[0] - c0[0]) + (c1[1] - c0[1])
+
+
 def show(info, serial_cpu):
     print(f"    start {info['start']:.2f} s (cluster, scatter, submit); tail {info['tail']:.2f} s; "
           f"close {info['close']:.2f} s")
@@ -102,6 +123,8 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--build-dir", default=str(ROOT / "build"))
+    ap.add_argument("--plain", action="store_true",
+                    help="also a ProcessPoolExecutor of --workers processes (no dask)")
     args = ap.parse_args(argv)
     sf = builtin("paper")
     datas = [apply_draw(sf.data, d) for d in draw_runs(sf.data, args.runs, [], seed=0)]
@@ -109,6 +132,7 @@ def main(argv=None):
     paths = {m: str(fmu_dir / f"{m}.fmu") for m in read_fmus(fmu_dir)}
     fmus = read_fmus(fmu_dir)
     serial, dask, serial_cpu, infos, loads = [], [], [], [], []
+    plain, plain_cpu = [], []
     for r in range(args.rounds):
         loads.append(os.getloadavg()[0])
         print(f"round {r + 1}: load average {loads[-1]:.2f}", flush=True)
@@ -119,6 +143,14 @@ def main(argv=None):
         serial.append(time.perf_counter() - t)
         assert all(x["status"] == "ok" for x in rows), [x["error"] for x in rows]
         print(f"  serial   {serial[-1]:7.1f} s (CPU {serial_cpu[-1]:.1f} s)", flush=True)
+        if args.plain:
+            wall, prow, cpu = plain_round(datas, paths, args.stop_time, args.workers)
+            plain.append(wall)
+            plain_cpu.append(cpu)
+            assert [x["worst.final_rho_error"] for x in prow] == \
+                [x["worst.final_rho_error"] for x in rows]
+            print(f"  plain x{args.workers} {wall:7.1f} s (CPU {cpu:.1f} s = "
+                  f"{cpu / serial_cpu[-1]:.3f} x serial)", flush=True)
         loads.append(os.getloadavg()[0])
         wall, got, info = dask_round(datas, fmus, args.stop_time, args.workers)
         dask.append(wall)
@@ -136,7 +168,13 @@ def main(argv=None):
     print(f"\n{args.runs} runs of paper, {args.stop_time:g} s each, {args.rounds} rounds, "
           f"{os.cpu_count()} CPUs, load average {min(loads):.2f} to {max(loads):.2f}")
     print(f"| serial | {fmt(serial)} |\n| dask, {args.workers} worker processes | {fmt(dask)} |")
+    if plain:
+        print(f"| ProcessPoolExecutor, {args.workers} processes | {fmt(plain)} |")
     print(f"speedup (median / median): {statistics.median(serial) / statistics.median(dask):.2f}")
+    if plain:
+        print(f"speedup of the plain processes: "
+              f"{statistics.median(serial) / statistics.median(plain):.2f}; CPU time "
+              f"{fmt(plain_cpu)}")
     dask_cpu = [i["cpu_client"] + i["cpu_workers"] for i in infos]
     print(f"CPU time: serial {fmt(serial_cpu)}, dask {fmt(dask_cpu)} (client process "
           f"{fmt([i['cpu_client'] for i in infos])})")

@@ -1,5 +1,6 @@
 """The SSP writer: the committed ssp/ folder, schema validity, the paper's numbers."""
 import math
+import shutil
 from pathlib import Path
 
 import fmpy
@@ -8,7 +9,8 @@ from lxml import etree
 
 from formation_fmu.scenario import PAPER, ComponentSpec, ConnectionSpec, Scenario
 from formation_fmu.ssp import SSPError
-from formation_fmu.ssp.writer import scenario_interfaces, system_files, write_ssp_folder
+from formation_fmu.ssp.writer import (scenario_interfaces, source_variables, system_files,
+                                      write_ssp_folder)
 
 ROOT = Path(__file__).resolve().parents[1]
 SSP_DIR = ROOT / "ssp"
@@ -29,6 +31,22 @@ def test_committed_folder_holds_exactly_the_writer_output(written):
     assert COMMITTED == sorted(written), "run `formation write-ssp ssp` and commit"
     for name, data in written.items():
         assert (SSP_DIR / name).read_bytes() == data, f"ssp/{name} differs from the writer"
+
+
+def test_declarations_read_once_and_again_when_the_script_changes(tmp_path):
+    """A model's script is executed once per content: the same declarations object while its
+    bytes are unchanged, new ones (here a renamed unit) after an edit."""
+    shutil.copytree(ROOT / "fmu_sources", tmp_path / "src", ignore=shutil.ignore_patterns(
+        "__pycache__", "c"))
+    script = tmp_path / "src" / "RobotPlant" / "RobotPlant.py"
+    first = source_variables("RobotPlant", tmp_path / "src")
+    assert source_variables("RobotPlant", tmp_path / "src") is first
+    assert next(v for v in first if v.name == "x").unit == "m"
+    text = script.read_text()
+    script.write_text(text.replace('V("x", "output", "m"', 'V("x", "output", "km"'))
+    again = source_variables("RobotPlant", tmp_path / "src")
+    assert again is not first
+    assert next(v for v in again if v.name == "x").unit == "km"
 
 
 def test_writer_is_deterministic(tmp_path, written):

@@ -72,6 +72,11 @@ def source_interface(model, sources=None):
     return tuple(Variable(v.name, v.kind, v.type, v.unit) for v in source_variables(model, sources))
 
 
+#: ``(script path, its bytes)`` -> the script's VARIABLES: each FMU script is executed once
+#: per process and content (a sweep writes an .ssp per run; a changed file is read again).
+_DECLARED = {}
+
+
 def source_variables(model, sources=None):
     """The full declarations of *model*: ``formation_fmu.core.fmi.V`` tuples
     (name, kind, unit, start, description, type, check), as the FMU declares them."""
@@ -84,10 +89,13 @@ def source_variables(model, sources=None):
     script = Path(folder) / model / f"{model}.py"
     if not script.is_file():
         raise SSPError(f"unknown model {model!r}: no {script}")
-    spec = importlib.util.spec_from_file_location(f"_formation_interface_{model}", script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return tuple(mod.VARIABLES)
+    key = (str(script.resolve()), script.read_bytes())
+    if key not in _DECLARED:
+        spec = importlib.util.spec_from_file_location(f"_formation_interface_{model}", script)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        _DECLARED[key] = tuple(mod.VARIABLES)
+    return _DECLARED[key]
 
 
 def scenario_interfaces(scenario, sources=None):
