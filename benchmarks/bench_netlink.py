@@ -3,7 +3,20 @@
 The paper's scenario through the link at 1 kHz in real time for --seconds (60)
 of simulated time: two ``formation hil robot`` processes on 127.0.0.1, the
 controller side (leader and two controllers in the runner, the link hook) in
-this process.  Measured per step on the controller side with perf_counter_ns:
+this process.  Each round runs two configurations, one after the other (the
+order alternates between rounds), on the same machine in the same state:
+
+normal      every process at normal priority, on any CPU, sleeping between steps
+rt          the real-time configuration of a rig (formation_fmu.realtime): the
+            controller side at SCHED_FIFO --rt-priority on CPU --cpu-controller,
+            both robots at the same priority on CPU --cpu-robots
+            (``formation hil robot --rt-priority N --cpu K``), memory locked
+rt+spin     rt, and the bounded busy-waits: the controller polls its sockets from
+            --spin before to --spin after the states are due (``formation run
+            --spin``), the robots spin the last --spin before each tick
+            (``formation hil robot --spin``)
+
+Measured per step on the controller side with perf_counter_ns:
 
 step        from the end of the wait for the states of point k to the commands of
             point k+1 sent: receive (drain, validate), set the inputs, doStep,
@@ -14,9 +27,10 @@ send        reading the torques, encoding, sendto (two robots)
 
 and on each robot side the round trip: from sending a state to receiving the
 command that echoes it (its own clock).  Median, p99, p99.9 and max of each,
-the points that were late or went on at the deadline, and the machine's load.
+the points that were late or went on at the deadline, and the machine's load
+average before and after each run.
 
-    python benchmarks/bench_netlink.py                # 60 s
+    python benchmarks/bench_netlink.py                # 60 s, each configuration
     python benchmarks/bench_netlink.py --seconds 10 --out /tmp/netlink.json
 """
 import argparse
@@ -28,53 +42,98 @@ import time
 from pathlib import Path
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=60.0, help="simulated = wall time [s]")
-    ap.add_argument("--out", help="write the figures (JSON) here")
-    a = ap.parse_args(argv)
-    from formation_fmu.build import ensure_built
+CONFIGURATIONS = ("normal", "rt", "rt+spin")
+
+
+def one_run(system, ssp, seconds, config, args):
+    """One configuration: robots started (with its options), the run, their logs."""
     from formation_fmu.netlink import launch
     from formation_fmu.netlink.controller import run
-    from formation_fmu.netlink.stats import describe_ns, format_us
-    from formation_fmu.ssp.reader import read_system
-    ssp = ensure_built("build", echo=None)
-    system = read_system(ssp)
+    from formation_fmu.netlink.stats import describe_ns
+    from formation_fmu.realtime import RealTime
+    rt, spin = config != "normal", args.spin if config == "rt+spin" else 0.0
+    opts = (["--rt-priority", str(args.rt_priority), "--cpu", str(args.cpu_robots),
+             "--spin", str(spin)] if rt else [])
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp, launch.children() as kids:
         logs = [Path(tmp) / f"robot{i}.json" for i in (1, 2)]
-        kids += [launch.robot(ssp, i, "--log", str(log), duration=a.seconds + 120)
+        kids += [launch.robot(ssp, i, "--log", str(log), *opts, duration=seconds + 120)
                  for i, log in zip((1, 2), logs)]
-        t = time.perf_counter()
-        res, link = run(system, [k.url for k in kids], stop_time=a.seconds, echo=None)
-        wall = time.perf_counter() - t
+        notices = []
+        with RealTime(args.rt_priority if rt else None, args.cpu_controller if rt else None,
+                      echo=notices.append, who="controller side") as ctx:
+            t = time.perf_counter()
+            res, link = run(system, [k.url for k in kids], stop_time=seconds, echo=None,
+                            spin=spin)
+            wall = time.perf_counter() - t
         for k in kids:
             launch.stop(k)
         robots = [json.loads(log.read_text()) for log in logs]
-    lat = {name: describe_ns(v) for name, v in link.latencies().items()}
+    notices += [f"robot {i}: {n}" for i, r in enumerate(robots, 1)
+                for n in (r.get("real_time") or {}).get("notices", [])]
     rep = link.report()
-    out = {"seconds": a.seconds, "wall_time": wall, "load_average_before": load0,
-           "load_average_after": os.getloadavg(), "cpus": os.cpu_count(),
-           "controller": lat, "points": rep["points"], "points_late": rep["points_late"],
-           "points_missed_deadline": rep["points_missed_deadline"],
-           "max_lateness": rep["max_lateness"],
-           "robots": [{"round_trip": r["round_trip"], "ticks": r["ticks"],
-                       "ticks_late": r["ticks_late"], "max_lateness": r["max_lateness"]}
-                      for r in robots],
-           "link": [{k: rb[k] for k in ("faults", "points", "one_way_us")}
-                    for rb in rep["robots"]]}
-    print(f"robot link, paper scenario, {a.seconds:g} s at 1 kHz (wall {wall:.1f} s), load "
-          f"average {load0[0]:.1f} before, {out['load_average_after'][0]:.1f} after, "
-          f"{os.cpu_count()} CPUs")
-    for name, d in lat.items():
+    return {"configuration": config, "spin": spin, "seconds": seconds, "wall_time": wall,
+            "load_average_before": load0, "load_average_after": os.getloadavg(),
+            "controller_real_time": ctx.state,
+            "robots_real_time": [r.get("real_time") for r in robots], "notices": notices,
+            "controller": {name: describe_ns(v) for name, v in link.latencies().items()},
+            "points": rep["points"], "points_late": rep["points_late"],
+            "points_missed_deadline": rep["points_missed_deadline"],
+            "max_lateness": rep["max_lateness"],
+            "robots": [{"round_trip": r["round_trip"], "ticks": r["ticks"],
+                        "ticks_late": r["ticks_late"], "max_lateness": r["max_lateness"]}
+                       for r in robots],
+            "link": [{k: rb[k] for k in ("faults", "points", "one_way_us")}
+                     for rb in rep["robots"]]}
+
+
+def show(r):
+    from formation_fmu.netlink.stats import format_us
+    from formation_fmu.realtime import describe
+    rt = r["controller_real_time"]
+    print(f"[{r['configuration']}, spin {r['spin'] * 1e6:g} us] {r['seconds']:g} s at 1 kHz (wall {r['wall_time']:.1f} s), "
+          f"load average {r['load_average_before'][0]:.1f} before, "
+          f"{r['load_average_after'][0]:.1f} after; controller "
+          f"{describe(rt) if rt else 'normal priority, any CPU'}")
+    for n in r["notices"]:
+        print(f"  notice: {n}")
+    for name, d in r["controller"].items():
         print(f"  controller {name:<12} {format_us(d)}")
-    for i, r in enumerate(robots, 1):
-        print(f"  robot {i} round trip    {format_us(r['round_trip'])}; ticks late "
-              f"{r['ticks_late']}/{r['ticks']}")
-    print(f"  points late {rep['points_late']}/{rep['points']}, went on at the deadline "
-          f"{rep['points_missed_deadline']}, max lateness {rep['max_lateness'] * 1e3:.1f} ms")
+    for i, rb in enumerate(r["robots"], 1):
+        print(f"  robot {i} round trip    {format_us(rb['round_trip'])}; ticks late "
+              f"{rb['ticks_late']}/{rb['ticks']} (max {rb['max_lateness'] * 1e3:.2f} ms)")
+    print(f"  points late {r['points_late']}/{r['points']}, went on at the deadline "
+          f"{r['points_missed_deadline']}, max lateness {r['max_lateness'] * 1e3:.2f} ms",
+          flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated = wall time [s]")
+    ap.add_argument("--rounds", type=int, default=1, help="rounds of both configurations")
+    ap.add_argument("--only", choices=CONFIGURATIONS, action="append",
+                    help="only this configuration (repeatable)")
+    ap.add_argument("--rt-priority", type=int, default=50, help="SCHED_FIFO priority (50)")
+    ap.add_argument("--cpu-controller", type=int, default=1, help="CPU of the controller (1)")
+    ap.add_argument("--cpu-robots", type=int, default=0, help="CPU of both robots (0)")
+    ap.add_argument("--spin", type=float, default=2e-4,
+                    help="[s] the busy-waits of rt+spin (default 2e-4)")
+    ap.add_argument("--out", help="write the figures (JSON) here")
+    a = ap.parse_args(argv)
+    from formation_fmu.build import ensure_built
+    from formation_fmu.ssp.reader import read_system
+    ssp = ensure_built("build", echo=None)
+    system = read_system(ssp)
+    runs = []
+    configs = [c for c in CONFIGURATIONS if not a.only or c in a.only]
+    for i in range(a.rounds):
+        order = configs[i % len(configs):] + configs[:i % len(configs)]   # rotated each round
+        for config in order:
+            runs.append(one_run(system, ssp, a.seconds, config, a))
+            show(runs[-1])
     if a.out:
-        Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
+        Path(a.out).write_text(json.dumps({"cpus": os.cpu_count(), "runs": runs}, indent=2)
+                               + "\n")
     return 0
 
 

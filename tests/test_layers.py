@@ -21,7 +21,7 @@ PACKAGE = ROOT / "src" / "formation_fmu"
 #: "__init__" is the package itself (its lazy ``simulate``).
 LAYERS = (
     ("core",),                                           # the mathematics (stdlib, pythonfmu)
-    ("_version", "errors", "signals"),                   # shared errors; stop signals
+    ("_version", "errors", "signals", "realtime"),       # shared errors; stop signals; RT
     ("paths", "zipsafe", "pythonfmu_export"),            # package files; zip bounds; wrapper lib
     ("scenario", "hil", "fmuhost"),                      # systems as data; HIL glue; fmpy host
     ("ssp",),                                            # SSP 1.0 files <-> System

@@ -343,3 +343,36 @@ def test_paper_scenario_through_the_link_gives_the_offline_answer(paper_ssp, tmp
             assert s["hil"][f]["requirement_met"], s["hil"][f]
     else:                  # a starved machine: the link's rules held all the same
         _check_rules(hil, link)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO: Linux")
+def test_the_real_time_configuration_end_to_end(paper_ssp, tmp_path):
+    """A rig's configuration on both sides (docs/hil.md): the robots and `formation run
+    --robots` at SCHED_FIFO 5 with --cpu and --spin, every process bounded and waited for;
+    what was in effect is in the logs and summary.json (the notices when not permitted)."""
+    import os
+    cpu = (os.cpu_count() or 1) - 1
+    rt = ["--rt-priority", "5", "--cpu", str(cpu), "--spin", "1e-4"]
+    with launch.children() as kids:
+        kids += [launch.robot(paper_ssp, i, "--log", str(tmp_path / f"r{i}.json"), *rt,
+                              "--once", duration=60) for i in (1, 2)]
+        p = subprocess.run([sys.executable, "-m", "formation_fmu.cli", "run", str(paper_ssp),
+                            "--robots", ",".join(k.url for k in kids), "--stop-time", "1",
+                            "--out", str(tmp_path / "out"), *rt], capture_output=True,
+                           text=True, timeout=180)
+        assert p.returncode == 0, p.stderr
+        for k in kids:
+            assert k.wait(30) == 0, k.lines[-3:]           # --once: exits at END
+    link = json.loads((tmp_path / "out" / "summary.json").read_text())["link"]
+    states = [link["real_time"]] + [_robot_log(tmp_path / f"r{i}.json")["real_time"]
+                                    for i in (1, 2)]
+    for st in states:
+        if os.geteuid() == 0:
+            assert (st["policy"], st["priority"], st["cpus"], st["memory_locked"],
+                    st["notices"]) == ("SCHED_FIFO", 5, [cpu], True, []), st
+        else:
+            assert st["notices"] and st["policy"] == "SCHED_OTHER"
+    assert link["points"] == 1001
+    for rb in link["robots"]:
+        assert all(v == 0 for k, v in rb["faults"].items() if k not in ("stale", "lost"))
+        assert rb["points"]["connected"] > 0

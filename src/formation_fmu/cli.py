@@ -136,7 +136,31 @@ def _cmd_run(args):
     Errors are one line on stderr; after a failure the rows computed before
     are kept in the CSV and counted in the message.  A scenario file (or a
     built-in scenario's name) goes to :func:`formation_fmu.scenario_run.command`.
+    ``--rt-priority``/``--cpu`` (a paced run only) hold for the whole command
+    (:mod:`formation_fmu.realtime`); a refusal is a one-line notice on stderr.
     """
+    from .netlink.cli import realtime_context
+    from .realtime import describe
+    if (args.rt_priority is not None or args.cpu is not None) and not args.robots \
+            and args.real_time is None:
+        print("formation run: --rt-priority and --cpu are for a paced run (--robots or "
+              "--real-time)", file=sys.stderr)
+        return 2
+    try:
+        rt = realtime_context(args, "formation run",
+                              lambda line: print(line, file=sys.stderr, flush=True))
+    except ValueError as exc:
+        print(f"formation run: {exc}", file=sys.stderr)
+        return 2
+    with rt:
+        if rt.state is not None:
+            print(describe(rt.state), flush=True)
+        args.realtime_state = rt.state
+        return _run_command(args)
+
+
+def _run_command(args):
+    """:func:`_cmd_run` once the real-time configuration (if any) holds."""
     if getattr(args, "robots", None):
         from .netlink.cli import run_linked_command
         return run_linked_command(args)

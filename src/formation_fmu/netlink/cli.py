@@ -1,9 +1,28 @@
 """``formation hil robot`` and ``formation hil proxy``; ``formation run --robots`` options."""
+import math
 import signal
 import sys
 from pathlib import Path
 
 DEFAULT_PORT = 47000          #: robot N listens on DEFAULT_PORT + N unless --port is given
+
+
+def add_realtime_options(p, who):
+    """``--rt-priority N`` and ``--cpu K``: the real-time configuration of a rig
+    (:mod:`formation_fmu.realtime`, docs/hil.md "Real-time configuration")."""
+    p.add_argument("--rt-priority", type=int, metavar="N",
+                   help=f"run {who} at real-time priority SCHED_FIFO N (1 .. 99, as `chrt -f N`) "
+                   "with its memory locked; when the system refuses: a one-line notice and "
+                   "normal priority (docs/hil.md)")
+    p.add_argument("--cpu", type=int, metavar="K",
+                   help=f"pin {who} to CPU K (as `taskset -c K`); a notice when refused")
+
+
+def realtime_context(args, who, echo):
+    """The :class:`formation_fmu.realtime.RealTime` the options ask for (ValueError: bad)."""
+    from ..realtime import RealTime
+    return RealTime(getattr(args, "rt_priority", None), getattr(args, "cpu", None), echo=echo,
+                    who=who)
 
 
 def add_run_options(p):
@@ -23,6 +42,11 @@ def add_run_options(p):
                    "only to reach robots off this machine, docs/hil.md)")
     p.add_argument("--connect-timeout", type=float, default=10.0,
                    help="[s] wait this long for every robot to answer (default 10)")
+    p.add_argument("--spin", type=float, default=0.0, metavar="S",
+                   help="[s] with --robots: poll the sockets from S before to S after the time "
+                   "the robots' states are due instead of sleeping (default 0; e.g. 2e-4 on a "
+                   "rig, with --rt-priority)")
+    add_realtime_options(p, "the paced run (--robots or --real-time)")
 
 
 def add_parsers(sub):
@@ -51,6 +75,10 @@ def add_parsers(sub):
                    "until Ctrl-C or SIGTERM)")
     p.add_argument("--once", action="store_true",
                    help="exit at the controller's END or at the first command timeout")
+    p.add_argument("--spin", type=float, default=0.0, metavar="S",
+                   help="[s] busy-wait the last S before each tick instead of sleeping "
+                   "(bounded per tick; default 0, e.g. 1e-4 on a rig)")
+    add_realtime_options(p, "the robot")
     p.add_argument("--log", help="write the robot's report (JSON) here at exit")
     p.add_argument("--trace", help="write every tick (CSV: t, torques applied, command, "
                    "flags) here at exit")
@@ -131,6 +159,11 @@ def robot_command(args):
     port = args.port if args.port is not None else DEFAULT_PORT + args.id
     if not 0 <= port <= 65535:
         return _fail(f"--port {port}: must be in 0 .. 65535")
+    try:
+        rt = realtime_context(args, "formation hil robot",
+                              lambda line: print(line, file=sys.stderr, flush=True))
+    except ValueError as exc:
+        return _fail(exc)
     overrides = {}
     for item in args.set:
         name, eq, value = item.partition("=")
@@ -157,6 +190,8 @@ def robot_command(args):
     h = args.step_size if args.step_size is not None else step
     if h is None:
         return _fail(f"{path}: no step size; give --step-size")
+    if not (math.isfinite(args.spin) and 0 <= args.spin < h):
+        return _fail(f"--spin {args.spin!r}: seconds in 0 .. the step size {h:g} s")
     if not P.is_loopback(args.bind):
         print(f"robot {args.id}: listening on {args.bind}, reachable from other machines "
               "(asked for with --bind)", flush=True)
@@ -166,7 +201,7 @@ def robot_command(args):
     except (ValueError, RuntimeError, OSError) as exc:
         return _fail(f"{name} ({fmu}): {exc}")
     try:
-        robot = RobotSide(args.id, plant, (args.bind, port), h, args.timeout)
+        robot = RobotSide(args.id, plant, (args.bind, port), h, args.timeout, spin=args.spin)
     except (ValueError, OSError) as exc:
         plant.close()
         return _fail(f"udp://{args.bind}:{port}: {exc}")
@@ -180,7 +215,13 @@ def robot_command(args):
           f"timeout {args.timeout:g} s", flush=True)
     code = 0
     try:
-        report = robot.serve(args.duration, args.once)
+        with rt:
+            if rt.state is not None:
+                from ..realtime import describe
+                print(f"robot {args.id}: {describe(rt.state)}", flush=True)
+            report = robot.serve(args.duration, args.once)
+        if rt.state is not None:
+            report["real_time"] = rt.state
     except RuntimeError as exc:
         print(f"formation hil robot: {name}: {exc}", file=sys.stderr)
         report, code = robot.report(), 1
@@ -194,7 +235,9 @@ def robot_command(args):
     print(f"robot {args.id}: ticks {report['ticks']} (late {report['ticks_late']}, max "
           f"{report['max_lateness'] * 1e3:.3f} ms), commands {report['accepted']}/"
           f"{report['received']}, faults: {faults}; round trip "
-          f"{format_us(report['round_trip'])}", flush=True)
+          f"{format_us(report['round_trip'])}"
+          + (f"; started {report['start_delay'] * 1e3:.3f} ms after the first command arrived"
+             if report.get("start_delay") is not None else ""), flush=True)
     if args.log:
         dump(report, args.log)
     if args.trace:
@@ -239,7 +282,7 @@ def run_linked_command(args):
                            output_interval=args.output_interval, outputs=args.outputs,
                            hold_time=args.hold_time, max_age=args.max_age, bind=args.bind,
                            connect_timeout=args.connect_timeout, csv_path=csv,
-                           on_step=schedule)
+                           on_step=schedule, spin=args.spin)
     except (SetupError, SSPError, ValueError) as exc:
         return fail(2, exc)
     except BuildError as exc:
@@ -263,6 +306,8 @@ def run_linked_command(args):
     metrics = formation_metrics(result.data, pairs) if measurable(result.data, pairs) else {}
     summary = write_report(out, result, pairs, metrics)
     summary["link"] = link.report()
+    if getattr(args, "realtime_state", None) is not None:
+        summary["link"]["real_time"] = args.realtime_state
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"wrote {out}/ (results.csv, summary.json"
           + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "") + ")")

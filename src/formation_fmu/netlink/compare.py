@@ -64,9 +64,17 @@ def on_robot_time(hil, link, follower):
 
 
 def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_age=0.002,
-            work=None):
-    """Run offline and through the link; return ``(offline, hil, link, summary dict)``."""
+            work=None, rt_priority=None, cpu_controller=None, cpu_robots=None, spin=0.0):
+    """Run offline and through the link; return ``(offline, hil, link, summary dict)``.
+
+    *rt_priority*, *cpu_controller*, *cpu_robots*, *spin*: the real-time configuration
+    (:mod:`formation_fmu.realtime`) of the link run: the controller side (this process,
+    restored afterwards) and the robots (``formation hil robot --rt-priority --cpu
+    --spin``); the proxies stay at normal priority."""
+    import os
+
     from ..cosim import Simulation
+    from ..realtime import RealTime
     from ..ssp.reader import read_system
     system = read_system(system_path)
     sim = Simulation(system, stop_time=stop_time)
@@ -75,7 +83,11 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
     traces = []
     with launch.children() as kids:
         n = len([c for c in system.components.values() if _is_robot(c)])
-        opts = (lambda i: ["--trace", str(work / f"robot{i}.csv")]) if work else (lambda i: [])
+        rt = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
+        rt += [] if cpu_robots is None else ["--cpu", str(cpu_robots)]
+        rt += ["--spin", str(spin)] if spin else []
+        opts = (lambda i: ["--trace", str(work / f"robot{i}.csv"), *rt]) if work else \
+            (lambda i: rt)
         robots = [launch.robot(system_path, i, *opts(i)) for i in range(1, n + 1)]
         kids += robots
         urls = [r.url for r in robots]
@@ -85,10 +97,17 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
                                     str(seed + i)) for i, u in enumerate(urls)]
             kids += proxies
             urls = [p.url for p in proxies]
-        result, link = run_linked(system, urls, stop_time=stop_time, hold_time=hold_time,
-                                  max_age=max_age, echo=None)
+        notices = []
+        load0 = os.getloadavg()
+        with RealTime(rt_priority, cpu_controller, echo=notices.append,
+                      who="controller side") as ctx:
+            result, link = run_linked(system, urls, stop_time=stop_time, hold_time=hold_time,
+                                      max_age=max_age, echo=None, spin=spin)
+        load1 = os.getloadavg()
         for r in robots:
             launch.stop(r)
+        notices += [line for r in robots for line in r.lines if "not applied" in line
+                    or "memory not locked" in line]
     if work:
         traces = [np.genfromtxt(work / f"robot{i}.csv", delimiter=",", names=True)
                   for i in range(1, n + 1)]
@@ -114,7 +133,11 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
     summary = {"stop_time": stop_time, "loss": loss, "hold_time": hold_time,
                "max_age": max_age, "offline": m_off, "hil": m_hil, "difference": diff,
                "exact_until_point": k, "exact_until_time": k * link.h,
-               "bit_identical_before": same, "link": link.report()}
+               "bit_identical_before": same, "load_average": [load0[0], load1[0]],
+               "real_time": {"controller": ctx.state, "robots": [
+                   line for r in robots for line in r.lines if ": real-time:" in line],
+                   "spin": spin, "notices": notices},
+               "link": link.report()}
     link.pairs, link.aligned = pairs, aligned
     return offline, hil, link, summary
 
@@ -165,6 +188,12 @@ def main(argv=None):
     ap.add_argument("--max-age", type=float, default=0.002, help="[s] (formation run's)")
     ap.add_argument("--hold-time", type=float, default=0.02, help="[s] (formation run's)")
     ap.add_argument("--name", help="file name (default: hil_vs_offline, hil_lossN_vs_offline)")
+    ap.add_argument("--rt-priority", type=int, metavar="N",
+                    help="the link run at SCHED_FIFO N, memory locked (controller and robots)")
+    ap.add_argument("--cpu-controller", type=int, metavar="K", help="pin the controller side")
+    ap.add_argument("--cpu-robots", type=int, metavar="K", help="pin the robots")
+    ap.add_argument("--spin", type=float, default=0.0, metavar="S",
+                    help="[s] bounded busy-waits of both sides (formation run/hil robot --spin)")
     a = ap.parse_args(argv)
     from ..build import ensure_built
     path = ensure_built("build", echo=None) if a.system == "paper" else a.system
@@ -173,13 +202,16 @@ def main(argv=None):
     name = a.name or (f"hil_loss{round(a.loss * 100)}_vs_offline" if a.loss else
                       "hil_vs_offline")
     offline, hil, link, summary = compare(path, a.stop_time, a.loss, a.seed, a.hold_time,
-                                          a.max_age, work=out)
+                                          a.max_age, work=out, rt_priority=a.rt_priority,
+                                          cpu_controller=a.cpu_controller,
+                                          cpu_robots=a.cpu_robots, spin=a.spin)
     for i in range(1, len(link.peers) + 1):
         (out / f"robot{i}.csv").unlink()
     r = summary["link"]
     title = ("paper scenario, offline and through the link at 1 kHz"
              + (f", {a.loss:.0%} datagrams lost each way" if a.loss else "")
              + f", max age {a.max_age * 1e3:g} ms"
+             + (f", SCHED_FIFO {a.rt_priority}" if a.rt_priority is not None else "")
              + f"\n(points late {r['points_late']}/{r['points']}, held or stopped "
              + f"{sum(rb['points']['holding'] + rb['points']['safe_stop'] for rb in r['robots'])})")
     plot(offline, link.aligned, link.pairs, out / f"{name}.png", title)

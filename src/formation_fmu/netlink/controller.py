@@ -202,7 +202,9 @@ class _Peer:
         self.mode = "connected"
         self.transitions = []
         self.sessions = 1
-        self.one_way_ns = []
+        # preallocated (a growing list copies itself now and then: a pause in a step)
+        self.one_way_ns = np.zeros(2 * n_points + 1000, np.int64)
+        self.n_one_way = 0
         n = n_points
         self.rec = {name: np.full(n, np.nan) for name in STATE_NAMES}
         self.rec["tau_l"], self.rec["tau_r"] = np.full(n, np.nan), np.full(n, np.nan)
@@ -241,20 +243,28 @@ class Link:
         [s] to wait for every robot's answer before the run.
     echo : callable or None
         Called with one line per mode change and at the end.
+    spin : float
+        [s] polling the sockets instead of sleeping from *spin* before to *spin* after the
+        time the states of a point are due (``S0 + k h``): no wake-up latency for the
+        states (0 .. h/2; bounded: at most ``2 spin`` per point; default 0, sleep).
     """
 
     def __init__(self, specs, start_time, stop_time, step_size, hold_time=0.02, max_age=0.002,
-                 bind="127.0.0.1", connect_timeout=10.0, echo=print):
+                 bind="127.0.0.1", connect_timeout=10.0, echo=print, spin=0.0):
         for name, v in (("hold_time", hold_time), ("max_age", max_age),
-                        ("connect_timeout", connect_timeout)):
+                        ("connect_timeout", connect_timeout), ("spin", spin)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0 or (v == 0 and name == "connect_timeout"):
                 raise ValueError(f"--{name.replace('_', '-')} = {v!r}: must be a finite number "
                                  f"of seconds >= 0{' (> 0)' if name == 'connect_timeout' else ''}")
+        if spin >= 0.5 * step_size:
+            raise ValueError(f"--spin = {spin!r}: must be below half the step size "
+                             f"({0.5 * step_size:g} s)")
         self.t0, self.h = start_time, step_size
         self.n = int(round((stop_time - start_time) / step_size))
         self.hold_time, self.max_age = float(hold_time), float(max_age)
         self.connect_timeout = connect_timeout
+        self.spin = float(spin)
         self.echo = echo
         self.session = new_session()
         self.buf = bytearray(P.MAX_DATAGRAM)
@@ -417,6 +427,9 @@ class Link:
             return
         want = t - 1e-9 * h
         socks = [p.sock for p in self.peers]
+        due = self.S0 + k * h                # the robots send the states of t_k then
+        spin_from, spin_to = ((due - self.spin, min(deadline, due + self.spin)) if self.spin
+                              else (0.0, 0.0))  # no spin: sleep until the deadline
         while True:
             for p in self.peers:
                 self._drain(p, t)
@@ -426,7 +439,11 @@ class Link:
             if now >= deadline:
                 self.missed += 1
                 return
-            select.select(socks, [], [], deadline - now)
+            if now < spin_from:       # sleep until the spin window, woken by any datagram
+                select.select(socks, [], [], spin_from - now)
+            elif now >= spin_to:      # past the window: sleep until the deadline
+                select.select(socks, [], [], deadline - now)
+            # inside the window [due - spin, due + spin]: poll again (at most 2 spin per point)
         now = clock()
         if now < earliest:           # a robot ahead of the wall clock: keep the pace
             if earliest - now > SPIN:
@@ -481,8 +498,9 @@ class Link:
             p.accepted += 1
             p.state, p.state_rx_ns = m, rx
             p.queue.append(m)
-            if len(p.one_way_ns) < 1_000_000:
-                p.one_way_ns.append(rx - m.sent_ns)
+            if p.n_one_way < len(p.one_way_ns):
+                p.one_way_ns[p.n_one_way] = rx - m.sent_ns
+                p.n_one_way += 1
 
     # -- after the run -------------------------------------------------------------------
     def end(self):
@@ -521,7 +539,7 @@ class Link:
                 "received": p.received, "accepted": p.accepted, "sent": p.sent,
                 "faults": counts, "transitions": p.transitions, "sessions": p.sessions,
                 "points": {m: int(np.sum(modes == i)) for i, m in enumerate(MODES)},
-                "one_way_us": describe_ns(p.one_way_ns)})
+                "one_way_us": describe_ns(p.one_way_ns[:p.n_one_way])})
         lat = {name: describe_ns(v) for name, v in self.latencies().items()}
         return {"hold_time": self.hold_time, "max_age": self.max_age, "step_size": self.h,
                 "points": self.k + 1, "points_missed_deadline": self.missed,
@@ -583,7 +601,8 @@ def write_csv(data, path):
 
 def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         output_interval=None, outputs=None, parameters=None, hold_time=0.02, max_age=0.002,
-        bind="127.0.0.1", connect_timeout=10.0, csv_path=None, echo=print, on_step=None):
+        bind="127.0.0.1", connect_timeout=10.0, csv_path=None, echo=print, on_step=None,
+        spin=0.0):
     """Run *system* with robots on the network in place of its plants.
 
     Parameters
@@ -594,7 +613,7 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
     stop_time, step_size, algorithm, output_interval, outputs, parameters
         As for :class:`formation_fmu.cosim.Simulation`; outputs of a replaced
         plant are the link's columns (always recorded).
-    hold_time, max_age, bind, connect_timeout
+    hold_time, max_age, bind, connect_timeout, spin
         See :class:`Link`.
     csv_path : path, optional
         Written at the end (the rows kept on a failure too).
@@ -634,7 +653,7 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
                      outputs=outputs or None, output_interval=output_interval,
                      parameters=parameters)
     link = Link(specs, sim.start, sim.stop, sim.h, hold_time=hold_time, max_age=max_age,
-                bind=bind, connect_timeout=connect_timeout, echo=echo)
+                bind=bind, connect_timeout=connect_timeout, echo=echo, spin=spin)
     link.simulation = sim             # its parameter values (sim.value), for the metrics
     done = False
     try:

@@ -23,18 +23,29 @@ The loop, paced by the robot's own clock at one tick per step ``h``:
 
 The robot's round trip is ``now - echo_ns`` at the arrival of a command whose
 ``echo_seq`` names a state this robot sent: from sending a state to receiving
-the command computed from it, on the robot's own clock.
+the command computed from it, on the robot's own clock (the arrival is the kernel's
+receive time stamp, ``SO_TIMESTAMPNS``, where the system has it: a robot that reads
+its socket only at its tick still measures the link, not its own tick).
 """
 import ctypes
 import json
 import math
 import select
+import socket
+import struct
+import sys
 import time
 from array import array
 from collections import deque
 
 from . import protocol as P
 from .timing import MAX_SAMPLES, new_session, quiet_gc, udp_socket
+
+#: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS, not in Python's socket module): the kernel
+#: stamps each datagram's arrival (CLOCK_REALTIME, struct timespec).  None elsewhere.
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswith("linux")
+                         else None)
+
 
 class FmuPlant:
     """A RobotPlant FMU as the robot: one fmi2SetReal, fmi2DoStep, fmi2GetReal per tick.
@@ -120,20 +131,35 @@ class RobotSide:
         [s] of wall time without a command after which the robot applies zero torque.
     echo : callable or None
         Called with one line per transition (default print).
+    spin : float
+        [s] before each tick spent spinning on the clock instead of sleeping in
+        ``select`` (0 .. step_size; bounded: at most *spin* per tick).
     """
 
     def __init__(self, robot_id, plant, bind=("127.0.0.1", 0), step_size=1e-3, timeout=0.05,
-                 echo=print):
+                 echo=print, spin=0.0):
         if not 1 <= robot_id <= 65535:
             raise ValueError(f"robot id {robot_id!r} must be in 1 .. 65535")
         if not (step_size > 0 and math.isfinite(step_size)):
             raise ValueError(f"step size {step_size!r} s must be a finite number > 0")
         if not (timeout > 0 and math.isfinite(timeout)):
             raise ValueError(f"timeout {timeout!r} s must be a finite number > 0")
+        if isinstance(spin, bool) or not isinstance(spin, (int, float)) or \
+                not 0 <= spin < step_size:
+            raise ValueError(f"spin {spin!r} s must be a number in 0 .. the step size "
+                             f"{step_size:g} s")
+        self.spin = float(spin)
         self.id, self.plant, self.h, self.timeout = robot_id, plant, step_size, timeout
         self.echo = echo
         self.sock = udp_socket(bind)
         self.address = self.sock.getsockname()
+        try:                             # the kernel stamps each datagram's arrival
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self._stamps = socket.CMSG_SPACE(16)
+        except (TypeError, OSError):
+            self._stamps = 0
+        self._first = None               # (first command, its arrival) while starting
+        self.start_delay = None          # [s] from its arrival to the robot taking it
         self.session = new_session()
         self.seq = 0
         self.buf = bytearray(P.MAX_DATAGRAM)
@@ -178,9 +204,13 @@ class RobotSide:
     def _drain(self, now):
         """Take every waiting datagram; return the first command that starts an idle robot."""
         start = None
+        stamps, anc = self._stamps, ()
         while True:
             try:
-                n, addr = self.sock.recvfrom_into(self.buf)
+                if stamps:               # with the kernel's arrival time stamp
+                    n, anc, _, addr = self.sock.recvmsg_into([self.buf], stamps)
+                else:
+                    n, addr = self.sock.recvfrom_into(self.buf)
             except (BlockingIOError, InterruptedError):
                 return start
             except OSError:
@@ -213,12 +243,14 @@ class RobotSide:
                 self._lock(m, addr, now)
                 if start is None and not self.running:
                     start = m
+                    age = _age_ns(anc)
+                    self._first = (m, None if age is None else time.perf_counter() - age * 1e-9)
                 continue
             verdict = self.track.classify(m.session, m.seq)
             if verdict != "new":
                 self.counts[verdict] += 1
                 continue
-            self._take(m, addr, now)
+            self._take(m, addr, now, anc)
         return start
 
     def _lock(self, m, addr, now):
@@ -230,9 +262,9 @@ class RobotSide:
         self.ctl_session = m.session
         self.rtt_seen = 0
         self.track.classify(m.session, m.seq)
-        self._take(m, addr, now)
+        self._take(m, addr, now, ())
 
-    def _take(self, m, addr, now):
+    def _take(self, m, addr, now, anc):
         self.accepted += 1
         self.cmd_wall, self.peer = now, addr
         self.pending.append(m)
@@ -242,7 +274,8 @@ class RobotSide:
             self.rtt_seen = m.echo_seq
             self.rtt_count += 1
             if len(self.rtt_ns) < MAX_SAMPLES:
-                self.rtt_ns.append(time.monotonic_ns() - m.echo_ns)
+                age = _age_ns(anc)    # measured to the arrival, not to when we read it
+                self.rtt_ns.append(time.monotonic_ns() - (age or 0) - m.echo_ns)
         if m.flags & P.END:
             self.ended = True
 
@@ -307,6 +340,14 @@ class RobotSide:
             self.pending.popleft()
         self.j_base, self.t_base = self.j, self.pending[0].t
         self._rebase = False
+        first, self._first = self._first, None
+        if first is not None and first[0] is self.pending[0] and first[1] is not None \
+                and 0.0 <= self.a0 - first[1] < 0.5:
+            # the ticks' grid starts at the arrival of the command that gives t_base, not
+            # when this robot got round to it (woken late, the CPU busy): else every state
+            # comes that much later at the controller, for the whole run
+            self.start_delay = self.a0 - first[1]
+            self.a0 = first[1]
 
     def _tick(self, now):
         """One tick; False when the run is over (*once*)."""
@@ -350,10 +391,18 @@ class RobotSide:
         return True
 
     def _wait(self, target):
-        """Sleep in select() until *target* (no spinning: the robot's tick may be up to the
-        timer slack late, well inside the half step the link allows)."""
+        """Until *target*: without :attr:`spin` sleep in select() and read what arrives (the
+        tick may be the timer slack late, well inside the half step the link allows); with
+        it sleep until *spin* before and spin on the clock (bounded: at most *spin* < h per
+        tick, never a loop that holds the CPU)."""
         clock = time.perf_counter
         now = clock()
+        if self.spin:                    # a rig: sleep, then spin; the tick reads the socket
+            if target - now > self.spin:     # (a command is then no wake-up of this process:
+                time.sleep(target - now - self.spin)   # cheaper for the sender, too)
+            while clock() < target:
+                pass
+            return
         while now < target:
             r, _, _ = select.select([self.sock], [], [], target - now)
             if r:                        # read early, so the tick finds little to do
@@ -372,7 +421,8 @@ class RobotSide:
         """Counts, transitions, round-trip statistics and tick lateness, as plain data."""
         from .stats import describe_ns
         return {"robot_id": self.id, "address": f"udp://{self.address[0]}:{self.address[1]}",
-                "session": self.session, "ticks": self.ticks, "ticks_late": self.late,
+                "session": self.session, "start_delay": self.start_delay, "ticks": self.ticks,
+                "ticks_late": self.late,
                 "max_lateness": self.max_lateness, "received": self.received,
                 "accepted": self.accepted, "sent": self.sent, "hellos": self.hellos,
                 "faults": {**self.counts, "lost": self.track.lost},
@@ -385,6 +435,17 @@ class RobotSide:
             f.write("t,tau_l,tau_r,command_seq,command_t,flags\n")
             for row in self.trace:
                 f.write("%r,%r,%r,%d,%r,%d\n" % row)
+
+
+def _age_ns(ancillary):
+    """[ns] since the datagram arrived, from its SO_TIMESTAMPNS stamp (CLOCK_REALTIME, so only
+    differences to the real-time clock now are used), or None without a sane stamp."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(data) >= 16:
+            sec, nsec = struct.unpack_from("@qq", data)
+            age = time.time_ns() - (sec * 1_000_000_000 + nsec)
+            return age if 0 <= age < 1_000_000_000 else None
+    return None
 
 
 def dump(report, path):
