@@ -11,10 +11,10 @@ rt          the real-time configuration of a rig (formation_fmu.realtime): the
             controller side at SCHED_FIFO --rt-priority on CPU --cpu-controller,
             both robots at the same priority on CPU --cpu-robots
             (``formation hil robot --rt-priority N --cpu K``), memory locked
-rt+spin     rt, and the bounded busy-waits: the controller polls its sockets from
-            --spin before to --spin after the states are due (``formation run
-            --spin``), the robots spin the last --spin before each tick
-            (``formation hil robot --spin``)
+rt+spin S   rt, and the bounded busy-waits: the controller polls its sockets from
+            S before to S after the states are due (``formation run --spin S``), the
+            robots spin the last S before each tick (``formation hil robot --spin
+            S``); one configuration per --spin value (default 200 us)
 
 Measured per step on the controller side with perf_counter_ns:
 
@@ -46,12 +46,14 @@ CONFIGURATIONS = ("normal", "rt", "rt+spin")
 
 
 def one_run(system, ssp, seconds, config, args):
-    """One configuration: robots started (with its options), the run, their logs."""
+    """One configuration ``(name, spin)``: robots started (with its options), the run,
+    their logs."""
     from formation_fmu.netlink import launch
     from formation_fmu.netlink.controller import run
     from formation_fmu.netlink.stats import describe_ns
     from formation_fmu.realtime import RealTime
-    rt, spin = config != "normal", args.spin if config == "rt+spin" else 0.0
+    config, spin = config
+    rt = config != "normal"
     opts = (["--rt-priority", str(args.rt_priority), "--cpu", str(args.cpu_robots),
              "--spin", str(spin)] if rt else [])
     load0 = os.getloadavg()
@@ -116,8 +118,9 @@ def main(argv=None):
     ap.add_argument("--rt-priority", type=int, default=50, help="SCHED_FIFO priority (50)")
     ap.add_argument("--cpu-controller", type=int, default=1, help="CPU of the controller (1)")
     ap.add_argument("--cpu-robots", type=int, default=0, help="CPU of both robots (0)")
-    ap.add_argument("--spin", type=float, default=2e-4,
-                    help="[s] the busy-waits of rt+spin (default 2e-4)")
+    ap.add_argument("--spin", type=float, action="append",
+                    help="[s] the busy-waits of an rt+spin configuration (repeatable; "
+                    "default 2e-4; at most h/4)")
     ap.add_argument("--out", help="write the figures (JSON) here")
     a = ap.parse_args(argv)
     from formation_fmu.build import ensure_built
@@ -125,7 +128,9 @@ def main(argv=None):
     ssp = ensure_built("build", echo=None)
     system = read_system(ssp)
     runs = []
-    configs = [c for c in CONFIGURATIONS if not a.only or c in a.only]
+    spins = a.spin or [2e-4]
+    configs = [(c, s) for c in CONFIGURATIONS if not a.only or c in a.only
+               for s in (spins if c == "rt+spin" else [0.0])]
     for i in range(a.rounds):
         order = configs[i % len(configs):] + configs[:i % len(configs)]   # rotated each round
         for config in order:

@@ -184,14 +184,20 @@ def test_faults_through_the_proxy(paper, paper_ssp, tmp_path, name):
         assert lo - drops <= rb["faults"]["foreign_source"] <= hi
         lo, hi = _expect(rob_in, ("duplicate", "stranger"), *rob_seen)   # the robot takes any
         assert lo - drops <= robot["faults"]["duplicate"] <= hi          # sender: a copy
-        # every datagram that never arrived whole is lost, and only those (a delayed one
-        # may still be on its way at the end)
-        for side, counted, report, seen in (("controller", rb, ctl_in, ctl_seen),
-                                            ("robot", robot, rob_in, rob_seen)):
+        # every datagram between the first and the last one seen that never arrived whole
+        # is lost, and only those: the ones the proxy spoilt, and at most those the kernel
+        # dropped, a sender or the proxy failed to send, or that were delayed past the end.
+        # (Spoilt ones after the last one seen are unrevealed, not lost: no later datagram
+        # shows the gap; before the first one seen the same.)
+        for side, counted, report, seen, unsent in (
+                ("controller", rb, ctl_in, ctl_seen,
+                 robot["send_errors"] + ctl_in["forward_errors"]),
+                ("robot", robot, rob_in, rob_seen,
+                 rb["send_errors"] + rob_in["forward_errors"])):
             gone = _expect(report, GONE, *seen)[0]
             delayed = _expect(report, ("late", "reorder"), *seen)[0]
-            assert gone <= counted["faults"]["lost"] <= gone + delayed + drops, \
-                (side, seen, counted["faults"], report["injected"], drops)
+            assert gone <= counted["faults"]["lost"] <= gone + delayed + drops + unsent, \
+                (side, seen, counted["faults"], report["injected"], drops, unsent)
         if "reorder" in to_ctl:
             lo, hi = _expect(ctl_in, ("reorder",), *ctl_seen)
             late = _expect(ctl_in, ("late",), *ctl_seen)[1]
@@ -325,8 +331,13 @@ def test_paper_scenario_through_the_link_gives_the_offline_answer(paper_ssp, tmp
     """20 s at 1 kHz in real time: bit for bit until the first late message; after it, on the
     robots' time, within the paper's band of the offline errors when the controller side kept
     pace (measured), else bounded (docs/hil.md, "Same answer")."""
+    import os
     from formation_fmu.netlink.compare import compare
-    offline, hil, link, s = compare(paper_ssp, 20.0, work=tmp_path)
+    # the rig's configuration where permitted (root here and on CI; restored afterwards,
+    # the robots are bounded children): the controller side on the last CPU, the robots on 0
+    rig = ({"rt_priority": 10, "cpu_controller": (os.cpu_count() or 1) - 1, "cpu_robots": 0}
+           if os.geteuid() == 0 else {})
+    offline, hil, link, s = compare(paper_ssp, 20.0, work=tmp_path, **rig)
     assert s["bit_identical_before"] and s["exact_until_point"] >= 1
     for f in ("follower1", "follower2"):
         assert s["offline"][f]["requirement_met"]
@@ -376,3 +387,55 @@ def test_the_real_time_configuration_end_to_end(paper_ssp, tmp_path):
     for rb in link["robots"]:
         assert all(v == 0 for k, v in rb["faults"].items() if k not in ("stale", "lost"))
         assert rb["points"]["connected"] > 0
+
+
+class _StillPlant:
+    """A robot that does not move: state zero, torques kept (the robot side's logic only)."""
+
+    def __init__(self):
+        self.applied = []
+
+    def state(self):
+        return (0.0,) * len(P.VALUES[P.STATE])
+
+    def apply(self, tau_l, tau_r):
+        self.applied.append((tau_l, tau_r))
+
+    def advance(self, h):
+        pass
+
+
+def test_a_late_command_after_the_end_does_not_start_the_robot_again():
+    """Commands 1..3, END 5, then 4 (delayed in the network): the robot stops at END and stays
+    idle; 4 is counted out of order, not taken as the start of a new run (it used to be:
+    the old torque applied again until the robot's timeout)."""
+    import socket
+    from formation_fmu.netlink.robot import RobotSide
+    plant = _StillPlant()
+    robot = RobotSide(1, plant, echo=None)
+    ctl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ctl.bind(("127.0.0.1", 0))
+
+    def send(seq, flags=0, tau=(1.0, 2.0)):
+        ctl.sendto(P.encode(P.COMMAND, 1, 77, seq, time.monotonic_ns(), (seq - 1) * 1e-3, tau,
+                            flags=flags), robot.address)
+        time.sleep(0.01)                  # delivered (loopback)
+
+    try:
+        send(1)
+        first = robot._drain(time.perf_counter())
+        assert first is not None and first.seq == 1
+        robot._start(first)
+        for seq in (2, 3):
+            assert robot._tick(time.perf_counter())
+            send(seq)
+        send(5, P.END, (0.0, 0.0))
+        while robot.running:
+            assert robot._tick(time.perf_counter())
+        assert robot.mode == "ended" and plant.applied[-1] == (0.0, 0.0)
+        send(4)                             # the delayed one
+        assert robot._drain(time.perf_counter()) is None and not robot.running
+        assert robot.counts["out_of_order"] == 1 and robot.track.lost == 0
+    finally:
+        ctl.close()
+        robot.sock.close()

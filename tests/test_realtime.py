@@ -96,9 +96,9 @@ def test_applied_restored_and_not_inherited():
     (["run", "paper", "--cpu", "0"], "for a paced run"),
     (["run", "paper", "--real-time", "--rt-priority", "0"], "--rt-priority 0"),
     (["run", "paper", "--robots", "udp://127.0.0.1:1", "--cpu", "99"], "--cpu 99"),
-    (["run", "paper", "--robots", "udp://127.0.0.1:1", "--spin", "0.0006"], "--spin"),
+    (["run", "paper", "--robots", "udp://127.0.0.1:1", "--spin", "0.0003"], "--spin"),
     (["hil", "robot", "--id", "1", "--rt-priority", "100"], "--rt-priority 100"),
-    (["hil", "robot", "--id", "1", "--spin", "0.001"], "--spin 0.001"),
+    (["hil", "robot", "--id", "1", "--spin", "0.0006"], "--spin 0.0006"),
     (["hil", "robot", "--id", "1", "--spin=-1e-4"], "--spin -0.0001"),
 ])
 def test_bad_real_time_options_exit_2(paper_ssp, tmp_path, args, message):

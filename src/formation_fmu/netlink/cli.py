@@ -44,8 +44,8 @@ def add_run_options(p):
                    help="[s] wait this long for every robot to answer (default 10)")
     p.add_argument("--spin", type=float, default=0.0, metavar="S",
                    help="[s] with --robots: poll the sockets from S before to S after the time "
-                   "the robots' states are due instead of sleeping (default 0; e.g. 2e-4 on a "
-                   "rig, with --rt-priority)")
+                   "the robots' states are due instead of sleeping (0 .. h/4; default 0; "
+                   "e.g. 2e-4 on a rig, with --rt-priority)")
     add_realtime_options(p, "the paced run (--robots or --real-time)")
 
 
@@ -77,7 +77,7 @@ def add_parsers(sub):
                    help="exit at the controller's END or at the first command timeout")
     p.add_argument("--spin", type=float, default=0.0, metavar="S",
                    help="[s] busy-wait the last S before each tick instead of sleeping "
-                   "(bounded per tick; default 0, e.g. 1e-4 on a rig)")
+                   "(0 .. h/2, bounded per tick; default 0, e.g. 2e-4 on a rig)")
     add_realtime_options(p, "the robot")
     p.add_argument("--log", help="write the robot's report (JSON) here at exit")
     p.add_argument("--trace", help="write every tick (CSV: t, torques applied, command, "
@@ -190,8 +190,8 @@ def robot_command(args):
     h = args.step_size if args.step_size is not None else step
     if h is None:
         return _fail(f"{path}: no step size; give --step-size")
-    if not (math.isfinite(args.spin) and 0 <= args.spin < h):
-        return _fail(f"--spin {args.spin!r}: seconds in 0 .. the step size {h:g} s")
+    if not (math.isfinite(args.spin) and 0 <= args.spin <= 0.5 * h):
+        return _fail(f"--spin {args.spin!r}: seconds in 0 .. half the step size {0.5 * h:g} s")
     if not P.is_loopback(args.bind):
         print(f"robot {args.id}: listening on {args.bind}, reachable from other machines "
               "(asked for with --bind)", flush=True)

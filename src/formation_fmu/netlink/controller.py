@@ -190,7 +190,7 @@ class _Peer:
         self.seq = 0
         self.track = P.SeqTracker()
         self.counts = dict.fromkeys(FAULTS, 0)
-        self.received = self.accepted = self.sent = 0
+        self.received = self.accepted = self.sent = self.send_errors = 0
         self.state = None            # newest accepted Message
         self.queue = deque(maxlen=64)  # accepted, not yet used (t ascending)
         self.current = None          # the state of this point
@@ -221,7 +221,7 @@ class _Peer:
             self.sock.sendto(msg, self.addr)
             self.sent += 1
         except OSError:               # buffer full, no route: the robot sees a gap
-            pass
+            self.send_errors += 1
 
 
 class Link:
@@ -246,7 +246,7 @@ class Link:
     spin : float
         [s] polling the sockets instead of sleeping from *spin* before to *spin* after the
         time the states of a point are due (``S0 + k h``): no wake-up latency for the
-        states (0 .. h/2; bounded: at most ``2 spin`` per point; default 0, sleep).
+        states (0 .. h/4; bounded: at most ``2 spin`` per point; default 0, sleep).
     """
 
     def __init__(self, specs, start_time, stop_time, step_size, hold_time=0.02, max_age=0.002,
@@ -257,9 +257,11 @@ class Link:
                     or v < 0 or (v == 0 and name == "connect_timeout"):
                 raise ValueError(f"--{name.replace('_', '-')} = {v!r}: must be a finite number "
                                  f"of seconds >= 0{' (> 0)' if name == 'connect_timeout' else ''}")
-        if spin >= 0.5 * step_size:
-            raise ValueError(f"--spin = {spin!r}: must be below half the step size "
-                             f"({0.5 * step_size:g} s)")
+        if spin > 0.25 * step_size:     # at most half of each step polling, plus the step:
+            raise ValueError(f"--spin = {spin!r}: at most a quarter of the step size "
+                             f"({0.25 * step_size:g} s): a real-time process that polls "
+                             "more meets the kernel's real-time throttling (stalls of "
+                             "50 ms, docs/hil.md)")
         self.t0, self.h = start_time, step_size
         self.n = int(round((stop_time - start_time) / step_size))
         self.hold_time, self.max_age = float(hold_time), float(max_age)
@@ -537,6 +539,8 @@ class Link:
             robots.append({
                 "robot_id": p.id, "url": p.spec.url, "component": p.spec.component,
                 "received": p.received, "accepted": p.accepted, "sent": p.sent,
+                "send_errors": p.send_errors, "seq_first": p.track.first,
+                "seq_last": p.track.last, "seq_sent": p.seq,
                 "faults": counts, "transitions": p.transitions, "sessions": p.sessions,
                 "points": {m: int(np.sum(modes == i)) for i, m in enumerate(MODES)},
                 "one_way_us": describe_ns(p.one_way_ns[:p.n_one_way])})

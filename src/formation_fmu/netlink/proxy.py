@@ -148,6 +148,7 @@ class FaultProxy:
         self.controller = None
         self.t_first = None
         self.forwarded = {"to_robot": 0, "to_controller": 0}
+        self.forward_errors = {"to_robot": 0, "to_controller": 0}
         self.queue = []
         self._n = 0
         self.stop_requested = False
@@ -242,8 +243,8 @@ class FaultProxy:
         try:
             sock.sendto(data, addr)
             self.forwarded[name] += 1
-        except OSError:
-            pass
+        except OSError:                  # not sent: counted, the receiver sees a gap
+            self.forward_errors[name] += 1
 
     def run(self, duration=None):
         """Forward until :attr:`stop_requested` or *duration* [s] of wall time; return :meth:`report`."""
@@ -259,7 +260,8 @@ class FaultProxy:
                 try:
                     sock.sendto(data, addr)
                 except OSError:
-                    pass
+                    self.forward_errors["to_robot" if sock is self.back
+                                        else "to_controller"] += 1
             wait = min(end - now, 0.05, (self.queue[0][0] - now) if self.queue else 0.05)
             r, _, _ = select.select([self.front, self.back], [], [], max(wait, 0.0))
             now = clock()
@@ -284,6 +286,7 @@ class FaultProxy:
     def report(self):
         """Per direction: datagrams seen and forwarded, and each fault's sequence numbers."""
         return {name: {"datagrams": d.count, "forwarded": self.forwarded[name],
+                       "forward_errors": self.forward_errors[name],
                        "injected": {k: len(v) for k, v in d.injected.items()},
                        "seqs": d.injected}
                 for name, d in self.dirs.items()}

@@ -10,8 +10,9 @@ The loop, paced by the robot's own clock at one tick per step ``h``:
 
 1. before the first command the robot is idle: it answers each HELLO with its
    state (stamped with the HELLO's ``t``) and starts on the first other command,
-   its tick ``j`` then due at ``a0 + j h`` (``a0``: that command's arrival) with
-   simulated time ``t_j = t_cmd + j h``;
+   its tick ``j`` then due at ``a0 + j h`` (``a0``: that command's arrival, the
+   kernel's receive stamp where there is one, so ticks due while the robot was
+   still waking up follow at once) with simulated time ``t_j = t_cmd + j h``;
 2. at each tick: read every datagram waiting (validated as in
    :mod:`.protocol`; only the locked controller session's newer sequence numbers
    are taken), send the state at ``t_j``, apply the newest command whose ``t``
@@ -133,7 +134,7 @@ class RobotSide:
         Called with one line per transition (default print).
     spin : float
         [s] before each tick spent spinning on the clock instead of sleeping in
-        ``select`` (0 .. step_size; bounded: at most *spin* per tick).
+        ``select`` (0 .. h/2; bounded: at most *spin* per tick).
     """
 
     def __init__(self, robot_id, plant, bind=("127.0.0.1", 0), step_size=1e-3, timeout=0.05,
@@ -145,9 +146,9 @@ class RobotSide:
         if not (timeout > 0 and math.isfinite(timeout)):
             raise ValueError(f"timeout {timeout!r} s must be a finite number > 0")
         if isinstance(spin, bool) or not isinstance(spin, (int, float)) or \
-                not 0 <= spin < step_size:
-            raise ValueError(f"spin {spin!r} s must be a number in 0 .. the step size "
-                             f"{step_size:g} s")
+                not 0 <= spin <= 0.5 * step_size:
+            raise ValueError(f"spin {spin!r} s must be a number in 0 .. half the step size "
+                             f"{0.5 * step_size:g} s")
         self.spin = float(spin)
         self.id, self.plant, self.h, self.timeout = robot_id, plant, step_size, timeout
         self.echo = echo
@@ -165,7 +166,7 @@ class RobotSide:
         self.buf = bytearray(P.MAX_DATAGRAM)
         self.counts = dict.fromkeys(P.DECODE_FAULTS + (
             "foreign_id", "foreign_session", "duplicate", "out_of_order", "lost"), 0)
-        self.received = self.accepted = self.sent = self.hellos = 0
+        self.received = self.accepted = self.sent = self.hellos = self.send_errors = 0
         self.transitions = []
         self.rtt_ns = array("q")
         self.rtt_count = 0
@@ -178,6 +179,7 @@ class RobotSide:
         # link state
         self.peer = None
         self.ctl_session = None
+        self.ended_session = None        # the controller session whose END was taken
         self.track = P.SeqTracker()
         self.cmd = None                  # the command applied (Message)
         self.pending = deque()           # accepted commands for later ticks (t ascending)
@@ -199,7 +201,7 @@ class RobotSide:
             self.sock.sendto(msg, self.peer)
             self.sent += 1
         except OSError:          # no route, buffer full: the controller sees a gap
-            pass
+            self.send_errors += 1
 
     def _drain(self, now):
         """Take every waiting datagram; return the first command that starts an idle robot."""
@@ -236,6 +238,10 @@ class RobotSide:
             if m.flags & P.END and not self.running:
                 continue                 # the end of a run that never started here
             if m.session != self.ctl_session:
+                if not self.running and m.session == self.ended_session:
+                    verdict = self.track.classify(m.session, m.seq)   # older than the END:
+                    self.counts["duplicate" if verdict == "duplicate" else "out_of_order"] += 1
+                    continue                     # a late datagram of the run that ended
                 if self.ctl_session is not None and self.running and \
                         now - self.cmd_wall <= self.timeout:
                     self.counts["foreign_session"] += 1     # another controller, ours is alive
@@ -332,22 +338,28 @@ class RobotSide:
         self._set_mode("commanded", f"first command from {self.peer[0]}:{self.peer[1]}")
 
     def _take_time(self):
-        """Take the controller's time: the oldest waiting command sent together with the
-        newest (within half a step: the first two of a run), not one that waited in the
-        socket while this robot was starting (those are older by whole steps)."""
-        newest = self.pending[-1]
-        while newest.sent_ns - self.pending[0].sent_ns > 0.5 * self.h * 1e9:
-            self.pending.popleft()
-        self.j_base, self.t_base = self.j, self.pending[0].t
+        """Take the controller's time.  At the start, with the first command's arrival
+        time (the kernel's stamp): that command's time, the ticks counted from its
+        arrival.  Else (a new controller session, no stamp): the oldest waiting command
+        sent together with the newest (within half a step: the first two of a run), not
+        one that waited in the socket while this robot was starting (those are older by
+        whole steps)."""
         self._rebase = False
         first, self._first = self._first, None
         if first is not None and first[0] is self.pending[0] and first[1] is not None \
                 and 0.0 <= self.a0 - first[1] < 0.5:
-            # the ticks' grid starts at the arrival of the command that gives t_base, not
-            # when this robot got round to it (woken late, the CPU busy): else every state
-            # comes that much later at the controller, for the whole run
+            # the ticks' grid starts at the arrival of the first command, not when this
+            # robot got round to it (woken late, the CPU busy; else every state would come
+            # that much later at the controller, for the whole run); the ticks due since
+            # then follow at once, each with its own command: the plant's time is t
             self.start_delay = self.a0 - first[1]
             self.a0 = first[1]
+            self.j_base, self.t_base = self.j, first[0].t
+            return
+        newest = self.pending[-1]
+        while newest.sent_ns - self.pending[0].sent_ns > 0.5 * self.h * 1e9:
+            self.pending.popleft()
+        self.j_base, self.t_base = self.j, self.pending[0].t
 
     def _tick(self, now):
         """One tick; False when the run is over (*once*)."""
@@ -387,7 +399,7 @@ class RobotSide:
                 return False
             if self.ended:
                 self.running = False        # idle: wait for the next controller
-                self.ctl_session = None
+                self.ended_session, self.ctl_session = self.ctl_session, None
         return True
 
     def _wait(self, target):
@@ -425,6 +437,7 @@ class RobotSide:
                 "ticks_late": self.late,
                 "max_lateness": self.max_lateness, "received": self.received,
                 "accepted": self.accepted, "sent": self.sent, "hellos": self.hellos,
+                "send_errors": self.send_errors, "seq_sent": self.seq,
                 "faults": {**self.counts, "lost": self.track.lost},
                 "seq_first": self.track.first, "seq_last": self.track.last, "transitions": self.transitions,
                 "round_trip": describe_ns(self.rtt_ns, self.rtt_count)}

@@ -54,11 +54,20 @@ def udp_socket(bind):
 
 
 def udp_receive_errors():
-    """Datagrams the kernel dropped for full receive buffers, machine-wide so far
-    (``RcvbufErrors`` of /proc/net/snmp; None where there is no such file)."""
+    """Datagrams the kernel dropped on their way in, machine-wide so far: UDP ``InErrors`` of
+    /proc/net/snmp (full receive buffers, ``RcvbufErrors``, and the rest: memory pressure,
+    ``MemErrors``, checksums) plus the per-CPU input backlog's drops (second column of
+    /proc/net/softnet_stat; loopback datagrams pass through it).  None where there are no
+    such files."""
     try:
         with open("/proc/net/snmp") as f:
             rows = [line.split() for line in f if line.startswith("Udp:")]
-        return int(rows[1][rows[0].index("RcvbufErrors")])
+        errors = int(rows[1][rows[0].index("InErrors")])
     except (OSError, ValueError, IndexError):
         return None
+    try:
+        with open("/proc/net/softnet_stat") as f:
+            errors += sum(int(line.split()[1], 16) for line in f if line.strip())
+    except (OSError, ValueError, IndexError):
+        pass
+    return errors
