@@ -3,9 +3,10 @@ native/pythonfmu-export/ (the FMUs' wrapper library) as formation_fmu/pythonfmu_
 so that `formation build` works from an installed (non-editable) package too.  Metadata
 is in pyproject.toml.
 
-The compiled stepping loop (formation_fmu.cosim._steploop, plain C) is an optional
-extension: without a C compiler the package installs without it and the runner uses its
-Python loop (docs/performance.md)."""
+The compiled stepping loop (formation_fmu.cosim._steploop, plain C; also the CSV's number
+formatter) is an optional extension: without a C compiler the package installs without it
+and the runner uses its Python loop and formats the CSV with repr, the same bytes
+(docs/performance.md)."""
 import shutil
 from pathlib import Path
 

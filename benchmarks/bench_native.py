@@ -50,6 +50,21 @@ def ensure_built():
     return {"python": build / "ssp" / "paper.ssp", "native": build / "ssp" / "paper-native.ssp"}
 
 
+def alternating_rounds(run, ssp, kinds, rounds, what="rows"):
+    """``{kind: [measurement]}``: *rounds* rounds of ``run(ssp, kind)``, the order of *kinds*
+    rotating from round to round; each round's measurements must agree on ``"sha"``."""
+    got = {k: [] for k in kinds}
+    for r in range(rounds):
+        shas = set()
+        for kind in kinds[r % len(kinds):] + kinds[:r % len(kinds)]:
+            m = run(ssp, kind)
+            got[kind].append(m)
+            shas.add(m["sha"])
+        if len(shas) != 1:
+            raise SystemExit(f"{ssp}: the {what} differ in round {r + 1}")
+    return got
+
+
 def _child(tool, ssp):
     """One measurement in this (fresh) process: prints a JSON line."""
     out = {}

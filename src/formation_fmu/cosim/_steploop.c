@@ -11,13 +11,16 @@
  * exactly the stop time, as in the Python loop (built with -ffp-contract=off: no fused
  * multiply-add, so every time is the same double).
  *
- * The module's only Python content is the two function addresses (and the layout version),
- * so that `import formation_fmu.cosim._steploop` says whether the compiled loop was built.
+ * The module's Python content is the two function addresses (and the layout version), so that
+ * `import formation_fmu.cosim._steploop` says whether the compiled loop was built, and
+ * format_csv, the CSV writer's formatter (formation_fmu/cosim/sinks.py).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <math.h>
+#include <string.h>
 
 #define FL_LAYOUT 1
 #define FL_WARNING 1
@@ -211,10 +214,379 @@ int fl_gauss_seidel(fl_run *r, int64_t k0, int64_t k1)
     return 0;
 }
 
+/* ---- CSV rows: every double exactly as Python's repr writes it --------------------------
+ *
+ * format_csv(buffer, width) -> bytes: the doubles of `buffer` (C order, a multiple of `width`
+ * of them), `width` to a line, ',' between, '\n' after each line, each number as float.__repr__
+ * writes it (PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0, NULL)): the shortest digits
+ * that read back to the same double, the nearest to it among those, laid out as "1.0",
+ * "0.0001", "1e-05", "1e+16", "-2.5".
+ *
+ * fl_shortest finds those digits exactly with 128-bit integers for 2^-33 <= |x| < 2^51 (about
+ * 1.2e-10 to 2.3e15: the CSV's numbers, nearly all): x = m 2^e scaled by 10^k to X = x 10^k in [1e17, 1e19) is
+ * m 5^k / 2^s exactly, and so are the bounds of the interval of reals that round to x (half
+ * an ulp each side, a quarter below a power of two; included when m is even, as
+ * round-half-even reads them).  The integers in that interval are [lo, hi]; the shortest
+ * digits are c 10^j in it with j largest, c the nearest to X (of two equally near, the even
+ * one, as dtoa rounds its last digit).  Anything else (zero, inf, nan, other magnitudes) goes
+ * to PyOS_double_to_string, the reference;
+ * tests/test_output_format.py compares the two on millions of doubles.  format_csv
+ * releases the GIL while it formats (the exact path allocates nothing but its raw-malloc'd
+ * text) and takes it back for each fallback only. */
+
+typedef struct {
+    char *p;
+    size_t n, cap;
+    int fixed;          /* p is a bytes object's buffer, large enough: never reallocated */
+} fl_text;
+
+/* The longest repr of a double ("-2.2250738585072014e-308"), and room for the fallback. */
+#define FL_MAX_REPR 32
+
+static int fl_text_reserve(fl_text *t, size_t len)
+{
+    if (t->n + len > t->cap) {
+        if (t->fixed)
+            return 0;
+        size_t cap = t->cap ? t->cap : 4096;
+        char *p;
+        while (cap < t->n + len)
+            cap *= 2;
+        p = (char *)PyMem_RawRealloc(t->p, cap);
+        if (p == NULL)
+            return 0;
+        t->p = p;
+        t->cap = cap;
+    }
+    return 1;
+}
+
+typedef unsigned __int128 fl_u128;
+
+static const uint64_t FL_P5[28] = {
+    1ULL, 5ULL, 25ULL, 125ULL, 625ULL, 3125ULL, 15625ULL, 78125ULL, 390625ULL, 1953125ULL,
+    9765625ULL, 48828125ULL, 244140625ULL, 1220703125ULL, 6103515625ULL, 30517578125ULL,
+    152587890625ULL, 762939453125ULL, 3814697265625ULL, 19073486328125ULL, 95367431640625ULL,
+    476837158203125ULL, 2384185791015625ULL, 11920928955078125ULL, 59604644775390625ULL,
+    298023223876953125ULL, 1490116119384765625ULL, 7450580596923828125ULL};
+
+static const uint64_t FL_P10[20] = {
+    1ULL, 10ULL, 100ULL, 1000ULL, 10000ULL, 100000ULL, 1000000ULL, 10000000ULL,
+    100000000ULL, 1000000000ULL, 10000000000ULL, 100000000000ULL, 1000000000000ULL,
+    10000000000000ULL, 100000000000000ULL, 1000000000000000ULL, 10000000000000000ULL,
+    100000000000000000ULL, 1000000000000000000ULL, 10000000000000000000ULL};
+
+/* x / 10^j by constant divisors (a multiplication each, no division instruction). */
+static uint64_t fl_div_p10(uint64_t x, int j)
+{
+    switch (j) {
+    case 0: return x;
+    case 1: return x / 10ULL;
+    case 2: return x / 100ULL;
+    case 3: return x / 1000ULL;
+    case 4: return x / 10000ULL;
+    case 5: return x / 100000ULL;
+    case 6: return x / 1000000ULL;
+    case 7: return x / 10000000ULL;
+    case 8: return x / 100000000ULL;
+    case 9: return x / 1000000000ULL;
+    case 10: return x / 10000000000ULL;
+    case 11: return x / 100000000000ULL;
+    case 12: return x / 1000000000000ULL;
+    case 13: return x / 10000000000000ULL;
+    case 14: return x / 100000000000000ULL;
+    case 15: return x / 1000000000000000ULL;
+    case 16: return x / 10000000000000000ULL;
+    case 17: return x / 100000000000000000ULL;
+    default: return x / FL_P10[j];
+    }
+}
+
+/* The shortest digits of |x| (2^-33 <= |x| < 2^51): *c (no trailing zero needed) and the
+ * power of ten *p of its last digit (|x| ~ c 10^p).  Returns 0 when the exact path does not
+ * apply (the caller falls back). */
+static int fl_shortest(double x, uint64_t *c_out, int *p_out)
+{
+    uint64_t bits, m, lo, hi, c, step;
+    int be, e, b, f, k, s, sh, j, even;
+    fl_u128 M, Xi, Hu, Hl, L, U, unit;
+    memcpy(&bits, &x, sizeof bits);
+    be = (int)((bits >> 52) & 0x7FF);
+    if (be == 0 || be == 0x7FF)
+        return 0;                   /* zero, subnormal, inf, nan */
+    m = (bits & ((1ULL << 52) - 1)) | (1ULL << 52);
+    e = be - 1075;                  /* x = m 2^e */
+    b = e + 52;                     /* 2^b <= x < 2^(b+1) */
+    /* f = floor(b log10 2) (b in [-34, 57]); floor(log10 x) is f or f + 1 */
+    f = (int)((b * 78913L) >> 18);
+    k = 17 - f;
+    if (k < 0 || k > 27)
+        return 0;
+    s = -(e + k);
+    if (s < 0)
+        return 0;
+    even = (m & 1) == 0;
+    {
+        uint64_t p5 = FL_P5[k];
+        M = (fl_u128)m * p5;        /* X = M / 2^s exactly */
+        Xi = M << 2;                /* units of 2^-(s+2) */
+        Hu = (fl_u128)p5 << 1;      /* half an ulp */
+        Hl = (m == (1ULL << 52) && be > 1) ? (fl_u128)p5 : Hu;
+    }
+    sh = s + 2;
+    if (sh >= 127 - 64)
+        return 0;
+    L = Xi - Hl;
+    U = Xi + Hu;
+    unit = (fl_u128)1 << sh;
+    if (even) {
+        lo = (uint64_t)((L + unit - 1) >> sh);
+        hi = (uint64_t)(U >> sh);
+    } else {
+        lo = (uint64_t)((L >> sh) + 1);
+        hi = (uint64_t)(((U + unit - 1) >> sh) - 1);
+    }
+    if (lo > hi || hi >= FL_P10[19])
+        return 0;
+    /* j largest with a multiple of 10^j in [lo, hi]: 10^j <= hi - lo + 1 always has one */
+    j = 0;
+    while (j < 18 && FL_P10[j + 1] <= hi - lo + 1)
+        j++;
+    {
+        uint64_t q = fl_div_p10(hi, j);
+        while (j < 18 && q / 10 * FL_P10[j + 1] >= lo && q >= 10) {
+            q /= 10;
+            j++;
+        }
+    }
+    /* the multiples of 10^j in [lo, hi] are contiguous and X is in the interval: the nearest
+     * of them is floor(X / 10^j) or the next one */
+    step = FL_P10[j];
+    {
+        uint64_t xq = (uint64_t)(M >> s), r, c0, near, other;
+        fl_u128 fr = M & (((fl_u128)1 << s) - 1), twice, half;
+        int near_ok, other_ok;
+        c0 = fl_div_p10(xq, j);
+        r = xq - c0 * step;             /* X / 10^j = c0 + (r + fr / 2^s) / 10^j */
+        twice = ((fl_u128)r << (s + 1)) + (fr << 1);
+        half = (fl_u128)step << s;
+        if (twice < half)
+            near = c0, other = c0 + 1;
+        else if (twice > half)
+            near = c0 + 1, other = c0;
+        else                            /* halfway: the even one, as dtoa rounds its last digit */
+            near = (c0 & 1) ? c0 + 1 : c0, other = (c0 & 1) ? c0 : c0 + 1;
+        near_ok = near * step >= lo && near * step <= hi;
+        other_ok = other * step >= lo && other * step <= hi;
+        if (!near_ok && !other_ok)
+            return 0;
+        c = near_ok ? near : other;
+    }
+    *c_out = c;
+    *p_out = j - k;
+    return 1;
+}
+
+/* Append the repr of x to t; 0 on failure (exception set).  *released: the GIL was released
+ * by the caller (its thread state): taken again for the fallback only. */
+static int fl_put_double(fl_text *t, double x, PyThreadState **released)
+{
+    uint64_t c;
+    int p;
+    char digits[24], *o;
+    int n = 0, decpt, i;
+    if (!fl_text_reserve(t, FL_MAX_REPR)) {
+        if (released != NULL && *released != NULL) {
+            PyEval_RestoreThread(*released);
+            *released = NULL;
+        }
+        PyErr_NoMemory();
+        return 0;
+    }
+    o = t->p + t->n;
+    if (x == 0.0) {
+        if (signbit(x))
+            *o++ = '-';
+        memcpy(o, "0.0", 3);
+        t->n = (size_t)(o + 3 - t->p);
+        return 1;
+    }
+    if (!fl_shortest(fabs(x), &c, &p)) {
+        char *s;
+        size_t len;
+        int ok;
+        if (released != NULL && *released != NULL)
+            PyEval_RestoreThread(*released);
+        s = PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0, NULL);
+        ok = s != NULL;
+        if (ok) {
+            len = strlen(s);
+            ok = fl_text_reserve(t, len);
+            if (ok) {
+                memcpy(t->p + t->n, s, len);
+                t->n += len;
+            } else {
+                PyErr_NoMemory();
+            }
+            PyMem_Free(s);
+        }
+        if (released != NULL && *released != NULL)
+            *released = ok ? PyEval_SaveThread() : NULL;
+        return ok;
+    }
+    while (c % 10 == 0) {           /* c 10^p with no trailing zero */
+        c /= 10;
+        p++;
+    }
+    {
+        static const char pairs[] = "00010203040506070809101112131415161718192021222324"
+                                    "25262728293031323334353637383940414243444546474849"
+                                    "50515253545556575859606162636465666768697071727374"
+                                    "75767778798081828384858687888990919293949596979899";
+        char rev[24], *q = rev + sizeof rev;
+        while (c >= 100) {
+            uint64_t d = c % 100;
+            c /= 100;
+            q -= 2;
+            memcpy(q, pairs + 2 * d, 2);
+        }
+        if (c >= 10) {
+            q -= 2;
+            memcpy(q, pairs + 2 * c, 2);
+        } else {
+            *--q = (char)('0' + c);
+        }
+        n = (int)(rev + sizeof rev - q);
+        memcpy(digits, q, (size_t)n);
+    }
+    decpt = n + p;                  /* x = 0.d1 d2 ... x 10^decpt */
+    if (x < 0)
+        *o++ = '-';
+    if (decpt <= -4 || decpt > 16) {        /* 1e-05, 1.5e+16 */
+        int ex = decpt - 1, ax = ex < 0 ? -ex : ex;
+        *o++ = digits[0];
+        if (n > 1) {
+            *o++ = '.';
+            memcpy(o, digits + 1, (size_t)(n - 1));
+            o += n - 1;
+        }
+        *o++ = 'e';
+        *o++ = ex < 0 ? '-' : '+';
+        if (ax >= 100)
+            *o++ = (char)('0' + ax / 100);
+        *o++ = (char)('0' + ax / 10 % 10);
+        *o++ = (char)('0' + ax % 10);
+    } else if (decpt <= 0) {                 /* 0.00123 */
+        *o++ = '0';
+        *o++ = '.';
+        for (i = 0; i < -decpt; i++)
+            *o++ = '0';
+        memcpy(o, digits, (size_t)n);
+        o += n;
+    } else if (decpt >= n) {                 /* 1200.0 */
+        memcpy(o, digits, (size_t)n);
+        o += n;
+        for (i = n; i < decpt; i++)
+            *o++ = '0';
+        *o++ = '.';
+        *o++ = '0';
+    } else {                                 /* 12.5 */
+        memcpy(o, digits, (size_t)decpt);
+        o += decpt;
+        *o++ = '.';
+        memcpy(o, digits + decpt, (size_t)(n - decpt));
+        o += n - decpt;
+    }
+    t->n = (size_t)(o - t->p);
+    return 1;
+}
+
+static PyObject *fl_format_csv(PyObject *self, PyObject *args)
+{
+    Py_buffer view;
+    Py_ssize_t width, count, i;
+    fl_text text = {NULL, 0, 0, 1};
+    PyObject *out = NULL;
+    PyThreadState *ts;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*n", &view, &width))
+        return NULL;
+    if (width < 1 || view.len % (Py_ssize_t)(width * sizeof(double)) != 0) {
+        PyErr_Format(PyExc_ValueError, "format_csv: %zd bytes are no whole rows of %zd doubles",
+                     view.len, width);
+        goto done;
+    }
+    count = view.len / (Py_ssize_t)sizeof(double);
+    /* written straight into the bytes object, cut to size at the end */
+    out = PyBytes_FromStringAndSize(NULL, (count + 1) * (FL_MAX_REPR + 1));
+    if (out == NULL)
+        goto done;
+    text.p = PyBytes_AS_STRING(out);
+    text.cap = (size_t)(count + 1) * (FL_MAX_REPR + 1);
+    /* without the GIL (another thread steps meanwhile); taken back for a fallback */
+    ts = PyEval_SaveThread();
+    for (i = 0; i < count; i++) {
+        double x;
+        memcpy(&x, (const char *)view.buf + i * sizeof(double), sizeof(double));
+        if (!fl_put_double(&text, x, &ts) || !fl_text_reserve(&text, 1)) {
+            if (ts != NULL)
+                PyEval_RestoreThread(ts);
+            if (!PyErr_Occurred())
+                PyErr_NoMemory();
+            Py_CLEAR(out);
+            goto done;
+        }
+        text.p[text.n++] = (i + 1) % width ? ',' : '\n';
+    }
+    PyEval_RestoreThread(ts);
+    _PyBytes_Resize(&out, (Py_ssize_t)text.n);
+done:
+    PyBuffer_Release(&view);
+    return out;
+}
+
+/* repr_double(x) -> str, through format_csv's path (for the tests). */
+static PyObject *fl_repr_double(PyObject *self, PyObject *arg)
+{
+    fl_text text = {NULL, 0, 0, 0};
+    PyObject *out = NULL;
+    double x = PyFloat_AsDouble(arg);
+    (void)self;
+    if (x == -1.0 && PyErr_Occurred())
+        return NULL;
+    if (fl_put_double(&text, x, NULL))
+        out = PyUnicode_FromStringAndSize(text.p, (Py_ssize_t)text.n);
+    PyMem_RawFree(text.p);
+    return out;
+}
+
+/* shortest(x) -> (c, p) or None: the exact path's digits, None where it falls back (tests). */
+static PyObject *fl_py_shortest(PyObject *self, PyObject *arg)
+{
+    uint64_t c;
+    int p;
+    double x = PyFloat_AsDouble(arg);
+    (void)self;
+    if (x == -1.0 && PyErr_Occurred())
+        return NULL;
+    if (!fl_shortest(fabs(x), &c, &p))
+        Py_RETURN_NONE;
+    return Py_BuildValue("(Ki)", (unsigned long long)c, p);
+}
+
+static PyMethodDef fl_methods[] = {
+    {"format_csv", fl_format_csv, METH_VARARGS,
+     "format_csv(buffer, width) -> bytes: CSV lines of `width` doubles, each as repr writes it."},
+    {"repr_double", fl_repr_double, METH_O, "repr_double(x) -> str: x as format_csv writes it."},
+    {"shortest", fl_py_shortest, METH_O,
+     "shortest(x) -> (c, p) with |x| ~ c 10^p from the exact 128-bit path, or None (fallback)."},
+    {NULL, NULL, 0, NULL}};
+
 static struct PyModuleDef fl_module = {
     PyModuleDef_HEAD_INIT, "_steploop",
-    "The compiled stepping loop: addresses of fl_jacobi and fl_gauss_seidel (see compiled.py).",
-    -1, NULL, NULL, NULL, NULL, NULL};
+    "The compiled stepping loop: addresses of fl_jacobi and fl_gauss_seidel (see compiled.py); "
+    "format_csv, the CSV rows (see sinks.py).",
+    -1, fl_methods, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__steploop(void)
 {

@@ -14,9 +14,12 @@ field per column (``time``, ``component.variable``), so
 ``numpy.load(path, mmap_mode="r")`` gives the same structured array as
 :func:`formation_fmu.cosim.simulate`, mapped from the file.
 """
+import collections
 import csv
+import importlib
 import io
 import struct
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -43,12 +46,14 @@ class _FileSink:
         self.f = open(self.path, "wb", buffering=0)
         self.kept = 0           # complete rows in the file
         self.end = 0            # its size after them [bytes]
+        self.broken = False     # a write failed: nothing more is written
 
     def _append(self, data, rows):
         """Append *data* (*rows* complete rows) at the end; cut back and raise on an OSError."""
         try:
             _write_all(self.f, data)
         except OSError as exc:
+            self.broken = True
             self._cut_back()
             if exc.filename is None:
                 exc.filename = str(self.path)
@@ -71,28 +76,91 @@ class CsvSink(_FileSink):
     """The CSV: a header (quoted where needed, :mod:`csv`), then rows of exact floats.
 
     Every float is written as Python's ``repr`` writes it (the shortest string
-    that reads back to the same float), by the compiled formatter
-    (``formation_fmu.cosim._steploop.format_csv``) when it was built, else
-    with ``repr``: the same bytes either way.
+    that reads back to the same float): by the compiled formatter
+    (``formation_fmu.cosim._steploop.format_csv``, :func:`compiled_format`)
+    when it was built, else with ``repr`` (:func:`format_rows`); the same
+    bytes either way.  The compiled formatter releases the GIL, so it formats
+    in :data:`FORMATTERS` threads of the sink's own while the run steps on
+    (the compiled stepping loop runs without the GIL too): ``write`` hands
+    them a copy of the chunk and appends the text of the oldest chunk once
+    more than :data:`QUEUED` wait, in order, in the run's thread (so a write
+    error is raised where the rows were handed over, or at ``close``).
+
+    Parameters
+    ----------
+    path : path
+    names : list of str
+    fmt : callable, optional
+        ``fmt(block) -> bytes`` (default: :func:`compiled_format` if built, else
+        :func:`format_rows`).
+    thread : bool, optional
+        Format in threads (default: with the compiled formatter).
     """
 
-    def __init__(self, path, names, fmt=None):
+    #: Threads that format chunks.
+    FORMATTERS = 2
+    #: Chunks handed to them that may wait at once (then the oldest is written).
+    QUEUED = 3
+
+    def __init__(self, path, names, fmt=None, thread=None):
         super().__init__(path)
         buf = io.StringIO()
         # quoted where needed: an FMU variable may be named "x[1,2]", a component "lead,er"
         csv.writer(buf, lineterminator="\n").writerow(names)
-        self.format = fmt or format_rows
+        compiled = compiled_format()
+        self.format = fmt or compiled or format_rows
         self._append(buf.getvalue().encode("utf-8"), 0)
+        self.pool = None
+        self.pending = collections.deque()      # (future text, rows), oldest first
+        if thread if thread is not None else (compiled is not None and self.format is compiled):
+            self.pool = ThreadPoolExecutor(self.FORMATTERS,
+                                           thread_name_prefix=f"csv {self.path.name}")
 
     def write(self, block):
-        """Append *block* (a 2-D float array), flushed to the file."""
-        if len(block):
+        """Append *block* (a 2-D float array), flushed to the file (later, with threads)."""
+        if not len(block) or self.broken:
+            return
+        if self.pool is None:
             self._append(self.format(block), len(block))
+            return
+        self.pending.append((self.pool.submit(self.format, block.copy()), len(block)))
+        while len(self.pending) > self.QUEUED:
+            self._write_oldest()
+
+    def _write_oldest(self):
+        text, rows = self.pending.popleft()
+        if not self.broken:
+            self._append(text.result(), rows)
+
+    def close(self):
+        """Write the chunks still being formatted, close the file (OSError if a write fails)."""
+        try:
+            while self.pending:
+                self._write_oldest()
+        finally:
+            self.pending.clear()
+            if self.pool is not None:
+                self.pool.shutdown(wait=True, cancel_futures=True)
+                self.pool = None
+            super().close()
 
 
 def format_rows(block):
     """*block*'s rows as CSV lines (bytes): every float with ``repr``, ``,`` between, ``\\n`` after."""
     return ("\n".join(",".join(map(repr, r)) for r in block.tolist()) + "\n").encode("ascii")
+
+
+def compiled_format():
+    """``format(block) -> bytes`` by ``_steploop.format_csv`` (same bytes as :func:`format_rows`),
+    or None when the extension was not built."""
+    try:        # a compiled module: no .py file for the layer check to read
+        fn = importlib.import_module(f"{__package__}._steploop").format_csv
+    except (ImportError, AttributeError):
+        return None
+    return _COMPILED.setdefault(fn, lambda block: fn(block, block.shape[1]))
+
+
+_COMPILED = {}
 
 
 class NpySink(_FileSink):
