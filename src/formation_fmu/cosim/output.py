@@ -112,8 +112,11 @@ class Output:
         """Whether any sink writes a file."""
         return any(s.path is not None for s in self.sinks)
 
-    def flush(self, limit=None):
+    def flush(self, limit=None, settle=False):
         """Hand the pending rows (at most *limit*) to every sink; a full buffer starts over.
+
+        *settle*: also wait until every sink has its rows in its file (a CSV
+        sink's formatting threads done), as a paced run's wait wants.
 
         Raises
         ------
@@ -130,6 +133,8 @@ class Output:
                     continue
                 try:
                     sink.write(block)
+                    if settle and hasattr(sink, "settle"):
+                        sink.settle()
                 except OSError as exc:
                     self.failed.add(i)
                     error = OutputError(sink.path, exc, rows.total + end, sink.kept)

@@ -100,7 +100,7 @@ class Hil:
             t = clock()
             if t + 1.5 * self._batch_cost > deadline:
                 break
-            output.flush(IDLE_ROWS)
+            output.flush(IDLE_ROWS, settle=True)
             cost = clock() - t
             if cost > self._batch_cost:
                 self._batch_cost = cost

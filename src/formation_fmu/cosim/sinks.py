@@ -127,6 +127,11 @@ class CsvSink(_FileSink):
         while len(self.pending) > self.QUEUED:
             self._write_oldest()
 
+    def settle(self):
+        """Write every chunk handed over so far (waiting for its formatting)."""
+        while self.pending:
+            self._write_oldest()
+
     def _write_oldest(self):
         text, rows = self.pending.popleft()
         if not self.broken:
@@ -135,8 +140,7 @@ class CsvSink(_FileSink):
     def close(self):
         """Write the chunks still being formatted, close the file (OSError if a write fails)."""
         try:
-            while self.pending:
-                self._write_oldest()
+            self.settle()
         finally:
             self.pending.clear()
             if self.pool is not None:
