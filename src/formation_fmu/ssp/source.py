@@ -17,6 +17,7 @@ byte changed is checked and extracted afresh.
 import hashlib
 import os
 import tempfile
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,6 +54,7 @@ ARCHIVE_CACHE_BYTES = 32 * 2**20
 #: ``{SHA-256 of an .ssp: (folders, [(relative path, bytes, SHA-256)], budget used)}``,
 #: oldest first.
 _ARCHIVES = OrderedDict()
+_ARCHIVES_LOCK = threading.Lock()        # runs may read systems from several threads
 
 
 def _extract_archive(path, dest, display, budget):
@@ -65,9 +67,11 @@ def _extract_archive(path, dest, display, budget):
         key = zipsafe.digest(path)
     except OSError as exc:
         raise SSPError(f"cannot read: {exc.strerror or exc}", display) from None
-    hit = _ARCHIVES.get(key)
+    with _ARCHIVES_LOCK:
+        hit = _ARCHIVES.get(key)
+        if hit is not None:
+            _ARCHIVES.move_to_end(key)
     if hit is not None:
-        _ARCHIVES.move_to_end(key)
         folders, files, used = hit
         budget.take(used, display)           # as the check of the archive did
         digests = {}
@@ -93,9 +97,10 @@ def _extract_archive(path, dest, display, budget):
             data = target.read_bytes()
             digest = digests[str(target.resolve())] = hashlib.sha256(data).hexdigest()
             files.append((os.path.relpath(target, dest), data, digest))
-    _ARCHIVES[key] = (folders, files, budget.used)
-    while sum(v[2] for v in _ARCHIVES.values()) > ARCHIVE_CACHE_BYTES:
-        _ARCHIVES.popitem(last=False)
+    with _ARCHIVES_LOCK:
+        _ARCHIVES[key] = (folders, files, budget.used)
+        while sum(v[2] for v in _ARCHIVES.values()) > ARCHIVE_CACHE_BYTES:
+            _ARCHIVES.popitem(last=False)
     return digests
 
 
