@@ -2,7 +2,7 @@
 """Sweep benchmark: N runs of the paper's scenario, serial against 2 dask worker processes.
 
 Usage: python benchmarks/bench_sweep.py [--runs 40] [--stop-time 20] [--rounds 2] [--workers 2]
-                                        [--plain]
+                                        [--plain] [--setup-only]
 
 * serial: the N runs one after another in this process, each through
   :func:`formation_fmu.sweep.run_one` (what a worker executes: the scenario
@@ -16,6 +16,11 @@ Usage: python benchmarks/bench_sweep.py [--runs 40] [--stop-time 20] [--rounds 2
   per call, pool start and shutdown included): what two processes give
   without dask's machinery, so that the gap between serial and dask is split
   into what the machine gives two processes and what dask costs.
+
+First the set-up of one run is measured alone: the CPU time of ``run_one``
+for a run of one 1 ms step (the scenario checked, its .ssp written and read,
+the FMUs instantiated, the metrics), median and min-max of 20 after a first
+one; ``--setup-only`` stops there.
 
 The modes alternate for ``--rounds`` rounds (serial, [plain,] dask, serial, ...)
 so that all see the same load on a shared machine; medians and min-max are
@@ -57,6 +62,18 @@ def cpu_times():
     """(CPU time of this process, of its children that have exited) [s]."""
     t = os.times()
     return t.user + t.system, t.children_user + t.children_system
+
+
+def setup_cost(datas, paths, n=20):
+    """CPU time [s] of run_one for one 1 ms step: (median, min, max) of *n* after a first."""
+    run_one(0, datas[0], paths, stop_time=0.001)
+    cpu = []
+    for i in range(n):
+        c = time.process_time()
+        row = run_one(i, datas[i % len(datas)], paths, stop_time=0.001)
+        cpu.append(time.process_time() - c)
+        assert row["status"] == "ok", row["error"]
+    return statistics.median(cpu), min(cpu), max(cpu)
 
 
 def dask_round(datas, fmus, stop_time, workers):
@@ -125,12 +142,19 @@ def main(argv=None):
     ap.add_argument("--build-dir", default=str(ROOT / "build"))
     ap.add_argument("--plain", action="store_true",
                     help="also a ProcessPoolExecutor of --workers processes (no dask)")
+    ap.add_argument("--setup-only", action="store_true",
+                    help="measure the set-up of one run and stop")
     args = ap.parse_args(argv)
     sf = builtin("paper")
     datas = [apply_draw(sf.data, d) for d in draw_runs(sf.data, args.runs, [], seed=0)]
     fmu_dir = fmu_folder(args.build_dir)
     paths = {m: str(fmu_dir / f"{m}.fmu") for m in read_fmus(fmu_dir)}
     fmus = read_fmus(fmu_dir)
+    med, lo, hi = setup_cost(datas, paths)
+    print(f"set-up of one run (run_one of one 1 ms step): {med:.4f} s CPU [{lo:.4f}, {hi:.4f}], "
+          f"load average {os.getloadavg()[0]:.2f}", flush=True)
+    if args.setup_only:
+        return
     serial, dask, serial_cpu, infos, loads = [], [], [], [], []
     plain, plain_cpu = [], []
     for r in range(args.rounds):
