@@ -100,10 +100,14 @@ def test_applied_restored_and_not_inherited():
     (["hil", "robot", "--id", "1", "--rt-priority", "100"], "--rt-priority 100"),
     (["hil", "robot", "--id", "1", "--spin", "0.0006"], "--spin 0.0006"),
     (["hil", "robot", "--id", "1", "--spin=-1e-4"], "--spin -0.0001"),
+    (["hil", "proxy", "--robot", "udp://127.0.0.1:1", "--rt-priority", "100"],
+     "--rt-priority 100"),
 ])
 def test_bad_real_time_options_exit_2(paper_ssp, tmp_path, args, message):
     if args[0] == "run":
         args = ["run", str(paper_ssp), *args[2:], "--out", str(tmp_path)]
+    elif args[1] == "proxy":
+        args = [*args, "--duration", "1"]
     else:
         args = [*args, "--system", str(paper_ssp), "--port", "0", "--duration", "1"]
     p = subprocess.run([sys.executable, "-m", "formation_fmu.cli", *args], capture_output=True,

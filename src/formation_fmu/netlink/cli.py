@@ -345,6 +345,7 @@ def add_proxy_parser(sub):
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--duration", type=float, help="[s] stop after this wall time")
     p.add_argument("--report", help="write what was injected (JSON) here at exit")
+    add_realtime_options(p, "the proxy")
     p.set_defaults(func=proxy_command)
 
 
@@ -365,6 +366,8 @@ def proxy_command(args):
         proxy = FaultProxy((socket.gethostbyname(host), port), (lhost, lport),
                            Faults.parse(args.to_robot), Faults.parse(args.to_controller),
                            [_window(w) for w in args.silent], args.seed)
+        rt = realtime_context(args, "formation hil proxy",
+                              lambda line: print(line, file=sys.stderr, flush=True))
     except (ValueError, OSError) as exc:
         print(f"formation hil proxy: {exc}", file=sys.stderr)
         return 2
@@ -377,7 +380,8 @@ def proxy_command(args):
     h, p = proxy.address
     print(f"proxy: listening on udp://{h}:{p}, forwarding to udp://{host}:{port}", flush=True)
     try:
-        report = proxy.run(args.duration)
+        with rt:                      # the proxy only sleeps in select: nothing spins
+            report = proxy.run(args.duration)
     finally:
         proxy.close()
     print("proxy: " + "; ".join(f"{n}: {r['datagrams']} datagrams, injected "

@@ -69,8 +69,9 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
 
     *rt_priority*, *cpu_controller*, *cpu_robots*, *spin*: the real-time configuration
     (:mod:`formation_fmu.realtime`) of the link run: the controller side (this process,
-    restored afterwards) and the robots (``formation hil robot --rt-priority --cpu
-    --spin``); the proxies stay at normal priority."""
+    restored afterwards), the robots (``formation hil robot --rt-priority --cpu --spin``)
+    and the proxies of *loss* (the same priority and CPU: the network, not a starved
+    process, loses the datagrams)."""
     import os
 
     from ..cosim import Simulation
@@ -84,17 +85,17 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
     with launch.children() as kids:
         n = len([c for c in system.components.values() if _is_robot(c)])
         rt = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
-        rt += [] if cpu_robots is None else ["--cpu", str(cpu_robots)]
-        rt += ["--spin", str(spin)] if spin else []
-        opts = (lambda i: ["--trace", str(work / f"robot{i}.csv"), *rt]) if work else \
-            (lambda i: rt)
+        rt += [] if cpu_robots is None else ["--cpu", str(cpu_robots)]   # robots and proxies
+        spun = rt + (["--spin", str(spin)] if spin else [])                # the robots only
+        opts = (lambda i: ["--trace", str(work / f"robot{i}.csv"), *spun]) if work else \
+            (lambda i: spun)
         robots = [launch.robot(system_path, i, *opts(i)) for i in range(1, n + 1)]
         kids += robots
         urls = [r.url for r in robots]
         if loss:
             spec = f"loss={loss}"
             proxies = [launch.proxy(u, "--to-robot", spec, "--to-controller", spec, "--seed",
-                                    str(seed + i)) for i, u in enumerate(urls)]
+                                    str(seed + i), *rt) for i, u in enumerate(urls)]
             kids += proxies
             urls = [p.url for p in proxies]
         notices = []
@@ -189,7 +190,7 @@ def main(argv=None):
     ap.add_argument("--hold-time", type=float, default=0.02, help="[s] (formation run's)")
     ap.add_argument("--name", help="file name (default: hil_vs_offline, hil_lossN_vs_offline)")
     ap.add_argument("--rt-priority", type=int, metavar="N",
-                    help="the link run at SCHED_FIFO N, memory locked (controller and robots)")
+                    help="the link run at SCHED_FIFO N, memory locked (controller, robots, proxies)")
     ap.add_argument("--cpu-controller", type=int, metavar="K", help="pin the controller side")
     ap.add_argument("--cpu-robots", type=int, metavar="K", help="pin the robots")
     ap.add_argument("--spin", type=float, default=0.0, metavar="S",

@@ -65,12 +65,16 @@ class Child:
             stop(self)
             raise
         self.lines += out.splitlines()
+        self.stopped = True           # exited, its output collected: stop() has nothing to do
         return self.proc.returncode
 
 
 def stop(child, timeout=10.0):
     """SIGTERM, wait up to *timeout* [s], then SIGKILL; collect the output.  Idempotent."""
     p = child.proc
+    if getattr(child, "stopped", False):
+        return p.returncode           # its output is collected already
+    child.stopped = True
     if p.poll() is None:
         p.send_signal(signal.SIGTERM)
         try:
