@@ -216,3 +216,17 @@ def test_runs_from_the_caches_equal_a_first_run(ssp, paper_native_ssp):
         a, b = (Simulation(read_system(path), stop_time=0.05).run(progress=False)
                 for _ in range(2))
         assert a.data.tobytes() == b.data.tobytes()
+
+
+def test_set_ups_do_not_grow_sys_path(paper_ssp, paper_native_ssp):
+    """pythonfmu's wrapper puts its resources folder on sys.path at every instantiation; the
+    runner takes the copies out again, so sys.path grows by the FMU folders new to the process
+    at most, not by five entries per set-up."""
+    import sys
+    for path in (paper_ssp, paper_native_ssp):
+        Simulation(read_system(path), stop_time=0.002).run(progress=False)
+    before = list(sys.path)
+    for _ in range(3):
+        for path in (paper_ssp, paper_native_ssp):
+            Simulation(read_system(path), stop_time=0.002).run(progress=False)
+    assert sys.path == before

@@ -14,6 +14,7 @@ Example (needs a built FMU)::
 import atexit
 import os
 import shutil
+import sys
 import tempfile
 from ctypes import byref
 from pathlib import Path
@@ -61,9 +62,24 @@ class FMU2SlaveCached(FMU2Slave):
     class takes them from the first instance and sets them on the functions of
     each later library handle directly; everything else is fmpy's.  (The name
     must start with ``FMU2``: fmpy picks the FMI version by it.)
+
+    :meth:`instantiate` also keeps ``sys.path`` from growing: pythonfmu's wrapper
+    inserts the FMU's ``resources`` folder at the front of ``sys.path`` at every
+    ``fmi2Instantiate`` and never removes it (1,500 entries after 300 set-ups of the
+    paper's system, 3 of them distinct, and every later import searched them all).
+    When the folder was on ``sys.path`` already, the copy just put in front is taken
+    out again; the first instance of a folder keeps its entry.
     """
 
     _table = None
+
+    def instantiate(self, *args, **kwargs):
+        before = list(sys.path)
+        try:
+            return super().instantiate(*args, **kwargs)
+        finally:
+            if sys.path[1:] == before and sys.path[0] in before:
+                del sys.path[0]
 
     def _loadFunctions(self):
         table = FMU2SlaveCached._table
