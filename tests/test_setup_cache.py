@@ -192,20 +192,27 @@ def test_a_cached_fmu_is_charged_to_the_archives_budget(ssp):
     assert used[0] == used[1] == used[2] and used[0][1] > used[0][0]
 
 
-def test_cached_function_table_is_fmpys(fmus):
-    """FMU2SlaveCached gives every FMI function the ctypes types fmpy's own table gives it."""
+@pytest.mark.parametrize("kind", ["pythonfmu", "native"])
+def test_cached_function_table_is_fmpys(fmus, native_fmus, kind):
+    """FMU2SlaveCached gives every FMI function the ctypes types fmpy's own table gives it,
+    and the library's own functions (their addresses), also when it takes them from the
+    instance before."""
+    import ctypes
+
     from fmpy.fmi2 import FMU2Slave
 
     from formation_fmu.fmuhost import FMU2SlaveCached, extracted
-    md_path = fmus["LeaderTrajectory"]
-    args = dict(guid=None, unzipDirectory=extracted(md_path), modelIdentifier="LeaderTrajectory")
+    fmu = (fmus if kind == "pythonfmu" else native_fmus)["LeaderTrajectory"]
+    args = dict(guid=None, unzipDirectory=extracted(fmu), modelIdentifier="LeaderTrajectory")
     ref = FMU2Slave(instanceName="ref", **args)
-    slaves = [FMU2SlaveCached(instanceName=f"s{i}", **args) for i in range(2)]   # 2nd: the table
+    slaves = [FMU2SlaveCached(instanceName=f"s{i}", **args) for i in range(3)]
+    assert slaves[2]._functions["fmi2DoStep"] is slaves[1]._functions["fmi2DoStep"]
     for s in slaves:
         assert s._functions.keys() == ref._functions.keys()
         for name, f in ref._functions.items():
             g = s._functions[name]
             assert (g.argtypes, g.restype, g.argnames) == (f.argtypes, f.restype, f.argnames)
+            assert ctypes.cast(g, ctypes.c_void_p).value == ctypes.cast(f, ctypes.c_void_p).value
     for s in [ref] + slaves:
         s.freeLibrary()
 

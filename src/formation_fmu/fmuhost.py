@@ -12,6 +12,7 @@ Example (needs a built FMU)::
     s.get("x")        # 1.0
 """
 import atexit
+import ctypes
 import os
 import shutil
 import sys
@@ -60,8 +61,13 @@ class FMU2SlaveCached(FMU2Slave):
     (``_loadFunctions``: about 1.5 ms, most of what loading an FMU costs when its
     library is loaded already).  The types depend on the class only, so this
     class takes them from the first instance and sets them on the functions of
-    each later library handle directly; everything else is fmpy's.  (The name
-    must start with ``FMU2``: fmpy picks the FMI version by it.)
+    each later library handle directly; and for another instance of a library
+    file, unchanged, that is loaded at the same address (its ``fmi2DoStep`` where it
+    was: instances of one FMU share one loaded library) it takes the typed functions
+    themselves (ctypes makes a function object per name and handle: 34 of them, about
+    0.3 ms per instance).
+    Everything else is fmpy's.  (The name must start with ``FMU2``: fmpy picks the
+    FMI version by it.)
 
     :meth:`instantiate` also keeps ``sys.path`` from growing: pythonfmu's wrapper
     inserts the FMU's ``resources`` folder at the front of ``sys.path`` at every
@@ -72,6 +78,10 @@ class FMU2SlaveCached(FMU2Slave):
     """
 
     _table = None
+    #: ``{(library file, device, inode, size, mtime): (address of fmi2DoStep, {name: ctypes
+    #: function})}``: the typed functions of a library file, taken again while it is loaded
+    #: at the same address.
+    _loaded = {}
 
     def instantiate(self, *args, **kwargs):
         before = list(sys.path)
@@ -83,15 +93,23 @@ class FMU2SlaveCached(FMU2Slave):
 
     def _loadFunctions(self):
         table = FMU2SlaveCached._table
+        st = os.stat(self.dll._name)
+        key = (self.dll._name, st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+        address = ctypes.cast(self.dll.fmi2DoStep, ctypes.c_void_p).value
+        loaded = FMU2SlaveCached._loaded.get(key)
+        if loaded is not None and loaded[0] == address:    # the same library, still there
+            self._functions.update(loaded[1])
+            return
         if table is None:
             super()._loadFunctions()
             FMU2SlaveCached._table = {name: (f.argnames, f.argtypes, f.restype)
                                       for name, f in self._functions.items()}
-            return
-        for name, (argnames, argtypes, restype) in table.items():
-            f = getattr(self.dll, name)
-            f.argnames, f.argtypes, f.restype = argnames, argtypes, restype
-            self._functions[name] = f
+        else:
+            for name, (argnames, argtypes, restype) in table.items():
+                f = getattr(self.dll, name)
+                f.argnames, f.argtypes, f.restype = argnames, argtypes, restype
+                self._functions[name] = f
+        FMU2SlaveCached._loaded[key] = (address, dict(self._functions))
 
 
 _EXTRACTED = {}          # sha256 of an .fmu file -> its extracted folder (for the process)
