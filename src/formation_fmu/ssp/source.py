@@ -14,6 +14,7 @@ the same bytes again writes the files it extracted to then into the new
 folder instead of checking and decompressing it again; an archive with any
 byte changed is checked and extracted afresh.
 """
+import functools
 import hashlib
 import os
 import tempfile
@@ -115,12 +116,17 @@ class Source:
     # {resolved path: SHA-256} of the files an archive's extraction wrote just now
     digests: dict = field(default_factory=dict)
 
+    @functools.cached_property
+    def base_resolved(self):
+        """:attr:`base` resolved (once: display and locate compare every path with it)."""
+        return self.base.resolve()
+
     def display(self, path):
         """Name of *path* in messages: inside an archive, ``archive.ssp!/member``."""
         if self.archive is None:
             return str(path)
         try:
-            rel = Path(path).resolve().relative_to(self.base.resolve())
+            rel = Path(path).resolve().relative_to(self.base_resolved)
         except ValueError:
             return str(path)
         return zipsafe.member(self.label, rel.as_posix())
@@ -144,7 +150,7 @@ class Source:
         else:
             rel = Path(unquote(source))
         path = rel if rel.is_absolute() else Path(folder or self.base) / rel
-        if self.archive is not None and self.base.resolve() not in path.resolve().parents:
+        if self.archive is not None and self.base_resolved not in path.resolve().parents:
             return None, "points outside the archive"
         return path, None
 
