@@ -83,6 +83,40 @@ def test_file_size_limit(paper_native_ssp, tmp_path, fmt, limit):
     assert not list((tmp_path / "tmp").iterdir())           # extracted FMUs removed
 
 
+API_LIMITED = textwrap.dedent("""
+    import json, resource, signal, sys
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    from formation_fmu.cosim import OutputError, Simulation
+    sim = Simulation(sys.argv[1], stop_time=5.0)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (2_000_000, 2_000_000))
+    try:
+        sim.run(progress=False, **{sys.argv[2]: sys.argv[3]})
+    except OutputError as exc:
+        print(json.dumps({"path": exc.path, "rows": exc.rows, "kept": exc.kept,
+                          "errno": exc.errno, "result": len(exc.result),
+                          "summary_rows": exc.summary.rows, "failure": exc.summary.failure,
+                          "states": [i.state for i in sim.instances]}))
+        sys.exit(exc.exit_code)
+""")
+
+
+@pytest.mark.parametrize("fmt", ["csv", "npy"])
+def test_file_size_limit_from_python_frees_the_fmus_and_keeps_the_rows(paper_native_ssp,
+                                                                      tmp_path, fmt):
+    import errno
+    path = tmp_path / f"r.{fmt}"
+    proc = _child(API_LIMITED, paper_native_ssp, f"{fmt}_path", path, tmp_path=tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["states"] == ["freed"] * 5
+    assert report["errno"] == errno.EFBIG and report["path"] == str(path)
+    # the run stopped at the failing chunk; keep=True: every row it recorded is in memory
+    assert report["result"] == report["summary_rows"] == report["rows"] <= 5001
+    assert 0 < report["kept"] < report["rows"]
+    assert len(RowFile(path).read()) == report["kept"]
+    assert report["failure"].endswith(f"kept {report['kept']} complete rows")
+
+
 @pytest.mark.parametrize("blocked, kept", [
     ("summary.json", ["results.csv"]),
     ("fig2_errors.png", ["results.csv", "summary.json", "fig1_trajectories.png"])])
