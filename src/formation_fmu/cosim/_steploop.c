@@ -387,14 +387,32 @@ static int fl_shortest(double x, uint64_t *c_out, int *p_out)
     return 1;
 }
 
+/* Exactly k decimal digits of x (leading zeros too), written backwards to end at `end`. */
+static void fl_digits(char *end, uint64_t x, int k)
+{
+    static const char pairs[] = "00010203040506070809101112131415161718192021222324"
+                                "25262728293031323334353637383940414243444546474849"
+                                "50515253545556575859606162636465666768697071727374"
+                                "75767778798081828384858687888990919293949596979899";
+    while (k >= 2) {
+        uint64_t d = x % 100;
+        x /= 100;
+        end -= 2;
+        memcpy(end, pairs + 2 * d, 2);
+        k -= 2;
+    }
+    if (k)
+        *--end = (char)('0' + x % 10);
+}
+
 /* Append the repr of x to t; 0 on failure (exception set).  *released: the GIL was released
  * by the caller (its thread state): taken again for the fallback only. */
 static int fl_put_double(fl_text *t, double x, PyThreadState **released)
 {
     uint64_t c;
     int p;
-    char digits[24], *o;
-    int n = 0, decpt, i;
+    char *o;
+    int n, decpt, i;
     if (!fl_text_reserve(t, FL_MAX_REPR)) {
         if (released != NULL && *released != NULL) {
             PyEval_RestoreThread(*released);
@@ -438,37 +456,21 @@ static int fl_put_double(fl_text *t, double x, PyThreadState **released)
         c /= 10;
         p++;
     }
-    {
-        static const char pairs[] = "00010203040506070809101112131415161718192021222324"
-                                    "25262728293031323334353637383940414243444546474849"
-                                    "50515253545556575859606162636465666768697071727374"
-                                    "75767778798081828384858687888990919293949596979899";
-        char rev[24], *q = rev + sizeof rev;
-        while (c >= 100) {
-            uint64_t d = c % 100;
-            c /= 100;
-            q -= 2;
-            memcpy(q, pairs + 2 * d, 2);
-        }
-        if (c >= 10) {
-            q -= 2;
-            memcpy(q, pairs + 2 * c, 2);
-        } else {
-            *--q = (char)('0' + c);
-        }
-        n = (int)(rev + sizeof rev - q);
-        memcpy(digits, q, (size_t)n);
-    }
+    n = 1;
+    while (n < 19 && c >= FL_P10[n])
+        n++;
     decpt = n + p;                  /* x = 0.d1 d2 ... x 10^decpt */
     if (x < 0)
         *o++ = '-';
     if (decpt <= -4 || decpt > 16) {        /* 1e-05, 1.5e+16 */
         int ex = decpt - 1, ax = ex < 0 ? -ex : ex;
-        *o++ = digits[0];
+        fl_digits(o + 1 + n, c, n);         /* then the first digit moves before the point */
+        o[0] = o[1];
         if (n > 1) {
-            *o++ = '.';
-            memcpy(o, digits + 1, (size_t)(n - 1));
-            o += n - 1;
+            o[1] = '.';
+            o += n + 1;
+        } else {
+            o += 1;
         }
         *o++ = 'e';
         *o++ = ex < 0 ? '-' : '+';
@@ -481,21 +483,22 @@ static int fl_put_double(fl_text *t, double x, PyThreadState **released)
         *o++ = '.';
         for (i = 0; i < -decpt; i++)
             *o++ = '0';
-        memcpy(o, digits, (size_t)n);
+        fl_digits(o + n, c, n);
         o += n;
     } else if (decpt >= n) {                 /* 1200.0 */
-        memcpy(o, digits, (size_t)n);
+        fl_digits(o + n, c, n);
         o += n;
         for (i = n; i < decpt; i++)
             *o++ = '0';
         *o++ = '.';
         *o++ = '0';
     } else {                                 /* 12.5 */
-        memcpy(o, digits, (size_t)decpt);
-        o += decpt;
-        *o++ = '.';
-        memcpy(o, digits + decpt, (size_t)(n - decpt));
-        o += n - decpt;
+        int k = n - decpt;
+        uint64_t high = fl_div_p10(c, k);
+        fl_digits(o + decpt, high, decpt);
+        o[decpt] = '.';
+        fl_digits(o + n + 1, c - high * FL_P10[k], k);
+        o += n + 1;
     }
     t->n = (size_t)(o - t->p);
     return 1;
