@@ -159,7 +159,9 @@ class RobotSide:
             self._stamps = socket.CMSG_SPACE(16)
         except (TypeError, OSError):
             self._stamps = 0
-        self._first = None               # (first command, its arrival) while starting
+        self._starting = False           # idle -> running: arrivals of the commands kept
+        self._arrived = {}               # seq -> arrival (perf_counter) while starting
+        self._hello = None               # (session, t) of the last HELLO answered
         self.start_delay = None          # [s] from its arrival to the robot taking it
         self.session = new_session()
         self.seq = 0
@@ -232,6 +234,7 @@ class RobotSide:
             if m.flags & P.HELLO:
                 if not self.running or m.session == self.ctl_session:
                     self.hellos += 1
+                    self._hello = (m.session, m.t)
                     self.peer = addr
                     self._send_state(m.t if not self.running else self._t(), 0)
                 continue
@@ -246,11 +249,10 @@ class RobotSide:
                         now - self.cmd_wall <= self.timeout:
                     self.counts["foreign_session"] += 1     # another controller, ours is alive
                     continue
-                self._lock(m, addr, now)
                 if start is None and not self.running:
                     start = m
-                    age = _age_ns(anc)
-                    self._first = (m, None if age is None else time.perf_counter() - age * 1e-9)
+                    self._starting = True
+                self._lock(m, addr, now, anc)
                 continue
             verdict = self.track.classify(m.session, m.seq)
             if verdict != "new":
@@ -259,7 +261,7 @@ class RobotSide:
             self._take(m, addr, now, anc)
         return start
 
-    def _lock(self, m, addr, now):
+    def _lock(self, m, addr, now, anc=()):
         """Follow controller session ``m.session`` from command *m* on."""
         if self.running:                  # a new controller: its time from the next tick on
             self._log(f"new controller session {m.session:#010x} from {addr[0]}:{addr[1]}")
@@ -268,9 +270,13 @@ class RobotSide:
         self.ctl_session = m.session
         self.rtt_seen = 0
         self.track.classify(m.session, m.seq)
-        self._take(m, addr, now, ())
+        self._take(m, addr, now, anc)
 
     def _take(self, m, addr, now, anc):
+        if self._starting:
+            age = _age_ns(anc)
+            if age is not None:
+                self._arrived[m.seq] = time.perf_counter() - age * 1e-9
         self.accepted += 1
         self.cmd_wall, self.peer = now, addr
         self.pending.append(m)
@@ -338,28 +344,30 @@ class RobotSide:
         self._set_mode("commanded", f"first command from {self.peer[0]}:{self.peer[1]}")
 
     def _take_time(self):
-        """Take the controller's time.  At the start, with the first command's arrival
-        time (the kernel's stamp): that command's time, the ticks counted from its
-        arrival.  Else (a new controller session, no stamp): the oldest waiting command
-        sent together with the newest (within half a step: the first two of a run), not
-        one that waited in the socket while this robot was starting (those are older by
-        whole steps)."""
+        """Take the controller's time.  The start of a run (the first command carries
+        the time of the HELLO this robot answered): that command's time, the ticks
+        counted from its arrival (the kernel's stamp), the ticks due since then at once,
+        each with its own command, so the plant's time is t.  Else (a robot started
+        during a run, a new controller session): the oldest waiting command sent
+        together with the newest (within half a step), not one that waited in the
+        socket while this robot was starting (older by whole steps), from its arrival.
+        A robot woken late thus does not run behind the controller's points for the
+        whole run (its states would all come after their deadline)."""
         self._rebase = False
-        first, self._first = self._first, None
-        if first is not None and first[0] is self.pending[0] and first[1] is not None \
-                and 0.0 <= self.a0 - first[1] < 0.5:
-            # the ticks' grid starts at the arrival of the first command, not when this
-            # robot got round to it (woken late, the CPU busy; else every state would come
-            # that much later at the controller, for the whole run); the ticks due since
-            # then follow at once, each with its own command: the plant's time is t
-            self.start_delay = self.a0 - first[1]
-            self.a0 = first[1]
-            self.j_base, self.t_base = self.j, first[0].t
-            return
-        newest = self.pending[-1]
-        while newest.sent_ns - self.pending[0].sent_ns > 0.5 * self.h * 1e9:
-            self.pending.popleft()
-        self.j_base, self.t_base = self.j, self.pending[0].t
+        pending = self.pending
+        first = pending[0]
+        if not (self._starting and self._hello == (first.session, first.t)):
+            newest = pending[-1]
+            while newest.sent_ns - pending[0].sent_ns > 0.5 * self.h * 1e9:
+                pending.popleft()
+        self.j_base, self.t_base = self.j, pending[0].t
+        if self._starting:               # the ticks' grid from that command's arrival
+            arrival = self._arrived.get(pending[0].seq)
+            if arrival is not None and 0.0 <= self.a0 - arrival < 0.5:
+                self.start_delay = self.a0 - arrival
+                self.a0 = arrival
+            self._starting = False
+            self._arrived.clear()
 
     def _tick(self, now):
         """One tick; False when the run is over (*once*)."""
