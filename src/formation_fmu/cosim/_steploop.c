@@ -276,30 +276,20 @@ static const uint64_t FL_P10[20] = {
     10000000000000ULL, 100000000000000ULL, 1000000000000000ULL, 10000000000000000ULL,
     100000000000000000ULL, 1000000000000000000ULL, 10000000000000000000ULL};
 
-/* x / 10^j by constant divisors (a multiplication each, no division instruction). */
+/* Decimal digits of x >= 1 (from its bit length: one table look-up, no loop). */
+static int fl_ndigits(uint64_t x)
+{
+    int t = ((64 - __builtin_clzll(x)) * 1233) >> 12;      /* 1233 / 4096 ~ log10 2 */
+    return t - (x < FL_P10[t]) + 1;
+}
+
+/* x / 10^j, j small: divisions by the constant 10 (a multiplication each; a switch over the
+ * divisors costs more in mispredicted jumps). */
 static uint64_t fl_div_p10(uint64_t x, int j)
 {
-    switch (j) {
-    case 0: return x;
-    case 1: return x / 10ULL;
-    case 2: return x / 100ULL;
-    case 3: return x / 1000ULL;
-    case 4: return x / 10000ULL;
-    case 5: return x / 100000ULL;
-    case 6: return x / 1000000ULL;
-    case 7: return x / 10000000ULL;
-    case 8: return x / 100000000ULL;
-    case 9: return x / 1000000000ULL;
-    case 10: return x / 10000000000ULL;
-    case 11: return x / 100000000000ULL;
-    case 12: return x / 1000000000000ULL;
-    case 13: return x / 10000000000000ULL;
-    case 14: return x / 100000000000000ULL;
-    case 15: return x / 1000000000000000ULL;
-    case 16: return x / 10000000000000000ULL;
-    case 17: return x / 100000000000000000ULL;
-    default: return x / FL_P10[j];
-    }
+    while (j-- > 0)
+        x /= 10;
+    return x;
 }
 
 /* The shortest digits of |x| (2^-33 <= |x| < 2^51): *c (no trailing zero needed) and the
@@ -349,9 +339,7 @@ static int fl_shortest(double x, uint64_t *c_out, int *p_out)
     if (lo > hi || hi >= FL_P10[19])
         return 0;
     /* j largest with a multiple of 10^j in [lo, hi]: 10^j <= hi - lo + 1 always has one */
-    j = 0;
-    while (j < 18 && FL_P10[j + 1] <= hi - lo + 1)
-        j++;
+    j = fl_ndigits(hi - lo + 1) - 1;
     {
         uint64_t q = fl_div_p10(hi, j);
         while (j < 18 && q / 10 * FL_P10[j + 1] >= lo && q >= 10) {
@@ -456,9 +444,7 @@ static int fl_put_double(fl_text *t, double x, PyThreadState **released)
         c /= 10;
         p++;
     }
-    n = 1;
-    while (n < 19 && c >= FL_P10[n])
-        n++;
+    n = fl_ndigits(c);
     decpt = n + p;                  /* x = 0.d1 d2 ... x 10^decpt */
     if (x < 0)
         *o++ = '-';
