@@ -71,8 +71,8 @@ class FMU2SlaveCached(FMU2Slave):
 
     :meth:`instantiate` also keeps ``sys.path`` from growing: pythonfmu's wrapper
     inserts the FMU's ``resources`` folder at the front of ``sys.path`` at every
-    ``fmi2Instantiate`` and never removes it (1,500 entries after 300 set-ups of the
-    paper's system, 3 of them distinct, and every later import searched them all).
+    ``fmi2Instantiate`` and never removes it (five entries per set-up of the paper's
+    system, three folders in all; every later import searched them all).
     When the folder was on ``sys.path`` already, the copy just put in front is taken
     out again; the first instance of a folder keeps its entry.
     """
