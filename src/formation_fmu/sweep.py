@@ -359,8 +359,8 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=2,
 #: dask settings of the sweep's own LocalCluster (not of a cluster given by ``--scheduler``).
 #: Each periodic job of dask wakes its process and, in a worker, takes the GIL from the run;
 #: with these, on 2 workers running runs, the client's process (scheduler and nannies) uses
-#: 0.9 % of a core instead of 5.2 % and each worker's event loop 0.4 % instead of 2.6 %
-#: (docs/performance.md, "Sweeps on dask").
+#: 1.1 % of a core instead of 5.0 % and each worker's event loop 0.6 % instead of 2.4 %
+#: (benchmarks/bench_dask_overhead.py; docs/performance.md, "Sweeps on dask").
 CLUSTER_CONFIG = {
     # the statistical profiler samples the task thread every 10 ms, under the GIL
     "distributed.worker.profile.enabled": False,
