@@ -195,3 +195,29 @@ def test_paper_for_ten_million_seconds_runs_in_flat_memory_and_stops_on_sigint(f
     assert csv.read_bytes().endswith(b"\n")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["failure"].startswith("interrupted at t = ") and summary["steps"] > 8999
+
+
+def test_npy_file_of_a_killed_run_is_valid(paper_native_ssp, tmp_path):
+    """SIGKILL (nothing runs after it): the header counts the rows of the last complete chunk."""
+    out = tmp_path / "out"
+    env = dict(os.environ, TMPDIR=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, "-m", "formation_fmu.cli", "run",
+                             str(paper_native_ssp), "--stop-time", "1e6", "--format", "npy",
+                             "--out", str(out), "--no-progress"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=env)
+    path = out / "results.npy"
+    try:
+        t_end = time.monotonic() + 120
+        while not path.exists() or path.stat().st_size < 20_000_000:
+            assert proc.poll() is None and time.monotonic() < t_end
+            time.sleep(0.02)
+        proc.kill()
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    rows = np.load(path, mmap_mode="r")
+    assert len(rows) >= 20_000_000 // (58 * 8) - 1001 and (len(rows) - 1) % 1000 == 0
+    assert rows["time"][-1] == pytest.approx((len(rows) - 1) * 1e-3)
+    assert len(RowFile(path).read(["time"])) == len(rows)
