@@ -122,10 +122,12 @@ def main(argv=None):
                     help="[s] the busy-waits of an rt+spin configuration (repeatable; "
                     "default 2e-4; at most h/4)")
     ap.add_argument("--out", help="write the figures (JSON) here")
+    ap.add_argument("--ssp", help="the system for both sides (default build/ssp/paper.ssp, "
+                    "built if missing; build/ssp/paper-native.ssp: the native FMUs)")
     a = ap.parse_args(argv)
     from formation_fmu.build import ensure_built
     from formation_fmu.ssp.reader import read_system
-    ssp = ensure_built("build", echo=None)
+    ssp = a.ssp or ensure_built("build", echo=None)
     system = read_system(ssp)
     runs = []
     spins = a.spin or [2e-4]

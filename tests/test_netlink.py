@@ -380,7 +380,8 @@ def test_the_real_time_configuration_end_to_end(paper_ssp, tmp_path):
     for st in states:
         if os.geteuid() == 0:
             assert (st["policy"], st["priority"], st["cpus"], st["memory_locked"],
-                    st["notices"]) == ("SCHED_FIFO", 5, [cpu], True, []), st
+                    st["idle_latency_held"], st["notices"]) == ("SCHED_FIFO", 5, [cpu], True,
+                                                                True, []), st
         else:
             assert st["notices"] and st["policy"] == "SCHED_OTHER"
     assert link["points"] == 1001

@@ -70,25 +70,33 @@ def test_applied_restored_and_not_inherited():
     got = _python("""
         import json, os, subprocess, sys
         from formation_fmu import realtime
+        def qos():   # the system's current CPU latency limit [us] (PM QoS), None if unreadable
+            try:
+                with open(realtime.CPU_LATENCY, "rb") as f:
+                    return int.from_bytes(f.read(4), "little", signed=True)
+            except OSError:
+                return None
         before = realtime.current()
         with realtime.RealTime(5, 0) as rt:
-            inside = realtime.current()
+            inside, qos_inside = realtime.current(), qos()
             child = subprocess.run([sys.executable, "-c",
                                     "import os; print(os.sched_getscheduler(0))"],
                                    capture_output=True, text=True, timeout=30).stdout
         print(json.dumps({"before": before, "state": rt.state, "inside": inside,
-                          "child": int(child), "after": realtime.current()}))
+                          "child": int(child), "after": realtime.current(),
+                          "qos_inside": qos_inside, "qos_after": qos()}))
     """)
     if ROOT:
         assert got["state"]["notices"] == []
         assert got["inside"] == {"policy": "SCHED_FIFO", "priority": 5, "cpus": [0],
-                                 "memory_locked": True}
+                                 "memory_locked": True, "idle_latency_held": True}
+        assert got["qos_inside"] == 0 and got["qos_after"] != 0    # the request held, then gone
     else:
         assert got["state"]["notices"] and got["inside"]["policy"] == "SCHED_OTHER"
     assert got["child"] == os.SCHED_OTHER
     assert got["after"] == got["before"] and got["after"]["memory_locked"] is False
     assert realtime.describe(got["inside"]).startswith(
-        "real-time: SCHED_FIFO 5, CPU 0, memory locked" if ROOT else "real-time: normal")
+        "real-time: SCHED_FIFO 5, CPU 0, memory locked, CPUs kept out of deep idle" if ROOT else "real-time: normal")
 
 
 @pytest.mark.parametrize("args, message", [

@@ -6,7 +6,12 @@ A paced run on a shared machine is late when the process waits for a core
 * a real-time priority: ``SCHED_FIFO`` at *priority* 1 .. 99 (``chrt -f``); such a
   process runs as soon as it is runnable, ahead of every normal process;
 * one CPU (``taskset -c``): no migration between cores, a warm cache;
-* locked memory (``mlockall(MCL_CURRENT | MCL_FUTURE)``): no page fault in the loop.
+* locked memory (``mlockall(MCL_CURRENT | MCL_FUTURE)``): no page fault in the loop;
+* CPUs kept out of deep idle states: a latency request of 0 us held on
+  ``/dev/cpu_dma_latency`` (Linux PM QoS, as ``cyclictest`` does) for as long as the
+  priority is held.  On a virtual machine an idle CPU halts and its next wake-up and
+  the step after it are slow (the controller step's p99 on native FMUs 264 -> 209 us,
+  docs/performance.md); with the request the idle loop polls instead.
 
 :func:`apply` asks for each and reads back what is in effect; what the system
 refuses (no root, no ``CAP_SYS_NICE`` or ``RLIMIT_RTPRIO``, a CPU outside the
@@ -33,6 +38,40 @@ import ctypes.util
 import os
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
+
+#: The Linux PM QoS device: a process holding it open with an int32 request caps the
+#: CPUs' idle-state exit latency at that many microseconds for as long as it is open.
+CPU_LATENCY = "/dev/cpu_dma_latency"
+_latency_fd = None      # this process's request (0 us), or None
+
+
+def _hold_cpu_latency():
+    """Request 0 us on :data:`CPU_LATENCY` (kept until :func:`_release_cpu_latency`).
+
+    Returns the notice if the system refused, else None.
+    """
+    global _latency_fd
+    if _latency_fd is not None:
+        return None
+    try:
+        fd = os.open(CPU_LATENCY, os.O_WRONLY)
+        try:
+            os.write(fd, (0).to_bytes(4, "little", signed=True))
+        except OSError:
+            os.close(fd)
+            raise
+    except OSError as exc:
+        return (f"CPUs not kept out of deep idle states ({CPU_LATENCY}: "
+                f"{exc.strerror or exc}; needs root): wake-ups may be slow")
+    _latency_fd = fd
+    return None
+
+
+def _release_cpu_latency():
+    global _latency_fd
+    if _latency_fd is not None:
+        os.close(_latency_fd)
+        _latency_fd = None
 
 
 def check(priority, cpu):
@@ -72,7 +111,9 @@ def _munlockall():
 
 
 def current():
-    """What is in effect for this process: ``{"policy", "priority", "cpus", "memory_locked"}``."""
+    """What is in effect for this process: ``{"policy", "priority", "cpus", "memory_locked",
+    "idle_latency_held"}`` (the last: this process holds a 0 us request on
+    :data:`CPU_LATENCY`)."""
     policy = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
     name = {os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}.get(policy, "SCHED_OTHER")
     locked = None
@@ -84,7 +125,8 @@ def current():
     except OSError:
         pass
     return {"policy": name, "priority": os.sched_getparam(0).sched_priority,
-            "cpus": sorted(os.sched_getaffinity(0)), "memory_locked": locked}
+            "cpus": sorted(os.sched_getaffinity(0)), "memory_locked": locked,
+            "idle_latency_held": _latency_fd is not None}
 
 
 def apply(priority=None, cpu=None, lock_memory=None):
@@ -133,6 +175,10 @@ def apply(priority=None, cpu=None, lock_memory=None):
             notices.append(f"--rt-priority {priority} not applied ({exc.strerror or exc}; needs "
                            "root, CAP_SYS_NICE or an rtprio limit in /etc/security/limits.conf): "
                            "running at normal priority")
+        else:
+            refused = _hold_cpu_latency()
+            if refused:
+                notices.append(refused)
     return {**current(), "asked": {"priority": priority, "cpu": cpu, "lock_memory": lock_memory},
             "notices": notices}
 
@@ -147,7 +193,8 @@ def describe(state):
     where = f"CPU {cpus[0]}" if len(cpus) == 1 else f"CPUs {','.join(map(str, cpus))}"
     mem = {True: "memory locked", False: "memory not locked", None: "memory lock unknown"}[
         state["memory_locked"]]
-    return f"real-time: {pol}, {where}, {mem}"
+    idle = ", CPUs kept out of deep idle" if state.get("idle_latency_held") else ""
+    return f"real-time: {pol}, {where}, {mem}{idle}"
 
 
 class RealTime:
@@ -199,4 +246,6 @@ class RealTime:
             pass
         if self.state["asked"]["lock_memory"]:
             _munlockall()
+        if self.state["asked"]["priority"] is not None:
+            _release_cpu_latency()
         return False
