@@ -3,6 +3,7 @@
 The session ends normally: the FMUs' wrapper library exits cleanly
 (native/pythonfmu-export/README.md, tests/test_clean_exit.py).
 """
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,15 @@ def fmu_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("fmus")
     build_all(out, echo=None)
     return out
+
+
+@pytest.fixture(scope="module")
+def build_dir(fmu_dir, tmp_path_factory):
+    """A build folder (``<build_dir>/fmus``) holding the session's FMUs (nothing is rebuilt),
+    one per test module."""
+    d = tmp_path_factory.mktemp("build")
+    shutil.copytree(fmu_dir, d / "fmus")
+    return d
 
 
 @pytest.fixture(scope="session")

@@ -2,20 +2,12 @@
 (P = 0, a constant disturbance through f1_ext/f2_ext, plant values off the nominal ones)
 reach the FMUs. Short runs only; the full study is `formation ablations` (docs/results.md)."""
 import math
-import shutil
 
 import pytest
 
 from formation_fmu import scenario_run
 from formation_fmu.ablations import GROUPS, case_data, cases, heading_gap, table
 from formation_fmu.scenario_file import from_data
-
-
-@pytest.fixture(scope="module")
-def build_dir(fmu_dir, tmp_path_factory):
-    d = tmp_path_factory.mktemp("build")
-    shutil.copytree(fmu_dir, d / "fmus")
-    return d
 
 
 def test_every_group_has_cases_and_every_case_is_a_valid_scenario():

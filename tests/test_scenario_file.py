@@ -1,6 +1,5 @@
 """Scenario files: the shipped ones, the checks (one line, key path, value, exit 2), the
 schedule, ``formation run FILE.toml`` and ``formation write-ssp FILE.toml DIR`` (libcosim, ecos)."""
-import shutil
 import tomllib
 
 import numpy as np
@@ -16,14 +15,6 @@ from formation_fmu.ssp.writer import system_files
 
 SHIPPED = ["chain4", "circle", "column", "eight", "leader_stop", "line_to_wedge", "paper",
            "wedge50", "wedge6"]
-
-
-@pytest.fixture(scope="module")
-def build_dir(fmu_dir, tmp_path_factory):
-    """A build folder holding the session's FMUs (nothing is rebuilt)."""
-    d = tmp_path_factory.mktemp("build")
-    shutil.copytree(fmu_dir, d / "fmus")
-    return d
 
 
 def test_the_shipped_scenarios_are_there():
