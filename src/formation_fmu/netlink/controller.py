@@ -593,14 +593,16 @@ def merge(data, link, start_time, step_size):
 
 
 def write_csv(data, path):
-    """Rows of a structured array as CSV (header: the field names; 17 significant digits)."""
-    from pathlib import Path
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Rows of a structured array as the runner writes its CSV (:class:`~formation_fmu.cosim.sinks.CsvSink`:
+    the header quoted where needed, every float as ``repr`` writes it)."""
+    from ..cosim.sinks import CsvSink
     names = data.dtype.names
-    table = data.view(np.float64).reshape(len(data), len(names)) if len(data) else \
-        np.zeros((0, len(names)))
-    np.savetxt(path, table, fmt="%.17g", delimiter=",", header=",".join(names), comments="")
+    sink = CsvSink(path, names)
+    try:
+        if len(data):
+            sink.write(data.view(np.float64).reshape(len(data), len(names)))
+    finally:
+        sink.close()
 
 
 def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
