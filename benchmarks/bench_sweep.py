@@ -22,6 +22,12 @@ for a run of one 1 ms step (the scenario checked, its .ssp written and read,
 the FMUs instantiated, the metrics), median and min-max of 20 after a first
 one; ``--setup-only`` stops there.
 
+Before each round and after its dask round, :func:`capacity` measures what the
+machine gives two processes at that moment: a fixed pure-Python loop (no memory
+traffic, no FMU, no dask) alone, then two copies at once.  On a virtual machine
+whose CPUs are shared with other guests this moves from round to round, and it
+is the ceiling of any 2-process speedup.
+
 The modes alternate for ``--rounds`` rounds (serial, [plain,] dask, serial, ...)
 so that all see the same load on a shared machine; medians and min-max are
 printed, with the speedup = median serial / median dask.  The machine's other
@@ -31,7 +37,10 @@ Each dask round is also taken apart, from the rows (each run's ``wall_time``
 and ``worker``) and the time each row reached this process:
 
 * start: from creating the cluster to the first run's start (worker processes
-  spawned and importing dask, the FMUs scattered, the runs submitted);
+  started: forked from the forkserver, which the first sweep of the process starts
+  and which imports dask and the runner, or spawned, each importing them,
+  :func:`formation_fmu.sweep.worker_start_method`; the FMUs scattered, the runs
+  submitted);
 * per worker: runs, busy time (sum of the runs' wall times), the first run
   against the median of the others (imports, FMU extraction and loading in a
   fresh process), idle time between its runs (scheduling, results);
@@ -64,6 +73,25 @@ def cpu_times():
     return t.user + t.system, t.children_user + t.children_system
 
 
+#: A fixed piece of pure-Python work (no memory traffic, no I/O, no dask, no FMU).
+LOOP = ("import time\nc = time.process_time()\ns = 0\nfor i in range({n}):\n    s += i * i % 7\n"
+        "print(time.process_time() - c)")
+
+
+def capacity(n=5_000_000):
+    """What the machine gives two processes now: one process runs :data:`LOOP` alone, then two
+    run it at once.  Returns (CPU time alone [s], mean CPU time of the two [s], 2 x alone /
+    mean): the throughput of two processes against one's, the ceiling of any 2-process
+    speedup at that moment (2.0 on two free cores)."""
+    import subprocess
+    cmd = [sys.executable, "-c", LOOP.format(n=n)]
+    alone = float(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
+    both = [subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    pair = [float(p.communicate()[0]) for p in both]
+    mean = sum(pair) / 2
+    return alone, mean, 2 * alone / mean
+
+
 def setup_cost(datas, paths, n=20):
     """CPU time [s] of run_one for one 1 ms step: (median, min, max) of *n* after a first."""
     run_one(0, datas[0], paths, stop_time=0.001)
@@ -82,6 +110,8 @@ def dask_round(datas, fmus, stop_time, workers):
     c0 = cpu_times()
     m0 = time.thread_time()
     t0 = time.perf_counter()
+    from formation_fmu.sweep import worker_start_method
+    method = worker_start_method()
     got, _ = run_tasks([dict(data=d, stop_time=stop_time) for d in datas], fmus,
                        workers=workers, progress=False,
                        on_result=lambda row: arrived.append((time.perf_counter(), row)))
@@ -100,7 +130,7 @@ def dask_round(datas, fmus, stop_time, workers):
                     "idle": (runs[-1][1] - runs[0][0]) - busy, "end": runs[-1][1]})
     ends = [p["end"] for p in per]
     info = {"start": min(t - w for t, row in arrived for w in [row["wall_time"]]) - t0,
-            "workers": per, "tail": max(ends) - min(ends), "close": t_end - max(ends),
+            "method": method, "workers": per, "tail": max(ends) - min(ends), "close": t_end - max(ends),
             "cpu_client": c1[0] - c0[0], "cpu_main": main_cpu, "cpu_workers": c1[1] - c0[1]}
     return t_end - t0, got, info
 
@@ -121,7 +151,7 @@ def plain_round(datas, paths, stop_time, workers):
 
 
 def show(info, serial_cpu):
-    print(f"    start {info['start']:.2f} s (cluster, scatter, submit); tail {info['tail']:.2f} s; "
+    print(f"    start {info['start']:.2f} s (cluster, workers by {info['method']}, scatter, submit); tail {info['tail']:.2f} s; "
           f"close {info['close']:.2f} s")
     for k, p in enumerate(info["workers"]):
         print(f"    worker {k}: {p['runs']} runs, busy {p['busy']:.1f} s, first run "
@@ -155,11 +185,12 @@ def main(argv=None):
           f"load average {os.getloadavg()[0]:.2f}", flush=True)
     if args.setup_only:
         return
-    serial, dask, serial_cpu, infos, loads = [], [], [], [], []
+    serial, dask, serial_cpu, infos, loads, caps = [], [], [], [], [], []
     plain, plain_cpu = [], []
     for r in range(args.rounds):
         loads.append(os.getloadavg()[0])
         print(f"round {r + 1}: load average {loads[-1]:.2f}", flush=True)
+        caps.append(capacity())
         t = time.perf_counter()
         c = time.process_time()
         rows = [run_one(i, d, paths, stop_time=args.stop_time) for i, d in enumerate(datas)]
@@ -185,6 +216,11 @@ def main(argv=None):
         print(f"  dask x{args.workers} {dask[-1]:7.1f} s  (same metrics as serial: {same})",
               flush=True)
         show(info, serial_cpu[-1])
+        caps.append(capacity())
+        print(f"    machine: two processes at once did {caps[-2][2]:.2f} x (before the round) and "
+              f"{caps[-1][2]:.2f} x (after) the work of one alone (LOOP: {caps[-1][0]:.2f} s CPU "
+              f"alone, {caps[-1][1]:.2f} s each of two); this round's speedup "
+              f"{serial[-1] / dask[-1]:.2f}", flush=True)
     loads.append(os.getloadavg()[0])
 
     def fmt(v, unit=" s"):
@@ -199,6 +235,10 @@ def main(argv=None):
         print(f"speedup of the plain processes: "
               f"{statistics.median(serial) / statistics.median(plain):.2f}; CPU time "
               f"{fmt(plain_cpu)}")
+    print(f"the machine's two-process throughput (capacity(), before and after each round): "
+          f"{statistics.median(c[2] for c in caps):.2f} [{min(c[2] for c in caps):.2f}, "
+          f"{max(c[2] for c in caps):.2f}] x one process")
+    print(f"worker start: {', '.join(i['method'] for i in infos)}")
     dask_cpu = [i["cpu_client"] + i["cpu_workers"] for i in infos]
     print(f"CPU time: serial {fmt(serial_cpu)}, dask {fmt(dask_cpu)} (client process "
           f"{fmt([i['cpu_client'] for i in infos])})")

@@ -114,6 +114,45 @@ def test_localcluster_sweep_reports_every_run(fmu_dir, tmp_path, port_8787_taken
     assert not [str(w.message) for w in recwarn if "8787" in str(w.message)]
 
 
+#: Run in a fresh process (the forkserver belongs to the process, started by its first sweep).
+WORKER_ENV_SCRIPT = """
+import os, sys
+from dask.distributed import Client
+from formation_fmu import sweep as S
+
+def worker_view():
+    return os.environ.get("FORMATION_TEST_VAR"), "formation_fmu.cosim.run" in sys.modules
+
+def view():
+    method = S.worker_start_method()
+    with S.local_cluster(1) as cluster, Client(cluster) as client:
+        return [method, *client.submit(worker_view, pure=False).result()]
+
+if __name__ == "__main__":
+    os.environ.pop("FORMATION_TEST_VAR", None)
+    seen = [view(), view()]
+    os.environ["FORMATION_TEST_VAR"] = "changed"
+    seen.append(view())
+    del os.environ["FORMATION_TEST_VAR"]
+    seen.append(view())
+    print(seen)
+"""
+
+
+def test_local_cluster_workers_see_the_sweeps_environment(tmp_path):
+    """The workers are forked from the forkserver (the runner imported before their first
+    task) while the environment is the one it started with; after a change they are
+    spawned and see the change; back to that environment, forked again."""
+    script = tmp_path / "worker_env.py"
+    script.write_text(WORKER_ENV_SCRIPT)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == str([
+        ["forkserver", None, True], ["forkserver", None, True],
+        ["spawn", "changed", False], ["forkserver", None, True]])
+
+
 @pytest.mark.parametrize("edit, stop_time, cost", [
     ({}, None, 20000 * 5),                                  # the file's 20 s at 1 ms, 5 FMUs
     ({}, 2.0, 2000 * 5),
@@ -223,3 +262,38 @@ def test_ctrl_c_keeps_the_finished_runs(fmu_dir, tmp_path):
     assert sorted(r["run"] for r in rows) == sorted(seen)
     assert res.info["interrupted"] and res.info["finished"] == 2
     assert json.loads((tmp_path / "sweep.json").read_text())["interrupted"] is True
+
+
+def test_long_tmpdir_spawns_the_workers(fmu_dir, tmp_path):
+    """With a TMPDIR too long for the forkserver's socket address the workers are spawned,
+    and the sweep runs."""
+    tmp = tmp_path / ("t" * 100)
+    tmp.mkdir()
+    script = ("from formation_fmu import sweep as S\n"
+              "from formation_fmu.scenario_file import builtin\n"
+              "if __name__ == '__main__':\n"
+              "    print(S.worker_start_method())\n"
+              f"    res = S.sweep(builtin('paper'), 2, out_dir={str(tmp_path / 'out')!r}, "
+              f"stop_time=0.2, fmu_dir={str(fmu_dir)!r}, progress=False, echo=None)\n"
+              "    print(res.info['finished'], res.info['failed'])\n")
+    (tmp_path / "long.py").write_text(script)
+    out = subprocess.run([sys.executable, str(tmp_path / "long.py")], capture_output=True,
+                         text=True, env={**os.environ, "TMPDIR": str(tmp)}, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["spawn", "2", "0"]
+
+
+def test_program_sweep_exits_clean(build_dir, tmp_path):
+    """``formation sweep`` as a program (the forkserver's folder outside the root it
+    removes): exit 0, nothing on stderr, no temporary folder of its own left behind."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp)}
+    out = subprocess.run([sys.executable, "-m", "formation_fmu.cli", "sweep", "paper",
+                          "--runs", "2", "--stop-time", "0.2", "--out", str(tmp_path / "out"),
+                          "--build-dir", str(build_dir), "--no-progress"],
+                         capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stderr == ""
+    assert "2/2 runs finished" in out.stdout
+    assert list(tmp.iterdir()) == []

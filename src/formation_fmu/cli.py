@@ -416,9 +416,13 @@ def console(argv=None):
     :func:`main` itself keeps its FMUs' extracted folders (see
     :func:`formation_fmu.fmuhost.extracted`).
     """
+    import multiprocessing.util
     import shutil
     import signal
     import tempfile
+    # multiprocessing's own folder (the socket of the forkserver a sweep starts) stays
+    # outside the root: multiprocessing removes it at exit, after the root is gone
+    multiprocessing.util.get_temp_dir()
     root = tempfile.mkdtemp(prefix="formation_")
     tempfile.tempdir = os.environ["TMPDIR"] = root
     try:

@@ -387,21 +387,73 @@ def expected_cost(task):
     return (stop - exp.start_time) / exp.step_size * len(sf.scenario.components)
 
 
+#: What the worker processes import before their first run: they are forked from a
+#: server process that imported these once (:func:`worker_start_method`).
+WORKER_MODULES = ["distributed", "numpy", "fmpy", "formation_fmu.sweep",
+                  "formation_fmu.scenario_run", "formation_fmu.metrics",
+                  "formation_fmu.cosim.run"]
+
+#: The environment the forkserver started with (None: not started by a sweep yet).
+_forkserver_env = None
+
+
+def worker_start_method():
+    """How the sweep's LocalCluster starts its worker processes: ``"forkserver"`` or ``"spawn"``.
+
+    A spawned worker starts Python, imports dask and the runner (0.6 s of CPU)
+    and, when it is closed, finalizes its interpreter (0.2 s before its nanny
+    sees it exit).  A worker forked from multiprocessing's forkserver (a
+    single-threaded process started once per client process, which imported
+    :data:`WORKER_MODULES`) does neither: it exits with ``os._exit``.  The
+    forkserver's children inherit the environment it started with, so the
+    forkserver is used only while ``os.environ`` is what it was then (the
+    first sweep of a process starts it); otherwise the workers are spawned and
+    see the environment as it is now.  They are spawned too where the
+    forkserver cannot listen: its Unix socket is named in multiprocessing's
+    temporary folder, and with a long ``TMPDIR`` the name does not fit in a
+    socket address (108 bytes).
+    """
+    import multiprocessing
+    import os
+    from multiprocessing import util
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return "spawn"
+    # the socket: <temporary folder>/listener-XXXXXXXX and a NUL
+    if len(os.fsencode(util.get_temp_dir())) + len("/listener-XXXXXXXX") + 1 > 108:
+        return "spawn"
+    return "forkserver" if _forkserver_env in (None, dict(os.environ)) else "spawn"
+
+
 def local_cluster(workers):
     """A LocalCluster of *workers* processes, one thread each, set up for runs (CLUSTER_CONFIG).
 
     No dashboard, and the scheduler's HTTP server (which dask starts anyway, on
     port 8787 by default, warning when it is taken) on a free port of 127.0.0.1.
+    The workers are forked from a forkserver when :func:`worker_start_method`
+    allows it, else spawned.
     """
     import logging
+    import os
 
     import dask
     from dask.distributed import LocalCluster
-    with dask.config.set(CLUSTER_CONFIG):
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            host="127.0.0.1", dashboard_address=None,
-                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                            silence_logs=logging.ERROR)
+    global _forkserver_env
+    method = worker_start_method()
+    config = {**CLUSTER_CONFIG, "distributed.worker.multiprocessing-method": method}
+    with dask.config.set(config):
+        from distributed.utils import get_mp_context
+        get_mp_context()           # dask sets its own forkserver preload once: ours, after it
+        if method == "forkserver" and _forkserver_env is None:
+            get_mp_context().set_forkserver_preload(WORKER_MODULES)
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                               silence_logs=logging.ERROR)
+    if method == "forkserver" and _forkserver_env is None:
+        # the nannies set dask's pre-spawn variables (OMP_NUM_THREADS, ...) before the
+        # forkserver started: this is its environment
+        _forkserver_env = dict(os.environ)
+    return cluster
 
 
 def run_tasks(tasks, fmus, scheduler=None, workers=2, progress=None, desc="runs", name="sweep",
