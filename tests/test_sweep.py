@@ -264,23 +264,41 @@ def test_ctrl_c_keeps_the_finished_runs(fmu_dir, tmp_path):
     assert json.loads((tmp_path / "sweep.json").read_text())["interrupted"] is True
 
 
+def sweep_in_a_process(fmu_dir, tmp_path, tmpdir, runs):
+    """``sweep(paper, runs)`` from a fresh Python process with TMPDIR=*tmpdir*: its stdout
+    split (the worker start method, finished and failed runs)."""
+    script = ("from formation_fmu import sweep as S\n"
+              "from formation_fmu.scenario_file import builtin\n"
+              "if __name__ == '__main__':\n"
+              "    print(S.worker_start_method())\n"
+              f"    res = S.sweep(builtin('paper'), {runs}, out_dir={str(tmp_path / 'out')!r}, "
+              f"stop_time=0.2, fmu_dir={str(fmu_dir)!r}, progress=False, echo=None)\n"
+              "    print(res.info['finished'], res.info['failed'])\n")
+    (tmp_path / "sweep_script.py").write_text(script)
+    out = subprocess.run([sys.executable, str(tmp_path / "sweep_script.py")],
+                         capture_output=True, text=True,
+                         env={**os.environ, "TMPDIR": str(tmpdir)}, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
 def test_long_tmpdir_spawns_the_workers(fmu_dir, tmp_path):
     """With a TMPDIR too long for the forkserver's socket address the workers are spawned,
     and the sweep runs."""
     tmp = tmp_path / ("t" * 100)
     tmp.mkdir()
-    script = ("from formation_fmu import sweep as S\n"
-              "from formation_fmu.scenario_file import builtin\n"
-              "if __name__ == '__main__':\n"
-              "    print(S.worker_start_method())\n"
-              f"    res = S.sweep(builtin('paper'), 2, out_dir={str(tmp_path / 'out')!r}, "
-              f"stop_time=0.2, fmu_dir={str(fmu_dir)!r}, progress=False, echo=None)\n"
-              "    print(res.info['finished'], res.info['failed'])\n")
-    (tmp_path / "long.py").write_text(script)
-    out = subprocess.run([sys.executable, str(tmp_path / "long.py")], capture_output=True,
-                         text=True, env={**os.environ, "TMPDIR": str(tmp)}, timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["spawn", "2", "0"]
+    assert sweep_in_a_process(fmu_dir, tmp_path, tmp, 2) == ["spawn", "2", "0"]
+
+
+def test_api_sweep_leaves_no_temporary_folders(fmu_dir, tmp_path):
+    """A sweep from Python, its workers forked (they end with os._exit, no atexit): when the
+    process has ended, nothing of the runner's is left in the temporary folder."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    assert sweep_in_a_process(fmu_dir, tmp_path, tmp, 3) == ["forkserver", "3", "0"]
+    left = [str(p.relative_to(tmp)) for p in tmp.rglob("*")
+            if p.name.startswith(("formation", "worker-"))]
+    assert left == []
 
 
 def test_program_sweep_exits_clean(build_dir, tmp_path):

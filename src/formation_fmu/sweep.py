@@ -390,8 +390,8 @@ def expected_cost(task):
 #: What the worker processes import before their first run: they are forked from a
 #: server process that imported these once (:func:`worker_start_method`).
 WORKER_MODULES = ["distributed", "numpy", "fmpy", "formation_fmu.sweep",
-                  "formation_fmu.scenario_run", "formation_fmu.metrics",
-                  "formation_fmu.cosim.run"]
+                  "formation_fmu.sweep_worker", "formation_fmu.scenario_run",
+                  "formation_fmu.metrics", "formation_fmu.cosim.run"]
 
 #: The environment the forkserver started with (None: not started by a sweep yet).
 _forkserver_env = None
@@ -492,8 +492,10 @@ def run_tasks(tasks, fmus, scheduler=None, workers=2, progress=None, desc="runs"
     interrupted = False
     cluster = None
     if scheduler is None:
+        from .sweep_worker import WorkerTemporaryFolder
         cluster = local_cluster(workers)
         client = Client(cluster)
+        client.register_plugin(WorkerTemporaryFolder())
     else:
         client = Client(scheduler, timeout=30)
     bar = None
