@@ -31,6 +31,7 @@ LAYERS = (
     ("pipeline",),                                       # the main job
     ("scenario_run",),                                   # a scenario file's run (uses pipeline)
     ("netlink",),                                        # robots over UDP (runs systems, scenarios)
+    ("sweep_worker",),                                   # the sweep's dask worker plugin
     ("sweep",),                                          # Monte Carlo sweeps on dask
     ("ablations",),                                      # the paper's ablations (on the sweeps)
     ("cli", "__init__"),                                 # the command line, the package API
