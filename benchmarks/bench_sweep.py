@@ -48,8 +48,10 @@ and ``worker``) and the time each row reached this process:
 * close: from the last result to the cluster shut down;
 * CPU time: this process (the client, the scheduler and the nannies live in
   it; ``os.times``; of it, the main thread that submits and waits for the
-  results), the worker processes (``os.times`` of children, counted
-  when they exit), against the serial round's CPU time.  On a machine shared
+  results), the worker processes (psutil's CPU times of every process below
+  this one, the forkserver and the workers it forked included, read when each
+  result arrives: what they used since the round began), against the serial
+  round's CPU time.  On a machine shared
   with other load the wall times move, these CPU times much less.
 """
 import argparse
@@ -73,12 +75,25 @@ def cpu_times():
     return t.user + t.system, t.children_user + t.children_system
 
 
+def descendants_cpu():
+    """``{pid: CPU time [s]}`` of every process below this one (workers, forkserver)."""
+    import psutil
+    out = {}
+    for p in psutil.Process().children(recursive=True):
+        try:
+            t = p.cpu_times()
+        except psutil.Error:            # gone meanwhile
+            continue
+        out[p.pid] = t.user + t.system
+    return out
+
+
 #: A fixed piece of pure-Python work (no memory traffic, no I/O, no dask, no FMU).
 LOOP = ("import time\nc = time.process_time()\ns = 0\nfor i in range({n}):\n    s += i * i % 7\n"
         "print(time.process_time() - c)")
 
 
-def capacity(n=5_000_000):
+def capacity(n=10_000_000):
     """What the machine gives two processes now: one process runs :data:`LOOP` alone, then two
     run it at once.  Returns (CPU time alone [s], mean CPU time of the two [s], 2 x alone /
     mean): the throughput of two processes against one's, the ceiling of any 2-process
@@ -108,13 +123,18 @@ def dask_round(datas, fmus, stop_time, workers):
     """One dask round: (wall time, rows by index, breakdown dict)."""
     arrived = []
     c0 = cpu_times()
+    d0, d1 = descendants_cpu(), {}
+
+    def on_result(row):
+        arrived.append((time.perf_counter(), row))
+        d1.update(descendants_cpu())
     m0 = time.thread_time()
     t0 = time.perf_counter()
     from formation_fmu.sweep import worker_start_method
     method = worker_start_method()
     got, _ = run_tasks([dict(data=d, stop_time=stop_time) for d in datas], fmus,
                        workers=workers, progress=False,
-                       on_result=lambda row: arrived.append((time.perf_counter(), row)))
+                       on_result=on_result)
     t_end = time.perf_counter()
     main_cpu = time.thread_time() - m0
     c1 = cpu_times()
@@ -130,8 +150,10 @@ def dask_round(datas, fmus, stop_time, workers):
                     "idle": (runs[-1][1] - runs[0][0]) - busy, "end": runs[-1][1]})
     ends = [p["end"] for p in per]
     info = {"start": min(t - w for t, row in arrived for w in [row["wall_time"]]) - t0,
-            "method": method, "workers": per, "tail": max(ends) - min(ends), "close": t_end - max(ends),
-            "cpu_client": c1[0] - c0[0], "cpu_main": main_cpu, "cpu_workers": c1[1] - c0[1]}
+            "method": method, "workers": per, "tail": max(ends) - min(ends),
+            "close": t_end - max(ends),
+            "cpu_client": c1[0] - c0[0], "cpu_main": main_cpu,
+            "cpu_workers": sum(t - d0.get(pid, 0.0) for pid, t in d1.items())}
     return t_end - t0, got, info
 
 
