@@ -237,3 +237,26 @@ def test_set_ups_do_not_grow_sys_path(paper_ssp, paper_native_ssp):
         for path in (paper_ssp, paper_native_ssp):
             Simulation(read_system(path), stop_time=0.002).run(progress=False)
     assert sys.path == before
+
+
+@pytest.mark.parametrize("model", ["RobotPlant", "FormationController", "LeaderTrajectory"])
+def test_the_wrapper_puts_its_folder_on_sys_path_once(fmus, model):
+    """The FMUs' wrapper library itself (plain fmpy as the host, none of the runner's
+    handling): five instances of one FMU leave its resources folder on sys.path once."""
+    import os
+    import sys
+
+    from fmpy import read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from formation_fmu.fmuhost import callbacks, extracted
+    folder = extracted(fmus[model])
+    resources = os.path.join(folder, "resources")
+    guid = read_model_description(fmus[model]).guid
+    for i in range(5):
+        s = FMU2Slave(guid=guid, unzipDirectory=folder, modelIdentifier=model,
+                      instanceName=f"{model}{i}")
+        s.instantiate(callbacks=callbacks())
+        s.freeInstance()
+        s.freeLibrary()
+    assert sum(os.path.samefile(p, resources) for p in sys.path if os.path.isdir(p)) == 1

@@ -69,10 +69,12 @@ class FMU2SlaveCached(FMU2Slave):
     Everything else is fmpy's.  (The name must start with ``FMU2``: fmpy picks the
     FMI version by it.)
 
-    :meth:`instantiate` also keeps ``sys.path`` from growing: pythonfmu's wrapper
-    inserts the FMU's ``resources`` folder at the front of ``sys.path`` at every
-    ``fmi2Instantiate`` and never removes it (five entries per set-up of the paper's
-    system, three folders in all; every later import searched them all).
+    :meth:`instantiate` also keeps ``sys.path`` from growing with FMUs built by upstream
+    pythonfmu: its wrapper inserts the FMU's ``resources`` folder at the front of
+    ``sys.path`` at every ``fmi2Instantiate`` and never removes it (five entries per
+    set-up of the paper's system, three folders in all; every later import searched
+    them all).  The project's FMUs carry the fixed wrapper, which inserts it once
+    (native/pythonfmu-export/README.md, fix 6).
     When the folder was on ``sys.path`` already, the copy just put in front is taken
     out again; the first instance of a folder keeps its entry.
     """

@@ -169,9 +169,12 @@ public:
             if (sys_path == nullptr) {
                 handle_py_exception("[ctor] PyObject_GetAttrString", gilState);
             }
-            // formation-fmu: PyList_Insert does not steal the string's reference
+            // formation-fmu: PyList_Insert does not steal the string's reference; and the
+            // folder is put on sys.path only when it is not there yet (upstream inserts it at
+            // every instantiation: sys.path grew by one entry per instance)
             PyObject* pResources = PyUnicode_FromString(resourceLocation().c_str());
-            int success = pResources != nullptr ? PyList_Insert(sys_path, 0, pResources) : -1;
+            int present = pResources != nullptr ? PySequence_Contains(sys_path, pResources) : -1;
+            int success = present == 1 ? 0 : present == 0 ? PyList_Insert(sys_path, 0, pResources) : -1;
             Py_XDECREF(pResources);
 
             Py_DECREF(sys_path);
