@@ -411,7 +411,9 @@ def worker_start_method():
     see the environment as it is now.  They are spawned too where the
     forkserver cannot listen: its Unix socket is named in multiprocessing's
     temporary folder, and with a long ``TMPDIR`` the name does not fit in a
-    socket address (108 bytes).
+    socket address (108 bytes).  (A forkserver that other code of the process
+    started before its first sweep is used as it is: its preload and
+    environment are that code's.)
     """
     import multiprocessing
     import os
