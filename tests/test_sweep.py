@@ -174,6 +174,27 @@ def test_cli_sweep_bad_input_exit_2(tmp_path, capsys):
     assert "followers[5] does not exist" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("command", ["sweep", "ablations"])
+@pytest.mark.parametrize("workers", ["0", "-1"])
+def test_cli_no_worker_process_is_bad_input(command, workers, tmp_path, capsys):
+    """--workers 0 or less: one line naming the option and the value, exit 2, at once (a
+    LocalCluster without workers waited for ever); nothing written."""
+    args = (["sweep", "paper", "--runs", "2", "--out", str(tmp_path / "out")]
+            if command == "sweep" else ["ablations", "--docs", str(tmp_path / "docs")])
+    assert main(args + ["--workers", workers]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"formation {command}: --workers {workers}: need at least one worker process"]
+    assert not (tmp_path / "out").exists() and not (tmp_path / "docs").exists()
+
+
+def test_default_workers_are_the_usable_cpus():
+    from formation_fmu.sweep import default_workers, resolve_workers
+    assert default_workers() == len(os.sched_getaffinity(0))
+    assert resolve_workers(None) == default_workers() and resolve_workers(3) == 3
+    with pytest.raises(SweepError, match="--workers 1.5"):
+        resolve_workers(1.5)
+
+
 def _stop(procs):
     for p in procs:
         if p.poll() is None:

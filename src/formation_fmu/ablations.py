@@ -137,10 +137,12 @@ def case_data(case, seeds):
     return d
 
 
-def run(groups=GROUPS, n_seeds=4, seed=0, scheduler=None, workers=2, fmu_dir=None,
+def run(groups=GROUPS, n_seeds=4, seed=0, scheduler=None, workers=None, fmu_dir=None,
         build_dir="build", progress=None, series=10):
     """Run the cases of *groups*; return ``[(case, [row per seed])]``."""
-    from .sweep import read_fmus, run_tasks
+    from .sweep import read_fmus, resolve_workers, run_tasks
+    if scheduler is None:
+        workers = resolve_workers(workers)      # before anything is built or run
     if fmu_dir is None:
         from .scenario_run import fmu_folder
         fmu_dir = fmu_folder(build_dir)
@@ -363,9 +365,13 @@ def command(args):
               "--seeds >= 1" if bad else f"formation ablations: --seeds {args.seeds}: need >= 1",
               file=sys.stderr)
         return 2
+    from .sweep import SweepError
     try:
         results = run(groups, args.seeds, args.seed, args.scheduler, args.workers,
                       build_dir=args.build_dir, progress=False if args.no_progress else None)
+    except SweepError as exc:
+        print(f"formation ablations: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("formation ablations: interrupted; docs not written", file=sys.stderr)
         return 130

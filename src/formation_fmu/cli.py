@@ -359,8 +359,9 @@ def main(argv=None):
                    "of the file (controller.p1, followers[0].x0); repeatable; none: the "
                    "followers' disturbance seeds vary")
     p.add_argument("--seed", type=int, default=0, help="the sweep's seed (default 0)")
-    p.add_argument("--workers", type=int, default=2,
-                   help="worker processes of the LocalCluster (default 2)")
+    p.add_argument("--workers", type=int,
+                   help="worker processes of the LocalCluster (default: the CPUs this "
+                   "process may use)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="an existing dask scheduler (tcp://host:port) instead of a LocalCluster")
     p.add_argument("--stop-time", type=float, help="[s] (default: the file's)")
@@ -379,7 +380,9 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=4,
                    help="disturbance seeds per random case (default 4)")
     p.add_argument("--seed", type=int, default=0, help="seed that draws them (default 0)")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int,
+                   help="worker processes of the LocalCluster (default: the CPUs this "
+                   "process may use)")
     p.add_argument("--scheduler", metavar="ADDRESS")
     p.add_argument("--docs", default="docs", help="folder of results.md (default: docs)")
     p.add_argument("--build-dir", default="build")

@@ -292,7 +292,7 @@ def read_fmus(fmu_dir):
     return {m: (Path(fmu_dir) / f"{m}.fmu").read_bytes() for m in MODELS}
 
 
-def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=2,
+def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=None,
           stop_time=None, t_from=None, progress=None, fmu_dir=None, build_dir="build",
           on_result=None, echo=print):
     """Run a sweep of scenario file *sf* on dask; see the module documentation.
@@ -309,6 +309,8 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=2,
     scheduler : str, optional
         Address of an existing dask scheduler (``tcp://host:port``); default a
         LocalCluster of *workers* worker processes, one thread each.
+    workers : int, optional
+        Worker processes of the LocalCluster (default :func:`default_workers`).
     on_result : callable, optional
         ``on_result(row)`` after each finished run (tests use it to kill a worker).
 
@@ -317,6 +319,8 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=2,
     SweepResult
     """
     varies = [v if isinstance(v, Vary) else Vary.parse(v) for v in varies]
+    if scheduler is None:
+        workers = resolve_workers(workers)
     draws = draw_runs(sf.data, runs, varies, seed)
     datas = [apply_draw(sf.data, d) for d in draws]
     try:          # a key the file format does not know fails the sweep, before any run
@@ -426,6 +430,25 @@ def worker_start_method():
     return "forkserver" if _forkserver_env in (None, dict(os.environ)) else "spawn"
 
 
+def default_workers():
+    """Worker processes of a LocalCluster by default: the CPUs this process may run on."""
+    import os
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:               # no sched_getaffinity on this platform
+        return os.cpu_count() or 1
+
+
+def resolve_workers(workers):
+    """*workers* checked (a whole number >= 1: a LocalCluster without workers would wait
+    for ever), or :func:`default_workers` for None; raises SweepError."""
+    if workers is None:
+        return default_workers()
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise SweepError(f"--workers {workers!r}: need at least one worker process")
+    return workers
+
+
 def local_cluster(workers):
     """A LocalCluster of *workers* processes, one thread each, set up for runs (CLUSTER_CONFIG).
 
@@ -458,7 +481,7 @@ def local_cluster(workers):
     return cluster
 
 
-def run_tasks(tasks, fmus, scheduler=None, workers=2, progress=None, desc="runs", name="sweep",
+def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="runs", name="sweep",
               label=None, on_result=None):
     """Run :func:`run_one` for every task on dask and collect the rows as they finish.
 
@@ -474,7 +497,8 @@ def run_tasks(tasks, fmus, scheduler=None, workers=2, progress=None, desc="runs"
         ``{model: bytes}``, scattered to every worker once.
     scheduler : str, optional
         An existing scheduler's address; default :func:`local_cluster` of
-        *workers* processes (one thread each: the FMUs run Python under the GIL).
+        *workers* processes (one thread each: the FMUs run Python under the GIL;
+        default :func:`default_workers`).
     label : callable, optional
         ``label(index, row)`` returns the row to keep (e.g. with the drawn values).
     on_result : callable, optional
@@ -487,7 +511,15 @@ def run_tasks(tasks, fmus, scheduler=None, workers=2, progress=None, desc="runs"
         ``{index: row}`` of the finished tasks, and whether it was interrupted.
         A task whose future failed (KilledWorker, ...) is a row with status
         ``failed`` and the error.
+
+    Raises
+    ------
+    SweepError
+        *workers* is not a whole number >= 1 (a LocalCluster without workers would
+        wait for ever).
     """
+    if scheduler is None:
+        workers = resolve_workers(workers)
     from dask.distributed import Client, as_completed
     from tqdm import tqdm
     rows = {}
