@@ -267,6 +267,36 @@ def test_sweep_on_a_cli_cluster_survives_a_killed_worker(fmu_dir, tmp_path, port
     assert np.all(np.array([r["wall_time"] for r in rows]) > 0)
 
 
+def test_localcluster_sweep_survives_a_killed_worker(fmu_dir, tmp_path):
+    """The sweep's own LocalCluster: after the first result one of its worker processes
+    (forked from the forkserver, or spawned if this process's environment changed since the
+    forkserver started) is killed: every run is still reported (the killed worker's run
+    again on a live one)."""
+    import psutil
+    killed = []
+
+    def kill_a_worker(row):
+        if killed:
+            return
+        workers = [p for p in psutil.Process().children(recursive=True)    # not the
+                   if not p.children()                                      # forkserver
+                   and "resource_tracker" not in " ".join(p.cmdline())]
+        assert workers, "no worker process"
+        workers[0].kill()
+        killed.append(workers[0].pid)
+
+    res = sweep(builtin("paper"), 8, [], seed=3, out_dir=tmp_path, workers=2, stop_time=0.5,
+                fmu_dir=fmu_dir, progress=False, on_result=kill_a_worker, echo=None)
+    assert killed
+    rows = read_table(res.table)
+    assert [r["run"] for r in rows] == list(range(8))
+    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+    try:
+        assert psutil.Process(killed[0]).status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        pass
+
+
 def test_ctrl_c_keeps_the_finished_runs(fmu_dir, tmp_path):
     """A KeyboardInterrupt in the collecting loop (where Ctrl-C lands) after two results:
     the two rows are written, the rest cancelled, the sweep says it was interrupted."""
