@@ -32,6 +32,17 @@ average before and after each run.
 
     python benchmarks/bench_netlink.py                # 60 s, each configuration
     python benchmarks/bench_netlink.py --seconds 10 --out /tmp/netlink.json
+
+Memory (``--soak S ...``): for each S, in a fresh process, what ``formation run SSP
+--robots ... --stop-time S --format npy`` does (``--format``): the link run with its rows
+streamed to the file (``keep=False``), then the report read back from it; two robots at
+normal priority.  Its peak resident memory (VmHWM of /proc/self/status) after the run
+and after the report (whose figures draw up to 50,000 rows: they grow with the run up to
+that bound), the wall time.  ``--pythonpath DIR`` runs the controller side from the
+package in DIR (e.g. an older checkout's ``src``: its run kept every row and wrote the CSV
+at the end; no report then), to compare in one run.
+
+    python benchmarks/bench_netlink.py --soak 10 100
 """
 import argparse
 import json
@@ -109,6 +120,62 @@ def show(r):
           flush=True)
 
 
+PEAK = """
+import inspect, sys, tempfile
+from formation_fmu.netlink.controller import run
+from formation_fmu.ssp.reader import read_system
+
+
+def hwm():
+    status = open("/proc/self/status").read()
+    return [l.split()[1] for l in status.splitlines() if l.startswith("VmHWM")][0]
+
+
+ssp, stop, fmt, out, *urls = sys.argv[1:]
+system = read_system(ssp)
+if "keep" in inspect.signature(run).parameters:       # streamed: as formation run does
+    res, link = run(system, urls, stop_time=float(stop), echo=None, keep=False,
+                    **{f"{fmt}_path": f"{out}/results.{fmt}"})
+    link.report()
+    print("run", hwm())
+    from formation_fmu.pipeline import report_run
+    report_run(link.simulation, res, out, echo=None, system=system)
+    print("report", hwm())
+else:                                                  # before: rows in memory, CSV at the end
+    res, link = run(system, urls, stop_time=float(stop), echo=None,
+                    csv_path=f"{out}/results.csv")
+    link.report()
+    print("run", hwm())
+"""
+
+
+def soak(ssp, stops, fmt="npy", pythonpath=None):
+    """Peak memory of a robot-link run for each stop time (module documentation)."""
+    import subprocess
+    from formation_fmu.netlink import launch
+    env = dict(os.environ)
+    if pythonpath:
+        env["PYTHONPATH"] = str(Path(pythonpath).resolve())
+    print("| stop time [s] | points | VmHWM after the run [MB] | after the report [MB] | "
+          "wall [s] | load |")
+    print("|---|---|---|---|---|---|")
+    for stop in stops:
+        with tempfile.TemporaryDirectory() as folder, launch.children() as kids:
+            kids += [launch.robot(ssp, i, duration=stop + 120) for i in (1, 2)]
+            t0 = time.perf_counter()
+            out = subprocess.run([sys.executable, "-c", PEAK, str(ssp), str(stop), fmt, folder,
+                                  *(k.url for k in kids)], capture_output=True, text=True,
+                                 env=env)
+            wall = time.perf_counter() - t0
+            if out.returncode != 0:
+                raise SystemExit(f"stop time {stop:g}: exit {out.returncode}: {out.stderr}")
+        got = dict(line.split() for line in out.stdout.splitlines()
+                   if line.split()[:1] in (["run"], ["report"]))
+        mb = {k: f"{int(v) / 1024:.1f}" for k, v in got.items()}
+        print(f"| {stop:g} | {round(stop * 1000) + 1} | {mb['run']} | {mb.get('report', '-')} "
+              f"| {wall:.1f} | {os.getloadavg()[0]:.1f} |", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated = wall time [s]")
@@ -122,12 +189,21 @@ def main(argv=None):
                     help="[s] the busy-waits of an rt+spin configuration (repeatable; "
                     "default 2e-4; at most h/4)")
     ap.add_argument("--out", help="write the figures (JSON) here")
+    ap.add_argument("--soak", type=float, nargs="+", metavar="S",
+                    help="only the memory: peak VmHWM of formation run --robots for these "
+                    "stop times [s]")
+    ap.add_argument("--format", choices=("csv", "npy"), default="npy",
+                    help="--soak: the output file (default npy)")
+    ap.add_argument("--pythonpath", metavar="DIR",
+                    help="--soak: the controller side from the package in DIR")
     ap.add_argument("--ssp", help="the system for both sides (default build/ssp/paper.ssp, "
                     "built if missing; build/ssp/paper-native.ssp: the native FMUs)")
     a = ap.parse_args(argv)
     from formation_fmu.build import ensure_built
     from formation_fmu.ssp.reader import read_system
     ssp = a.ssp or ensure_built("build", echo=None)
+    if a.soak:
+        return soak(ssp, a.soak, a.format, a.pythonpath)
     system = read_system(ssp)
     runs = []
     spins = a.spin or [2e-4]

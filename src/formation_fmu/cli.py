@@ -162,10 +162,6 @@ def _cmd_run(args):
 def _run_command(args):
     """:func:`_cmd_run` once the real-time configuration (if any) holds."""
     if getattr(args, "robots", None):
-        if getattr(args, "output_format", "csv") != "csv":
-            print(f"formation run: --format {args.output_format}: a run with --robots writes "
-                  "its rows as CSV", file=sys.stderr)
-            return 2
         from .netlink.cli import run_linked_command
         return run_linked_command(args)
     from pathlib import Path

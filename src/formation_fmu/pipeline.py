@@ -211,7 +211,7 @@ def _kept(path, out):
             if p.exists()]
 
 
-def report_run(sim, result, out_dir, echo=print, pairs=None):
+def report_run(sim, result, out_dir, echo=print, pairs=None, system=None):
     """The formation metrics of a finished run and its report (figures, summary.json, table).
 
     Parameters
@@ -227,13 +227,16 @@ def report_run(sim, result, out_dir, echo=print, pairs=None):
         ``pairs(time)`` -> the formation pairs at the rows at *time*.
         Default: :func:`formation_fmu.metrics.formation_pairs` of the system,
         with the values of ``rho_d`` and ``phi_d`` the run started with.
+    system : formation_fmu.ssp.model.System, optional
+        The system whose controllers' connections give the pairs (default
+        ``sim.system``; a robot-link run's whole system, its plants included).
 
     Returns
     -------
     dict
         The content of summary.json.
     """
-    base = formation_pairs(sim.system, sim.value)
+    base = formation_pairs(system if system is not None else sim.system, sim.value)
     rows = result.rows if result.rows is not None else result.data
     metrics, plot = {}, None
     if measurable(rows, base):

@@ -10,6 +10,22 @@ memory when the caller keeps them) and the buffer starts over.  A sink
 that cannot write (a full disk, a file size limit) is cut back to its last
 complete chunk and the run stops with :class:`OutputError`; the other sinks
 go on receiving the rows until the end.
+
+A run may add columns of its own to every row (``columns``, e.g. the robot
+link's: :class:`formation_fmu.netlink.controller.Link`): an object with
+
+``names``
+    the extra columns' names, after the recorded variables;
+``open(capacity)``
+    called once before the run: at most *capacity* rows are ever waiting to
+    be handed over (the row buffer's size);
+``fill(block, row)``
+    called once per row when the rows are handed to the sinks: *block* is the
+    ``(m, len(names))`` float64 part of rows ``row .. row + m - 1`` of the run
+    (0 the start time), to be written in place.
+
+The rows then go to every sink with those columns; without ``columns``
+nothing of this runs and the rows are handed over as they are.
 """
 import sys
 
@@ -100,12 +116,22 @@ class Output:
         Objects with ``path``, ``kept`` (complete rows written), ``write(block)``
         (a 2-D float array; raises OSError after cutting the file back to
         ``kept`` rows) and ``close()`` (:mod:`formation_fmu.cosim.sinks`).
+
+    columns : object, optional
+        The run's extra columns (module documentation), filled in a buffer of
+        the buffer's size that is handed to the sinks instead of the rows.
     """
 
-    def __init__(self, rows, sinks):
+    def __init__(self, rows, sinks, columns=None):
         self.rows, self.sinks = rows, list(sinks)
         self.failed = set()
         self.error = None
+        self.columns = columns
+        self.wide = None
+        if columns is not None:
+            capacity, width = rows.data.shape
+            columns.open(capacity)
+            self.wide = np.full((capacity, width + len(columns.names)), np.nan)
 
     @property
     def files(self):
@@ -128,6 +154,12 @@ class Output:
         error = None
         if end > rows.done:
             block = rows.data[rows.done:end]
+            if self.columns is not None:
+                wide = self.wide[:end - rows.done]
+                width = block.shape[1]
+                wide[:, :width] = block
+                self.columns.fill(wide[:, width:], rows.total + rows.done)
+                block = wide
             for i, sink in enumerate(self.sinks):
                 if i in self.failed:
                     continue

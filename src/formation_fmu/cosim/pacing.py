@@ -33,8 +33,9 @@ class Hil:
         self.pacer = self.view = None
         sim, ex = run.sim, run.exchange
         if run.real_time is not None:
-            self.pacer = Pacer(run.real_time, sim.start,
-                               idle=self.idle if run.output.files else None,
+            # extra columns are complete at a chunk's end only: no rows written while waiting
+            idle = run.output.files and run.output.columns is None
+            self.pacer = Pacer(run.real_time, sim.start, idle=self.idle if idle else None,
                                stop=lambda: run.interrupt.raised)
             self._batch_cost = 1e-3
         if self.hook is not None:

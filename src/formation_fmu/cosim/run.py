@@ -41,11 +41,13 @@ class Run:
     """The state of one run: instances' messages, buffers, rows, the current time.
 
     *keep*: the rows are kept in memory too (the result's ``data``); else only
-    the files *csv_path* and *npy_path* get them.
+    the files *csv_path* and *npy_path* get them.  *columns*: extra columns of
+    every row, filled when the rows are handed to the sinks
+    (:mod:`formation_fmu.cosim.output`).
     """
 
     def __init__(self, sim, csv_path, progress, real_time=None, on_step=None, loop="auto",
-                 npy_path=None, keep=True):
+                 npy_path=None, keep=True, columns=None):
         self.sim = sim
         self.loop = loop            # auto, python or compiled (cosim.compiled.resolve_loop)
         self.notices = []
@@ -59,7 +61,9 @@ class Run:
         self.t = sim.start
         self.steps_done = 0
         self.rows = Rows(sim)
-        self.memory = MemorySink(self.rows.names) if keep else None
+        self.columns = columns
+        self.names = self.rows.names + (list(columns.names) if columns is not None else [])
+        self.memory = MemorySink(self.names) if keep else None
         self.output = None
         self.exchange = None
         self.hil = None
@@ -170,13 +174,13 @@ class Run:
 
     def _open(self):
         """The sinks: the files asked for (opened here: OSError if they cannot be) and memory."""
-        names = self.rows.names
+        names = self.names
         sinks = [self.memory] if self.memory is not None else []
         if self.csv_path is not None:
             sinks.append(CsvSink(self.csv_path, names))
         if self.npy_path is not None:
             sinks.append(NpySink(self.npy_path, names))
-        return Output(self.rows, sinks)
+        return Output(self.rows, sinks, self.columns)
 
     def _close(self, bar):
         """Progress bar closed, the hook's view disabled, every FMU freed, the last rows written."""

@@ -238,7 +238,7 @@ class Simulation:
 
     # -- running ---------------------------------------------------------------------
     def run(self, csv_path=None, progress=None, real_time=None, on_step=None, loop=None,
-            npy_path=None, keep=True):
+            npy_path=None, keep=True, columns=None):
         """Instantiate, initialize, step and free every FMU; return a :class:`RunResult`.
 
         Parameters
@@ -247,6 +247,11 @@ class Simulation:
             See :func:`simulate`.  With ``keep=False`` the result's ``rows``
             reads the output file back block by block, and its ``data`` reads
             the whole file back when first used.
+        columns : object, optional
+            Extra columns of every row (``names``, ``open(capacity)``,
+            ``fill(block, row)``: :mod:`formation_fmu.cosim.output`), e.g.
+            the robot link's; they go to every sink after the recorded
+            variables.
 
         Raises
         ------
@@ -277,7 +282,7 @@ class Simulation:
         if not keep and csv_path is None and npy_path is None:
             raise SetupError("keep=False keeps the rows nowhere: give csv_path or npy_path")
         return Run(self, csv_path, progress, real_time, on_step, loop, npy_path=npy_path,
-                   keep=keep).execute()
+                   keep=keep, columns=columns).execute()
 
 
 def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm="jacobi",

@@ -247,14 +247,21 @@ def robot_command(args):
 
 def run_linked_command(args):
     """``formation run PATH|paper --robots URL,...``: exit codes as ``formation run``, and 1
-    when a robot does not answer."""
-    import json
+    when a robot does not answer.
 
+    The rows go to ``OUT/results.csv`` (``--format npy``: ``results.npy``) as the run
+    goes, none kept in memory; the report reads them back from there
+    (:func:`formation_fmu.pipeline.report_run`), and ``summary.json`` adds the key
+    ``link``.  After a failure or an interrupt the file holds every row computed (after
+    an I/O error: every complete chunk) and ``summary.json`` the run's summary with its
+    ``failure`` and the link's report.
+    """
     from ..build import BuildError
     from ..hil import HookError
-    from ..cosim import FMUError, Interrupted, SetupError
-    from ..metrics import formation_metrics, formation_pairs, measurable
-    from ..report import write_report
+    from ..cosim import FMUError, Interrupted, OutputError, SetupError
+    from ..errors import os_problem
+    from ..pipeline import ReportError, _kept, output_file, report_run, stop_status
+    from ..report import FIGURE_FILES, SUMMARY_FILE, summary_dict, write_summary
     from ..ssp.errors import SSPError
     from ..ssp.reader import read_system
     from .controller import LinkError, run
@@ -263,9 +270,17 @@ def run_linked_command(args):
         print(f"formation run: {message}", file=sys.stderr)
         return code
 
+    def realtime(summary):
+        if getattr(args, "realtime_state", None) is not None:
+            summary["link"]["real_time"] = args.realtime_state
+        return summary
+
     if args.real_time is not None and args.real_time != 1.0:
         return fail(2, f"--real-time {args.real_time:g}: with --robots the link paces the run "
                     "at the wall clock (factor 1); robots do not run faster")
+    fmt = getattr(args, "output_format", "csv")
+    if args.csv and fmt != "csv":
+        return fail(2, f"--csv {args.csv}: --format {fmt} writes OUT/results.{fmt}; use --out")
     urls = [u.strip() for u in args.robots.split(",") if u.strip()]
     build_dir = getattr(args, "build_dir", "build")
     schedule = None
@@ -276,40 +291,51 @@ def run_linked_command(args):
             schedule = ScheduleHook(sf)
         system = read_system(path, fmu_search=(Path(build_dir) / "fmus",))
         out = Path(args.out or Path("results") / f"{system.name}_hil")
-        csv = Path(args.csv) if args.csv else out / "results.csv"
+        target = output_file(out, args.csv, fmt)
+        files = {"csv_path": target} if fmt == "csv" else {"npy_path": target}
+        for name in (SUMMARY_FILE, *FIGURE_FILES):       # an earlier run's report
+            (out / name).unlink(missing_ok=True)
         result, link = run(system, urls, stop_time=args.stop_time, step_size=args.step_size,
                            algorithm=args.algorithm or (sf.algorithm if sf else "jacobi"),
                            output_interval=args.output_interval, outputs=args.outputs,
                            hold_time=args.hold_time, max_age=args.max_age, bind=args.bind,
-                           connect_timeout=args.connect_timeout, csv_path=csv,
-                           on_step=schedule, spin=args.spin)
+                           connect_timeout=args.connect_timeout, keep=False,
+                           on_step=schedule, spin=args.spin, **files)
     except (SetupError, SSPError, ValueError) as exc:
         return fail(2, exc)
     except BuildError as exc:
         return fail(1, f"build failed: {exc}")
     except LinkError as exc:
         return fail(1, exc)
-    except (FMUError, HookError, Interrupted) as exc:
+    except (FMUError, HookError, Interrupted, OutputError) as exc:
         if exc.summary is not None:
             print(exc.summary.format())
+            summary = summary_dict(exc.summary, {})
+            if getattr(exc, "link", None) is not None:
+                summary["link"] = exc.link.report()
+                realtime(summary)
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+                write_summary(out, summary)
+            except OSError:
+                pass            # the run's own failure is the one to report
         if getattr(exc, "link", None) is not None:
             print(exc.link.format())
-        code = 130 if isinstance(exc, Interrupted) else 1
-        return fail(code, f"{exc} ({len(exc.result) if exc.result is not None else 0} rows kept)")
+        return fail(*stop_status(exc))
     except OSError as exc:
-        return fail(2, exc)
+        return fail(2, os_problem(exc))
     print(result.summary.format())
     print(link.format())
-    pairs = formation_pairs(system, link.simulation.value)
-    if schedule is not None:
-        pairs = schedule.pairs(pairs, result.data["time"])
-    metrics = formation_metrics(result.data, pairs) if measurable(result.data, pairs) else {}
-    summary = write_report(out, result, pairs, metrics)
-    summary["link"] = link.report()
-    if getattr(args, "realtime_state", None) is not None:
-        summary["link"]["real_time"] = args.realtime_state
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"wrote {out}/ (results.csv, summary.json"
+    try:
+        from ..metrics import formation_pairs
+        base = formation_pairs(system, link.simulation.value)
+        at = (lambda time: schedule.pairs(base, time)) if schedule is not None else None
+        summary = report_run(link.simulation, result, out, pairs=at, system=system)
+        summary["link"] = link.report()
+        write_summary(out, realtime(summary))
+    except OSError as exc:
+        return fail(1, ReportError(exc, _kept(target, out)))
+    print(f"wrote {out}/ (results.{fmt}, summary.json"
           + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "") + ")")
     return 0
 

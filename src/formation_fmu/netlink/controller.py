@@ -50,6 +50,17 @@ from .timing import SPIN, new_session, quiet_gc, udp_socket
 STATE_NAMES = tuple(n for n, _ in P.VALUES[P.STATE])
 COMMAND_NAMES = tuple(n for n, _ in P.VALUES[P.COMMAND])
 MODES = ("connected", "holding", "safe_stop")
+#: The link's columns per robot (``component.NAME``): the state used, the command sent,
+#: the mode (0 connected, 1 holding, 2 safe stop), the state's age [s].
+COLUMNS = STATE_NAMES + ("tau_l", "tau_r", "link_mode", "state_age")
+_TAU, _MODE, _AGE = COLUMNS.index("tau_l"), COLUMNS.index("link_mode"), COLUMNS.index("state_age")
+#: Transitions kept per robot in full: the first ones and the last ones (all are counted).
+TRANSITIONS_KEPT = 1000
+#: Points whose timings (and datagrams whose one-way latency) are collected before they go
+#: to the run's statistics (:class:`.stats.Samples`) at once.
+TIMING_BLOCK = 4096
+#: The controller's latencies per step (:meth:`Link.latencies`).
+LATENCIES = ("step", "receive_set", "runner", "send")
 #: Fault classes the controller side counts (every one drops the datagram but "lost").
 FAULTS = P.DECODE_FAULTS + ("foreign_source", "foreign_id", "duplicate", "out_of_order",
                             "stale", "lost")
@@ -178,7 +189,7 @@ def plan(system, urls, bind="127.0.0.1"):
 class _Peer:
     """One robot's link state on the controller side."""
 
-    def __init__(self, spec, bind, n_points):
+    def __init__(self, spec, bind, n_points, column):
         self.spec = spec
         self.id = spec.robot_id
         try:
@@ -200,16 +211,48 @@ class _Peer:
         self.fresh_wall = 0.0
         self.good = (0.0, 0.0)
         self.mode = "connected"
-        self.transitions = []
+        self.first_transitions = []          # the first TRANSITIONS_KEPT, then the last ones
+        self.last_transitions = deque(maxlen=TRANSITIONS_KEPT)
+        self.n_transitions = 0
         self.sessions = 1
+        self.points = [0] * len(MODES)        # points per mode (a running count)
+        self.column = column                  # its first column among the link's
         # preallocated (a growing list copies itself now and then: a pause in a step)
-        self.one_way_ns = np.zeros(2 * n_points + 1000, np.int64)
-        self.n_one_way = 0
-        n = n_points
-        self.rec = {name: np.full(n, np.nan) for name in STATE_NAMES}
-        self.rec["tau_l"], self.rec["tau_r"] = np.full(n, np.nan), np.full(n, np.nan)
-        self.rec["link_mode"] = np.full(n, np.nan)
-        self.rec["state_age"] = np.full(n, np.nan)
+        from .stats import Samples
+        self.one_way = Samples(2 * n_points + 1000)
+        self.one_way_block = np.zeros(TIMING_BLOCK, np.int64)
+        self.n_one_way = 0                    # in the block
+
+    @property
+    def transitions(self):
+        """The mode changes kept: every one up to :data:`TRANSITIONS_KEPT`, else the first
+        and the last :data:`TRANSITIONS_KEPT` (``n_transitions`` counts them all)."""
+        return self.first_transitions + list(self.last_transitions)
+
+    def add_transition(self, entry):
+        self.n_transitions += 1
+        if len(self.first_transitions) < TRANSITIONS_KEPT:
+            self.first_transitions.append(entry)
+        else:
+            self.last_transitions.append(entry)
+
+    def one_way_ns(self, rx_ns, sent_ns):
+        """Keep one datagram's one-way latency [ns] (to the statistics a block at a time,
+        :meth:`flush_one_way`, outside the receive)."""
+        if self.n_one_way == TIMING_BLOCK:
+            self.flush_one_way()
+        self.one_way_block[self.n_one_way] = rx_ns - sent_ns
+        self.n_one_way += 1
+
+    def flush_one_way(self):
+        if self.n_one_way:
+            self.one_way.add(self.one_way_block[:self.n_one_way])
+            self.n_one_way = 0
+
+    def one_way_stats(self):
+        """:func:`.stats.describe_ns` of every one-way latency so far."""
+        self.flush_one_way()
+        return self.one_way.describe()
 
     def send(self, kind_flags, t, tau, now_ns):
         self.seq += 1
@@ -247,10 +290,25 @@ class Link:
         [s] polling the sockets instead of sleeping from *spin* before to *spin* after the
         time the states of a point are due (``S0 + k h``): no wake-up latency for the
         states (0 .. h/4; bounded: at most ``2 spin`` per point; default 0, sleep).
+    every : int
+        The run records a row every *every* points (and the last one): the rows the
+        link's columns are kept for (``Simulation.every``).
+    history : bool
+        Keep every point's timings (``wake_ns``, ``entry_ns``, ``ready_ns``,
+        ``sent_ns``, :meth:`latencies`; 32 bytes a point); without, memory does
+        not grow with the run (the report's statistics are bounded either way).
+
+    Memory.  As the runner's extra columns (``names``, :meth:`open`, :meth:`fill`:
+    :mod:`formation_fmu.cosim.output`) the link keeps its columns of the rows not
+    yet handed to the run's sinks only (one chunk); the report's figures are
+    running counts (points per mode, faults), the first and last
+    :data:`TRANSITIONS_KEPT` transitions per robot and bounded latency statistics
+    (:class:`.stats.Samples`): nothing grows with the run but the history asked for.
     """
 
     def __init__(self, specs, start_time, stop_time, step_size, hold_time=0.02, max_age=0.002,
-                 bind="127.0.0.1", connect_timeout=10.0, echo=print, spin=0.0):
+                 bind="127.0.0.1", connect_timeout=10.0, echo=print, spin=0.0, every=1,
+                 history=True):
         for name, v in (("hold_time", hold_time), ("max_age", max_age),
                         ("connect_timeout", connect_timeout), ("spin", spin)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
@@ -273,18 +331,25 @@ class Link:
         self.mv = memoryview(self.buf)
         self.peers = []
         try:
-            for s in specs:
-                p = _Peer(s, bind, self.n + 1)
+            for i, s in enumerate(specs):
+                p = _Peer(s, bind, self.n + 1, i * len(COLUMNS))
                 p.session = self.session
                 self.peers.append(p)
         except LinkError:
             self.close()
             raise
+        from .stats import Samples
+        self.every = int(every)
+        self.names = [f"{p.spec.component}.{c}" for p in self.peers for c in COLUMNS]
+        self.ring = None                          # the columns of the rows not handed over
+        self.history = bool(history)
         n = self.n + 1
-        self.wake_ns = np.zeros(n, np.int64)      # the wait for point k ended
-        self.ready_ns = np.zeros(n, np.int64)     # inputs of point k set (hook returns)
-        self.entry_ns = np.zeros(n, np.int64)     # hook of point k entered
-        self.sent_ns = np.zeros(n, np.int64)      # commands of point k sent
+        # per point: hook entered, commands sent, wait ended, inputs set (hook returns)
+        self.raw = np.zeros((TIMING_BLOCK, 4), np.int64)     # the last TIMING_BLOCK points
+        self.raw_blocks = []                                 # earlier ones (history)
+        self.lat = np.zeros((TIMING_BLOCK, len(LATENCIES)), np.int64)
+        self.n_lat = 0
+        self.latency = {name: Samples(n) for name in LATENCIES}
         self.missed = 0                           # points that went on at the deadline
         self.late = 0                             # points entered after their deadline
         self.max_lateness = 0.0
@@ -295,6 +360,62 @@ class Link:
     def __repr__(self):
         return "the robot link (" + ", ".join(f"{p.spec.component} = {p.spec.url}"
                                           for p in self.peers) + ")"
+
+    # -- the runner's extra columns (formation_fmu.cosim.output) ------------------------
+    def open(self, capacity):
+        """Hold the link's columns of *capacity* rows (the runner's row buffer)."""
+        self.ring = np.full((capacity, len(self.names)), np.nan)
+
+    def fill(self, block, row):
+        """Write the link's columns of rows ``row ..`` into *block*; forget them."""
+        ring = self.ring
+        slots = np.arange(row, row + len(block)) % len(ring)
+        block[:] = ring[slots]
+        ring[slots] = np.nan
+
+    def _slot(self, k):
+        """The ring row of point *k*'s row, or None (a point without a row, no ring)."""
+        if self.ring is None:
+            return None
+        every = self.every
+        if k % every == 0:
+            row = k // every
+        elif k == self.n:
+            row = k // every + 1
+        else:
+            return None
+        return self.ring[row % len(self.ring)]
+
+    # -- timings ---------------------------------------------------------------------------
+    def _timing(self, col):
+        if not self.history:
+            raise RuntimeError("the link keeps every point's timings only with history=True "
+                               "(run(..., keep=True)); report()['latency'] has their statistics")
+        k = self.k
+        parts = self.raw_blocks + [self.raw[:k % TIMING_BLOCK + 1]] if k >= 0 else []
+        return (np.concatenate(parts)[:, col] if parts else np.zeros(0, np.int64))
+
+    wake_ns = property(lambda self: self._timing(2), doc="[ns] the wait for point k ended")
+    ready_ns = property(lambda self: self._timing(3), doc="[ns] point k's inputs set")
+    entry_ns = property(lambda self: self._timing(0), doc="[ns] point k's hook entered")
+    sent_ns = property(lambda self: self._timing(1), doc="[ns] point k's commands sent")
+
+    def _latency(self, k, entry, sent):
+        """Point k - 1's latencies (:meth:`latencies`), now that point k's commands are sent."""
+        prev = self.raw[(k - 1) % TIMING_BLOCK]
+        wake, ready = int(prev[2]), int(prev[3])
+        self.lat[self.n_lat] = (sent - wake, ready - wake, entry - ready, sent - entry)
+        self.n_lat += 1
+        if self.n_lat == TIMING_BLOCK:     # here, between the commands and the wait:
+            self._flush_latency()          # the statistics' work is not inside a step
+        for p in self.peers:
+            if p.n_one_way >= TIMING_BLOCK // 2:
+                p.flush_one_way()
+
+    def _flush_latency(self):
+        for i, name in enumerate(LATENCIES):
+            self.latency[name].add(self.lat[:self.n_lat, i])
+        self.n_lat = 0
 
     # -- before the run ------------------------------------------------------------------
     def connect(self):
@@ -333,26 +454,39 @@ class Link:
         entry = clock_ns()
         k, t = step.index, step.time
         self.k = k
-        self.entry_ns[k] = entry
+        i = k % TIMING_BLOCK
+        if i == 0 and k and self.history:
+            self.raw_blocks.append(self.raw.copy())
+        raw = self.raw[i]
+        raw[:] = (entry, 0, 0, 0)
+        rec = self._slot(k)
+        self.rec = rec
         peers = self.peers
         if k == 0:                       # the robots start at the first command, sent
             self.tau0 = [(step.get(p.spec.torque[0]), step.get(p.spec.torque[1]))
                          for p in peers]          # with the second: after the first doStep
         elif k == 1:
             self.S0 = entry * 1e-9
+            rec0 = self._slot(0)
             for p, tau in zip(peers, self.tau0):
                 p.good = tau
                 p.send(0, self.t0, tau, time.monotonic_ns())
-                p.rec["tau_l"][0], p.rec["tau_r"][0] = tau
-                p.rec["link_mode"][0] = 0
+                if rec0 is not None:
+                    c = p.column + _TAU
+                    rec0[c], rec0[c + 1] = tau
+                    rec0[p.column + _MODE] = 0
+                p.points[0] += 1
         if k and not step.last:
             for p in peers:
                 self._command(p, step, t, entry * 1e-9)
-        self.sent_ns[k] = clock_ns()
+        sent = clock_ns()
+        raw[1] = sent
+        if k:
+            self._latency(k, entry, sent)
         self.t_point = t
         if k:
             self._wait(k, t)
-        self.wake_ns[k] = clock_ns()
+        raw[2] = clock_ns()
         limit = t - self.max_age - 1e-9 * self.h
         due = t + 1e-9 * self.h
         for p in peers:
@@ -365,24 +499,27 @@ class Link:
             p.current = m
             p.fresh = m is not None and m.t >= limit
             if p.fresh:
-                p.fresh_wall = self.wake_ns[k] * 1e-9
+                p.fresh_wall = raw[2] * 1e-9
             if p.fresh and m is not p.used:
                 values = m.values
                 for i, name in p.spec.feeds:
                     step.set(name, values[i])
                 p.used = m
-            rec = p.rec
-            if m is not None:
-                for i, name in enumerate(STATE_NAMES):
-                    rec[name][k] = m.values[i]
-                rec["state_age"][k] = t - m.t
+            if m is not None and rec is not None:
+                c = p.column
+                rec[c:c + len(STATE_NAMES)] = m.values
+                rec[c + _AGE] = t - m.t
         if step.last:
             now_ns = time.monotonic_ns()
             for p in peers:
                 p.send(P.END, t, (0.0, 0.0), now_ns)
-                p.rec["tau_l"][k] = p.rec["tau_r"][k] = 0.0
-                p.rec["link_mode"][k] = MODES.index(p.mode)
-        self.ready_ns[k] = clock_ns()
+                mode = MODES.index(p.mode)
+                if rec is not None:
+                    c = p.column + _TAU
+                    rec[c] = rec[c + 1] = 0.0
+                    rec[p.column + _MODE] = mode
+                p.points[mode] += 1
+        raw[3] = clock_ns()
 
     def _command(self, p, step, t, now):
         """Send robot *p* its command for *t*: the controller's torque, held, or zero."""
@@ -397,9 +534,12 @@ class Link:
         if mode != p.mode:
             self._transition(p, t, now, mode)
         p.send(flags, t, tau, time.monotonic_ns())
-        k = self.k
-        p.rec["tau_l"][k], p.rec["tau_r"][k] = tau
-        p.rec["link_mode"][k] = MODES.index(mode)
+        rec, i = self.rec, MODES.index(mode)
+        if rec is not None:
+            c = p.column + _TAU
+            rec[c], rec[c + 1] = tau
+            rec[p.column + _MODE] = i
+        p.points[i] += 1
 
     def _transition(self, p, t, now, mode):
         age = (t - p.current.t) if p.current is not None else math.nan
@@ -410,7 +550,7 @@ class Link:
                             f"{self.hold_time:g} s: zero torque"}[mode]
         entry = {"robot": p.id, "t": t, "wall": now - self.S0, "from": p.mode, "to": mode,
                  "why": why}
-        p.transitions.append(entry)
+        p.add_transition(entry)
         p.mode = mode
         if self.echo is not None:
             self.echo(f"link: robot {p.id} ({p.spec.component}) t = {t:.3f} s, wall "
@@ -500,9 +640,7 @@ class Link:
             p.accepted += 1
             p.state, p.state_rx_ns = m, rx
             p.queue.append(m)
-            if p.n_one_way < len(p.one_way_ns):
-                p.one_way_ns[p.n_one_way] = rx - m.sent_ns
-                p.n_one_way += 1
+            p.one_way_ns(rx, m.sent_ns)
 
     # -- after the run -------------------------------------------------------------------
     def end(self):
@@ -518,7 +656,8 @@ class Link:
 
     def latencies(self):
         """Per-step controller latency [ns] from the end of the wait of point k to the
-        commands of point k+1 sent (receive, set, doStep, get, send), and its parts."""
+        commands of point k+1 sent (receive, set, doStep, get, send), and its parts: every
+        point's (``history=True``; RuntimeError without)."""
         k = self.k
         if k < 1:
             return {}
@@ -530,21 +669,23 @@ class Link:
 
     def report(self):
         """Plain data: per robot counts, transitions and one-way latency; the step latency."""
-        from .stats import describe_ns
         robots = []
         for p in self.peers:
             counts = dict(p.counts)
             counts["lost"] = p.track.lost
-            modes = p.rec["link_mode"][:self.k + 1]
             robots.append({
                 "robot_id": p.id, "url": p.spec.url, "component": p.spec.component,
                 "received": p.received, "accepted": p.accepted, "sent": p.sent,
                 "send_errors": p.send_errors, "seq_first": p.track.first,
                 "seq_last": p.track.last, "seq_sent": p.seq,
-                "faults": counts, "transitions": p.transitions, "sessions": p.sessions,
-                "points": {m: int(np.sum(modes == i)) for i, m in enumerate(MODES)},
-                "one_way_us": describe_ns(p.one_way_ns[:p.n_one_way])})
-        lat = {name: describe_ns(v) for name, v in self.latencies().items()}
+                "faults": counts, "transitions": p.transitions,
+                "transitions_count": p.n_transitions, "sessions": p.sessions,
+                "points": dict(zip(MODES, p.points)),
+                "one_way_us": p.one_way_stats()})
+        if self.n_lat:
+            self._flush_latency()
+        lat = ({name: s.describe() for name, s in self.latency.items()}
+               if self.k >= 1 else {})
         return {"hold_time": self.hold_time, "max_age": self.max_age, "step_size": self.h,
                 "points": self.k + 1, "points_missed_deadline": self.missed,
                 "points_late": self.late, "max_lateness": self.max_lateness,
@@ -563,53 +704,22 @@ class Link:
             modes = ", ".join(f"{k} {v}" for k, v in rb["points"].items())
             lines.append(f"  robot {rb['robot_id']} ({rb['component']}, {rb['url']}): "
                          f"received {rb['received']}, used {rb['accepted']}; faults: {faults}; "
-                         f"points {modes}; transitions {len(rb['transitions'])}")
+                         f"points {modes}; transitions {rb['transitions_count']}")
         if "step" in r["latency"]:
             lines.append("  controller step (receive, set, doStep, get, send): "
                          + format_us(r["latency"]["step"]))
         return "\n".join(lines)
 
-    def columns(self):
-        """``{"component.var": array over the points}``: the state used, the command sent,
-        the mode (0 connected, 1 holding, 2 safe stop) and the state's age [s]."""
-        out = {}
-        for p in self.peers:
-            for name, a in p.rec.items():
-                out[f"{p.spec.component}.{name}"] = a
-        return out
-
-
-def merge(data, link, start_time, step_size):
-    """The runner's rows with the link's columns added (matched by the point of each row)."""
-    cols = link.columns()
-    k = np.rint((data["time"] - start_time) / step_size).astype(np.intp)
-    names = list(data.dtype.names) + [c for c in cols if c not in data.dtype.names]
-    out = np.zeros(len(data), np.dtype([(n, np.float64) for n in names]))
-    for n in data.dtype.names:
-        out[n] = data[n]
-    for n, a in cols.items():
-        out[n] = a[np.clip(k, 0, len(a) - 1)]
-    return out
-
-
-def write_csv(data, path):
-    """Rows of a structured array as the runner writes its CSV (:class:`~formation_fmu.cosim.sinks.CsvSink`:
-    the header quoted where needed, every float as ``repr`` writes it)."""
-    from ..cosim.sinks import CsvSink
-    names = data.dtype.names
-    sink = CsvSink(path, names)
-    try:
-        if len(data):
-            sink.write(data.view(np.float64).reshape(len(data), len(names)))
-    finally:
-        sink.close()
-
 
 def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         output_interval=None, outputs=None, parameters=None, hold_time=0.02, max_age=0.002,
-        bind="127.0.0.1", connect_timeout=10.0, csv_path=None, echo=print, on_step=None,
-        spin=0.0):
+        bind="127.0.0.1", connect_timeout=10.0, csv_path=None, npy_path=None, keep=True,
+        echo=print, on_step=None, spin=0.0):
     """Run *system* with robots on the network in place of its plants.
+
+    The rows (the system's and the link's columns) go to the output files as the run
+    goes, a chunk at a time, through the runner's sinks (:mod:`formation_fmu.cosim.output`):
+    the link's columns are filled into each chunk when the runner hands it over.
 
     Parameters
     ----------
@@ -621,8 +731,14 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         plant are the link's columns (always recorded).
     hold_time, max_age, bind, connect_timeout, spin
         See :class:`Link`.
-    csv_path : path, optional
-        Written at the end (the rows kept on a failure too).
+    csv_path, npy_path : path, optional
+        The rows' CSV or .npy file, written as the run goes (every complete chunk
+        kept after a failure or an interrupt).
+    keep : bool
+        Keep the rows in memory too (default; the result's ``data``) and every
+        point's timings (:class:`Link` ``history``).  ``keep=False`` with a file:
+        memory bounded however long the run; the result's ``rows`` reads the file
+        back (``data`` reads all of it when first used).
     echo : callable or None
     on_step : callable, optional
         Another ``on_step`` hook (e.g. a scenario's schedule), called after the link's.
@@ -637,14 +753,17 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
     ------
     ValueError
         bad robots or options (before anything ran).
+    formation_fmu.cosim.SetupError
+        bad options of the runner (``keep=False`` without a file, ...).
     LinkError
         a robot did not answer.
-    formation_fmu.cosim.FMUError, formation_fmu.hil.HookError, formation_fmu.cosim.Interrupted
-        as :func:`formation_fmu.simulate`; ``.result`` holds the merged rows,
+    formation_fmu.cosim.FMUError, formation_fmu.hil.HookError, formation_fmu.cosim.Interrupted, formation_fmu.cosim.OutputError
+        as :func:`formation_fmu.simulate`; ``.result`` holds the rows (with the
+        link's columns; None with ``keep=False``: they are in the file),
         ``.link`` the link; every robot was sent END.
     """
     from ..hil import HookError
-    from ..cosim import FMUError, Interrupted, RunResult, Simulation
+    from ..cosim import FMUError, Interrupted, OutputError, SetupError, Simulation
     reduced, specs = plan(system, robots, bind)
     replaced = {s.component for s in specs}
     if outputs is not None:
@@ -655,11 +774,14 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         if bad:
             raise ValueError(f"parameter {bad[0]}: {bad[0].partition('.')[0]} is a robot on the "
                              "link; give its parameters to `formation hil robot --set`")
+    if not keep and csv_path is None and npy_path is None:
+        raise SetupError("keep=False keeps the rows nowhere: give csv_path or npy_path")
     sim = Simulation(reduced, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
                      outputs=outputs or None, output_interval=output_interval,
                      parameters=parameters)
     link = Link(specs, sim.start, sim.stop, sim.h, hold_time=hold_time, max_age=max_age,
-                bind=bind, connect_timeout=connect_timeout, echo=echo, spin=spin)
+                bind=bind, connect_timeout=connect_timeout, echo=echo, spin=spin,
+                every=sim.every, history=keep)
     link.simulation = sim             # its parameter values (sim.value), for the metrics
     done = False
     try:
@@ -671,21 +793,14 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
             both.__qualname__ = f"{link!r} + {on_step!r}"
             hook = link if on_step is None else both
             with quiet_gc():
-                res = sim.run(progress=False, on_step=hook)
+                res = sim.run(progress=False, on_step=hook, csv_path=csv_path,
+                              npy_path=npy_path, keep=keep, columns=link)
             done = True
-        except (FMUError, HookError, Interrupted) as exc:
-            if exc.result is not None:
-                exc.result = merge(exc.result, link, sim.start, sim.h)
-                if csv_path is not None:
-                    write_csv(exc.result, csv_path)
+        except (FMUError, HookError, Interrupted, OutputError) as exc:
             exc.link = link
             raise
     finally:
         if not done:
             link.end()
         link.close()
-    data = merge(res.data, link, sim.start, sim.h)
-    if csv_path is not None:
-        write_csv(data, csv_path)
-        res.summary.csv_path = str(csv_path)
-    return RunResult(data, res.summary), link
+    return res, link
