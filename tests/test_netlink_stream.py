@@ -210,6 +210,7 @@ def test_an_interrupted_long_run_keeps_its_rows_in_small_memory(paper_ssp, tmp_p
             if ctl.poll() is None:
                 ctl.kill()
                 ctl.communicate()
+    print(f"VmRSS {rss} KiB at {_rows_in(path)} rows of 3,600,001")
     assert rss < 250 * 1024, rss
     assert ctl.returncode == 128 + signum, stderr
     by = " by SIGTERM" if signum == signal.SIGTERM else ""
