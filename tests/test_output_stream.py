@@ -7,7 +7,9 @@
 * the report from results.npy equals the report from results.csv (summary and
   figures, byte for byte), and the block-by-block metrics equal the metrics of
   the whole array;
-* figures of a long run are drawn from every k-th row and the last one.
+* figures of a long run are drawn from every k-th row and the last one;
+* a run's extra columns (``columns``, the robot link's) are filled once per row as the
+  chunk is handed over, after the recorded variables, which stay bit for bit the same.
 """
 import json
 import os
@@ -180,3 +182,47 @@ def test_long_runs_are_drawn_from_every_kth_row_and_the_last(tmp_path, n, most):
     want = list(range(0, n, k)) + ([n - 1] if (n - 1) % k else [])
     assert np.array_equal(plot["time"], table[want, 0])
     assert len(plot) <= most + 1 and list(plot.dtype.names) == pose_columns([pair])
+
+
+class _RowNumbers:
+    """Extra columns of a run (formation_fmu.cosim.output): each row's number and its
+    recorded time as the on_step hook saw it at that row's point."""
+
+    names = ["extra.row", "extra.hook_time"]
+
+    def __init__(self, every, n):
+        self.every, self.n, self.seen = every, n, {}
+
+    def open(self, capacity):
+        self.capacity = capacity
+
+    def hook(self, step):
+        k = step.index
+        if k % self.every == 0 or k == self.n:
+            self.seen[k // self.every + (1 if k % self.every else 0)] = step.time
+
+    def fill(self, block, row):
+        assert len(block) <= self.capacity
+        for i in range(len(block)):
+            block[i] = (row + i, self.seen.pop(row + i))
+
+
+@pytest.mark.parametrize("fmt, interval", [("csv", None), ("npy", 0.003)])
+def test_extra_columns_go_to_every_sink_after_the_recorded_ones(native_system, kept, tmp_path,
+                                                                fmt, interval):
+    """A run's ``columns``: filled once per row when the chunk is handed over, after the
+    recorded variables in memory and in the file; the recorded rows are those of a run
+    without them, bit for bit (every step over three chunks; an output interval)."""
+    path = tmp_path / f"r.{fmt}"
+    sim = Simulation(native_system, stop_time=2.5, output_interval=interval)
+    cols = _RowNumbers(sim.every, sim.n)
+    res = sim.run(progress=False, on_step=cols.hook, columns=cols, **{f"{fmt}_path": path})
+    names = list(kept.data.dtype.names)
+    assert list(res.data.dtype.names) == names + cols.names
+    back = RowFile(path).read()
+    assert_same_rows(back, res.data)
+    plain = kept.data if interval is None else Simulation(
+        native_system, stop_time=2.5, output_interval=interval).run(progress=False).data
+    assert_same_rows(res.data[names], plain)
+    assert np.array_equal(res.data["extra.row"], np.arange(len(plain)))
+    assert np.array_equal(res.data["extra.hook_time"], plain["time"]) and not cols.seen
