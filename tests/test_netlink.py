@@ -231,9 +231,10 @@ def test_faults_through_the_proxy(paper, paper_ssp, tmp_path, name):
             assert rb["points"]["connected"] > 0
 
 
-def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path):
+def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path, monkeypatch):
     """A robot process killed and started again on its port: hold, safe stop, a new session."""
     import threading
+    monkeypatch.setenv("TMPDIR", str(tmp_path))    # what the killed robot leaves stays here
     with launch.children() as kids:
         kids.append(launch.robot(paper_ssp, 1))
         url = kids[0].url
@@ -258,8 +259,9 @@ def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path):
     _check_rules(res.data, link)
 
 
-def test_robot_stops_by_itself_when_the_controller_dies(paper_ssp, tmp_path):
+def test_robot_stops_by_itself_when_the_controller_dies(paper_ssp, tmp_path, monkeypatch):
     """SIGKILL the controller process: the robot commands zero torque after its timeout."""
+    monkeypatch.setenv("TMPDIR", str(tmp_path))    # what the killed controller leaves stays here
     log, trace = tmp_path / "r.json", tmp_path / "r.csv"
     with launch.children() as kids:
         robot = launch.robot(paper_ssp, 1, "--once", "--timeout", "0.05", "--log", str(log),

@@ -217,11 +217,14 @@ def test_sweep_on_a_cli_cluster_survives_a_killed_worker(fmu_dir, tmp_path, port
     sched_file = tmp_path / "scheduler.json"
     log = open(tmp_path / "dask.log", "w")
     procs = []
+    # the killed worker cannot clean up: its temporary files stay in the test's folder
+    (tmp_path / "tmp").mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp_path / "tmp")}
     try:
         procs.append(subprocess.Popen(
             [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
              "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(sched_file)],
-            stdout=log, stderr=subprocess.STDOUT,
+            stdout=log, stderr=subprocess.STDOUT, env=env,
             start_new_session=True))
         deadline = time.monotonic() + 60
         while not sched_file.is_file() and time.monotonic() < deadline:
@@ -232,7 +235,7 @@ def test_sweep_on_a_cli_cluster_survives_a_killed_worker(fmu_dir, tmp_path, port
                 [str(DASK), "worker", address, "--name", name, "--nworkers", "1",
                  "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard",
                  "--dashboard-address", "127.0.0.1:0"],
-                stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
+                stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True))
         with Client(address, timeout=30) as c:
             c.wait_for_workers(2, timeout=60)
             names = {a: w["name"] for a, w in c.scheduler_info()["workers"].items()}

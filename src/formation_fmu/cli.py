@@ -419,9 +419,11 @@ def console(argv=None):
     import shutil
     import signal
     import tempfile
-    # multiprocessing's own folder (the socket of the forkserver a sweep starts) stays
-    # outside the root: multiprocessing removes it at exit, after the root is gone
-    multiprocessing.util.get_temp_dir()
+    # the commands on dask: multiprocessing's own folder (the socket of the forkserver the
+    # sweep's workers are forked from) outside the root; multiprocessing removes it at exit,
+    # after the root is gone
+    if {"sweep", "ablations"} & set(sys.argv[1:] if argv is None else argv):
+        multiprocessing.util.get_temp_dir()
     root = tempfile.mkdtemp(prefix="formation_")
     tempfile.tempdir = os.environ["TMPDIR"] = root
     try:
