@@ -194,7 +194,7 @@ def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_
             echo(result.summary.format())
         return result, report_run(sim, result, out, echo=echo, pairs=pairs)
     except OSError as exc:
-        raise ReportError(exc, _kept(path, out)) from None
+        raise ReportError(exc, kept_files(path, out)) from None
     except KeyboardInterrupt as exc:
         signum = signum_of(exc)
         if not (out / SUMMARY_FILE).exists():
@@ -202,10 +202,10 @@ def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_
             summary["failure"] = (f"interrupted by {signal_name(signum)} after the run, before "
                                   "the report was complete")
             write_summary(out, summary)
-        raise Stopped(signum, _kept(path, out)) from None
+        raise Stopped(signum, kept_files(path, out)) from None
 
 
-def _kept(path, out):
+def kept_files(path, out):
     """The run's files that exist: its output file, summary.json, the figures."""
     return [p for p in (path, out / SUMMARY_FILE, *(out / f for f in FIGURE_FILES))
             if p.exists()]

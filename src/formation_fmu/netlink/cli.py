@@ -260,7 +260,7 @@ def run_linked_command(args):
     from ..hil import HookError
     from ..cosim import FMUError, Interrupted, OutputError, SetupError
     from ..errors import os_problem
-    from ..pipeline import ReportError, _kept, output_file, report_run, stop_status
+    from ..pipeline import ReportError, kept_files, output_file, report_run, stop_status
     from ..report import FIGURE_FILES, SUMMARY_FILE, summary_dict, write_summary
     from ..ssp.errors import SSPError
     from ..ssp.reader import read_system
@@ -334,7 +334,7 @@ def run_linked_command(args):
         summary["link"] = link.report()
         write_summary(out, realtime(summary))
     except OSError as exc:
-        return fail(1, ReportError(exc, _kept(target, out)))
+        return fail(1, ReportError(exc, kept_files(target, out)))
     print(f"wrote {out}/ (results.{fmt}, summary.json"
           + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "") + ")")
     return 0
