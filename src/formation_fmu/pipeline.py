@@ -139,6 +139,27 @@ def output_file(out_dir, path=None, output_format="csv"):
     return Path(path) if path else Path(out_dir) / f"results.{output_format}"
 
 
+def start_output(out_dir, path=None, output_format="csv"):
+    """Before a run: an earlier run's report in *out_dir* removed; returns the output file
+    (:func:`output_file`) and the run's keyword for it (``{"csv_path": file}`` or
+    ``{"npy_path": file}``)."""
+    out = Path(out_dir)
+    for name in (SUMMARY_FILE, *FIGURE_FILES):
+        (out / name).unlink(missing_ok=True)
+    target = output_file(out, path, output_format)
+    return target, ({"csv_path": target} if output_format == "csv" else {"npy_path": target})
+
+
+def write_failure_summary(out_dir, summary):
+    """summary.json of a run that failed, if it can be written (the run's own failure is
+    the one to report, not this one's)."""
+    try:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        write_summary(out_dir, summary)
+    except OSError:
+        pass
+
+
 def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_time=None,
                    on_step=None, pairs=None, output_format="csv"):
     """Run *sim* and write its report: the stages after loading, each stopped cleanly.
@@ -174,20 +195,13 @@ def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_
         Ctrl-C or SIGTERM while the report was written.
     """
     out = Path(out_dir)
-    path = output_file(out, csv_path, output_format)
-    files = {"csv_path": path} if output_format == "csv" else {"npy_path": path}
-    for name in (SUMMARY_FILE, *FIGURE_FILES):       # an earlier run's report
-        (out / name).unlink(missing_ok=True)
+    path, files = start_output(out, csv_path, output_format)
     try:
         result = sim.run(progress=progress, real_time=real_time, on_step=on_step, keep=False,
                          **files)
     except (FMUError, HookError, Interrupted, OutputError) as exc:
         if exc.summary is not None:
-            out.mkdir(parents=True, exist_ok=True)
-            try:
-                write_summary(out, summary_dict(exc.summary, {}))
-            except OSError:
-                pass            # the run's own failure is the one to report
+            write_failure_summary(out, summary_dict(exc.summary, {}))
         raise
     try:
         if echo is not None:

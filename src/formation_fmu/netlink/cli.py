@@ -260,8 +260,9 @@ def run_linked_command(args):
     from ..hil import HookError
     from ..cosim import FMUError, Interrupted, OutputError, SetupError
     from ..errors import os_problem
-    from ..pipeline import ReportError, kept_files, output_file, report_run, stop_status
-    from ..report import FIGURE_FILES, SUMMARY_FILE, summary_dict, write_summary
+    from ..pipeline import (ReportError, kept_files, report_run, start_output, stop_status,
+                            write_failure_summary)
+    from ..report import summary_dict, write_summary
     from ..ssp.errors import SSPError
     from ..ssp.reader import read_system
     from .controller import LinkError, run
@@ -291,10 +292,7 @@ def run_linked_command(args):
             schedule = ScheduleHook(sf)
         system = read_system(path, fmu_search=(Path(build_dir) / "fmus",))
         out = Path(args.out or Path("results") / f"{system.name}_hil")
-        target = output_file(out, args.csv, fmt)
-        files = {"csv_path": target} if fmt == "csv" else {"npy_path": target}
-        for name in (SUMMARY_FILE, *FIGURE_FILES):       # an earlier run's report
-            (out / name).unlink(missing_ok=True)
+        target, files = start_output(out, args.csv, fmt)
         result, link = run(system, urls, stop_time=args.stop_time, step_size=args.step_size,
                            algorithm=args.algorithm or (sf.algorithm if sf else "jacobi"),
                            output_interval=args.output_interval, outputs=args.outputs,
@@ -314,11 +312,7 @@ def run_linked_command(args):
             if getattr(exc, "link", None) is not None:
                 summary["link"] = exc.link.report()
                 realtime(summary)
-            try:
-                out.mkdir(parents=True, exist_ok=True)
-                write_summary(out, summary)
-            except OSError:
-                pass            # the run's own failure is the one to report
+            write_failure_summary(out, summary)
         if getattr(exc, "link", None) is not None:
             print(exc.link.format())
         return fail(*stop_status(exc))
