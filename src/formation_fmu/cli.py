@@ -147,8 +147,7 @@ def _cmd_run(args):
               "--real-time)", file=sys.stderr)
         return 2
     try:
-        rt = realtime_context(args, "formation run",
-                              lambda line: print(line, file=sys.stderr, flush=True))
+        rt = realtime_context(args, "formation run")
     except ValueError as exc:
         print(f"formation run: {exc}", file=sys.stderr)
         return 2

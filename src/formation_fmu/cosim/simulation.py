@@ -279,10 +279,15 @@ class Simulation:
             if on_step is not None and not callable(on_step):
                 raise SetupError(f"on_step = {on_step!r} is not callable")
         loop = resolve_loop(loop)
-        if not keep and csv_path is None and npy_path is None:
-            raise SetupError("keep=False keeps the rows nowhere: give csv_path or npy_path")
+        check_kept(keep, csv_path, npy_path)
         return Run(self, csv_path, progress, real_time, on_step, loop, npy_path=npy_path,
                    keep=keep, columns=columns).execute()
+
+
+def check_kept(keep, csv_path, npy_path):
+    """SetupError unless the rows go somewhere: kept in memory or written to a file."""
+    if not keep and csv_path is None and npy_path is None:
+        raise SetupError("keep=False keeps the rows nowhere: give csv_path or npy_path")
 
 
 def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm="jacobi",

@@ -18,11 +18,12 @@ def add_realtime_options(p, who):
                    help=f"pin {who} to CPU K (as `taskset -c K`); a notice when refused")
 
 
-def realtime_context(args, who, echo):
-    """The :class:`formation_fmu.realtime.RealTime` the options ask for (ValueError: bad)."""
+def realtime_context(args, who):
+    """The :class:`formation_fmu.realtime.RealTime` the options ask for (ValueError: bad);
+    its notices are lines on stderr."""
     from ..realtime import RealTime
-    return RealTime(getattr(args, "rt_priority", None), getattr(args, "cpu", None), echo=echo,
-                    who=who)
+    return RealTime(getattr(args, "rt_priority", None), getattr(args, "cpu", None),
+                    echo=lambda line: print(line, file=sys.stderr, flush=True), who=who)
 
 
 def add_run_options(p):
@@ -160,8 +161,7 @@ def robot_command(args):
     if not 0 <= port <= 65535:
         return _fail(f"--port {port}: must be in 0 .. 65535")
     try:
-        rt = realtime_context(args, "formation hil robot",
-                              lambda line: print(line, file=sys.stderr, flush=True))
+        rt = realtime_context(args, "formation hil robot")
     except ValueError as exc:
         return _fail(exc)
     overrides = {}
@@ -386,8 +386,7 @@ def proxy_command(args):
         proxy = FaultProxy((socket.gethostbyname(host), port), (lhost, lport),
                            Faults.parse(args.to_robot), Faults.parse(args.to_controller),
                            [_window(w) for w in args.silent], args.seed)
-        rt = realtime_context(args, "formation hil proxy",
-                              lambda line: print(line, file=sys.stderr, flush=True))
+        rt = realtime_context(args, "formation hil proxy")
     except (ValueError, OSError) as exc:
         print(f"formation hil proxy: {exc}", file=sys.stderr)
         return 2

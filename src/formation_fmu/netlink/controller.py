@@ -763,7 +763,8 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         ``.link`` the link; every robot was sent END.
     """
     from ..hil import HookError
-    from ..cosim import FMUError, Interrupted, OutputError, SetupError, Simulation
+    from ..cosim import FMUError, Interrupted, OutputError, Simulation
+    from ..cosim.simulation import check_kept
     reduced, specs = plan(system, robots, bind)
     replaced = {s.component for s in specs}
     if outputs is not None:
@@ -774,8 +775,7 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         if bad:
             raise ValueError(f"parameter {bad[0]}: {bad[0].partition('.')[0]} is a robot on the "
                              "link; give its parameters to `formation hil robot --set`")
-    if not keep and csv_path is None and npy_path is None:
-        raise SetupError("keep=False keeps the rows nowhere: give csv_path or npy_path")
+    check_kept(keep, csv_path, npy_path)         # before any robot is contacted
     sim = Simulation(reduced, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
                      outputs=outputs or None, output_interval=output_interval,
                      parameters=parameters)
