@@ -66,8 +66,9 @@ def _cmd_write_ssp(args):
     spec = where.pop(0) if len(where) == 2 or (where and where[0].endswith(".toml")) \
         else args.scenario
     try:
-        sf = None if spec in SCENARIOS and not args.native else resolve(spec)
-        if sf is None and (spec not in SCENARIOS or args.native):
+        python_scenario = spec in SCENARIOS and not args.native   # its SSP files, no FMUs
+        sf = None if python_scenario else resolve(spec)
+        if sf is None and not python_scenario:
             print(f"formation write-ssp: unknown scenario {spec!r}; known: "
                   f"{', '.join(_builtin_names())}, or a .toml file", file=sys.stderr)
             return 2

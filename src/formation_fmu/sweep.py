@@ -464,17 +464,18 @@ def local_cluster(workers):
     from dask.distributed import LocalCluster
     global _forkserver_env
     method = worker_start_method()
+    starts_forkserver = method == "forkserver" and _forkserver_env is None
     config = {**CLUSTER_CONFIG, "distributed.worker.multiprocessing-method": method}
     with dask.config.set(config):
         from distributed.utils import get_mp_context
-        get_mp_context()           # dask sets its own forkserver preload once: ours, after it
-        if method == "forkserver" and _forkserver_env is None:
-            get_mp_context().set_forkserver_preload(WORKER_MODULES)
+        context = get_mp_context()   # dask sets its own forkserver preload once: ours, after it
+        if starts_forkserver:
+            context.set_forkserver_preload(WORKER_MODULES)
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=None,
                                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                                silence_logs=logging.ERROR)
-    if method == "forkserver" and _forkserver_env is None:
+    if starts_forkserver:
         # the nannies set dask's pre-spawn variables (OMP_NUM_THREADS, ...) before the
         # forkserver started: this is its environment
         _forkserver_env = dict(os.environ)

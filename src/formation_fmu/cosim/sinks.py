@@ -16,6 +16,7 @@ field per column (``time``, ``component.variable``), so
 """
 import collections
 import csv
+import functools
 import importlib
 import io
 import struct
@@ -154,17 +155,15 @@ def format_rows(block):
     return ("\n".join(",".join(map(repr, r)) for r in block.tolist()) + "\n").encode("ascii")
 
 
+@functools.cache
 def compiled_format():
     """``format(block) -> bytes`` by ``_steploop.format_csv`` (same bytes as :func:`format_rows`),
-    or None when the extension was not built."""
+    or None when the extension was not built; the same function at every call."""
     try:        # a compiled module: no .py file for the layer check to read
         fn = importlib.import_module(f"{__package__}._steploop").format_csv
     except (ImportError, AttributeError):
         return None
-    return _COMPILED.setdefault(fn, lambda block: fn(block, block.shape[1]))
-
-
-_COMPILED = {}
+    return lambda block: fn(block, block.shape[1])
 
 
 class NpySink(_FileSink):
