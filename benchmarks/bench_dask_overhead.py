@@ -4,10 +4,10 @@
 Usage: python benchmarks/bench_dask_overhead.py [--runs 10] [--stop-time 10] [--rounds 2]
 
 Each round starts two LocalClusters of 2 worker processes one after the other,
-both through :func:`formation_fmu.sweep.local_cluster`: one with dask's
+both through :func:`formation_fmu.studies.sweep.local_cluster`: one with dask's
 defaults (only the workers' profiler off, as the sweep had it before), one with
-:data:`formation_fmu.sweep.CLUSTER_CONFIG`.  Each runs the same ``--runs``
-paper runs (:func:`formation_fmu.sweep.run_one`), and the CPU time of each
+:data:`formation_fmu.studies.sweep.CLUSTER_CONFIG`.  Each runs the same ``--runs``
+paper runs (:func:`formation_fmu.studies.sweep.run_one`), and the CPU time of each
 thread is read from ``/proc/self/task`` before the first run and after the
 last, in this process (the scheduler, the nannies and the client share its
 "IO loop" thread; the main thread waits for the results) and in each worker
@@ -26,9 +26,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from formation_fmu import sweep  # noqa: E402
-from formation_fmu.scenario_file import builtin  # noqa: E402
-from formation_fmu.scenario_run import fmu_folder  # noqa: E402
+from formation_fmu.studies import sweep  # noqa: E402
+from formation_fmu.scenarios.reader import builtin  # noqa: E402
+from formation_fmu.pipeline.scenario import fmu_folder  # noqa: E402
 
 #: What the sweep set before CLUSTER_CONFIG: dask's defaults, the profiler off.
 DEFAULTS = {"distributed.worker.profile.enabled": False}

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_fmu.build import build_all
-from formation_fmu.fmuhost import Slave
+from formation_fmu.build.python_fmus import build_all
+from formation_fmu.cosim.host import Slave
 
 TARGET_US = 30.0
 
@@ -53,7 +53,7 @@ INPUTS = {
 def build_peer(n_in, n_out, out_dir):
     from pythonfmu.builder import FmuBuilder
 
-    from formation_fmu.pythonfmu_export import fix_fmu
+    from formation_fmu.build.wrapper import fix_fmu
     src = Path(out_dir) / f"peer{n_in}x{n_out}.py"
     src.write_text(PEER.format(n_in=n_in, n_out=n_out))
     return fix_fmu(FmuBuilder.build_FMU(src, dest=out_dir))    # the FMUs' wrapper library

@@ -114,7 +114,7 @@ def time_raw_dostep(path, name, steps, inputs):
     """Median [us] of the raw fmi2DoStep call (inputs set once), each call timed."""
     import numpy as np
 
-    from formation_fmu.fmuhost import Slave
+    from formation_fmu.cosim.host import Slave
     s = Slave(path, name)
     s.initialize()
     if inputs:
@@ -136,7 +136,7 @@ def c_loop(rounds, steps):
     import zipfile
     from xml.etree import ElementTree as ET
 
-    from formation_fmu.build import MODELS
+    from formation_fmu.build.python_fmus import MODELS
     out = {m: [] for m in MODELS}
     with tempfile.TemporaryDirectory(prefix="bench_native_") as tmp:
         tmp = Path(tmp)
@@ -160,7 +160,7 @@ def c_loop(rounds, steps):
 def bench_fmus(rounds, steps):
     from bench_fmus import INPUTS, time_steps
 
-    from formation_fmu.build import MODELS
+    from formation_fmu.build.python_fmus import MODELS
     import numpy as np
     fmu = {"python": ROOT / "build" / "fmus", "native": ROOT / "build" / "fmus-native"}
     print(f"per FMU step through fmpy (setReal + doStep + getReal), {steps} steps per run, "

@@ -7,7 +7,7 @@ this process.  Each round runs two configurations, one after the other (the
 order alternates between rounds), on the same machine in the same state:
 
 normal      every process at normal priority, on any CPU, sleeping between steps
-rt          the real-time configuration of a rig (formation_fmu.realtime): the
+rt          the real-time configuration of a rig (formation_fmu.hil.realtime): the
             controller side at SCHED_FIFO --rt-priority on CPU --cpu-controller,
             both robots at the same priority on CPU --cpu-robots
             (``formation hil robot --rt-priority N --cpu K``), memory locked
@@ -59,10 +59,10 @@ CONFIGURATIONS = ("normal", "rt", "rt+spin")
 def one_run(system, ssp, seconds, config, args):
     """One configuration ``(name, spin)``: robots started (with its options), the run,
     their logs."""
-    from formation_fmu.netlink import launch
-    from formation_fmu.netlink.controller import run
-    from formation_fmu.netlink.stats import describe_ns
-    from formation_fmu.realtime import RealTime
+    from formation_fmu.hil.netlink import launch
+    from formation_fmu.hil.netlink.controller import run
+    from formation_fmu.hil.netlink.stats import describe_ns
+    from formation_fmu.hil.realtime import RealTime
     config, spin = config
     rt = config != "normal"
     opts = (["--rt-priority", str(args.rt_priority), "--cpu", str(args.cpu_robots),
@@ -101,8 +101,8 @@ def one_run(system, ssp, seconds, config, args):
 
 
 def show(r):
-    from formation_fmu.netlink.stats import format_us
-    from formation_fmu.realtime import describe
+    from formation_fmu.hil.netlink.stats import format_us
+    from formation_fmu.hil.realtime import describe
     rt = r["controller_real_time"]
     print(f"[{r['configuration']}, spin {r['spin'] * 1e6:g} us] {r['seconds']:g} s at 1 kHz (wall {r['wall_time']:.1f} s), "
           f"load average {r['load_average_before'][0]:.1f} before, "
@@ -122,7 +122,7 @@ def show(r):
 
 PEAK = """
 import inspect, sys, tempfile
-from formation_fmu.netlink.controller import run
+from formation_fmu.hil.netlink.controller import run
 from formation_fmu.ssp.reader import read_system
 
 
@@ -138,7 +138,7 @@ if "keep" in inspect.signature(run).parameters:       # streamed: as formation r
                     **{f"{fmt}_path": f"{out}/results.{fmt}"})
     link.report()
     print("run", hwm())
-    from formation_fmu.pipeline import report_run
+    from formation_fmu.pipeline.jobs import report_run
     report_run(link.simulation, res, out, echo=None, system=system)
     print("report", hwm())
 else:                                                  # before: rows in memory, CSV at the end
@@ -152,7 +152,7 @@ else:                                                  # before: rows in memory,
 def soak(ssp, stops, fmt="npy", pythonpath=None):
     """Peak memory of a robot-link run for each stop time (module documentation)."""
     import subprocess
-    from formation_fmu.netlink import launch
+    from formation_fmu.hil.netlink import launch
     env = dict(os.environ)
     if pythonpath:
         env["PYTHONPATH"] = str(Path(pythonpath).resolve())
@@ -199,7 +199,7 @@ def main(argv=None):
     ap.add_argument("--ssp", help="the system for both sides (default build/ssp/paper.ssp, "
                     "built if missing; build/ssp/paper-native.ssp: the native FMUs)")
     a = ap.parse_args(argv)
-    from formation_fmu.build import ensure_built
+    from formation_fmu.build.python_fmus import ensure_built
     from formation_fmu.ssp.reader import read_system
     ssp = a.ssp or ensure_built("build", echo=None)
     if a.soak:

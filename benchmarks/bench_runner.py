@@ -81,7 +81,7 @@ def bench_paper(repeat):
     from fmpy.ssp.simulation import simulate_ssp
 
     from formation_fmu.cosim import Simulation
-    from formation_fmu.build import ensure_built
+    from formation_fmu.build.python_fmus import ensure_built
     from formation_fmu.ssp.reader import read_system
 
     ssp = ensure_built(ROOT / "build", echo=None)
@@ -212,7 +212,7 @@ def _measure(Simulation, read_system, model, ssp, fmu):
 
 def compare(other_src, rounds):
     """This checkout's runner against the package in *other_src*: alternating rounds, one process."""
-    from formation_fmu.build import ensure_built
+    from formation_fmu.build.python_fmus import ensure_built
     from formation_fmu.cosim import Simulation
     from formation_fmu.ssp import model
     from formation_fmu.ssp.reader import read_system

@@ -5,7 +5,7 @@ Usage: python benchmarks/bench_scale.py [--sizes 2 5 10 20 50] [--stop-time 2] [
                                         [--native] [--loop auto|python|compiled] [--outputs C.V ...]
                                         [--plot docs/performance_scale.png]
 
-Each size n is ``formation_fmu.scenario_file.wedge_toml(n)`` (the shipped
+Each size n is ``formation_fmu.scenarios.reader.wedge_toml(n)`` (the shipped
 wedge50.toml for n = 50): 2 n + 1 FMU instances.  A run is the project's
 runner (Jacobi, every output recorded, no CSV) over ``--stop-time`` seconds at
 1 ms; the figure is the stepping loop's wall time (RunSummary.step_wall_time,
@@ -31,8 +31,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from formation_fmu.scenario_file import loads, wedge_toml  # noqa: E402
-from formation_fmu.scenario_run import fmu_folder, simulation  # noqa: E402
+from formation_fmu.scenarios.reader import loads, wedge_toml  # noqa: E402
+from formation_fmu.pipeline.scenario import fmu_folder, simulation  # noqa: E402
 
 
 def main(argv=None):
@@ -48,7 +48,7 @@ def main(argv=None):
                     help="record only these (default: every output of every FMU)")
     args = ap.parse_args(argv)
     if args.native:
-        from formation_fmu.build_native import ensure_native
+        from formation_fmu.build.native_fmus import ensure_native
         fmu_dir = ensure_native(args.build_dir)
     else:
         fmu_dir = fmu_folder(args.build_dir)

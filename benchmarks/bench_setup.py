@@ -86,9 +86,9 @@ PARTS = (
     ("formation_fmu.ssp.reader", "conforms", "  schema check of the .ssd"),
     ("formation_fmu.ssp.bindings", "conforms", "  schema check of the .ssv files"),
     ("formation_fmu.ssp.reader", "model_description", "  the FMUs' model descriptions"),
-    ("formation_fmu.cosim.fmus", "Unit.__init__", "runner: Unit (each FMU file)"),
+    ("formation_fmu.cosim.instances", "Unit.__init__", "runner: Unit (each FMU file)"),
     ("formation_fmu.cosim.run", "Run._initialize", "instantiate + initialize (all FMUs)"),
-    ("formation_fmu.cosim.fmus", "Instance.instantiate", "  load + instantiate (fmpy, FMU)"),
+    ("formation_fmu.cosim.instances", "Instance.instantiate", "  load + instantiate (fmpy, FMU)"),
     ("formation_fmu.cosim.run", "Exchange", "exchange buffers and calls"),
     ("formation_fmu.cosim.run", "make_stepper", "the stepper"),
 )

@@ -51,7 +51,7 @@ def wake(n, spin):
 def waiter(port, seconds, priority, cpu):
     """Sleep in select on a socket at *port* for *seconds*, reading what arrives."""
     if cpu is not None:
-        from formation_fmu.realtime import apply
+        from formation_fmu.hil.realtime import apply
         apply(priority, cpu)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", port))
@@ -82,7 +82,7 @@ def sendto_cost(n, port):
 
 def child(args):
     """One configuration, in this (child) process: print its figures as JSON."""
-    from formation_fmu.realtime import RealTime
+    from formation_fmu.hil.realtime import RealTime
     rt = args.mode == "rt"
     with RealTime(args.priority if rt else None, args.cpu if rt else None) as ctx:
         res = {"mode": args.mode, "real_time": ctx.state,

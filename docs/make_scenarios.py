@@ -12,8 +12,8 @@ import math
 import shutil
 from pathlib import Path
 
-from formation_fmu import scenario_run
-from formation_fmu.scenario_file import builtin
+from formation_fmu.pipeline import scenario as scenario_run
+from formation_fmu.scenarios.reader import builtin
 
 DOCS = Path(__file__).resolve().parent
 NAMES = ["paper", "wedge6", "chain4", "circle", "eight", "line_to_wedge", "leader_stop"]

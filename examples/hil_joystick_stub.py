@@ -103,7 +103,7 @@ def main(argv=None):
 
     from formation_fmu import simulate
     from formation_fmu.core.formation import formation_measures, wrap_angle
-    from formation_fmu.build import ensure_built
+    from formation_fmu.build.python_fmus import ensure_built
 
     ssp = args.ssp or ensure_built(ROOT / "build", echo=None)
     out = Path(args.out)

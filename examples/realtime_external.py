@@ -79,7 +79,7 @@ def main(argv=None):
     if args.ssp:
         ssp = Path(args.ssp)
     else:
-        from formation_fmu.build import ensure_built
+        from formation_fmu.build.python_fmus import ensure_built
         ssp = ensure_built(ROOT / "build", echo=None)
     run = run_libcosim if args.tool == "libcosim" else run_ecos
     wall, reached, x = run(ssp, args.factor, args.stop_time)

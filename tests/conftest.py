@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_fmu.build import MODELS, build_all
+from formation_fmu.build.python_fmus import MODELS, build_all
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,7 +40,7 @@ def fmus(fmu_dir):
 @pytest.fixture(scope="session")
 def paper_ssp(fmu_dir, tmp_path_factory):
     """build/ssp/paper.ssp made from the paper scenario and the freshly built FMUs (read only)."""
-    from formation_fmu.scenario import PAPER
+    from formation_fmu.scenarios.model import PAPER
     from formation_fmu.ssp.archive import build_ssp
     return build_ssp(PAPER, tmp_path_factory.mktemp("ssp"), fmu_dir)
 
@@ -48,7 +48,7 @@ def paper_ssp(fmu_dir, tmp_path_factory):
 @pytest.fixture(scope="session")
 def native_build(tmp_path_factory):
     """The native FMUs and their .ssp archives, freshly built: ``(fmu folder, ssp folder)``."""
-    from formation_fmu.build_native import build_all_native
+    from formation_fmu.build.native_fmus import build_all_native
     out = tmp_path_factory.mktemp("native")
     build_all_native(out / "fmus-native", ssp_dir=out / "ssp", echo=None)
     return out / "fmus-native", out / "ssp"

@@ -20,7 +20,7 @@ from pathlib import Path
 def check(fmu, bad, failing_call):
     from fmpy.fmi1 import FMICallException
 
-    from formation_fmu.fmuhost import Slave
+    from formation_fmu.cosim.host import Slave
 
     s = Slave(fmu, f"{Path(fmu).stem}-run")
     module = (Path(s.unzip_dir) / "resources" / "slavemodule.txt").read_text().strip()

@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from formation_fmu import scenario_run
-from formation_fmu.ablations import GROUPS, case_data, cases, heading_gap, table
-from formation_fmu.scenario_file import from_data
+from formation_fmu.pipeline import scenario as scenario_run
+from formation_fmu.studies.ablations import GROUPS, case_data, cases, heading_gap, table
+from formation_fmu.scenarios.reader import from_data
 
 
 def test_every_group_has_cases_and_every_case_is_a_valid_scenario():

@@ -1,6 +1,6 @@
 """Clean exit: every built FMU's wrapper library under valgrind memcheck, and its references.
 
-One host process (``tests/exit_host.py``, fmpy through ``formation_fmu.fmuhost``)
+One host process (``tests/exit_host.py``, fmpy through ``formation_fmu.cosim.host``)
 loads the three FMUs, steps, saves and restores each, makes a call fail
 (fmi2Error), frees every instance and exits normally, under memcheck with ``PYTHONMALLOC=malloc``.
 An error counts against an FMU when a frame of its stack is in that FMU's
@@ -27,8 +27,8 @@ from xml.etree import ElementTree as ET
 
 import pytest
 
-from formation_fmu.build import MODELS
-from formation_fmu.pythonfmu_export import export_library, source_dir
+from formation_fmu.build.python_fmus import MODELS
+from formation_fmu.build.wrapper import export_library, source_dir
 
 HOST = Path(__file__).with_name("exit_host.py")
 C_HOST = Path(__file__).with_name("exit_host.c")
@@ -123,7 +123,7 @@ def test_memcheck_sees_the_shipped_library_exit_bug(fmus, tmp_path):
                / "libpythonfmu-export.so")
     fmu = tmp_path / "LeaderTrajectory.fmu"
     shutil.copy(fmus["LeaderTrajectory"], fmu)
-    from formation_fmu.pythonfmu_export import fix_fmu
+    from formation_fmu.build.wrapper import fix_fmu
     fix_fmu(fmu, library=shipped)
     proc, counts, stacks = python_host([fmu], tmp_path, "--no-failing-call")
     # the host's exit status is not asserted: this library may abort at exit

@@ -16,7 +16,7 @@ import pytest
 from pythonfmu.builder import FmuBuilder
 
 from formation_fmu.cosim import FMUError, SetupError, Simulation, compiled, simulate
-from formation_fmu.pythonfmu_export import fix_fmu
+from formation_fmu.build.wrapper import fix_fmu
 
 
 def _tiny_module():

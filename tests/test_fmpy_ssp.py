@@ -6,19 +6,19 @@ parameter bindings (the adapter passes them by hand); it stamps a row with the
 time at the start of the step.  Its only difference from the runner is then
 the controllers' first sample: the torques shown at t1 are the law at all-zero
 inputs.  The slow test proves "only": fmpy's rows equal, to 1e-9 over the 20 s
-run, the python-control reference model (formation_fmu.reference, which equals
+run, the python-control reference model (formation_fmu.external.reference, which equals
 the runner: tests/test_reference.py) restarted at t1 with the controllers'
 first sample taken at zero inputs.
 """
 import numpy as np
 import pytest
 
-from formation_fmu import reference
+from formation_fmu.external import reference
 from formation_fmu.core import formation
 from formation_fmu.core.params import Gains, RobotParams
 from formation_fmu.external import fmpy_ssp, run_isolated
 from formation_fmu.cosim import simulate
-from formation_fmu.scenario import PAPER
+from formation_fmu.scenarios.model import PAPER
 from formation_fmu.ssp.archive import build_ssp
 
 H = 1e-3
@@ -43,7 +43,7 @@ def law_at(p, x_l=0.0, y_l=0.0, theta_l=0.0, v_l=0.0, x_f=0.0, y_f=0.0, theta_f=
 def zero_first_sample_reference(scenario, stop_time):
     """The reference model with every controller's first sample taken at all-zero inputs.
 
-    One step of :func:`formation_fmu.reference.build`'s interconnection from t0
+    One step of :func:`formation_fmu.external.reference.build`'s interconnection from t0
     (the plants hold zero torques, as in every master), then the controllers'
     states (their outputs at t1) replaced by the law at zero inputs, then the
     interconnection from t1 to *stop_time*.

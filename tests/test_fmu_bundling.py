@@ -16,7 +16,7 @@ import textwrap
 import zipfile
 
 
-from formation_fmu.build import CORE_DIR, build_fmu, bundled_digest
+from formation_fmu.build.python_fmus import CORE_DIR, build_fmu, bundled_digest
 
 # Drives one plant and one controller in closed loop for 300 steps with fmpy
 # only (no formation_fmu import) and prints the plant's final outputs as JSON.
@@ -140,7 +140,7 @@ def test_building_after_an_fmu_ran_fails_clearly_instead_of_making_a_broken_fmu(
     script.write_text(textwrap.dedent(f"""
         from fmpy import simulate_fmu
         simulate_fmu({str(fmus['LeaderTrajectory'])!r}, stop_time=0.01)   # pythonfmu from the FMU
-        from formation_fmu.build import BuildError, build_fmu
+        from formation_fmu.build.python_fmus import BuildError, build_fmu
         try:
             build_fmu("RobotPlant", {str(tmp_path / 'out')!r})
         except BuildError as exc:

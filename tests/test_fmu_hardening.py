@@ -32,7 +32,7 @@ from hypothesis import strategies as st
 from formation_fmu.core import plant
 from formation_fmu.core.fmi import StateError, StepArgumentError
 from formation_fmu.core.params import ParameterError
-from formation_fmu.fmuhost import Slave
+from formation_fmu.cosim.host import Slave
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ("RobotPlant", "FormationController", "LeaderTrajectory")
@@ -280,7 +280,7 @@ def test_deserialize_refuses_what_is_not_a_state(data, message):
 STATE_CHILD = textwrap.dedent("""
     import json, os, sys
     from fmpy.fmi1 import FMICallException
-    from formation_fmu.fmuhost import Slave, remove_extractions
+    from formation_fmu.cosim.host import Slave, remove_extractions
 
     fmu, cases = sys.argv[1], json.loads(sys.argv[2])
     out = {}

@@ -12,12 +12,12 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 
-from formation_fmu.build import MODELS, validate_fmu_file
+from formation_fmu.build.python_fmus import MODELS, validate_fmu_file
 from formation_fmu.core import formation as fm
 from formation_fmu.core import plant
 from formation_fmu.core.params import PAPER_GAINS, PIONEER
 from formation_fmu.cosim.errors import ERROR
-from formation_fmu.fmuhost import Slave
+from formation_fmu.cosim.host import Slave
 
 _count = iter(range(10**6))
 

@@ -3,7 +3,7 @@
 * the ranges of ``real_time``, ``stop_time``, ``step_size`` (``simulate()``
   and ``formation run``): a value the runner cannot honour is bad input
   (SetupError, exit code 2) naming the value, before any FMU is instantiated;
-* a :class:`formation_fmu.hil.Step` kept past its run refuses every call
+* a :class:`formation_fmu.cosim.hook.Step` kept past its run refuses every call
   (``tune`` on it reached a freed FMU instance and crashed the process).
 """
 import subprocess
@@ -15,7 +15,7 @@ import pytest
 
 from formation_fmu.cli import main
 from formation_fmu.cosim import SetupError, simulate
-from formation_fmu.hil import RunEndedError
+from formation_fmu.cosim.hook import RunEndedError
 
 BAD_OPTIONS = [
     # a 1 ms step would wait 1e297 s: time.sleep raised OverflowError inside the run
@@ -105,7 +105,7 @@ def test_tune_on_a_step_kept_after_the_run_is_an_error_not_a_crash(paper_ssp, tm
     """The crash (a call on a freed instance) would end pytest itself: a child process runs it."""
     script = textwrap.dedent(f"""
         from formation_fmu.cosim import simulate
-        from formation_fmu.hil import RunEndedError
+        from formation_fmu.cosim.hook import RunEndedError
         kept = []
         simulate({str(paper_ssp)!r}, stop_time=0.01, on_step=kept.append, echo=None)
         try:

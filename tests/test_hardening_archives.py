@@ -125,7 +125,7 @@ def test_validate_reports_a_bomb_fmu(bomb_fmu, capsys):
 
 def test_the_runner_refuses_a_bomb_fmu(bomb_fmu):
     from formation_fmu.cosim.errors import SetupError
-    from formation_fmu.cosim.fmus import Unit
+    from formation_fmu.cosim.instances import Unit
     fmu, message = bomb_fmu
     with pytest.raises(SetupError) as err:
         Unit(fmu)
@@ -133,7 +133,7 @@ def test_the_runner_refuses_a_bomb_fmu(bomb_fmu):
 
 
 def test_the_shared_extraction_refuses_a_bomb_fmu(bomb_fmu, tmp_path):
-    from formation_fmu.fmuhost import extracted
+    from formation_fmu.cosim.host import extracted
     fmu, message = bomb_fmu
     with pytest.raises(zipsafe.ArchiveError) as err:
         extracted(fmu)

@@ -40,7 +40,7 @@ def test_the_runner_takes_every_32_bit_integer(paper_system, value):
 
 @pytest.mark.parametrize("value", TOO_LARGE)
 def test_the_hook_refuses_an_integer_beyond_32_bits(value):
-    from formation_fmu.hil import OverrideError, _convert
+    from formation_fmu.cosim.hook import OverrideError, _convert
     with pytest.raises(OverrideError, match=rf"robot.n = {value} is outside the FMI 2.0 "
                        "Integer range"):
         _convert("robot.n", "Integer", value)
@@ -72,7 +72,7 @@ def test_a_scenario_file_refuses_an_integer_beyond_32_bits(tmp_path, capsys, edi
 
 
 def test_a_scenario_file_takes_the_largest_seed():
-    from formation_fmu.scenario_file import loads
+    from formation_fmu.scenarios.reader import loads
     sf = loads(SCENARIO + "seed = 2147483647\n")
     assert sf.scenario.component("follower2").parameters["seed"] == INTEGER_MAX
 

@@ -236,7 +236,7 @@ def test_signal_while_the_figures_are_drawn_keeps_the_csv_summary_and_done_figur
     """Ctrl-C while the figures were written: a traceback, and summary.json was never written."""
     out_dir = tmp_path / "out"
     argv = ["run", str(paper_ssp), "--stop-time", "1", "--no-progress", "--out", str(out_dir)]
-    proc, tmpdir = _start(None, tmp_path, STAGE.format(module="report", name="plot_errors",
+    proc, tmpdir = _start(None, tmp_path, STAGE.format(module="analysis.report", name="plot_errors",
                                                        marker="drawing", argv=argv))
     rc, out, err = _signal_at(proc, "drawing", signum)
     assert rc == code, err

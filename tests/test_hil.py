@@ -18,9 +18,9 @@ from fmpy import read_model_description
 from formation_fmu.core.formation import control
 from formation_fmu.core.params import Gains, RobotParams
 from formation_fmu.cosim import FMUError, SetupError, simulate
-from formation_fmu.cosim.fmus import Instance as _Instance
-from formation_fmu.hil import HookError, OverrideError, Pacer
-from formation_fmu.scenario import PAPER
+from formation_fmu.cosim.instances import Instance as _Instance
+from formation_fmu.cosim.hook import HookError, OverrideError, Pacer
+from formation_fmu.scenarios.model import PAPER
 from formation_fmu.ssp.archive import build_ssp
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -21,19 +21,15 @@ PACKAGE = ROOT / "src" / "formation_fmu"
 #: "__init__" is the package itself (its lazy ``simulate``).
 LAYERS = (
     ("core",),                                           # the mathematics (stdlib, pythonfmu)
-    ("_version", "errors", "signals", "realtime"),       # shared errors; stop signals; RT
-    ("paths", "zipsafe", "pythonfmu_export"),            # package files; zip bounds; wrapper lib
-    ("scenario", "hil", "fmuhost"),                      # systems as data; HIL glue; fmpy host
+    ("_version", "errors", "signals"),                   # version; the error model; stop signals
+    ("paths", "zipsafe"),                                # package files; zip bounds
     ("ssp",),                                            # SSP 1.0 files <-> System
-    ("build", "cosim", "scenario_file"),                 # FMU and .ssp build; the runner; TOML
-    ("metrics", "reference", "build_native"),            # formation metrics; reference model; C FMUs
-    ("report", "convergence", "container", "external"),  # figures/summary; studies; adapters
-    ("pipeline",),                                       # the main job
-    ("scenario_run",),                                   # a scenario file's run (uses pipeline)
-    ("netlink",),                                        # robots over UDP (runs systems, scenarios)
-    ("sweep_worker",),                                   # the sweep's dask worker plugin
-    ("sweep",),                                          # Monte Carlo sweeps on dask
-    ("ablations",),                                      # the paper's ablations (on the sweeps)
+    ("cosim", "scenarios"),                              # the runner; systems as data, TOML
+    ("analysis", "build"),                               # metrics, figures; building FMUs
+    ("external",),                                       # other tools: masters, python-control
+    ("pipeline",),                                       # the run path
+    ("hil",),                                            # real-time rigs, robots over UDP
+    ("studies",),                                        # sweeps, ablations, convergence
     ("cli", "__init__"),                                 # the command line, the package API
 )
 LAYER = {unit: i for i, units in enumerate(LAYERS) for unit in units}

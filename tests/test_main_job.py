@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from formation_fmu.core.formation import formation_measures
-from formation_fmu.metrics import settling_time
+from formation_fmu.analysis.metrics import settling_time
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,7 +1,7 @@
 """The runner on tiny purpose-built pythonfmu FMUs: coupling, initialization, loops, failures.
 
 The FMUs are built into a temporary folder with pythonfmu's FmuBuilder (its linux64
-library replaced by the fixed one, ``formation_fmu.pythonfmu_export``):
+library replaced by the fixed one, ``formation_fmu.build.wrapper``):
 
 * ``MtRamp``  no input; ``y = offset + slope * t`` at the end of each step
   (``offset + slope * t0`` after initialization); ``y`` is NaN from ``t_nan``
@@ -25,8 +25,8 @@ import pytest
 from pythonfmu.builder import FmuBuilder
 
 from formation_fmu.cosim import FMUError, SetupError, Simulation, simulate
-from formation_fmu.cosim.fmus import Instance as _Instance
-from formation_fmu.pythonfmu_export import fix_fmu
+from formation_fmu.cosim.instances import Instance as _Instance
+from formation_fmu.build.wrapper import fix_fmu
 from formation_fmu.ssp.model import Component, Connection, Experiment, System
 
 SOURCES = {

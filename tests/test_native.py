@@ -16,10 +16,10 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 
-from formation_fmu.build import MODELS, validate_fmu_file
-from formation_fmu.build_native import NATIVE_ATTRIBUTES
+from formation_fmu.build.python_fmus import MODELS, validate_fmu_file
+from formation_fmu.build.native_fmus import NATIVE_ATTRIBUTES
 from formation_fmu.core.params import ParameterError
-from formation_fmu.fmuhost import Slave
+from formation_fmu.cosim.host import Slave
 
 ROOT = Path(__file__).resolve().parents[1]
 _count = iter(range(10**6))
@@ -453,7 +453,7 @@ def test_formation_build_native_writes_the_fmus_and_the_native_ssp(tmp_path, cap
 
 
 def test_a_missing_compiler_is_one_line_and_exit_1(tmp_path, monkeypatch, capsys):
-    from formation_fmu.build_native import build_native_fmu
+    from formation_fmu.build.native_fmus import build_native_fmu
     from formation_fmu.cli import main
     from formation_fmu.errors import BuildError
     monkeypatch.setenv("CC", "no-such-cc")

@@ -12,7 +12,7 @@ import random
 import numpy as np
 import pytest
 
-from formation_fmu.fmuhost import Slave
+from formation_fmu.cosim.host import Slave
 
 #: Parameter sets per model; each is stepped STEPS times with fresh random inputs.
 CASES = 400

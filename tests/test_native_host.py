@@ -16,9 +16,9 @@ from xml.etree import ElementTree as ET
 
 import pytest
 
-from formation_fmu.build import MODELS
-from formation_fmu.build_native import CFLAGS, compile_binary
-from formation_fmu.fmuhost import Slave
+from formation_fmu.build.python_fmus import MODELS
+from formation_fmu.build.native_fmus import CFLAGS, compile_binary
+from formation_fmu.cosim.host import Slave
 
 HOST = Path(__file__).parent / "native" / "host.c"
 STEPS = 200

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_fmu.netlink import launch
-from formation_fmu.netlink import protocol as P
-from formation_fmu.netlink.controller import MODES, LinkError, run
-from formation_fmu.netlink.timing import udp_receive_errors
+from formation_fmu.hil.netlink import launch
+from formation_fmu.hil.netlink import protocol as P
+from formation_fmu.hil.netlink.controller import MODES, LinkError, run
+from formation_fmu.hil.netlink.timing import udp_receive_errors
 from formation_fmu.ssp.reader import read_system
 
 PLAIN_ROBOT = Path(__file__).resolve().parent / "netlink_plain_robot.py"
@@ -334,7 +334,7 @@ def test_paper_scenario_through_the_link_gives_the_offline_answer(paper_ssp, tmp
     robots' time, within the paper's band of the offline errors when the controller side kept
     pace (measured), else bounded (docs/hil.md, "Same answer")."""
     import os
-    from formation_fmu.netlink.compare import compare
+    from formation_fmu.hil.netlink.compare import compare
     # the rig's configuration where permitted (root here and on CI; restored afterwards,
     # the robots are bounded children): the controller side on the last CPU, the robots on 0
     rig = ({"rt_priority": 10, "cpu_controller": (os.cpu_count() or 1) - 1, "cpu_robots": 0}
@@ -413,7 +413,7 @@ def test_a_late_command_after_the_end_does_not_start_the_robot_again():
     idle; 4 is counted out of order, not taken as the start of a new run (it used to be:
     the old torque applied again until the robot's timeout)."""
     import socket
-    from formation_fmu.netlink.robot import RobotSide
+    from formation_fmu.hil.netlink.robot import RobotSide
     plant = _StillPlant()
     robot = RobotSide(1, plant, echo=None)
     ctl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

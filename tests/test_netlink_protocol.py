@@ -1,4 +1,4 @@
-"""The robot link's message format (formation_fmu.netlink.protocol): layout, validation, sequence
+"""The robot link's message format (formation_fmu.hil.netlink.protocol): layout, validation, sequence
 numbers, addresses; the byte table of docs/hil.md is the one the code uses."""
 import math
 import re
@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from formation_fmu.netlink import protocol as P
-from formation_fmu.netlink.proxy import Faults
+from formation_fmu.hil.netlink import protocol as P
+from formation_fmu.hil.netlink.proxy import Faults
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "hil.md"
 STATE = dict(robot_id=3, session=0xDEADBEEF, seq=41, sent_ns=123456789012, t=1.25,

@@ -20,10 +20,10 @@ import pytest
 
 from formation_fmu.cosim import FMUError, SetupError, Simulation
 from formation_fmu.cosim.rowfile import RowFile
-from formation_fmu.hil import HookError
-from formation_fmu.metrics import formation_metrics, formation_pairs
-from formation_fmu.netlink import launch
-from formation_fmu.netlink.controller import run
+from formation_fmu.cosim.hook import HookError
+from formation_fmu.analysis.metrics import formation_metrics, formation_pairs
+from formation_fmu.hil.netlink import launch
+from formation_fmu.hil.netlink.controller import run
 from formation_fmu.ssp.reader import read_system
 
 PLAIN_ROBOT = Path(__file__).resolve().parent / "netlink_plain_robot.py"
@@ -93,7 +93,7 @@ def test_rows_are_the_recorded_points_with_their_own_values(paper, tmp_path, sto
 def test_latency_statistics_are_bounded_and_exact_as_long_as_they_can_be():
     """Samples: numpy's percentiles over the first EXACT_SAMPLES; past them, count, mean and
     max exact and the percentiles within half a bin (0.05 %) of numpy's, in fixed memory."""
-    from formation_fmu.netlink.stats import BIN_WIDTH, Samples, describe_ns
+    from formation_fmu.hil.netlink.stats import BIN_WIDTH, Samples, describe_ns
     rng = np.random.default_rng(3)
     a = np.rint(rng.lognormal(11, 0.8, 5000)).astype(np.int64)        # ~60 us, long tail
     s = Samples(10, exact=4000)
@@ -285,7 +285,7 @@ def test_formation_run_with_robots_writes_npy_and_reports_from_it(paper, paper_s
 #: tests/test_hardening_output.py), its rows to a .npy file; then its peak memory.
 RUN_PEAK = textwrap.dedent("""
     import sys
-    from formation_fmu.netlink.controller import run
+    from formation_fmu.hil.netlink.controller import run
     from formation_fmu.ssp.reader import read_system
     ssp, stop, out, *urls = sys.argv[1:]
     res, link = run(read_system(ssp), urls, stop_time=float(stop), echo=None, keep=False,

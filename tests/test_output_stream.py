@@ -21,9 +21,9 @@ import pytest
 from formation_fmu.cosim import Interrupted, SetupError, Simulation, simulate
 from formation_fmu.cosim.output import CHUNK_ROWS
 from formation_fmu.cosim.rowfile import RowFile
-from formation_fmu.metrics import (FormationScan, formation_metrics, formation_pairs,
+from formation_fmu.analysis.metrics import (FormationScan, formation_metrics, formation_pairs,
                                    pose_columns, scan_rows)
-from formation_fmu.pipeline import run_system
+from formation_fmu.pipeline.jobs import run_system
 from formation_fmu.ssp.reader import read_system
 
 FORMATS = ["csv", "npy"]
@@ -152,7 +152,7 @@ def test_metrics_block_by_block(native_system, reports, block):
 
 def test_settling_across_a_block_boundary():
     """The last row outside the band ends a block: the next block's first time settles it."""
-    from formation_fmu.metrics import Pair
+    from formation_fmu.analysis.metrics import Pair
     t = np.arange(10.0)
     data = np.zeros(10, [(n, float) for n in ("time", "l.x", "l.y", "l.theta", "f.x", "f.y")])
     data["time"], data["f.x"] = t, -1.0               # rho = 1 = rho_d, phi = 0 = phi_d
@@ -167,7 +167,7 @@ def test_settling_across_a_block_boundary():
 
 @pytest.mark.parametrize("n, most", [(20001, 50000), (20001, 5000), (10, 3)])
 def test_long_runs_are_drawn_from_every_kth_row_and_the_last(tmp_path, n, most):
-    from formation_fmu.metrics import Pair
+    from formation_fmu.analysis.metrics import Pair
     names = ["time", "l.x", "l.y", "l.theta", "f.x", "f.y"]
     table = np.zeros((n, len(names)))
     table[:, 0] = np.arange(n) * 1e-3

@@ -24,8 +24,8 @@ def test_wheel_contains_the_fmu_sources_and_the_build_finds_them(tmp_path):
     assert "formation_fmu/pythonfmu_export/src/pythonfmu/PySlaveInstance.cpp" in names
     assert "formation_fmu/pythonfmu_export/LICENSE" in names
     probe = ("import sys; sys.path.insert(0, sys.argv[1]); "
-             "from formation_fmu.build import find_sources; print(find_sources()); "
-             "from formation_fmu.pythonfmu_export import source_dir; print(source_dir())")
+             "from formation_fmu.build.python_fmus import find_sources; print(find_sources()); "
+             "from formation_fmu.build.wrapper import source_dir; print(source_dir())")
     found = subprocess.run([sys.executable, "-c", probe, str(site)], capture_output=True,
                            text=True, cwd=tmp_path, timeout=120)
     assert found.returncode == 0, found.stderr

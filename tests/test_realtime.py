@@ -1,4 +1,4 @@
-"""The real-time configuration (formation_fmu.realtime; --rt-priority, --cpu, --spin).
+"""The real-time configuration (formation_fmu.hil.realtime; --rt-priority, --cpu, --spin).
 
 What the system grants is applied in child processes only (bounded, waited for): the
 test process itself never runs at a real-time priority.  A refusal is simulated in
@@ -12,7 +12,7 @@ import textwrap
 
 import pytest
 
-from formation_fmu import realtime
+from formation_fmu.hil import realtime
 
 ROOT = os.geteuid() == 0 if hasattr(os, "geteuid") else False
 
@@ -69,7 +69,7 @@ def test_applied_restored_and_not_inherited():
     block the previous policy, CPUs and no locked memory."""
     got = _python("""
         import json, os, subprocess, sys
-        from formation_fmu import realtime
+        from formation_fmu.hil import realtime
         def qos():   # the system's current CPU latency limit [us] (PM QoS), None if unreadable
             try:
                 with open(realtime.CPU_LATENCY, "rb") as f:

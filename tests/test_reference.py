@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from formation_fmu import reference, simulate
+from formation_fmu.external import reference
+from formation_fmu import simulate
 from formation_fmu.core import formation, plant, trajectory
 from formation_fmu.core.params import Gains, ParameterError, RobotParams
-from formation_fmu.scenario import PAPER, ComponentSpec, ConnectionSpec, Scenario
+from formation_fmu.scenarios.model import PAPER, ComponentSpec, ConnectionSpec, Scenario
 from formation_fmu.ssp.reader import read_system
 from formation_fmu.ssp.writer import write_ssp_folder
 
@@ -215,7 +216,7 @@ def test_bad_experiment_is_refused(step_size, stop_time):
 
 # -- convergence study ------------------------------------------------------------------
 
-from formation_fmu import convergence  # noqa: E402
+from formation_fmu.studies import convergence  # noqa: E402
 from formation_fmu.cli import main  # noqa: E402
 
 

@@ -3,8 +3,8 @@ import shutil
 
 import numpy as np
 
-from formation_fmu import scenario_run
-from formation_fmu.scenario_file import builtin
+from formation_fmu.pipeline import scenario as scenario_run
+from formation_fmu.scenarios.reader import builtin
 
 
 def test_wedge50_runs_101_instances(fmu_dir, tmp_path):

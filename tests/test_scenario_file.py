@@ -8,8 +8,8 @@ import pytest
 from formation_fmu.cli import main
 from formation_fmu.external import differences, run_isolated
 from formation_fmu.cosim import simulate
-from formation_fmu.scenario import COLUMN, PAPER
-from formation_fmu.scenario_file import (ScenarioFileError, builtin, builtin_dir, builtin_names,
+from formation_fmu.scenarios.model import COLUMN, PAPER
+from formation_fmu.scenarios.reader import (ScenarioFileError, builtin, builtin_dir, builtin_names,
                                          loads, wedge_toml)
 from formation_fmu.ssp.writer import system_files
 
@@ -180,7 +180,7 @@ def test_schedule_ramps_an_input_and_steps_a_tunable(tmp_path, build_dir):
     """Row t_(k+1) shows the v_in set at t_k: 1 until 0.01 s (the file's start value, kept by
     the runner), 1 - (t_k - 0.01) / 0.01 on the ramp, 0 after; rho_d changes the torques from
     the step that starts at 0.015 s only."""
-    from formation_fmu import scenario_run
+    from formation_fmu.pipeline import scenario as scenario_run
     sf = loads(SCHEDULED, "s.toml")
     res, _ = scenario_run.run(sf, tmp_path / "a", build_dir=build_dir, echo=None, progress=False)
     t, v = res.data["time"], res.data["leader.v"]

@@ -2,7 +2,7 @@
 
 Set-up keeps, for the process and keyed by the SHA-256 of the bytes, an .ssp's
 extracted files (:mod:`formation_fmu.ssp.source`), each .fmu's checked model
-description (:mod:`formation_fmu.ssp.fmus`, :class:`formation_fmu.cosim.fmus.Unit`)
+description (:mod:`formation_fmu.ssp.fmu_files`, :class:`formation_fmu.cosim.instances.Unit`)
 and each .ssd/.ssv file found valid against its schema
 (:func:`formation_fmu.ssp.safexml.conforms`).  These tests change a file in place
 (same path, other bytes) after it was read and check that the change is seen and
@@ -19,9 +19,9 @@ import pytest
 from formation_fmu import zipsafe
 from formation_fmu.cosim import Simulation
 from formation_fmu.cosim.errors import SetupError
-from formation_fmu.cosim.fmus import Unit
+from formation_fmu.cosim.instances import Unit
 from formation_fmu.ssp import SSPError, safexml, source
-from formation_fmu.ssp import fmus as ssp_fmus
+from formation_fmu.ssp import fmu_files as ssp_fmus
 from formation_fmu.ssp.reader import read_system, validate_system
 
 
@@ -201,7 +201,7 @@ def test_cached_function_table_is_fmpys(fmus, native_fmus, kind):
 
     from fmpy.fmi2 import FMU2Slave
 
-    from formation_fmu.fmuhost import FMU2SlaveCached, extracted
+    from formation_fmu.cosim.host import FMU2SlaveCached, extracted
     fmu = (fmus if kind == "pythonfmu" else native_fmus)["LeaderTrajectory"]
     args = dict(guid=None, unzipDirectory=extracted(fmu), modelIdentifier="LeaderTrajectory")
     ref = FMU2Slave(instanceName="ref", **args)
@@ -249,7 +249,7 @@ def test_the_wrapper_puts_its_folder_on_sys_path_once(fmus, model):
     from fmpy import read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from formation_fmu.fmuhost import callbacks, extracted
+    from formation_fmu.cosim.host import callbacks, extracted
     folder = extracted(fmus[model])
     resources = os.path.join(folder, "resources")
     guid = read_model_description(fmus[model]).guid

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from formation_fmu.cli import main
-from formation_fmu.scenario import PAPER
+from formation_fmu.scenarios.model import PAPER
 from formation_fmu.ssp import SSPError, read_system
 from formation_fmu.ssp.archive import build_ssp
 from formation_fmu.ssp.writer import system_files

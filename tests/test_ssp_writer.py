@@ -7,7 +7,7 @@ import fmpy
 import pytest
 from lxml import etree
 
-from formation_fmu.scenario import PAPER, ComponentSpec, ConnectionSpec, Scenario
+from formation_fmu.scenarios.model import PAPER, ComponentSpec, ConnectionSpec, Scenario
 from formation_fmu.ssp import SSPError
 from formation_fmu.ssp.writer import (scenario_interfaces, source_variables, system_files,
                                       write_ssp_folder)

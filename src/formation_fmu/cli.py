@@ -3,17 +3,17 @@ import argparse
 import os
 import sys
 
-from .netlink.cli import add_parsers as add_hil_parsers
-from .netlink.cli import add_run_options
+from .hil.netlink.cli import add_parsers as add_hil_parsers
+from .hil.netlink.cli import add_run_options
 
 
 def _cmd_build(args):
-    from .build import BuildError, build_all
+    from .build.python_fmus import BuildError, build_all
     from .ssp import SSPError
     try:
         build_all(f"{args.out}/fmus", ssp_dir=f"{args.out}/ssp")
         if args.native:
-            from .build_native import build_all_native
+            from .build.native_fmus import build_all_native
             build_all_native(f"{args.out}/fmus-native", ssp_dir=f"{args.out}/ssp")
     except (BuildError, SSPError, OSError) as exc:
         print(f"formation build: {exc}", file=sys.stderr)
@@ -25,7 +25,7 @@ def _cmd_validate(args):
     """``formation validate PATH...``: exit 0 (no problem), 1 (problems), 2 (no such file)."""
     from pathlib import Path
 
-    from .build import validate_fmu_file
+    from .build.python_fmus import validate_fmu_file
     from .ssp.reader import validate_system
     status = 0
     for path in args.paths:
@@ -54,8 +54,8 @@ def _cmd_validate(args):
 def _cmd_write_ssp(args):
     """``formation write-ssp [FILE.toml|NAME] [DIR]``: exit 0, 1 (writing failed), 2 (bad input)."""
 
-    from .scenario import SCENARIOS
-    from .scenario_file import ScenarioFileError, resolve
+    from .scenarios.model import SCENARIOS
+    from .scenarios.reader import ScenarioFileError, resolve
     from .ssp import SSPError
     from .ssp.writer import write_ssp_folder
     where = list(args.where)
@@ -76,8 +76,8 @@ def _cmd_write_ssp(args):
             for p in write_ssp_folder(SCENARIOS[spec], where[0] if where else "ssp"):
                 print(f"wrote {p}")
         else:
-            from .build import BuildError
-            from .scenario_run import write_ssp
+            from .build.python_fmus import BuildError
+            from .pipeline.scenario import write_ssp
             out = where[0] if where else \
                 f"build/ssp/{sf.scenario.name}{'-native' if args.native else ''}"
             try:
@@ -109,12 +109,12 @@ def _fail(command, code, message):
 
 
 def _builtin_names():
-    from .scenario_file import builtin_names
+    from .scenarios.reader import builtin_names
     return builtin_names()
 
 
 def _cmd_convergence(args):
-    from .convergence import study
+    from .studies.convergence import study
     from .core.params import ParameterError
     steps = sorted({h * 1e-3 for h in args.steps}, reverse=True)
     bad = [h for h in steps if not h > 0.0 or abs(steps[0] / h - round(steps[0] / h)) > 1e-9]
@@ -133,15 +133,15 @@ def _cmd_convergence(args):
 def _cmd_run(args):
     """``formation run PATH|FILE.toml|NAME|paper``: exit 0, 1 (an FMU failed, or a build failed), 2 (bad input).
 
-    130 (Ctrl-C) and 143 (SIGTERM) at any stage (:mod:`formation_fmu.pipeline`).
+    130 (Ctrl-C) and 143 (SIGTERM) at any stage (:mod:`formation_fmu.pipeline.jobs`).
     Errors are one line on stderr; after a failure the rows computed before
     are kept in the CSV and counted in the message.  A scenario file (or a
-    built-in scenario's name) goes to :func:`formation_fmu.scenario_run.command`.
+    built-in scenario's name) goes to :func:`formation_fmu.pipeline.scenario.command`.
     ``--rt-priority``/``--cpu`` (a paced run only) hold for the whole command
-    (:mod:`formation_fmu.realtime`); a refusal is a one-line notice on stderr.
+    (:mod:`formation_fmu.hil.realtime`); a refusal is a one-line notice on stderr.
     """
-    from .netlink.cli import realtime_context
-    from .realtime import describe
+    from .hil.netlink.cli import realtime_context
+    from .hil.realtime import describe
     if (args.rt_priority is not None or args.cpu is not None) and not args.robots \
             and args.real_time is None:
         print("formation run: --rt-priority and --cpu are for a paced run (--robots or "
@@ -162,14 +162,14 @@ def _cmd_run(args):
 def _run_command(args):
     """:func:`_cmd_run` once the real-time configuration (if any) holds."""
     if getattr(args, "robots", None):
-        from .netlink.cli import run_linked_command
+        from .hil.netlink.cli import run_linked_command
         return run_linked_command(args)
     from pathlib import Path
 
     from .cosim import FMUError, HookError, Interrupted, OutputError, SetupError
     from .errors import BuildError
-    from .pipeline import ReportError, Stopped, run_paper, run_system, stop_status
-    from .scenario_file import ScenarioFileError, resolve
+    from .pipeline.jobs import ReportError, Stopped, run_paper, run_system, stop_status
+    from .scenarios.reader import ScenarioFileError, resolve
     from .ssp import SSPError
     from .ssp.reader import read_system
 
@@ -180,7 +180,7 @@ def _run_command(args):
             print(f"formation run: {exc}", file=sys.stderr)
             return 2
         if sf is not None:
-            from .scenario_run import command
+            from .pipeline.scenario import command
             return command(args, sf)
 
     def fail(code, message):
@@ -243,14 +243,14 @@ def _results_folder(name):
 
 
 def _cmd_sweep(args):
-    """``formation sweep``: see :func:`formation_fmu.sweep.command`."""
-    from .sweep import command
+    """``formation sweep``: see :func:`formation_fmu.studies.sweep.command`."""
+    from .studies.sweep import command
     return command(args)
 
 
 def _cmd_ablations(args):
-    """``formation ablations``: see :func:`formation_fmu.ablations.command`."""
-    from .ablations import command
+    """``formation ablations``: see :func:`formation_fmu.studies.ablations.command`."""
+    from .studies.ablations import command
     return command(args)
 
 
@@ -258,7 +258,7 @@ def _cmd_export_container(args):
     """``formation export-container [PATH|paper]``: exit 0, 1 (the container failed), 2 (bad input)."""
     from pathlib import Path
 
-    from .container import ContainerError, export_container
+    from .build.container import ContainerError, export_container
     from .errors import BuildError, os_problem
     from .ssp import SSPError
     if Path(args.out).is_dir():
@@ -266,7 +266,7 @@ def _cmd_export_container(args):
                      "to write")
     try:
         if args.path == "paper":
-            from .build import ensure_built
+            from .build.python_fmus import ensure_built
             path = ensure_built(args.build_dir)
         else:
             path = args.path
@@ -413,7 +413,7 @@ def console(argv=None):
     the library removes it (pythonfmu's build folder, seen after SIGTERM), and
     this removes it too.  Only for the program: a process that calls
     :func:`main` itself keeps its FMUs' extracted folders (see
-    :func:`formation_fmu.fmuhost.extracted`).
+    :func:`formation_fmu.cosim.host.extracted`).
     """
     import multiprocessing.util
     import shutil
@@ -429,7 +429,7 @@ def console(argv=None):
     try:
         return main(argv)
     finally:
-        from .fmuhost import remove_extractions
+        from .cosim.host import remove_extractions
         for signum in (signal.SIGINT, signal.SIGTERM):      # the clean-up is not cut short
             signal.signal(signum, signal.SIG_IGN)
         remove_extractions()

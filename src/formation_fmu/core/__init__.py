@@ -4,7 +4,7 @@ This sub-package is the single implementation of the plant (eqs. 1-4), the
 formation geometry (5)-(9), the sliding surface (10), (14), the control law and
 the computed torque (15).  It depends on the Python standard library only, so it
 can be bundled into each FMU (under a version-specific name, see
-``formation_fmu.build``) and run inside any host that embeds CPython, with or
+``formation_fmu.build.python_fmus``) and run inside any host that embeds CPython, with or
 without numpy.
 
 Modules

@@ -4,7 +4,7 @@ An FMU class declares its interface once, as a tuple of :class:`V`; this module
 registers the variables with pythonfmu, gives fast ``get_real``/``set_real``,
 range checks for parameters, complete FMU state (registered variables plus
 whatever the class adds in :meth:`Fmi2Slave.extra_state`), and a one-shot
-warning helper.  The build (``formation_fmu.build``) reads the same tuple to
+warning helper.  The build (``formation_fmu.build.python_fmus``) reads the same tuple to
 write units, descriptions and dependencies into modelDescription.xml.
 
 pythonfmu's loader finds the model class with the regular expression

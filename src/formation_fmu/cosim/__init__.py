@@ -13,7 +13,7 @@ rows and the :class:`RunSummary`.  Algorithms: ``jacobi`` (default) and
 ``gauss-seidel`` (:mod:`.algorithms`).  Failures: :class:`SetupError` (bad
 system or options, nothing run), :class:`FMUError` (an FMU failed; rows kept),
 :class:`OutputError` (an output file could not be written; complete rows kept),
-:class:`formation_fmu.hil.HookError`, :class:`Interrupted` (Ctrl-C).
+:class:`formation_fmu.cosim.hook.HookError`, :class:`Interrupted` (Ctrl-C).
 
 Modules, in the order a run uses them
 -------------------------------------
@@ -42,13 +42,13 @@ sinks
 rowfile
     An output file read back, block by block.
 pacing
-    Real-time pacing and the on_step hook (formation_fmu.hil) inside a run.
+    Real-time pacing and the on_step hook (formation_fmu.cosim.hook) inside a run.
 interrupt
     Ctrl-C as a flag checked between steps.
 summary
     RunSummary and RunResult.
 """
-from ..hil import HookError
+from .hook import HookError
 from .errors import STATUS, FMUError, Interrupted, OutputError, SetupError
 from .graph import stepping_order, strongly_connected_components
 from .parameters import GRID_TOLERANCE

@@ -5,7 +5,7 @@ handle) from any FMI call stops the run with :class:`FMUError`, naming the
 instance, the function, the time and the status, with the FMU's own error
 messages.  The rows computed before are kept (``FMUError.result``, and the CSV
 is flushed).  After the failure no call the standard forbids is made (see
-:meth:`formation_fmu.cosim.fmus.Instance.shutdown`).
+:meth:`formation_fmu.cosim.instances.Instance.shutdown`).
 """
 import signal
 

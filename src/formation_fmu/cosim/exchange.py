@@ -15,7 +15,7 @@ import ctypes
 import numpy as np
 
 from .errors import WARNING
-from .fmus import CTYPE, GET, NPTYPE, SET, TYPES
+from .instances import CTYPE, GET, NPTYPE, SET, TYPES
 
 
 class Exchange:

@@ -5,7 +5,7 @@ of them executes would surface as fmi2Fatal from that FMU, and SIGTERM's
 default action ends the process at once (rows not yet written lost, extracted
 FMU folders left behind).  With :class:`StopFlag` installed, SIGINT and
 SIGTERM only record the signal (``signum``; a paced run's wait looks at it
-between short sleeps, :class:`formation_fmu.hil.Pacer`); the runner looks
+between short sleeps, :class:`formation_fmu.cosim.hook.Pacer`); the runner looks
 at the flag at the next chunk boundary (or communication point, in real-time
 or hooked runs), outside every FMI call, and stops there as after Ctrl-C.  A
 second signal of the same kind goes to the previous handler (a hung FMU can

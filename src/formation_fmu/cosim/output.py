@@ -12,7 +12,7 @@ complete chunk and the run stops with :class:`OutputError`; the other sinks
 go on receiving the rows until the end.
 
 A run may add columns of its own to every row (``columns``, e.g. the robot
-link's: :class:`formation_fmu.netlink.controller.Link`): an object with
+link's: :class:`formation_fmu.hil.netlink.controller.Link`): an object with
 
 ``names``
     the extra columns' names, after the recorded variables;
@@ -32,7 +32,7 @@ import sys
 import numpy as np
 
 from .errors import OutputError
-from .fmus import TYPES
+from .instances import TYPES
 
 #: Rows per chunk: the buffer holds a chunk and the row at the start time.
 CHUNK_ROWS = 1000

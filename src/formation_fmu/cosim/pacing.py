@@ -1,7 +1,7 @@
-"""Real-time pacing and the ``on_step`` hook, as a run sees them (:mod:`formation_fmu.hil`).
+"""Real-time pacing and the ``on_step`` hook, as a run sees them (:mod:`formation_fmu.cosim.hook`).
 
 :class:`Hil` is made only for a run with ``real_time`` or ``on_step``: the
-:class:`formation_fmu.hil.Pacer`, the hook's :class:`formation_fmu.hil.Step`
+:class:`formation_fmu.cosim.hook.Pacer`, the hook's :class:`formation_fmu.cosim.hook.Step`
 view of the exchange buffers, the tunable-parameter setters, and what happens
 at every communication point (:meth:`Hil.point`).  While a paced run waits
 for a target it writes pending rows to the files in small batches (:meth:`Hil.idle`).
@@ -11,9 +11,9 @@ kept past the run cannot reach a freed FMU.
 import ctypes
 import time as _time
 
-from ..hil import HookError, Pacer, Step, hook_name
+from .hook import HookError, Pacer, Step, hook_name
 from .errors import WARNING, FMUError
-from .fmus import CTYPE, SET, TYPES, kind_of
+from .instances import CTYPE, SET, TYPES, kind_of
 
 #: Rows written at once while a real-time run waits for a target.
 IDLE_ROWS = 5

@@ -4,7 +4,7 @@ import numbers
 
 from ..core.params import ParameterError, check_finite, check_integer
 from .errors import SetupError
-from .fmus import kind_of
+from .instances import kind_of
 
 #: Tolerance on (stop - start) / step_size and output_interval / step_size being integers.
 GRID_TOLERANCE = 1e-9

@@ -23,12 +23,12 @@ import ctypes
 import time as _time
 from collections import defaultdict
 
-from ..hil import HookError, hook_name
+from .hook import HookError, hook_name
 from ..signals import signum_of
 from .compiled import make_stepper
 from .errors import STATUS, WARNING, FMUError, Interrupted, OutputError
 from .exchange import Exchange
-from .fmus import CTYPE, SET
+from .instances import CTYPE, SET
 from .interrupt import StopFlag
 from .output import CHUNK_ROWS, Output, Rows, progress_bar
 from .pacing import Hil
@@ -71,7 +71,7 @@ class Run:
 
     # FMU log messages: one process-wide logger (fmpy's proxy is global), see fmuhost
     def _callbacks(self):
-        from ..fmuhost import callbacks, message_log
+        from .host import callbacks, message_log
         for inst in self.sim.instances:
             self.messages[inst.name] = message_log(inst.name)
         return callbacks()

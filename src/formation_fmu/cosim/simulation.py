@@ -9,11 +9,11 @@ initial propagation passes (:mod:`formation_fmu.cosim.graph`).
 """
 from pathlib import Path
 
-from ..hil import HookError
+from .hook import HookError
 from ..ssp.model import System
 from .compiled import resolve_loop
 from .errors import FMUError, Interrupted, OutputError, SetupError
-from .fmus import TYPES, Instance, Unit, kind_of
+from .instances import TYPES, Instance, Unit, kind_of
 from .graph import feedthrough_passes, stepping_order
 from .parameters import grid, parameter_value, split_name
 from .run import Run
@@ -263,13 +263,13 @@ class Simulation:
         OutputError
             an output file could not be written (full disk, file size limit);
             it holds ``.kept`` complete rows, ``.result`` every row computed.
-        formation_fmu.hil.HookError
+        formation_fmu.cosim.hook.HookError
             *on_step* raised; ``.result`` holds the rows computed before.
         Interrupted
             Ctrl-C or SIGTERM (``.signum``); ``.result`` holds the rows computed before.
         """
         if real_time is not None or on_step is not None:
-            from ..hil import check_paced_span, check_real_time
+            from .hook import check_paced_span, check_real_time
             try:
                 real_time = check_real_time(real_time)
                 if real_time is not None:
@@ -333,16 +333,16 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
     real_time : float, optional
         Real-time factor (1.0 = wall clock, 2.0 = twice as fast): each
         communication point is reached no earlier than its wall-clock target;
-        late points are counted in the summary (see :mod:`formation_fmu.hil`).
+        late points are counted in the summary (see :mod:`formation_fmu.cosim.hook`).
         Default: as fast as possible.  The paced run may last at most
-        :data:`formation_fmu.hil.MAX_PACED_WALL` of wall clock (292 years).
+        :data:`formation_fmu.cosim.hook.MAX_PACED_WALL` of wall clock (292 years).
     on_step : callable, optional
-        ``on_step(step)`` with a :class:`formation_fmu.hil.Step` at the start
+        ``on_step(step)`` with a :class:`formation_fmu.cosim.hook.Step` at the start
         time and after every communication step: ``step.time``,
         ``step.get("comp.var")`` (outputs), ``step.set("comp.var", value)``
         (override an input for the next step).  The Step is valid only while
         the hook runs: after the run every call on it raises
-        :class:`formation_fmu.hil.RunEndedError`.
+        :class:`formation_fmu.cosim.hook.RunEndedError`.
 
     Returns
     -------
@@ -356,7 +356,7 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
         bad system or options (nothing was run).
     FMUError
         an FMU failed; ``.result`` holds the rows computed before.
-    formation_fmu.hil.HookError
+    formation_fmu.cosim.hook.HookError
         *on_step* raised (its exception is the ``__cause__``); ``.result``
         holds the rows computed before; every FMU was terminated and freed.
     Interrupted

@@ -27,7 +27,7 @@ from lxml import etree
 
 from .bindings import TYPES, bindings, convert
 from .errors import SSPError
-from .fmus import Where, model_description, resolve_fmu
+from .fmu_files import Where, model_description, resolve_fmu
 from .model import Component, Connection, Connector, Experiment, System
 from .safexml import conforms, local_name, parse_xml, read_xml_digest  # noqa: F401  (parse_xml)
 from .source import open_source, safe_extract  # noqa: F401  (safe_extract: part of the interface)

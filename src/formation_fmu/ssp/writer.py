@@ -1,4 +1,4 @@
-"""Write a :class:`~formation_fmu.scenario.Scenario` as SSP 1.0 files.
+"""Write a :class:`~formation_fmu.scenarios.model.Scenario` as SSP 1.0 files.
 
 Output (all deterministic: no time stamps, fixed element and attribute order,
 floats written with ``repr`` so they round-trip exactly):

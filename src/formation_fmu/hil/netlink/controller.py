@@ -128,7 +128,7 @@ def plan(system, urls, bind="127.0.0.1"):
         a bad URL, an unknown or duplicate component, a plant connection the
         link cannot carry; the message names it.
     """
-    from ..ssp.model import System
+    from ...ssp.model import System
     if not urls:
         raise ValueError("--robots: no robot address given")
     plants = [name for name, comp in system.components.items() if _is_robot(comp)]
@@ -757,14 +757,14 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         bad options of the runner (``keep=False`` without a file, ...).
     LinkError
         a robot did not answer.
-    formation_fmu.cosim.FMUError, formation_fmu.hil.HookError, formation_fmu.cosim.Interrupted, formation_fmu.cosim.OutputError
+    formation_fmu.cosim.FMUError, formation_fmu.cosim.hook.HookError, formation_fmu.cosim.Interrupted, formation_fmu.cosim.OutputError
         as :func:`formation_fmu.simulate`; ``.result`` holds the rows (with the
         link's columns; None with ``keep=False``: they are in the file),
         ``.link`` the link; every robot was sent END.
     """
-    from ..hil import HookError
-    from ..cosim import FMUError, Interrupted, OutputError, Simulation
-    from ..cosim.simulation import check_kept
+    from ...cosim.hook import HookError
+    from ...cosim import FMUError, Interrupted, OutputError, Simulation
+    from ...cosim.simulation import check_kept
     reduced, specs = plan(system, robots, bind)
     replaced = {s.component for s in specs}
     if outputs is not None:

@@ -1,6 +1,6 @@
 """The same answer as the offline run: a system through the robot link against the runner alone.
 
-``python -m formation_fmu.netlink.compare --out docs/hil`` runs the paper's
+``python -m formation_fmu.hil.netlink.compare --out docs/hil`` runs the paper's
 scenario twice: offline (the runner with the plants in the system) and through
 the link at 1 kHz in real time (one ``formation hil robot`` process per
 follower, optionally a proxy losing ``--loss`` of the datagrams each way), and
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..metrics import formation_errors, formation_metrics, formation_pairs
+from ...analysis.metrics import formation_errors, formation_metrics, formation_pairs
 from . import launch
 from .controller import _is_robot
 from .controller import run as run_linked
@@ -68,15 +68,15 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
     """Run offline and through the link; return ``(offline, hil, link, summary dict)``.
 
     *rt_priority*, *cpu_controller*, *cpu_robots*, *spin*: the real-time configuration
-    (:mod:`formation_fmu.realtime`) of the link run: the controller side (this process,
+    (:mod:`formation_fmu.hil.realtime`) of the link run: the controller side (this process,
     restored afterwards), the robots (``formation hil robot --rt-priority --cpu --spin``)
     and the proxies of *loss* (the same priority and CPU: the network, not a starved
     process, loses the datagrams)."""
     import os
 
-    from ..cosim import Simulation
+    from ...cosim import Simulation
     from ..realtime import RealTime
-    from ..ssp.reader import read_system
+    from ...ssp.reader import read_system
     system = read_system(system_path)
     sim = Simulation(system, stop_time=stop_time)
     offline = sim.run(progress=False).data
@@ -146,7 +146,7 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
 def plot(offline, hil, pairs, path, title):
     """Formation errors of both runs over time (top rho, bottom phi) and their zoom;
     *hil*: ``{follower: its rows on the robot's time}`` (:func:`on_robot_time`)."""
-    from ..report import _plt
+    from ...analysis.report import _plt
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.2), sharex="col",
                              gridspec_kw={"width_ratios": (1.6, 1)})
@@ -178,8 +178,8 @@ def plot(offline, hil, pairs, path, title):
 
 
 def main(argv=None):
-    """``python -m formation_fmu.netlink.compare [--out DIR] [--loss P] [--stop-time S]``."""
-    ap = argparse.ArgumentParser(prog="python -m formation_fmu.netlink.compare",
+    """``python -m formation_fmu.hil.netlink.compare [--out DIR] [--loss P] [--stop-time S]``."""
+    ap = argparse.ArgumentParser(prog="python -m formation_fmu.hil.netlink.compare",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--system", default="paper", help="a system (default: the paper's, built)")
     ap.add_argument("--out", default="docs/hil", help="folder for the figure and JSON")
@@ -196,7 +196,7 @@ def main(argv=None):
     ap.add_argument("--spin", type=float, default=0.0, metavar="S",
                     help="[s] bounded busy-waits of both sides (formation run/hil robot --spin)")
     a = ap.parse_args(argv)
-    from ..build import ensure_built
+    from ...build.python_fmus import ensure_built
     path = ensure_built("build", echo=None) if a.system == "paper" else a.system
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

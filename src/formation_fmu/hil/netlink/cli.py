@@ -9,7 +9,7 @@ DEFAULT_PORT = 47000          #: robot N listens on DEFAULT_PORT + N unless --po
 
 def add_realtime_options(p, who):
     """``--rt-priority N`` and ``--cpu K``: the real-time configuration of a rig
-    (:mod:`formation_fmu.realtime`, docs/hil.md "Real-time configuration")."""
+    (:mod:`formation_fmu.hil.realtime`, docs/hil.md "Real-time configuration")."""
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help=f"run {who} at real-time priority SCHED_FIFO N (1 .. 99, as `chrt -f N`) "
                    "with its memory locked; when the system refuses: a one-line notice and "
@@ -19,7 +19,7 @@ def add_realtime_options(p, who):
 
 
 def realtime_context(args, who):
-    """The :class:`formation_fmu.realtime.RealTime` the options ask for (ValueError: bad);
+    """The :class:`formation_fmu.hil.realtime.RealTime` the options ask for (ValueError: bad);
     its notices are lines on stderr."""
     from ..realtime import RealTime
     return RealTime(getattr(args, "rt_priority", None), getattr(args, "cpu", None),
@@ -104,18 +104,18 @@ def _value(text):
 def _system_path(text, build_dir):
     """``(path, scenario file or None)``: 'paper' (built when missing), a scenario file or
     name (its .ssp written to BUILD_DIR/ssp), else *text* itself.  ValueError: a bad file."""
-    from ..build import ensure_built
+    from ...build.python_fmus import ensure_built
     if text == "paper" and not Path(text).exists():
         return ensure_built(build_dir, echo=None), None
-    from ..scenario_file import ScenarioFileError, resolve
+    from ...scenarios.reader import ScenarioFileError, resolve
     try:
         sf = resolve(text)
     except ScenarioFileError as exc:
         raise ValueError(str(exc)) from None
     if sf is None:
         return text, None
-    from ..scenario_run import fmu_folder
-    from ..ssp.archive import build_ssp
+    from ...pipeline.scenario import fmu_folder
+    from ...ssp.archive import build_ssp
     return build_ssp(sf.scenario, Path(build_dir) / "ssp", fmu_folder(build_dir)), sf
 
 
@@ -125,7 +125,7 @@ def _plants(text, build_dir):
 
     A scenario file's plants come from the file itself (nothing is written, so
     several robots can start at once); a system's from its components."""
-    from ..scenario_file import ScenarioFileError, resolve
+    from ...scenarios.reader import ScenarioFileError, resolve
     from .controller import _is_robot
     if not (text == "paper" and not Path(text).exists()):
         try:
@@ -133,14 +133,14 @@ def _plants(text, build_dir):
         except ScenarioFileError as exc:
             raise ValueError(str(exc)) from None
         if sf is not None:
-            from ..scenario_run import fmu_folder
+            from ...pipeline.scenario import fmu_folder
             fmus = fmu_folder(build_dir)
             exp = sf.scenario.experiment
             return {c.name: (fmus / f"{c.model}.fmu", dict(c.parameters), exp.start_time,
                              exp.step_size)
                     for c in sf.scenario.components if c.model == "RobotPlant"}, text, None
     path, _ = _system_path(text, build_dir)
-    from ..ssp.reader import read_system
+    from ...ssp.reader import read_system
     system = read_system(path, fmu_search=(Path(build_dir) / "fmus",))
     exp = system.experiment
     return {n: (c.fmu, dict(c.parameters), exp.start_time or 0.0, exp.step_size)
@@ -149,9 +149,9 @@ def _plants(text, build_dir):
 
 def robot_command(args):
     """``formation hil robot``: exit 0 when stopped, 1 when the plant failed, 2 bad input."""
-    from ..build import BuildError
-    from ..cosim import SetupError
-    from ..ssp.errors import SSPError
+    from ...build.python_fmus import BuildError
+    from ...cosim import SetupError
+    from ...ssp.errors import SSPError
     from . import protocol as P
     from .robot import FmuPlant, RobotSide, dump
 
@@ -251,20 +251,20 @@ def run_linked_command(args):
 
     The rows go to ``OUT/results.csv`` (``--format npy``: ``results.npy``) as the run
     goes, none kept in memory; the report reads them back from there
-    (:func:`formation_fmu.pipeline.report_run`), and ``summary.json`` adds the key
+    (:func:`formation_fmu.pipeline.jobs.report_run`), and ``summary.json`` adds the key
     ``link``.  After a failure or an interrupt the file holds every row computed (after
     an I/O error: every complete chunk) and ``summary.json`` the run's summary with its
     ``failure`` and the link's report.
     """
-    from ..build import BuildError
-    from ..hil import HookError
-    from ..cosim import FMUError, Interrupted, OutputError, SetupError
-    from ..errors import os_problem
-    from ..pipeline import (ReportError, kept_files, report_run, start_output, stop_status,
+    from ...build.python_fmus import BuildError
+    from ...cosim.hook import HookError
+    from ...cosim import FMUError, Interrupted, OutputError, SetupError
+    from ...errors import os_problem
+    from ...pipeline.jobs import (ReportError, kept_files, report_run, start_output, stop_status,
                             write_failure_summary)
-    from ..report import summary_dict, write_summary
-    from ..ssp.errors import SSPError
-    from ..ssp.reader import read_system
+    from ...analysis.report import summary_dict, write_summary
+    from ...ssp.errors import SSPError
+    from ...ssp.reader import read_system
     from .controller import LinkError, run
 
     def fail(code, message):
@@ -288,7 +288,7 @@ def run_linked_command(args):
     try:
         path, sf = _system_path(args.path, build_dir)
         if sf is not None and sf.schedule:
-            from ..scenario_file import ScheduleHook
+            from ...scenarios.reader import ScheduleHook
             schedule = ScheduleHook(sf)
         system = read_system(path, fmu_search=(Path(build_dir) / "fmus",))
         out = Path(args.out or Path("results") / f"{system.name}_hil")
@@ -321,7 +321,7 @@ def run_linked_command(args):
     print(result.summary.format())
     print(link.format())
     try:
-        from ..metrics import formation_pairs
+        from ...analysis.metrics import formation_pairs
         base = formation_pairs(system, link.simulation.value)
         at = (lambda time: schedule.pairs(base, time)) if schedule is not None else None
         summary = report_run(link.simulation, result, out, pairs=at, system=system)

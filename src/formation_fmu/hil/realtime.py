@@ -22,7 +22,7 @@ at normal priority.  :class:`RealTime` restores the previous configuration at it
 end (a benchmark that measures both in one process).
 
 Every wait of the loops on a real-time priority is bounded: the controller side
-spins at most :data:`formation_fmu.netlink.timing.SPIN` before a deadline, the
+spins at most :data:`formation_fmu.hil.netlink.timing.SPIN` before a deadline, the
 robot side at most its ``spin`` (docs/hil.md); a FIFO process that never slept
 would hold its core.  The kernel's real-time throttling
 (``/proc/sys/kernel/sched_rt_runtime_us``, 950 ms of every second by default)

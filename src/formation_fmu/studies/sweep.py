@@ -10,7 +10,7 @@ existing scheduler with ``--scheduler ADDRESS``), collects the results with
 ``runs.parquet`` (``runs.csv`` without pyarrow)
     one row per run: ``run``, ``status`` (``ok`` or ``failed``), ``error``, the
     drawn values (one column per key path), the metrics of
-    :func:`formation_fmu.metrics.run_metrics` (``worst.*`` and per follower),
+    :func:`formation_fmu.analysis.metrics.run_metrics` (``worst.*`` and per follower),
     ``wall_time`` [s] and ``worker``;
 ``sweep.json``
     the command's parameters, counts, wall time, whether it was interrupted;
@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .scenario_file import ScenarioFileError, ScheduleHook, from_data
+from ..scenarios.reader import ScenarioFileError, ScheduleHook, from_data
 
 #: ``name`` or ``name[index]``, one step of a key path.
 _STEP = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?")
@@ -224,9 +224,9 @@ def run_one(index, data, fmus, stop_time=None, t_from=None, name="sweep", series
     dict
         ``status`` ("ok"/"failed"), ``error``, the metrics, ``wall_time``, ``worker``.
     """
-    from .metrics import needed_outputs, run_metrics
-    from .metrics import Pair
-    from .scenario_run import simulation
+    from ..analysis.metrics import needed_outputs, run_metrics
+    from ..analysis.metrics import Pair
+    from ..pipeline.scenario import simulation
     t0 = time.perf_counter()
     row = {"status": "failed", "error": ""}
     try:
@@ -259,7 +259,7 @@ def run_one(index, data, fmus, stop_time=None, t_from=None, name="sweep", series
                 raise FloatingPointError(f"{n} = {res[n][bad[0]]!r} at t = {res['time'][bad[0]]!r} s")
         row.update(run_metrics(res, pairs, t_from))
         if series:
-            from .metrics import formation_errors
+            from ..analysis.metrics import formation_errors
             cut = slice(None, None, series)
             row["series"] = {"time": res["time"][cut].copy()}
             for p in pairs:
@@ -288,7 +288,7 @@ class SweepResult:
 
 def read_fmus(fmu_dir):
     """``{model: bytes}`` of the three FMUs in *fmu_dir* (sent to the workers once)."""
-    from .build import MODELS
+    from ..build.python_fmus import MODELS
     return {m: (Path(fmu_dir) / f"{m}.fmu").read_bytes() for m in MODELS}
 
 
@@ -299,7 +299,7 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
 
     Parameters
     ----------
-    sf : formation_fmu.scenario_file.ScenarioFile
+    sf : formation_fmu.scenarios.reader.ScenarioFile
     runs : int
     varies : sequence of Vary or str
     seed : int
@@ -332,7 +332,7 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
     out = Path(out_dir or Path("results") / f"sweep-{sf.scenario.name}")
     out.mkdir(parents=True, exist_ok=True)
     if fmu_dir is None:
-        from .scenario_run import fmu_folder
+        from ..pipeline.scenario import fmu_folder
         fmu_dir = fmu_folder(build_dir)
     fmus = read_fmus(fmu_dir)
     t_start = time.perf_counter()
@@ -393,9 +393,9 @@ def expected_cost(task):
 
 #: What the worker processes import before their first run: they are forked from a
 #: server process that imported these once (:func:`worker_start_method`).
-WORKER_MODULES = ["distributed", "numpy", "fmpy", "formation_fmu.sweep",
-                  "formation_fmu.sweep_worker", "formation_fmu.scenario_run",
-                  "formation_fmu.metrics", "formation_fmu.cosim.run"]
+WORKER_MODULES = ["distributed", "numpy", "fmpy", "formation_fmu.studies.sweep",
+                  "formation_fmu.studies.sweep_worker", "formation_fmu.pipeline.scenario",
+                  "formation_fmu.analysis.metrics", "formation_fmu.cosim.run"]
 
 #: The environment the forkserver started with (None: not started by a sweep yet).
 _forkserver_env = None
@@ -638,7 +638,7 @@ def command(args):
     130 interrupted (the finished runs are written)."""
     import sys
 
-    from .scenario_file import resolve
+    from ..scenarios.reader import resolve
     try:
         sf = resolve(args.scenario)
         if sf is None:

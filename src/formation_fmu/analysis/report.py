@@ -1,8 +1,8 @@
 """The report of a run of a formation system: figures, summary.json and a table.
 
 Drawing and writing only: the run comes from :mod:`formation_fmu.cosim`, the
-error figures from :mod:`formation_fmu.metrics`, and the main job that puts
-them together is :mod:`formation_fmu.pipeline`.  Written to the output folder
+error figures from :mod:`formation_fmu.analysis.metrics`, and the main job that puts
+them together is :mod:`formation_fmu.pipeline.jobs`.  Written to the output folder
 (``results/paper/`` for ``formation run paper``):
 
 ``results.csv``
@@ -15,7 +15,7 @@ them together is :mod:`formation_fmu.pipeline`.  Written to the output folder
     over time, with a zoom on the end of the run and the 0.01 tolerance band;
 ``summary.json``
     final, RMS and maximum errors over ``t >= 12 s``, settling times, wall time
-    and real-time factor (see :func:`formation_fmu.metrics.formation_metrics`);
+    and real-time factor (see :func:`formation_fmu.analysis.metrics.formation_metrics`);
     after a failed or interrupted run, ``failure`` says what stopped it.
 
 summary.json is written before the figures, and every file under its own
@@ -210,14 +210,14 @@ def write_report(out_dir, result, pairs, metrics, echo=print, plot_data=None):
     out_dir : path
         Created if missing.
     result : formation_fmu.cosim.RunResult
-    pairs : list of formation_fmu.metrics.Pair
+    pairs : list of formation_fmu.analysis.metrics.Pair
     metrics : dict
-        :func:`formation_fmu.metrics.formation_metrics` of the run, or ``{}``
+        :func:`formation_fmu.analysis.metrics.formation_metrics` of the run, or ``{}``
         (not a formation system, or too few rows): no figures, no table.
     echo : callable or None
     plot_data : numpy.ndarray, optional
         The rows the figures draw (default ``result.data``): every row, or
-        for a long run every k-th (:func:`formation_fmu.metrics.scan_rows`).
+        for a long run every k-th (:func:`formation_fmu.analysis.metrics.scan_rows`).
 
     Returns
     -------

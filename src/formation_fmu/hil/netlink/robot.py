@@ -65,7 +65,7 @@ class FmuPlant:
     """
 
     def __init__(self, fmu, parameters=None, name="robot", start_time=0.0):
-        from ..fmuhost import Slave
+        from ...cosim.host import Slave
         self.slave = Slave(fmu, name)
         ints = {k for k, v in self.slave.types.items() if v in ("Integer", "Boolean")}
         params = {k: (int(v) if k in ints else float(v)) for k, v in (parameters or {}).items()}

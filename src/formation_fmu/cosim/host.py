@@ -6,7 +6,7 @@ message (status, text) and gives name-based access to variables.
 
 Example (needs a built FMU)::
 
-    from formation_fmu.fmuhost import Slave
+    from formation_fmu.cosim.host import Slave
     s = Slave("build/fmus/RobotPlant.fmu", "robot")
     s.initialize(start_time=0.0, parameters={"x0": 1.0})
     s.get("x")        # 1.0
@@ -139,7 +139,7 @@ def extracted(path, display=None, digest=None):
     too large or corrupt archive) naming the file (as *display*, default its
     path) when it cannot be extracted.
     """
-    from . import zipsafe
+    from .. import zipsafe
     try:
         key = digest or zipsafe.digest(path)
     except OSError as exc:

@@ -28,7 +28,7 @@ import math
 import threading
 import time
 
-from .core.params import ParameterError, check_integer
+from ..core.params import ParameterError, check_integer
 
 #: [s] of wall time before a target spent spinning on perf_counter instead of sleeping.
 SPIN = 2e-4

@@ -1,7 +1,7 @@
 """The paper's ablations: what each part of the controller buys, measured through the FMUs.
 
 ``formation ablations`` runs every case below on dask (the sweep's machinery,
-:func:`formation_fmu.sweep.run_tasks`), writes one figure per group into
+:func:`formation_fmu.studies.sweep.run_tasks`), writes one figure per group into
 ``docs/results/``, all rows into ``docs/results/ablations.json``, and rewrites the
 tables between the markers ``<!-- ablation:GROUP:begin/end -->`` in
 ``docs/results.md``.
@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .scenario_file import builtin
+from ..scenarios.reader import builtin
 
 GROUPS = ("switching", "boundary", "mismatch", "disturbance", "circle")
 #: End of the transient for the paper's 20 s runs (the paper's requirement holds from 12 s).
@@ -144,7 +144,7 @@ def run(groups=GROUPS, n_seeds=4, seed=0, scheduler=None, workers=None, fmu_dir=
     if scheduler is None:
         workers = resolve_workers(workers)      # before anything is built or run
     if fmu_dir is None:
-        from .scenario_run import fmu_folder
+        from ..pipeline.scenario import fmu_folder
         fmu_dir = fmu_folder(build_dir)
     rng = np.random.default_rng(seed)
     seed_sets = [tuple(int(x) for x in rng.integers(1, 2 ** 31 - 2, 2)) for _ in range(n_seeds)]

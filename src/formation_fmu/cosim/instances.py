@@ -113,7 +113,7 @@ class Unit:
 
 def extracted(path, display=None, digest=None):
     """The folder the .fmu is extracted to, shared for the process (see fmuhost.extracted)."""
-    from ..fmuhost import extracted as shared_extraction
+    from .host import extracted as shared_extraction
     try:
         return shared_extraction(path, display, digest)
     except ValueError as exc:
@@ -132,7 +132,7 @@ class Instance:
         self.fn = None
 
     def instantiate(self, callbacks):
-        from ..fmuhost import FMU2SlaveCached
+        from .host import FMU2SlaveCached
         md = self.unit.md
         try:
             self.slave = FMU2SlaveCached(guid=md.guid, unzipDirectory=self.unit.unzipdir,

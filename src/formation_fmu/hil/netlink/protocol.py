@@ -36,7 +36,7 @@ Examples
 >>> decode(m[:40])
 Traceback (most recent call last):
 ...
-formation_fmu.netlink.protocol.ProtocolError: truncated: 40 bytes, a command is 68
+formation_fmu.hil.netlink.protocol.ProtocolError: truncated: 40 bytes, a command is 68
 """
 import math
 import struct

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .core.formation import formation_measures, wrap_angle
+from ..core.formation import formation_measures, wrap_angle
 
 #: The paper's requirement: both followers within these bounds for all t >= T_REQUIREMENT.
 RHO_TOLERANCE = 0.01     # m
@@ -327,7 +327,7 @@ def run_metrics(data, pairs, t_from):
     ----------
     data : numpy.ndarray
         The runner's rows (with :func:`needed_outputs`).
-    pairs : list of formation_fmu.report.Pair
+    pairs : list of formation_fmu.analysis.report.Pair
     t_from : float
         [s] the end of the transient: RMS errors, chattering and the mean
         heading error are taken over ``t >= t_from``.

@@ -223,7 +223,7 @@ def export_container(ssp, out=DEFAULT_OUT, name="FormationSystem", validate=True
 
     from fmpy.container_fmu.cli import create_container_fmu
 
-    from .ssp import read_system
+    from ..ssp import read_system
 
     system = read_system(ssp)
     config = configuration(system, name)
@@ -246,7 +246,7 @@ def export_container(ssp, out=DEFAULT_OUT, name="FormationSystem", validate=True
             part.unlink(missing_ok=True)
             raise
     if validate:
-        from .build import validate_fmu_file
+        from .python_fmus import validate_fmu_file
         problems = validate_fmu_file(out)
         if problems:
             raise ContainerError(f"{out}: fmpy validate reports:\n  " + "\n  ".join(problems))

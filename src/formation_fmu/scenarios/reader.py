@@ -6,7 +6,7 @@ controllers' parameters (they may differ: model mismatch), the disturbance,
 the experiment and scheduled changes of tunable parameters or free inputs.
 :func:`load` reads one with the standard library's :mod:`tomllib`, checks
 every key and value, and returns a :class:`ScenarioFile` whose ``scenario``
-is the project's :class:`~formation_fmu.scenario.Scenario` (the SSP writer's
+is the project's :class:`~formation_fmu.scenarios.model.Scenario` (the SSP writer's
 input).  The format is documented in ``docs/scenarios.md``; the built-in
 scenarios are files of this package (:func:`builtin`, :data:`BUILTIN`).
 
@@ -35,7 +35,7 @@ Examples
 ...       'phi_d = nan\\nx0 = 0.0\\ny0 = 0.0\\n', "f.toml")
 Traceback (most recent call last):
 ...
-formation_fmu.scenario_file.ScenarioFileError: f.toml: followers[0].phi_d = nan: not a finite number
+formation_fmu.scenarios.reader.ScenarioFileError: f.toml: followers[0].phi_d = nan: not a finite number
 """
 import math
 import re
@@ -46,10 +46,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Optional, Tuple
 
-from .core.params import INTEGER_MAX, INTEGER_MIN, PAPER_F_MAX, PAPER_GAINS, PIONEER, ParameterError
-from .core.plant import DEFAULT_H_D
-from .core.trajectory import PROFILES
-from .scenario import (ComponentSpec, ExperimentSpec, Scenario,
+from ..core.params import INTEGER_MAX, INTEGER_MIN, PAPER_F_MAX, PAPER_GAINS, PIONEER, ParameterError
+from ..core.plant import DEFAULT_H_D
+from ..core.trajectory import PROFILES
+from .model import (ComponentSpec, ExperimentSpec, Scenario,
                        leader_follower_connections)
 
 #: Names of the coupling algorithms (as :data:`formation_fmu.cosim.ALGORITHMS`).
@@ -77,8 +77,8 @@ class ScheduleEntry:
         [s] when the change starts (applied at the first communication point >= time).
     values : tuple of (str, str, float)
         ``(component.variable, kind, value)``; kind is ``"tunable"`` (set with
-        :meth:`formation_fmu.hil.Step.tune`) or ``"input"`` (an unconnected
-        input, set with :meth:`formation_fmu.hil.Step.set`; it keeps the value).
+        :meth:`formation_fmu.cosim.hook.Step.tune`) or ``"input"`` (an unconnected
+        input, set with :meth:`formation_fmu.cosim.hook.Step.set`; it keeps the value).
     ramp : float
         [s] 0: a step change; > 0: the value goes linearly from the one in force
         to the new one over this time.
@@ -139,7 +139,7 @@ class ScenarioFile:
 
 @lru_cache(maxsize=None)
 def _variables_cached(model):
-    from .ssp.writer import source_variables
+    from ..ssp.writer import source_variables
     return {v.name: v for v in source_variables(model)}
 
 
@@ -467,14 +467,14 @@ def _schedule(ck, raw, scenario, followers, start, stop):
 
 
 class ScheduleHook:
-    """``on_step`` hook (:mod:`formation_fmu.hil`) that applies a scenario's schedule.
+    """``on_step`` hook (:mod:`formation_fmu.cosim.hook`) that applies a scenario's schedule.
 
     A step change at time T is applied at the first communication point
     ``t_k >= T - h/2`` (it holds from the step that starts there); a ramp moves
     the value linearly from the one in force at T to the new one at T + ramp,
     set again at every point in between.  Tunable parameters go through
-    :meth:`~formation_fmu.hil.Step.tune`, unconnected inputs through
-    :meth:`~formation_fmu.hil.Step.set` (they keep the value).
+    :meth:`~formation_fmu.cosim.hook.Step.tune`, unconnected inputs through
+    :meth:`~formation_fmu.cosim.hook.Step.set` (they keep the value).
 
     Parameters
     ----------
@@ -534,7 +534,7 @@ class ScheduleHook:
         return out
 
     def pairs(self, pairs, time):
-        """*pairs* (:class:`formation_fmu.metrics.Pair`) with the desired values in time."""
+        """*pairs* (:class:`formation_fmu.analysis.metrics.Pair`) with the desired values in time."""
         from dataclasses import replace
         out = []
         for p in pairs:
@@ -595,7 +595,7 @@ def wedge_toml(n, name=None, stop_time=20.0, rho_d=2.0):
     name = name or f"wedge{n}"
     q = math.pi / 4
     lines = [f"# A wedge of {n} followers in two wings (written by "
-             f"formation_fmu.scenario_file.wedge_toml({n})).",
+             f"formation_fmu.scenarios.reader.wedge_toml({n})).",
              f'name = "{name}"',
              f'description = "Wedge of {n} followers in two wings, each robot {rho_d!r} m '
              'behind and beside the one ahead"', "",

@@ -1,7 +1,7 @@
 """Convergence of the co-simulated closed loop in the communication step h.
 
-The paper's system (:data:`formation_fmu.scenario.PAPER`) is run by the
-reference model (:mod:`formation_fmu.reference`, the same semantics as the
+The paper's system (:data:`formation_fmu.scenarios.model.PAPER`) is run by the
+reference model (:mod:`formation_fmu.external.reference`, the same semantics as the
 Jacobi co-simulation) with h = 10, 5, 2, 1 and 0.5 ms, the disturbance on
 (or off), and every run is compared with the finest at the points of the
 coarsest grid (every 10 ms).
@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .core import formation
-from .reference import reference_paper
+from ..core import formation
+from ..external.reference import reference_paper
 
 #: Communication steps of the study [s], coarsest first; the last is the "exact" run.
 STEPS = (10e-3, 5e-3, 2e-3, 1e-3, 0.5e-3)

@@ -1,17 +1,17 @@
 """Running a scenario file: its .ssp, the run with its schedule, the report.
 
 ``formation run FILE.toml`` and ``formation write-ssp FILE.toml DIR`` call
-these; so do the sweeps (:mod:`formation_fmu.sweep`) and the ablations
-(:mod:`formation_fmu.ablations`).
+these; so do the sweeps (:mod:`formation_fmu.studies.sweep`) and the ablations
+(:mod:`formation_fmu.studies.ablations`).
 """
 from pathlib import Path
 
-from .scenario_file import ScheduleHook
+from ..scenarios.reader import ScheduleHook
 
 
 def fmu_folder(build_dir="build", echo=None):
     """``<build_dir>/fmus``, with the three FMUs built there when missing or stale."""
-    from .build import ensure_built
+    from ..build.python_fmus import ensure_built
     ensure_built(build_dir, echo=echo)
     return Path(build_dir) / "fmus"
 
@@ -21,7 +21,7 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=Fa
 
     Parameters
     ----------
-    sf : formation_fmu.scenario_file.ScenarioFile
+    sf : formation_fmu.scenarios.reader.ScenarioFile
     out_dir : path
         Gets ``SystemStructure.ssd``, one ``.ssv`` per component and the
         ``.ssp`` (those files and ``resources/<Model>.fmu``).
@@ -36,10 +36,10 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=Fa
     (list of Path, Path)
         The folder's files and the archive.
     """
-    from .ssp.archive import build_ssp
-    from .ssp.writer import write_ssp_folder
+    from ..ssp.archive import build_ssp
+    from ..ssp.writer import write_ssp_folder
     if fmu_dir is None and native:
-        from .build_native import ensure_native
+        from ..build.native_fmus import ensure_native
         fmu_dir = ensure_native(build_dir, echo)
     elif fmu_dir is None:
         fmu_dir = fmu_folder(build_dir, echo)
@@ -56,9 +56,9 @@ def simulation(sf, ssp_dir, fmu_dir, compress=True, **options):
     ``algorithm`` (default: the file's), ``outputs``, ``output_interval``,
     ``parameters``); None values are dropped.
     """
-    from .cosim import Simulation
-    from .ssp.archive import build_ssp
-    from .ssp.reader import read_system
+    from ..cosim import Simulation
+    from ..ssp.archive import build_ssp
+    from ..ssp.reader import read_system
     system = read_system(build_ssp(sf.scenario, ssp_dir, fmu_dir, compress=compress))
     options = {k: v for k, v in options.items() if v is not None}
     options.setdefault("algorithm", sf.algorithm)
@@ -71,7 +71,7 @@ def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_tim
 
     Parameters
     ----------
-    sf : formation_fmu.scenario_file.ScenarioFile
+    sf : formation_fmu.scenarios.reader.ScenarioFile
     out_dir : path, optional
         Default ``results/<name>``.
     build_dir : path
@@ -80,7 +80,7 @@ def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_tim
     extra_schedule : sequence of ScheduleEntry
         Changes added to the file's schedule.
     output_format : {"csv", "npy"}
-        The rows' file (see :func:`formation_fmu.pipeline.run_system`).
+        The rows' file (see :func:`formation_fmu.pipeline.jobs.run_system`).
     **options
         See :func:`simulation`.
 
@@ -89,8 +89,8 @@ def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_tim
     (RunResult, dict)
         The run and the content of summary.json.
     """
-    from .metrics import formation_pairs
-    from .pipeline import run_and_report
+    from ..analysis.metrics import formation_pairs
+    from .jobs import run_and_report
     out = Path(out_dir or Path("results") / sf.scenario.name)
     fmu_dir = fmu_folder(build_dir, echo)
     sim = simulation(sf, Path(build_dir) / "ssp", fmu_dir, **options)
@@ -109,15 +109,15 @@ def command(args, sf):
 
     Exit codes as for an .ssp: 0 done, 1 an FMU failed (rows kept), an output
     file could not be written or the build failed, 2 bad input, 130 Ctrl-C and 143 SIGTERM (what exists kept, see
-    :mod:`formation_fmu.pipeline`).  Errors are one line on stderr.
+    :mod:`formation_fmu.pipeline.jobs`).  Errors are one line on stderr.
     """
     import sys
 
-    from .cosim import FMUError, Interrupted, OutputError, SetupError
-    from .errors import BuildError
-    from .hil import HookError
-    from .pipeline import ReportError, Stopped, stop_status
-    from .ssp.errors import SSPError
+    from ..cosim import FMUError, Interrupted, OutputError, SetupError
+    from ..errors import BuildError
+    from ..cosim.hook import HookError
+    from .jobs import ReportError, Stopped, stop_status
+    from ..ssp.errors import SSPError
 
     options = {k: getattr(args, k) for k in ("stop_time", "step_size", "algorithm",
                                              "output_interval", "outputs")}

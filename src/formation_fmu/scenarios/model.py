@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping, Tuple, Union
 
-from .core.params import PAPER_F_MAX, PAPER_GAINS, PIONEER
-from .core.plant import DEFAULT_H_D
+from ..core.params import PAPER_F_MAX, PAPER_GAINS, PIONEER
+from ..core.plant import DEFAULT_H_D
 
 Value = Union[float, int, bool, str]
 

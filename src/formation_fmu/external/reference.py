@@ -60,10 +60,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from .core import formation, plant, trajectory
-from .core.params import (PAPER_F_MAX, PAPER_GAINS, PIONEER, Gains, ParameterError,
+from ..core import formation, plant, trajectory
+from ..core.params import (PAPER_F_MAX, PAPER_GAINS, PIONEER, Gains, ParameterError,
                           RobotParams, check_gains, check_positive, check_robot)
-from .scenario import PAPER
+from ..scenarios.model import PAPER
 
 #: Start values of the FMUs' parameters (a test checks them against the
 #: modelDescription.xml of the built FMUs).
@@ -295,7 +295,7 @@ def build(scenario, step_size, start_time=0.0):
 
     Parameters
     ----------
-    scenario : formation_fmu.scenario.Scenario
+    scenario : formation_fmu.scenarios.model.Scenario
         Components (model and parameters) and connections.  Unconnected inputs
         are 0.0, the FMUs' start value of every input.
     step_size : float
@@ -372,7 +372,7 @@ def simulate(scenario, step_size=None, stop_time=None, start_time=None):
 
     Parameters
     ----------
-    scenario : formation_fmu.scenario.Scenario
+    scenario : formation_fmu.scenarios.model.Scenario
     step_size, stop_time, start_time : float, optional
         Communication step and interval [s]; default: the scenario's experiment.
 
@@ -412,7 +412,7 @@ def without_disturbance(scenario):
 
 
 def reference_paper(step_size=1e-3, stop_time=20.0, disturbance=True):
-    """The paper's closed loop (:data:`formation_fmu.scenario.PAPER`) by the reference model.
+    """The paper's closed loop (:data:`formation_fmu.scenarios.model.PAPER`) by the reference model.
 
     Parameters
     ----------

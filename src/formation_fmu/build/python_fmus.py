@@ -7,7 +7,7 @@ What pythonfmu 0.7.0 leaves out, this module adds (../shared/notes/toolchain-fac
   the project's outputs depends directly on an input) and ``InitialUnknowns``;
 * ``documentation/index.html`` with the model's equations and a variable table;
 * ``binaries/linux64/<model>.so`` replaced by pythonfmu's wrapper library compiled
-  from ``native/pythonfmu-export`` with fixes (:mod:`formation_fmu.pythonfmu_export`).
+  from ``native/pythonfmu-export`` with fixes (:mod:`formation_fmu.build.wrapper`).
 
 Bundling: pythonfmu copies project files into ``resources/`` and modules are
 shared by name inside one process, so the core package is bundled as
@@ -33,9 +33,9 @@ from xml.etree import ElementTree as ET
 # build that picked that copy up would make an FMU with no binaries.
 import pythonfmu.builder  # noqa: F401  (imported for its side effect on sys.modules)
 
-from ._version import __version__
-from .errors import BuildError
-from .paths import CORE_DIR, find_sources  # noqa: F401  (part of this module's interface)
+from .._version import __version__
+from ..errors import BuildError
+from ..paths import CORE_DIR, find_sources  # noqa: F401  (part of this module's interface)
 
 MODELS = ("RobotPlant", "FormationController", "LeaderTrajectory")
 
@@ -167,7 +167,7 @@ def build_fmu(model, out_dir, sources=None, validate=True, core_dir=CORE_DIR):
     """
     from pythonfmu.builder import FmuBuilder
 
-    from .core.fmi import UNITS
+    from ..core.fmi import UNITS
 
     sources = find_sources(sources)
     if model not in MODELS:
@@ -199,7 +199,7 @@ def build_fmu(model, out_dir, sources=None, validate=True, core_dir=CORE_DIR):
                 raise BuildError(
                     f"{model}: pythonfmu copied no binaries: it was imported from "
                     f"{Path(sys.modules['pythonfmu'].__file__).parent}, an FMU's bundled copy "
-                    "(an FMU ran in this process before formation_fmu.build was imported); "
+                    "(an FMU ran in this process before formation_fmu.build.python_fmus was imported); "
                     "build in a fresh process")
         target = out_dir / f"{model}.fmu"
         # written under another name and renamed when complete: a build stopped
@@ -214,7 +214,7 @@ def build_fmu(model, out_dir, sources=None, validate=True, core_dir=CORE_DIR):
                         data = complete_model_description(data, variables, UNITS)
                     zout.writestr(item, data)
             # pythonfmu's linux64 library, replaced by the fixed one (clean exit, references)
-            from .pythonfmu_export import fix_fmu
+            from .wrapper import fix_fmu
             fix_fmu(part)
             os.replace(part, target)
         finally:
@@ -237,7 +237,7 @@ def validate_fmu_file(path, display=None):
     """
     from fmpy.validation import validate_fmu
 
-    from . import zipsafe
+    from .. import zipsafe
     display = str(path) if display is None else display
     if not Path(path).is_dir():
         try:
@@ -252,7 +252,7 @@ def build_all(out_dir="build/fmus", sources=None, models=MODELS, validate=True, 
     """Build every FMU; return the list of paths.
 
     With *ssp_dir* (e.g. ``"build/ssp"``), also pack ``<ssp_dir>/<name>.ssp`` for
-    every scenario of :data:`formation_fmu.scenario.SCENARIOS` whose models were
+    every scenario of :data:`formation_fmu.scenarios.model.SCENARIOS` whose models were
     built (SystemStructure.ssd, .ssv files and resources/*.fmu); those paths
     are appended to the list.
     """
@@ -263,8 +263,8 @@ def build_all(out_dir="build/fmus", sources=None, models=MODELS, validate=True, 
             echo(f"built {p}")
         paths.append(p)
     if ssp_dir is not None:
-        from .scenario import SCENARIOS
-        from .ssp.archive import build_ssp
+        from ..scenarios.model import SCENARIOS
+        from ..ssp.archive import build_ssp
         for scenario in SCENARIOS.values():
             if {c.model for c in scenario.components} <= set(models):
                 p = build_ssp(scenario, ssp_dir, out_dir)
@@ -296,8 +296,8 @@ def ensure_built(build_dir="build", echo=print):
     Path
         The paper's .ssp archive.
     """
-    from .scenario import PAPER
-    from .ssp.archive import build_ssp
+    from ..scenarios.model import PAPER
+    from ..ssp.archive import build_ssp
     build_dir = Path(build_dir)
     fmu_dir, ssp_dir = build_dir / "fmus", build_dir / "ssp"
     digest = source_digest(find_sources())

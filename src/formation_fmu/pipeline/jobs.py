@@ -2,9 +2,9 @@
 
 :func:`run_paper` reads top to bottom: build what is missing, read the system
 once, run it, compute the formation metrics, write the report.  Each step is
-one call into its own layer (:mod:`formation_fmu.build`,
+one call into its own layer (:mod:`formation_fmu.build.python_fmus`,
 :mod:`formation_fmu.ssp`, :mod:`formation_fmu.cosim`,
-:mod:`formation_fmu.metrics`, :mod:`formation_fmu.report`); nothing here
+:mod:`formation_fmu.analysis.metrics`, :mod:`formation_fmu.analysis.report`); nothing here
 computes, draws or builds by itself.
 
 Stopping (Ctrl-C, SIGTERM) at any stage keeps what exists: before the run
@@ -17,13 +17,13 @@ is left after a stop belongs to this run.
 """
 from pathlib import Path
 
-from .build import ensure_built
-from .cosim import FMUError, HookError, Interrupted, OutputError, Simulation
-from .metrics import formation_pairs, measurable, scan_rows
-from .report import FIGURE_FILES, SUMMARY_FILE, summary_dict, write_report, write_summary
-from .errors import os_problem
-from .signals import by_signal, exit_code, signal_name, signum_of
-from .ssp.reader import read_system
+from ..build.python_fmus import ensure_built
+from ..cosim import FMUError, HookError, Interrupted, OutputError, Simulation
+from ..analysis.metrics import formation_pairs, measurable, scan_rows
+from ..analysis.report import FIGURE_FILES, SUMMARY_FILE, summary_dict, write_report, write_summary
+from ..errors import os_problem
+from ..signals import by_signal, exit_code, signal_name, signum_of
+from ..ssp.reader import read_system
 
 
 class Stopped(Exception):
@@ -177,7 +177,7 @@ def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_
 
     The rows are not kept in memory: they go to the output file, and the
     report reads back what it needs from there, block by block
-    (:func:`formation_fmu.metrics.scan_rows`), so memory stays bounded
+    (:func:`formation_fmu.analysis.metrics.scan_rows`), so memory stays bounded
     however long the run; the returned result's ``rows`` is that file.
 
     Returns
@@ -239,7 +239,7 @@ def report_run(sim, result, out_dir, echo=print, pairs=None, system=None):
     echo : callable or None
     pairs : callable, optional
         ``pairs(time)`` -> the formation pairs at the rows at *time*.
-        Default: :func:`formation_fmu.metrics.formation_pairs` of the system,
+        Default: :func:`formation_fmu.analysis.metrics.formation_pairs` of the system,
         with the values of ``rho_d`` and ``phi_d`` the run started with.
     system : formation_fmu.ssp.model.System, optional
         The system whose controllers' connections give the pairs (default

@@ -25,7 +25,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from .errors import BuildError
+from ..errors import BuildError
 
 LIBRARY_NAME = "libpythonfmu-export.so"
 _HERE = Path(__file__).resolve()
@@ -39,8 +39,9 @@ def source_dir():
     BuildError
         Neither holds ``CMakeLists.txt``.
     """
-    candidates = [p / "native" / "pythonfmu-export" for p in _HERE.parents[1:3]]
-    candidates.append(_HERE.parent / "pythonfmu_export")
+    package = _HERE.parents[1]                     # src/formation_fmu (or site-packages/formation_fmu)
+    candidates = [p / "native" / "pythonfmu-export" for p in package.parents[0:2]]
+    candidates.append(package / "pythonfmu_export")
     for c in candidates:
         if (c / "CMakeLists.txt").is_file() and (c / "src" / "pythonfmu").is_dir():
             return c

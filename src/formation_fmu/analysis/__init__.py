@@ -1,0 +1,1 @@
+"""What a run's rows mean: formation metrics, figures, summary.json."""

@@ -1,0 +1,1 @@
+"""Building the FMUs (pythonfmu and native C), their wrapper library, .ssp archives, the container FMU."""

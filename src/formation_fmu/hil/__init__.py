@@ -1,0 +1,8 @@
+"""Hardware in the loop: a rig's real-time configuration and the robot link over UDP.
+
+The ``on_step`` hook's view of a run and its pacer are the runner's
+(:mod:`formation_fmu.cosim.hook`); they are named here too, where rig code looks for them.
+"""
+from ..cosim.hook import HookError, Pacer, Step
+
+__all__ = ["HookError", "Pacer", "Step"]

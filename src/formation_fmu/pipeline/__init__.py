@@ -1,0 +1,1 @@
+"""The run path: build, read, run, metrics and report, for every kind of run."""

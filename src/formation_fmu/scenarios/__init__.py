@@ -1,0 +1,1 @@
+"""Systems as data: the scenario model, the scenario files (TOML) and their reader."""
