@@ -26,7 +26,10 @@ class BuildPyWithFmuSources(build_py):
                                 ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
 
 
+# The CSV's number formatter is the native FMUs' (one copy: fmu_sources/native_fmi/shortest_repr.h).
 STEPLOOP = Extension("formation_fmu.cosim._steploop", ["src/formation_fmu/cosim/_steploop.c"],
+                     include_dirs=["fmu_sources/native_fmi"],
+                     depends=["fmu_sources/native_fmi/shortest_repr.h"],
                      optional=True,
                      # no fused multiply-add: every time t0 + k h is the Python loop's double
                      extra_compile_args=["-O2", "-ffp-contract=off"])

@@ -8,61 +8,9 @@
 
 #include "fmi.h"
 #include "params.h"
+#include "shortest_repr.h"
 
-/* ------------------------------------------------------------------ log and formatting */
-
-int finite_value(double x)
-{
-    return x == x && x - x == 0.0;
-}
-
-const char *repr_real(double x, char *buf)
-{
-    char e[REPR_SIZE], digits[20], *p, *out = buf;
-    int prec, exp10, nd, decpt, i;
-    if (x != x) return strcpy(buf, "nan");
-    if (!finite_value(x)) return strcpy(buf, x > 0 ? "inf" : "-inf");
-    if (x == 0.0) return strcpy(buf, signbit(x) ? "-0.0" : "0.0");
-    /* the shortest %e form that reads back as x */
-    for (prec = 0; prec < 17; prec++) {
-        snprintf(e, sizeof e, "%.*e", prec, x);
-        if (strtod(e, NULL) == x) break;
-    }
-    p = e;
-    if (*p == '-') { *out++ = '-'; p++; }
-    nd = 0;
-    for (; *p != 'e'; p++)
-        if (*p != '.') digits[nd++] = *p;
-    while (nd > 1 && digits[nd - 1] == '0') nd--;
-    digits[nd] = '\0';
-    exp10 = atoi(p + 1);
-    decpt = exp10 + 1;
-    if (decpt > -4 && decpt <= 16) {           /* Python's repr: fixed notation */
-        if (decpt <= 0) {
-            *out++ = '0'; *out++ = '.';
-            for (i = 0; i < -decpt; i++) *out++ = '0';
-            for (i = 0; i < nd; i++) *out++ = digits[i];
-        } else if (decpt < nd) {
-            for (i = 0; i < nd; i++) {
-                if (i == decpt) *out++ = '.';
-                *out++ = digits[i];
-            }
-        } else {
-            for (i = 0; i < nd; i++) *out++ = digits[i];
-            for (i = nd; i < decpt; i++) *out++ = '0';
-            *out++ = '.'; *out++ = '0';
-        }
-        *out = '\0';
-    } else {                                   /* d[.ddd]e+XX */
-        *out++ = digits[0];
-        if (nd > 1) {
-            *out++ = '.';
-            for (i = 1; i < nd; i++) *out++ = digits[i];
-        }
-        snprintf(out, 16, "e%c%02d", exp10 < 0 ? '-' : '+', exp10 < 0 ? -exp10 : exp10);
-    }
-    return buf;
-}
+/* ------------------------------------------------------------------------------ log */
 
 static const char *CATEGORY[] = {"logStatusOK", "logStatusWarning", "logStatusDiscard",
                                  "logStatusError", "logStatusFatal", "logStatusPending"};

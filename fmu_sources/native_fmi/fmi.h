@@ -20,18 +20,11 @@
 #include <stddef.h>
 
 #include "fmi2Functions.h"
-
-/* Internal functions are hidden: only the fmi2 functions are exported. */
-#if defined(__GNUC__) && !defined(_WIN32)
-#define NATIVE_INTERNAL __attribute__((visibility("hidden")))
-#else
-#define NATIVE_INTERNAL
-#endif
+#include "native.h"
+#include "params.h"
 
 typedef enum { KIND_PARAMETER, KIND_TUNABLE, KIND_INPUT, KIND_OUTPUT } VariableKind;
 typedef enum { TYPE_REAL, TYPE_INTEGER } VariableType;
-/* The check of a parameter (core/params.py): CHECK_FINITE is the default of fmi.py. */
-typedef enum { CHECK_NONE, CHECK_FINITE, CHECK_POSITIVE, CHECK_NONNEGATIVE, CHECK_NONZERO } VariableCheck;
 
 typedef struct {
     const char *name;
@@ -107,13 +100,5 @@ NATIVE_INTERNAL void warn_once(Instance *inst, size_t key, const char *format, .
 
 /* fmi.py's bad_inputs: 1 (logged) when an input is not finite; what MODEL.bad_inputs = NULL does. */
 NATIVE_INTERNAL int bad_inputs(Instance *inst);
-
-/* Python's repr() of a double (shortest round trip; 'nan', 'inf', '1e-05', '10.0'), as the
- * Python FMUs print values in their messages.  buf holds at least REPR_SIZE chars. */
-#define REPR_SIZE 32
-NATIVE_INTERNAL const char *repr_real(double x, char *buf);
-
-/* 1 when x is finite (isfinite without relying on C99 classification macros' availability). */
-NATIVE_INTERNAL int finite_value(double x);
 
 #endif

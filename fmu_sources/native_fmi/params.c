@@ -2,6 +2,7 @@
 #include <stdio.h>
 
 #include "params.h"
+#include "shortest_repr.h"
 
 int check_finite(const char *name, double value, char *message)
 {

@@ -6,9 +6,12 @@
 #ifndef NATIVE_PARAMS_H
 #define NATIVE_PARAMS_H
 
-#include "fmi.h"
+#include "native.h"
 
 #define MESSAGE_SIZE 512
+
+/* The check of a parameter (core/params.py): CHECK_FINITE is the default of fmi.py. */
+typedef enum { CHECK_NONE, CHECK_FINITE, CHECK_POSITIVE, CHECK_NONNEGATIVE, CHECK_NONZERO } VariableCheck;
 
 NATIVE_INTERNAL int check_finite(const char *name, double value, char *message);
 NATIVE_INTERNAL int check_positive(const char *name, double value, char *message);

@@ -8,7 +8,9 @@
 #include <math.h>
 
 #include "formation.h"
+#include "fmi.h"
 #include "model_variables.h"
+#include "shortest_repr.h"
 
 #define V(name) (inst->v[VR_##name])
 enum { WARN_SINGULAR, N_WARNINGS };

@@ -4,7 +4,7 @@
 #ifndef NATIVE_FORMATION_H
 #define NATIVE_FORMATION_H
 
-#include "fmi.h"
+#include "native.h"
 
 /* formation.SurfaceTerms */
 typedef struct {

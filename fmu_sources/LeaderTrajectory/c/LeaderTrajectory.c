@@ -6,8 +6,10 @@
  */
 #include <stdio.h>
 
+#include "fmi.h"
 #include "model_variables.h"
 #include "params.h"
+#include "shortest_repr.h"
 #include "trajectory.h"
 
 #define V(name) (inst->v[VR_##name])

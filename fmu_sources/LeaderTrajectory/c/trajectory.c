@@ -1,5 +1,6 @@
 /* Leader trajectories: the C port of src/formation_fmu/core/trajectory.py (see trajectory.h). */
 #include <math.h>
+#include <stddef.h>
 
 #include "trajectory.h"
 

@@ -3,7 +3,7 @@
 #ifndef NATIVE_TRAJECTORY_H
 #define NATIVE_TRAJECTORY_H
 
-#include "fmi.h"
+#include "native.h"
 
 /* Profile codes (trajectory.PROFILES). */
 enum { PROFILE_LINE = 0, PROFILE_CIRCLE = 1, PROFILE_SINUSOID = 2, PROFILE_EIGHT = 3, PROFILE_INPUT = 4 };

@@ -6,9 +6,11 @@
  */
 #include <stdio.h>
 
+#include "fmi.h"
 #include "model_variables.h"
 #include "params.h"
 #include "plant.h"
+#include "shortest_repr.h"
 
 #define V(name) (inst->v[VR_##name])
 enum { N_EXTRA = 5 };      /* the integrator state (x, y, theta, v, omega) */

@@ -5,6 +5,7 @@
 
 #include "params.h"
 #include "plant.h"
+#include "shortest_repr.h"
 
 void accelerations(double v, double omega, double tau_l, double tau_r, double f1, double f2,
                    double m, double I, double r, double b, double d, double out[2])

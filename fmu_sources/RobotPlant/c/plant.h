@@ -7,7 +7,7 @@
 
 #include <stdint.h>
 
-#include "fmi.h"
+#include "native.h"
 
 /* plant.MASK64 is implicit in uint64_t arithmetic. */
 #define GOLDEN_GAMMA UINT64_C(0x9E3779B97F4A7C15)

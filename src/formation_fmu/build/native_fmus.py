@@ -44,10 +44,11 @@ CORE_MODULES = {
     "FormationController": ("FormationController/c/formation", "RobotPlant/c/plant"),
     "LeaderTrajectory": ("LeaderTrajectory/c/trajectory",),
 }
-#: The shared FMI layer: the FMI 2.0 headers (BSD-2-Clause, as shipped by fmpy) and
-#: the instance, state and log code.
+#: The shared FMI layer: the FMI 2.0 headers (BSD-2-Clause, as shipped by fmpy), the
+#: instance, state and log code, the parameter checks, and the leaves every module
+#: includes (visibility and finiteness; Python's repr of a double, also the runner's).
 FMI_LAYER = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
-             "fmi.h", "fmi.c", "params.h", "params.c")
+             "fmi.h", "fmi.c", "params.h", "params.c", "native.h", "shortest_repr.h")
 #: Compiler flags of the shipped binary.  -ffp-contract=off: no fused multiply-add,
 #: so every operation rounds as in Python (the results are the Python FMU's bits).
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off",

@@ -22,6 +22,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "shortest_repr.h"
+
 #define FL_LAYOUT 1
 #define FL_WARNING 1
 
@@ -218,30 +220,16 @@ int fl_gauss_seidel(fl_run *r, int64_t k0, int64_t k1)
  *
  * format_csv(buffer, width) -> bytes: the doubles of `buffer` (C order, a multiple of `width`
  * of them), `width` to a line, ',' between, '\n' after each line, each number as float.__repr__
- * writes it (PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0, NULL)): the shortest digits
- * that read back to the same double, the nearest to it among those, laid out as "1.0",
- * "0.0001", "1e-05", "1e+16", "-2.5".
- *
- * fl_shortest finds those digits exactly with 128-bit integers for 2^-33 <= |x| < 2^51 (about
- * 1.2e-10 to 2.3e15: the CSV's numbers, nearly all): x = m 2^e scaled by 10^k to X = x 10^k in [1e17, 1e19) is
- * m 5^k / 2^s exactly, and so are the bounds of the interval of reals that round to x (half
- * an ulp each side, a quarter below a power of two; included when m is even, as
- * round-half-even reads them).  The integers in that interval are [lo, hi]; the shortest
- * digits are c 10^j in it with j largest, c the nearest to X (of two equally near, the even
- * one, as dtoa rounds its last digit).  Anything else (zero, inf, nan, other magnitudes) goes
- * to PyOS_double_to_string, the reference;
- * tests/test_output_format.py compares the two on millions of doubles.  format_csv
- * releases the GIL while it formats (the exact path allocates nothing but its raw-malloc'd
- * text) and takes it back for each fallback only. */
+ * writes it: repr_fast of fmu_sources/native_fmi/shortest_repr.h (the formatter the native
+ * FMUs' messages use too), and PyOS_double_to_string, the reference, for the doubles outside
+ * its exact path.  format_csv releases the GIL while it formats (the exact path allocates
+ * nothing but its raw-malloc'd text) and takes it back for each fallback only. */
 
 typedef struct {
     char *p;
     size_t n, cap;
     int fixed;          /* p is a bytes object's buffer, large enough: never reallocated */
 } fl_text;
-
-/* The longest repr of a double ("-2.2250738585072014e-308"), and room for the fallback. */
-#define FL_MAX_REPR 32
 
 static int fl_text_reserve(fl_text *t, size_t len)
 {
@@ -261,147 +249,14 @@ static int fl_text_reserve(fl_text *t, size_t len)
     return 1;
 }
 
-typedef unsigned __int128 fl_u128;
-
-static const uint64_t FL_P5[28] = {
-    1ULL, 5ULL, 25ULL, 125ULL, 625ULL, 3125ULL, 15625ULL, 78125ULL, 390625ULL, 1953125ULL,
-    9765625ULL, 48828125ULL, 244140625ULL, 1220703125ULL, 6103515625ULL, 30517578125ULL,
-    152587890625ULL, 762939453125ULL, 3814697265625ULL, 19073486328125ULL, 95367431640625ULL,
-    476837158203125ULL, 2384185791015625ULL, 11920928955078125ULL, 59604644775390625ULL,
-    298023223876953125ULL, 1490116119384765625ULL, 7450580596923828125ULL};
-
-static const uint64_t FL_P10[20] = {
-    1ULL, 10ULL, 100ULL, 1000ULL, 10000ULL, 100000ULL, 1000000ULL, 10000000ULL,
-    100000000ULL, 1000000000ULL, 10000000000ULL, 100000000000ULL, 1000000000000ULL,
-    10000000000000ULL, 100000000000000ULL, 1000000000000000ULL, 10000000000000000ULL,
-    100000000000000000ULL, 1000000000000000000ULL, 10000000000000000000ULL};
-
-/* Decimal digits of x >= 1 (from its bit length: one table look-up, no loop). */
-static int fl_ndigits(uint64_t x)
-{
-    int t = ((64 - __builtin_clzll(x)) * 1233) >> 12;      /* 1233 / 4096 ~ log10 2 */
-    return t - (x < FL_P10[t]) + 1;
-}
-
-/* x / 10^j, j small: divisions by the constant 10 (a multiplication each; a switch over the
- * divisors costs more in mispredicted jumps). */
-static uint64_t fl_div_p10(uint64_t x, int j)
-{
-    while (j-- > 0)
-        x /= 10;
-    return x;
-}
-
-/* The shortest digits of |x| (2^-33 <= |x| < 2^51): *c (no trailing zero needed) and the
- * power of ten *p of its last digit (|x| ~ c 10^p).  Returns 0 when the exact path does not
- * apply (the caller falls back). */
-static int fl_shortest(double x, uint64_t *c_out, int *p_out)
-{
-    uint64_t bits, m, lo, hi, c, step;
-    int be, e, b, f, k, s, sh, j, even;
-    fl_u128 M, Xi, Hu, Hl, L, U, unit;
-    memcpy(&bits, &x, sizeof bits);
-    be = (int)((bits >> 52) & 0x7FF);
-    if (be == 0 || be == 0x7FF)
-        return 0;                   /* zero, subnormal, inf, nan */
-    m = (bits & ((1ULL << 52) - 1)) | (1ULL << 52);
-    e = be - 1075;                  /* x = m 2^e */
-    b = e + 52;                     /* 2^b <= x < 2^(b+1) */
-    /* f = floor(b log10 2) (b in [-34, 57]); floor(log10 x) is f or f + 1 */
-    f = (int)((b * 78913L) >> 18);
-    k = 17 - f;
-    if (k < 0 || k > 27)
-        return 0;
-    s = -(e + k);
-    if (s < 0)
-        return 0;
-    even = (m & 1) == 0;
-    {
-        uint64_t p5 = FL_P5[k];
-        M = (fl_u128)m * p5;        /* X = M / 2^s exactly */
-        Xi = M << 2;                /* units of 2^-(s+2) */
-        Hu = (fl_u128)p5 << 1;      /* half an ulp */
-        Hl = (m == (1ULL << 52) && be > 1) ? (fl_u128)p5 : Hu;
-    }
-    sh = s + 2;
-    if (sh >= 127 - 64)
-        return 0;
-    L = Xi - Hl;
-    U = Xi + Hu;
-    unit = (fl_u128)1 << sh;
-    if (even) {
-        lo = (uint64_t)((L + unit - 1) >> sh);
-        hi = (uint64_t)(U >> sh);
-    } else {
-        lo = (uint64_t)((L >> sh) + 1);
-        hi = (uint64_t)(((U + unit - 1) >> sh) - 1);
-    }
-    if (lo > hi || hi >= FL_P10[19])
-        return 0;
-    /* j largest with a multiple of 10^j in [lo, hi]: 10^j <= hi - lo + 1 always has one */
-    j = fl_ndigits(hi - lo + 1) - 1;
-    {
-        uint64_t q = fl_div_p10(hi, j);
-        while (j < 18 && q / 10 * FL_P10[j + 1] >= lo && q >= 10) {
-            q /= 10;
-            j++;
-        }
-    }
-    /* the multiples of 10^j in [lo, hi] are contiguous and X is in the interval: the nearest
-     * of them is floor(X / 10^j) or the next one */
-    step = FL_P10[j];
-    {
-        uint64_t xq = (uint64_t)(M >> s), r, c0, near, other;
-        fl_u128 fr = M & (((fl_u128)1 << s) - 1), twice, half;
-        int near_ok, other_ok;
-        c0 = fl_div_p10(xq, j);
-        r = xq - c0 * step;             /* X / 10^j = c0 + (r + fr / 2^s) / 10^j */
-        twice = ((fl_u128)r << (s + 1)) + (fr << 1);
-        half = (fl_u128)step << s;
-        if (twice < half)
-            near = c0, other = c0 + 1;
-        else if (twice > half)
-            near = c0 + 1, other = c0;
-        else                            /* halfway: the even one, as dtoa rounds its last digit */
-            near = (c0 & 1) ? c0 + 1 : c0, other = (c0 & 1) ? c0 : c0 + 1;
-        near_ok = near * step >= lo && near * step <= hi;
-        other_ok = other * step >= lo && other * step <= hi;
-        if (!near_ok && !other_ok)
-            return 0;
-        c = near_ok ? near : other;
-    }
-    *c_out = c;
-    *p_out = j - k;
-    return 1;
-}
-
-/* Exactly k decimal digits of x (leading zeros too), written backwards to end at `end`. */
-static void fl_digits(char *end, uint64_t x, int k)
-{
-    static const char pairs[] = "00010203040506070809101112131415161718192021222324"
-                                "25262728293031323334353637383940414243444546474849"
-                                "50515253545556575859606162636465666768697071727374"
-                                "75767778798081828384858687888990919293949596979899";
-    while (k >= 2) {
-        uint64_t d = x % 100;
-        x /= 100;
-        end -= 2;
-        memcpy(end, pairs + 2 * d, 2);
-        k -= 2;
-    }
-    if (k)
-        *--end = (char)('0' + x % 10);
-}
-
 /* Append the repr of x to t; 0 on failure (exception set).  *released: the GIL was released
  * by the caller (its thread state): taken again for the fallback only. */
 static int fl_put_double(fl_text *t, double x, PyThreadState **released)
 {
-    uint64_t c;
-    int p;
-    char *o;
-    int n, decpt, i;
-    if (!fl_text_reserve(t, FL_MAX_REPR)) {
+    char *end, *s;
+    size_t len;
+    int ok;
+    if (!fl_text_reserve(t, REPR_SIZE)) {
         if (released != NULL && *released != NULL) {
             PyEval_RestoreThread(*released);
             *released = NULL;
@@ -409,85 +264,29 @@ static int fl_put_double(fl_text *t, double x, PyThreadState **released)
         PyErr_NoMemory();
         return 0;
     }
-    o = t->p + t->n;
-    if (x == 0.0) {
-        if (signbit(x))
-            *o++ = '-';
-        memcpy(o, "0.0", 3);
-        t->n = (size_t)(o + 3 - t->p);
+    end = repr_fast(x, t->p + t->n);
+    if (end != NULL) {
+        t->n = (size_t)(end - t->p);
         return 1;
     }
-    if (!fl_shortest(fabs(x), &c, &p)) {
-        char *s;
-        size_t len;
-        int ok;
-        if (released != NULL && *released != NULL)
-            PyEval_RestoreThread(*released);
-        s = PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0, NULL);
-        ok = s != NULL;
+    if (released != NULL && *released != NULL)
+        PyEval_RestoreThread(*released);
+    s = PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0, NULL);
+    ok = s != NULL;
+    if (ok) {
+        len = strlen(s);
+        ok = fl_text_reserve(t, len);
         if (ok) {
-            len = strlen(s);
-            ok = fl_text_reserve(t, len);
-            if (ok) {
-                memcpy(t->p + t->n, s, len);
-                t->n += len;
-            } else {
-                PyErr_NoMemory();
-            }
-            PyMem_Free(s);
-        }
-        if (released != NULL && *released != NULL)
-            *released = ok ? PyEval_SaveThread() : NULL;
-        return ok;
-    }
-    while (c % 10 == 0) {           /* c 10^p with no trailing zero */
-        c /= 10;
-        p++;
-    }
-    n = fl_ndigits(c);
-    decpt = n + p;                  /* x = 0.d1 d2 ... x 10^decpt */
-    if (x < 0)
-        *o++ = '-';
-    if (decpt <= -4 || decpt > 16) {        /* 1e-05, 1.5e+16 */
-        int ex = decpt - 1, ax = ex < 0 ? -ex : ex;
-        fl_digits(o + 1 + n, c, n);         /* then the first digit moves before the point */
-        o[0] = o[1];
-        if (n > 1) {
-            o[1] = '.';
-            o += n + 1;
+            memcpy(t->p + t->n, s, len);
+            t->n += len;
         } else {
-            o += 1;
+            PyErr_NoMemory();
         }
-        *o++ = 'e';
-        *o++ = ex < 0 ? '-' : '+';
-        if (ax >= 100)
-            *o++ = (char)('0' + ax / 100);
-        *o++ = (char)('0' + ax / 10 % 10);
-        *o++ = (char)('0' + ax % 10);
-    } else if (decpt <= 0) {                 /* 0.00123 */
-        *o++ = '0';
-        *o++ = '.';
-        for (i = 0; i < -decpt; i++)
-            *o++ = '0';
-        fl_digits(o + n, c, n);
-        o += n;
-    } else if (decpt >= n) {                 /* 1200.0 */
-        fl_digits(o + n, c, n);
-        o += n;
-        for (i = n; i < decpt; i++)
-            *o++ = '0';
-        *o++ = '.';
-        *o++ = '0';
-    } else {                                 /* 12.5 */
-        int k = n - decpt;
-        uint64_t high = fl_div_p10(c, k);
-        fl_digits(o + decpt, high, decpt);
-        o[decpt] = '.';
-        fl_digits(o + n + 1, c - high * FL_P10[k], k);
-        o += n + 1;
+        PyMem_Free(s);
     }
-    t->n = (size_t)(o - t->p);
-    return 1;
+    if (released != NULL && *released != NULL)
+        *released = ok ? PyEval_SaveThread() : NULL;
+    return ok;
 }
 
 static PyObject *fl_format_csv(PyObject *self, PyObject *args)
@@ -507,11 +306,11 @@ static PyObject *fl_format_csv(PyObject *self, PyObject *args)
     }
     count = view.len / (Py_ssize_t)sizeof(double);
     /* written straight into the bytes object, cut to size at the end */
-    out = PyBytes_FromStringAndSize(NULL, (count + 1) * (FL_MAX_REPR + 1));
+    out = PyBytes_FromStringAndSize(NULL, (count + 1) * (REPR_SIZE + 1));
     if (out == NULL)
         goto done;
     text.p = PyBytes_AS_STRING(out);
-    text.cap = (size_t)(count + 1) * (FL_MAX_REPR + 1);
+    text.cap = (size_t)(count + 1) * (REPR_SIZE + 1);
     /* without the GIL (another thread steps meanwhile); taken back for a fallback */
     ts = PyEval_SaveThread();
     for (i = 0; i < count; i++) {
@@ -558,9 +357,13 @@ static PyObject *fl_py_shortest(PyObject *self, PyObject *arg)
     (void)self;
     if (x == -1.0 && PyErr_Occurred())
         return NULL;
-    if (!fl_shortest(fabs(x), &c, &p))
-        Py_RETURN_NONE;
-    return Py_BuildValue("(Ki)", (unsigned long long)c, p);
+#if REPR_EXACT
+    if (repr_shortest(fabs(x), &c, &p))
+        return Py_BuildValue("(Ki)", (unsigned long long)c, p);
+#else
+    (void)c, (void)p;
+#endif
+    Py_RETURN_NONE;
 }
 
 static PyMethodDef fl_methods[] = {
