@@ -28,8 +28,8 @@ def c_files(root=ROOT):
 
 def generated_headers():
     """Headers the build writes (not in the tree): name -> the text the generator writes."""
-    from formation_fmu import build_native
-    return {"model_variables.h": build_native.variables_header("Model", (), "guid")}
+    from formation_fmu.build import native_fmus
+    return {"model_variables.h": native_fmus.variables_header("Model", (), "guid")}
 
 
 def include_graphs(files, root, generated):
