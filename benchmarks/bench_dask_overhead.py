@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from formation_fmu.studies import sweep  # noqa: E402
 from formation_fmu.scenarios.reader import builtin  # noqa: E402
-from formation_fmu.pipeline.scenario import fmu_folder  # noqa: E402
+from formation_fmu.build.targets import fmu_folder  # noqa: E402
 
 #: What the sweep set before CLUSTER_CONFIG: dask's defaults, the profiler off.
 DEFAULTS = {"distributed.worker.profile.enabled": False}

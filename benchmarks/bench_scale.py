@@ -32,7 +32,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from formation_fmu.scenarios.reader import loads, wedge_toml  # noqa: E402
-from formation_fmu.pipeline.scenario import fmu_folder, simulation  # noqa: E402
+from formation_fmu.build.targets import fmu_folder  # noqa: E402
+from formation_fmu.pipeline.scenario import simulation  # noqa: E402
 
 
 def main(argv=None):

@@ -65,7 +65,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from formation_fmu.scenarios.reader import builtin  # noqa: E402
-from formation_fmu.pipeline.scenario import fmu_folder  # noqa: E402
+from formation_fmu.build.targets import fmu_folder  # noqa: E402
 from formation_fmu.studies.sweep import apply_draw, draw_runs, read_fmus, run_one, run_tasks  # noqa: E402
 
 

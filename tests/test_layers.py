@@ -27,8 +27,8 @@ LAYERS = (
     ("cosim", "scenarios"),                              # the runner; systems as data, TOML
     ("analysis", "build"),                               # metrics, figures; building FMUs
     ("external",),                                       # other tools: masters, python-control
-    ("pipeline",),                                       # the run path
     ("hil",),                                            # real-time rigs, robots over UDP
+    ("pipeline",),                                       # the run path
     ("studies",),                                        # sweeps, ablations, convergence
     ("cli", "__init__"),                                 # the command line, the package API
 )

@@ -8,16 +8,11 @@ from .hil.netlink.cli import add_run_options
 
 
 def _cmd_build(args):
-    from .build.python_fmus import BuildError, build_all
-    from .ssp import SSPError
-    try:
-        build_all(f"{args.out}/fmus", ssp_dir=f"{args.out}/ssp")
-        if args.native:
-            from .build.native_fmus import build_all_native
-            build_all_native(f"{args.out}/fmus-native", ssp_dir=f"{args.out}/ssp")
-    except (BuildError, SSPError, OSError) as exc:
-        print(f"formation build: {exc}", file=sys.stderr)
-        return 1
+    from .build.python_fmus import build_all
+    build_all(f"{args.out}/fmus", ssp_dir=f"{args.out}/ssp")
+    if args.native:
+        from .build.native_fmus import build_all_native
+        build_all_native(f"{args.out}/fmus-native", ssp_dir=f"{args.out}/ssp")
     return 0
 
 
@@ -54,58 +49,38 @@ def _cmd_validate(args):
 def _cmd_write_ssp(args):
     """``formation write-ssp [FILE.toml|NAME] [DIR]``: exit 0, 1 (writing failed), 2 (bad input)."""
 
+    from .errors import InputError, os_problem
     from .scenarios.model import SCENARIOS
-    from .scenarios.reader import ScenarioFileError, resolve
-    from .ssp import SSPError
+    from .scenarios.reader import resolve
     from .ssp.writer import write_ssp_folder
     where = list(args.where)
     if len(where) > 2:
-        print("formation write-ssp: expected [FILE.toml|NAME] [DIR], got "
-              f"{' '.join(where)}", file=sys.stderr)
-        return 2
+        raise InputError(f"expected [FILE.toml|NAME] [DIR], got {' '.join(where)}")
     spec = where.pop(0) if len(where) == 2 or (where and where[0].endswith(".toml")) \
         else args.scenario
+    python_scenario = spec in SCENARIOS and not args.native   # its SSP files, no FMUs
+    sf = None if python_scenario else resolve(spec)
+    if sf is None and not python_scenario:
+        raise InputError(f"unknown scenario {spec!r}; known: {', '.join(_builtin_names())}, "
+                         "or a .toml file")
     try:
-        python_scenario = spec in SCENARIOS and not args.native   # its SSP files, no FMUs
-        sf = None if python_scenario else resolve(spec)
-        if sf is None and not python_scenario:
-            print(f"formation write-ssp: unknown scenario {spec!r}; known: "
-                  f"{', '.join(_builtin_names())}, or a .toml file", file=sys.stderr)
-            return 2
         if sf is None:
             for p in write_ssp_folder(SCENARIOS[spec], where[0] if where else "ssp"):
                 print(f"wrote {p}")
         else:
-            from .build.python_fmus import BuildError
             from .pipeline.scenario import write_ssp
             out = where[0] if where else \
                 f"build/ssp/{sf.scenario.name}{'-native' if args.native else ''}"
-            try:
-                files, archive = write_ssp(sf, out, build_dir=args.build_dir,
-                                           native=args.native)
-            except BuildError as exc:
-                print(f"formation write-ssp: build failed: {exc}", file=sys.stderr)
-                return 1
+            files, archive = write_ssp(sf, out, build_dir=args.build_dir, native=args.native)
             for p in files + [archive]:
                 print(f"wrote {p}")
             if sf.schedule:
                 print(f"note: {sf.path}: the schedule ({len(sf.schedule)} change(s)) is not part "
                       "of the SSP files (SSP 1.0 has no events); `formation run` applies it, "
                       "other masters run without it (docs/scenarios.md)")
-    except ScenarioFileError as exc:
-        return _fail("write-ssp", 2, exc)
-    except SSPError as exc:
-        return _fail("write-ssp", 1, exc)
     except OSError as exc:
-        from .errors import os_problem
-        return _fail("write-ssp", 2, f"cannot write the SSP files: {os_problem(exc)}")
+        raise InputError(f"cannot write the SSP files: {os_problem(exc)}") from exc
     return 0
-
-
-def _fail(command, code, message):
-    """Print ``formation COMMAND: message`` on stderr; return the exit code *code*."""
-    print(f"formation {command}: {message}", file=sys.stderr)
-    return code
 
 
 def _builtin_names():
@@ -114,132 +89,45 @@ def _builtin_names():
 
 
 def _cmd_convergence(args):
-    from .studies.convergence import study
     from .core.params import ParameterError
+    from .errors import InputError
+    from .studies.convergence import study
     steps = sorted({h * 1e-3 for h in args.steps}, reverse=True)
     bad = [h for h in steps if not h > 0.0 or abs(steps[0] / h - round(steps[0] / h)) > 1e-9]
     if len(steps) < 3 or bad:
-        print(f"formation convergence: --steps {' '.join(f'{h:g}' for h in args.steps)}: need "
-              "at least three steps > 0 [ms], each dividing the largest", file=sys.stderr)
-        return 2
+        raise InputError(f"--steps {' '.join(f'{h:g}' for h in args.steps)}: need at least "
+                         "three steps > 0 [ms], each dividing the largest")
     try:
         study(args.out, steps, args.stop_time, disturbance=args.disturbance == "on")
-    except ParameterError as exc:
-        print(f"formation convergence: {exc}", file=sys.stderr)
-        return 2
+    except ParameterError as exc:           # core's own (standard library) error
+        raise InputError(str(exc)) from exc
     return 0
 
 
 def _cmd_run(args):
-    """``formation run PATH|FILE.toml|NAME|paper``: exit 0, 1 (an FMU failed, or a build failed), 2 (bad input).
+    """``formation run PATH|FILE.toml|NAME|paper``: :func:`formation_fmu.pipeline.run.command`.
 
-    130 (Ctrl-C) and 143 (SIGTERM) at any stage (:mod:`formation_fmu.pipeline.jobs`).
-    Errors are one line on stderr; after a failure the rows computed before
-    are kept in the CSV and counted in the message.  A scenario file (or a
-    built-in scenario's name) goes to :func:`formation_fmu.pipeline.scenario.command`.
     ``--rt-priority``/``--cpu`` (a paced run only) hold for the whole command
     (:mod:`formation_fmu.hil.realtime`); a refusal is a one-line notice on stderr.
     """
+    from .errors import InputError
     from .hil.netlink.cli import realtime_context
     from .hil.realtime import describe
+    from .pipeline.run import command
     if (args.rt_priority is not None or args.cpu is not None) and not args.robots \
             and args.real_time is None:
-        print("formation run: --rt-priority and --cpu are for a paced run (--robots or "
-              "--real-time)", file=sys.stderr)
-        return 2
+        raise InputError("--rt-priority and --cpu are for a paced run (--robots or --real-time)")
     try:
         rt = realtime_context(args, "formation run")
     except ValueError as exc:
-        print(f"formation run: {exc}", file=sys.stderr)
-        return 2
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(str(exc)) from exc
     with rt:
         if rt.state is not None:
             print(describe(rt.state), flush=True)
         args.realtime_state = rt.state
-        return _run_command(args)
-
-
-def _run_command(args):
-    """:func:`_cmd_run` once the real-time configuration (if any) holds."""
-    if getattr(args, "robots", None):
-        from .hil.netlink.cli import run_linked_command
-        return run_linked_command(args)
-    from pathlib import Path
-
-    from .cosim import FMUError, HookError, Interrupted, OutputError, SetupError
-    from .errors import BuildError
-    from .pipeline.jobs import ReportError, Stopped, run_paper, run_system, stop_status
-    from .scenarios.reader import ScenarioFileError, resolve
-    from .ssp import SSPError
-    from .ssp.reader import read_system
-
-    if not (args.path == "paper" and not os.path.exists(args.path)):
-        try:
-            sf = resolve(args.path)
-        except ScenarioFileError as exc:
-            print(f"formation run: {exc}", file=sys.stderr)
-            return 2
-        if sf is not None:
-            from .pipeline.scenario import command
-            return command(args, sf)
-
-    def fail(code, message):
-        print(f"formation run: {message}", file=sys.stderr)
-        return code
-
-    options = {k: getattr(args, k) for k in ("stop_time", "step_size", "algorithm",
-                                             "output_interval", "outputs")
-               if getattr(args, k) is not None}
-    progress = False if args.no_progress else None
-    real_time = getattr(args, "real_time", None)
-    fmt = getattr(args, "output_format", "csv")
-    if args.csv and fmt != "csv":
-        return fail(2, f"--csv {args.csv}: --format {fmt} writes OUT/results.{fmt}; use --out")
-    try:
-        if args.path == "paper" and not Path(args.path).exists():
-            out = Path(args.out or "results/paper")
-            if args.csv:
-                return fail(2, "--csv: the main job writes OUT/results.csv; use --out")
-            result, summary = run_paper(out, build_dir=args.build_dir, progress=progress,
-                                        real_time=real_time, output_format=fmt, **options)
-        else:
-            # a folder such as the committed ssp/ holds no FMUs: look in build/fmus too
-            system = read_system(args.path, fmu_search=(Path("build/fmus"),))
-            for note in system.notes:
-                print(f"note: {note}")
-            out = Path(args.out) if args.out else _results_folder(system.name)
-            result, summary = run_system(system, out, csv_path=Path(args.csv) if args.csv else None,
-                                         progress=progress, real_time=real_time,
-                                         output_format=fmt, **options)
-        print(f"wrote {out}/ (results.{fmt}, summary.json"
-              + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "")
-              + ")")
-        return 0
-    except (SetupError, SSPError) as exc:
-        return fail(2, exc)
-    except ReportError as exc:
-        return fail(1, exc)
-    except (FMUError, HookError, Interrupted, OutputError, Stopped, KeyboardInterrupt) as exc:
-        if getattr(exc, "summary", None) is not None:
-            print(exc.summary.format())
-        return fail(*stop_status(exc))
-    except BuildError as exc:
-        return fail(1, f"build failed: {exc}")
-    except OSError as exc:
-        from .errors import os_problem
-        return fail(2, os_problem(exc))
-
-
-def _results_folder(name):
-    """``results/<name>`` for a system's name read from a file, made safe (and said so)."""
-    from pathlib import Path
-
-    from .paths import folder_name
-    safe = folder_name(name or "")
-    if safe != name:
-        print(f"note: the system's name {name!r} is not a safe folder name; the results go to "
-              f"results/{safe}/")
-    return Path("results") / safe
+        return command(args)
 
 
 def _cmd_sweep(args):
@@ -258,27 +146,19 @@ def _cmd_export_container(args):
     """``formation export-container [PATH|paper]``: exit 0, 1 (the container failed), 2 (bad input)."""
     from pathlib import Path
 
-    from .build.container import ContainerError, export_container
-    from .errors import BuildError, os_problem
-    from .ssp import SSPError
+    from .build.container import export_container
+    from .errors import InputError, os_problem
     if Path(args.out).is_dir():
-        return _fail("export-container", 2, f"--out {args.out} is a folder; give the .fmu file "
-                     "to write")
+        raise InputError(f"--out {args.out} is a folder; give the .fmu file to write")
+    if args.path == "paper":
+        from .build.python_fmus import ensure_built
+        path = ensure_built(args.build_dir)
+    else:
+        path = args.path
     try:
-        if args.path == "paper":
-            from .build.python_fmus import ensure_built
-            path = ensure_built(args.build_dir)
-        else:
-            path = args.path
         out = export_container(path, args.out, name=args.name)
-    except SSPError as exc:
-        return _fail("export-container", 2, exc)
-    except ContainerError as exc:
-        return _fail("export-container", 1, exc)
-    except BuildError as exc:
-        return _fail("export-container", 1, f"build failed: {exc}")
     except OSError as exc:
-        return _fail("export-container", 2, f"cannot write the container: {os_problem(exc)}")
+        raise InputError(f"cannot write the container: {os_problem(exc)}") from exc
     print(f"wrote {out}")
     return 0
 
@@ -394,13 +274,40 @@ def main(argv=None):
     p.add_argument("--build-dir", default="build", help="where 'paper' is built (default: build)")
     p.set_defaults(func=_cmd_export_container)
     args = parser.parse_args(argv)
-    from .signals import exit_code, raising, signal_name, signum_of
+    return run_command(args.command, args.func, args)
+
+
+def run_command(command, func, *args):
+    """``func(*args)`` as the command *command*: its exit status, every error as one line.
+
+    The one place where an error becomes what a user sees: a
+    :class:`~formation_fmu.errors.FormationError` prints the summary of the
+    run it stopped (if any) and ``formation COMMAND: message`` on stderr and
+    ends with its ``exit_code``; an ``OSError`` (a file or folder the command
+    cannot use) names the file and ends with 2; Ctrl-C and SIGTERM end with
+    130 and 143, whatever the command was doing.
+    """
+    from .errors import BAD_INPUT, FormationError, os_problem
+    from .signals import by_signal, exit_code, raising, signal_name, signum_of
     try:
         with raising():                 # SIGTERM raises as Ctrl-C does
-            return args.func(args)
+            return func(*args)
+    except FormationError as exc:
+        summary = getattr(exc, "summary", None)
+        if summary is not None:
+            print(summary.format())
+        for extra in getattr(exc, "reports", ()):
+            print(extra)
+        print(f"formation {command}: {exc.one_line()}", file=sys.stderr)
+        return exc.exit_code
+    except OSError as exc:
+        print(f"formation {command}: {os_problem(exc)}", file=sys.stderr)
+        return BAD_INPUT
     except KeyboardInterrupt as exc:    # any command: one line, no traceback
         signum = signum_of(exc)
-        print(f"formation {args.command}: interrupted by {signal_name(signum)}", file=sys.stderr)
+        text = (f"interrupted{by_signal(signum)} before the run began; nothing written"
+                if command == "run" else f"interrupted by {signal_name(signum)}")
+        print(f"formation {command}: {text}", file=sys.stderr)
         return exit_code(signum)
 
 

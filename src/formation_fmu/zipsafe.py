@@ -26,6 +26,8 @@ import zipfile
 import zlib
 from pathlib import Path, PurePosixPath
 
+from .errors import InputError
+
 #: Most entries of one archive.
 MAX_ENTRIES = 10_000
 #: Most uncompressed bytes of one archive (and of one :class:`Budget`).
@@ -38,7 +40,7 @@ RATIO_MIN_BYTES = 2**20
 CORRUPT = (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, ValueError)
 
 
-class ArchiveError(ValueError):
+class ArchiveError(InputError, ValueError):
     """An archive that is not a zip, is corrupt, unsafe or too large.
 
     Attributes

@@ -41,13 +41,15 @@ import uuid
 import zipfile
 from pathlib import Path
 
+from ..errors import FormationError
+
 
 #: FMI 2 type names -> the container's variable types.
 CONTAINER_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 DEFAULT_OUT = Path("build/container/FormationSystem.fmu")
 
 
-class ContainerError(RuntimeError):
+class ContainerError(FormationError, RuntimeError):
     """The container FMU could not be made (the message names the file and the cause)."""
 
 

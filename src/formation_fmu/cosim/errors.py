@@ -9,17 +9,33 @@ is flushed).  After the failure no call the standard forbids is made (see
 """
 import signal
 
+from ..errors import FormationError, InputError
 from ..signals import by_signal, exit_code
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 
 
-class SetupError(ValueError):
+class SetupError(InputError, ValueError):
     """The system or the options are wrong (a user error; nothing was stepped)."""
 
 
-class Interrupted(RuntimeError):
+class RunStopped(FormationError):
+    """A run that ended before its stop time; ``result`` and ``summary`` hold what it computed.
+
+    Its :meth:`line` says how many rows were kept.
+    """
+
+    result = None
+    summary = None
+
+    def one_line(self):
+        rows = (self.summary.rows if self.summary is not None else
+                len(self.result) if self.result is not None else 0)
+        return f"{super().one_line()} ({rows} rows kept)"
+
+
+class Interrupted(RunStopped, RuntimeError):
     """The run was interrupted (Ctrl-C, SIGTERM).
 
     Raised after every FMU was terminated and freed and the CSV flushed;
@@ -29,15 +45,15 @@ class Interrupted(RuntimeError):
     """
 
     def __init__(self, time, signum=signal.SIGINT):
-        super().__init__(f"interrupted at t = {time!r} s{by_signal(signum)}")
+        super().__init__(f"interrupted at t = {time!r} s{by_signal(signum)}",
+                         exit_code=exit_code(signum))
         self.time = time
         self.signum = int(signum)
-        self.exit_code = exit_code(signum)
         self.result = None
         self.summary = None
 
 
-class OutputError(RuntimeError):
+class OutputError(FormationError, RuntimeError):
     """Writing the rows to an output file failed: a full disk, a file size limit, an I/O error.
 
     Raised after every FMU was terminated and freed.  The file ends with the
@@ -72,7 +88,7 @@ class OutputError(RuntimeError):
                          "complete rows")
 
 
-class FMUError(RuntimeError):
+class FMUError(RunStopped, RuntimeError):
     """An FMU returned discard, error, fatal or pending.
 
     Attributes

@@ -29,6 +29,8 @@ import threading
 import time
 
 from ..core.params import ParameterError, check_integer
+from ..errors import FormationError, InputError
+from .errors import RunStopped
 
 #: [s] of wall time before a target spent spinning on perf_counter instead of sleeping.
 SPIN = 2e-4
@@ -38,7 +40,7 @@ SLICE = 0.05
 MAX_PACED_WALL = threading.TIMEOUT_MAX
 
 
-class HookError(RuntimeError):
+class HookError(RunStopped, RuntimeError):
     """The ``on_step`` hook raised an exception; the run stopped.
 
     Attributes
@@ -54,17 +56,15 @@ class HookError(RuntimeError):
 
     def __init__(self, hook, time, exc):
         self.hook, self.time = hook, time
-        self.result = None
-        self.summary = None
         super().__init__(f"on_step hook {hook} raised {type(exc).__name__} at t = {time!r} s: "
                          f"{exc}")
 
 
-class OverrideError(ValueError):
+class OverrideError(InputError, ValueError):
     """:meth:`Step.set` was given a name that is not an input, or a bad value."""
 
 
-class RunEndedError(RuntimeError):
+class RunEndedError(FormationError, RuntimeError):
     """A :class:`Step` was used after its run ended (its FMUs are freed)."""
 
 

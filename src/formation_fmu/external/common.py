@@ -14,6 +14,7 @@ import numpy as np
 from defusedxml import ElementTree as ET
 
 from .. import zipsafe
+from ..errors import FormationError
 from ..ssp.safexml import MAX_XML_BYTES
 
 SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
@@ -22,7 +23,7 @@ FFMU = "{urn:formation-fmu:ssp}"
 SSD_NAME = "SystemStructure.ssd"
 
 
-class ExternalToolError(RuntimeError):
+class ExternalToolError(FormationError, RuntimeError):
     """An external tool failed, crashed or was given something it cannot run.
 
     The message names the tool, the file and what went wrong.

@@ -21,12 +21,12 @@ from ..build.python_fmus import ensure_built
 from ..cosim import FMUError, HookError, Interrupted, OutputError, Simulation
 from ..analysis.metrics import formation_pairs, measurable, scan_rows
 from ..analysis.report import FIGURE_FILES, SUMMARY_FILE, summary_dict, write_report, write_summary
-from ..errors import os_problem
+from ..errors import FormationError, os_problem
 from ..signals import by_signal, exit_code, signal_name, signum_of
 from ..ssp.reader import read_system
 
 
-class Stopped(Exception):
+class Stopped(FormationError):
     """Ctrl-C or SIGTERM after the run, while its report was written.
 
     Attributes
@@ -40,12 +40,12 @@ class Stopped(Exception):
 
     def __init__(self, signum, kept):
         self.signum, self.kept = int(signum), list(kept)
-        self.exit_code = exit_code(signum)
         super().__init__(f"interrupted{by_signal(signum)} while writing the report, after the "
-                         "run; kept " + ", ".join(str(p) for p in self.kept))
+                         "run; kept " + ", ".join(str(p) for p in self.kept),
+                         exit_code=exit_code(signum))
 
 
-class ReportError(Exception):
+class ReportError(FormationError):
     """summary.json or a figure could not be written, after a complete run.
 
     Attributes
@@ -257,30 +257,3 @@ def report_run(sim, result, out_dir, echo=print, pairs=None, system=None):
         metrics, plot = scan_rows(rows, base, pairs)
     drawn = (pairs or (lambda time: base))(plot["time"]) if plot is not None else base
     return write_report(out_dir, result, drawn, metrics, echo=echo, plot_data=plot)
-
-
-def stop_status(exc):
-    """``formation run``'s exit code and one-line message for a run that did not finish.
-
-    Parameters
-    ----------
-    exc : FMUError, HookError, Interrupted, OutputError, Stopped or KeyboardInterrupt
-        A KeyboardInterrupt (or :class:`formation_fmu.signals.Stop`) that
-        reaches the command came before the run: nothing was written.
-
-    Returns
-    -------
-    (int, str)
-        1 for a failed FMU or hook or an output file that could not be
-        written, ``128 + signum`` for a stop signal.
-    """
-    if isinstance(exc, (Stopped, OutputError)):
-        return exc.exit_code, str(exc)
-    if isinstance(exc, (FMUError, HookError, Interrupted)):
-        rows = (exc.summary.rows if exc.summary is not None else
-                len(exc.result) if exc.result is not None else 0)
-        code = exc.exit_code if isinstance(exc, Interrupted) else 1
-        return code, f"{exc} ({rows} rows kept)"
-    signum = signum_of(exc)
-    return (exit_code(signum),
-            f"interrupted{by_signal(signum)} before the run began; nothing written")

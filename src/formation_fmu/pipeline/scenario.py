@@ -6,14 +6,8 @@ these; so do the sweeps (:mod:`formation_fmu.studies.sweep`) and the ablations
 """
 from pathlib import Path
 
+from ..build.targets import fmu_folder
 from ..scenarios.reader import ScheduleHook
-
-
-def fmu_folder(build_dir="build", echo=None):
-    """``<build_dir>/fmus``, with the three FMUs built there when missing or stale."""
-    from ..build.python_fmus import ensure_built
-    ensure_built(build_dir, echo=echo)
-    return Path(build_dir) / "fmus"
 
 
 def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=False):
@@ -102,51 +96,3 @@ def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_tim
     return run_and_report(sim, out, csv_path=csv_path, progress=progress, echo=echo,
                           real_time=real_time, on_step=hook, pairs=pairs,
                           output_format=output_format)
-
-
-def command(args, sf):
-    """``formation run FILE.toml|NAME`` (see :mod:`formation_fmu.cli`) for the scenario file *sf*.
-
-    Exit codes as for an .ssp: 0 done, 1 an FMU failed (rows kept), an output
-    file could not be written or the build failed, 2 bad input, 130 Ctrl-C and 143 SIGTERM (what exists kept, see
-    :mod:`formation_fmu.pipeline.jobs`).  Errors are one line on stderr.
-    """
-    import sys
-
-    from ..cosim import FMUError, Interrupted, OutputError, SetupError
-    from ..errors import BuildError
-    from ..cosim.hook import HookError
-    from .jobs import ReportError, Stopped, stop_status
-    from ..ssp.errors import SSPError
-
-    options = {k: getattr(args, k) for k in ("stop_time", "step_size", "algorithm",
-                                             "output_interval", "outputs")}
-    out = Path(args.out or Path("results") / sf.scenario.name)
-    fmt = getattr(args, "output_format", "csv")
-    if args.csv and fmt != "csv":
-        print(f"formation run: --csv {args.csv}: --format {fmt} writes OUT/results.{fmt}; use "
-              "--out", file=sys.stderr)
-        return 2
-    try:
-        result, summary = run(sf, out, build_dir=args.build_dir,
-                              progress=False if args.no_progress else None, echo=print,
-                              real_time=args.real_time, csv_path=args.csv, output_format=fmt,
-                              **options)
-    except (SetupError, SSPError, OSError, FMUError, HookError, Interrupted, OutputError,
-            ReportError, Stopped, KeyboardInterrupt, BuildError) as exc:
-        if isinstance(exc, BuildError):
-            code, text = 1, f"build failed: {exc}"
-        elif isinstance(exc, ReportError):
-            code, text = 1, str(exc)
-        elif isinstance(exc, (FMUError, HookError, Interrupted, OutputError, Stopped,
-                              KeyboardInterrupt)):
-            if getattr(exc, "summary", None) is not None:
-                print(exc.summary.format())
-            code, text = stop_status(exc)
-        else:
-            code, text = 2, str(exc)
-        print(f"formation run: {text}", file=sys.stderr)
-        return code
-    print(f"wrote {out}/ (results.{fmt}, summary.json"
-          + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "") + ")")
-    return 0

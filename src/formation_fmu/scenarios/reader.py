@@ -49,6 +49,7 @@ from typing import Optional, Tuple
 from ..core.params import INTEGER_MAX, INTEGER_MIN, PAPER_F_MAX, PAPER_GAINS, PIONEER, ParameterError
 from ..core.plant import DEFAULT_H_D
 from ..core.trajectory import PROFILES
+from ..errors import InputError
 from .model import (ComponentSpec, ExperimentSpec, Scenario,
                        leader_follower_connections)
 
@@ -63,7 +64,7 @@ GRID_TOLERANCE = 1e-9
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 
-class ScenarioFileError(ValueError):
+class ScenarioFileError(InputError, ValueError):
     """A scenario file that cannot be used: ``FILE: key.path = value: reason``."""
 
 

@@ -1,7 +1,8 @@
 """The one exception of the SSP package."""
+from ..errors import InputError
 
 
-class SSPError(Exception):
+class SSPError(InputError):
     """An SSP file, folder or archive that cannot be read or does not fit its FMUs.
 
     The message names the file, the element (with its line when known) and the

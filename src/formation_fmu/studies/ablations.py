@@ -144,7 +144,7 @@ def run(groups=GROUPS, n_seeds=4, seed=0, scheduler=None, workers=None, fmu_dir=
     if scheduler is None:
         workers = resolve_workers(workers)      # before anything is built or run
     if fmu_dir is None:
-        from ..pipeline.scenario import fmu_folder
+        from ..build.targets import fmu_folder
         fmu_dir = fmu_folder(build_dir)
     rng = np.random.default_rng(seed)
     seed_sets = [tuple(int(x) for x in rng.integers(1, 2 ** 31 - 2, 2)) for _ in range(n_seeds)]

@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..scenarios.reader import ScenarioFileError, ScheduleHook, from_data
 
 #: ``name`` or ``name[index]``, one step of a key path.
@@ -51,7 +52,7 @@ _DIST = re.compile(r"\s*(uniform|normal|list)\s*\((.*)\)\s*\Z", re.S)
 SEED_MAX = 2 ** 31 - 2
 
 
-class SweepError(ValueError):
+class SweepError(InputError, ValueError):
     """Bad sweep input (a --vary that cannot be used): one line, exit 2."""
 
 
@@ -332,7 +333,7 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
     out = Path(out_dir or Path("results") / f"sweep-{sf.scenario.name}")
     out.mkdir(parents=True, exist_ok=True)
     if fmu_dir is None:
-        from ..pipeline.scenario import fmu_folder
+        from ..build.targets import fmu_folder
         fmu_dir = fmu_folder(build_dir)
     fmus = read_fmus(fmu_dir)
     t_start = time.perf_counter()

@@ -101,24 +101,6 @@ def _value(text):
     return text
 
 
-def _system_path(text, build_dir):
-    """``(path, scenario file or None)``: 'paper' (built when missing), a scenario file or
-    name (its .ssp written to BUILD_DIR/ssp), else *text* itself.  ValueError: a bad file."""
-    from ...build.python_fmus import ensure_built
-    if text == "paper" and not Path(text).exists():
-        return ensure_built(build_dir, echo=None), None
-    from ...scenarios.reader import ScenarioFileError, resolve
-    try:
-        sf = resolve(text)
-    except ScenarioFileError as exc:
-        raise ValueError(str(exc)) from None
-    if sf is None:
-        return text, None
-    from ...pipeline.scenario import fmu_folder
-    from ...ssp.archive import build_ssp
-    return build_ssp(sf.scenario, Path(build_dir) / "ssp", fmu_folder(build_dir)), sf
-
-
 def _plants(text, build_dir):
     """``({plant: (fmu, parameters, start time, step size)}, where, keep)`` of a system or
     scenario; *keep* must live as long as the FMUs are used (an .ssp's extracted folder).
@@ -133,13 +115,14 @@ def _plants(text, build_dir):
         except ScenarioFileError as exc:
             raise ValueError(str(exc)) from None
         if sf is not None:
-            from ...pipeline.scenario import fmu_folder
+            from ...build.targets import fmu_folder
             fmus = fmu_folder(build_dir)
             exp = sf.scenario.experiment
             return {c.name: (fmus / f"{c.model}.fmu", dict(c.parameters), exp.start_time,
                              exp.step_size)
                     for c in sf.scenario.components if c.model == "RobotPlant"}, text, None
-    path, _ = _system_path(text, build_dir)
+    from ...build.targets import resolve_target
+    path = resolve_target(text, build_dir).path
     from ...ssp.reader import read_system
     system = read_system(path, fmu_search=(Path(build_dir) / "fmus",))
     exp = system.experiment
@@ -243,95 +226,6 @@ def robot_command(args):
     if args.trace:
         robot.write_trace(args.trace)
     return code
-
-
-def run_linked_command(args):
-    """``formation run PATH|paper --robots URL,...``: exit codes as ``formation run``, and 1
-    when a robot does not answer.
-
-    The rows go to ``OUT/results.csv`` (``--format npy``: ``results.npy``) as the run
-    goes, none kept in memory; the report reads them back from there
-    (:func:`formation_fmu.pipeline.jobs.report_run`), and ``summary.json`` adds the key
-    ``link``.  After a failure or an interrupt the file holds every row computed (after
-    an I/O error: every complete chunk) and ``summary.json`` the run's summary with its
-    ``failure`` and the link's report.
-    """
-    from ...build.python_fmus import BuildError
-    from ...cosim.hook import HookError
-    from ...cosim import FMUError, Interrupted, OutputError, SetupError
-    from ...errors import os_problem
-    from ...pipeline.jobs import (ReportError, kept_files, report_run, start_output, stop_status,
-                            write_failure_summary)
-    from ...analysis.report import summary_dict, write_summary
-    from ...ssp.errors import SSPError
-    from ...ssp.reader import read_system
-    from .controller import LinkError, run
-
-    def fail(code, message):
-        print(f"formation run: {message}", file=sys.stderr)
-        return code
-
-    def realtime(summary):
-        if getattr(args, "realtime_state", None) is not None:
-            summary["link"]["real_time"] = args.realtime_state
-        return summary
-
-    if args.real_time is not None and args.real_time != 1.0:
-        return fail(2, f"--real-time {args.real_time:g}: with --robots the link paces the run "
-                    "at the wall clock (factor 1); robots do not run faster")
-    fmt = getattr(args, "output_format", "csv")
-    if args.csv and fmt != "csv":
-        return fail(2, f"--csv {args.csv}: --format {fmt} writes OUT/results.{fmt}; use --out")
-    urls = [u.strip() for u in args.robots.split(",") if u.strip()]
-    build_dir = getattr(args, "build_dir", "build")
-    schedule = None
-    try:
-        path, sf = _system_path(args.path, build_dir)
-        if sf is not None and sf.schedule:
-            from ...scenarios.reader import ScheduleHook
-            schedule = ScheduleHook(sf)
-        system = read_system(path, fmu_search=(Path(build_dir) / "fmus",))
-        out = Path(args.out or Path("results") / f"{system.name}_hil")
-        target, files = start_output(out, args.csv, fmt)
-        result, link = run(system, urls, stop_time=args.stop_time, step_size=args.step_size,
-                           algorithm=args.algorithm or (sf.algorithm if sf else "jacobi"),
-                           output_interval=args.output_interval, outputs=args.outputs,
-                           hold_time=args.hold_time, max_age=args.max_age, bind=args.bind,
-                           connect_timeout=args.connect_timeout, keep=False,
-                           on_step=schedule, spin=args.spin, **files)
-    except (SetupError, SSPError, ValueError) as exc:
-        return fail(2, exc)
-    except BuildError as exc:
-        return fail(1, f"build failed: {exc}")
-    except LinkError as exc:
-        return fail(1, exc)
-    except (FMUError, HookError, Interrupted, OutputError) as exc:
-        if exc.summary is not None:
-            print(exc.summary.format())
-            summary = summary_dict(exc.summary, {})
-            if getattr(exc, "link", None) is not None:
-                summary["link"] = exc.link.report()
-                realtime(summary)
-            write_failure_summary(out, summary)
-        if getattr(exc, "link", None) is not None:
-            print(exc.link.format())
-        return fail(*stop_status(exc))
-    except OSError as exc:
-        return fail(2, os_problem(exc))
-    print(result.summary.format())
-    print(link.format())
-    try:
-        from ...analysis.metrics import formation_pairs
-        base = formation_pairs(system, link.simulation.value)
-        at = (lambda time: schedule.pairs(base, time)) if schedule is not None else None
-        summary = report_run(link.simulation, result, out, pairs=at, system=system)
-        summary["link"] = link.report()
-        write_summary(out, realtime(summary))
-    except OSError as exc:
-        return fail(1, ReportError(exc, kept_files(target, out)))
-    print(f"wrote {out}/ (results.{fmt}, summary.json"
-          + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "") + ")")
-    return 0
 
 
 def _window(text):

@@ -44,6 +44,7 @@ from typing import List, Tuple
 
 import numpy as np
 
+from ...errors import FormationError
 from . import protocol as P
 from .timing import SPIN, new_session, quiet_gc, udp_socket
 
@@ -66,7 +67,7 @@ FAULTS = P.DECODE_FAULTS + ("foreign_source", "foreign_id", "duplicate", "out_of
                             "stale", "lost")
 
 
-class LinkError(RuntimeError):
+class LinkError(FormationError, RuntimeError):
     """The link could not be set up or a robot did not answer (the run did not start)."""
 
 

@@ -43,6 +43,8 @@ import struct
 import zlib
 from typing import NamedTuple, Tuple
 
+from ...errors import InputError
+
 MAGIC = b"FMNL"
 VERSION = 1
 STATE, COMMAND = 1, 2
@@ -71,7 +73,7 @@ DECODE_FAULTS = ("truncated", "oversized", "bad_magic", "bad_version", "bad_kind
                  "non_finite")
 
 
-class ProtocolError(ValueError):
+class ProtocolError(InputError, ValueError):
     """A datagram that is not a valid message; ``fault`` is one of :data:`DECODE_FAULTS`."""
 
     def __init__(self, fault, text):

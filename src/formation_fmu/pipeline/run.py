@@ -1,0 +1,158 @@
+"""``formation run``: one path for every target, with or without robots.
+
+The steps, for ``paper``, a scenario file or name and an SSP system alike:
+
+1. :func:`formation_fmu.build.targets.resolve_target`: what the argument names
+   (FMUs and .ssp built or written when needed);
+2. :func:`formation_fmu.ssp.reader.read_system`: the system, read once;
+3. :func:`results_folder`: where the results go (one rule, ``_hil`` added for a
+   robot-link run);
+4. the run: :func:`formation_fmu.pipeline.jobs.run_and_report` (the runner), or
+   with ``--robots`` the robot link (:func:`formation_fmu.hil.netlink.controller.run`)
+   and :func:`formation_fmu.pipeline.jobs.report_run`; a scenario file's schedule
+   is the run's ``on_step`` hook either way.
+
+Every error is a :class:`formation_fmu.errors.FormationError` raised to the
+command line's one handler (:func:`formation_fmu.cli.run_command`), which prints
+it and the summary of the run it stopped and exits with its code.
+"""
+from pathlib import Path
+
+from ..build.targets import resolve_target
+from ..errors import InputError
+from ..paths import folder_name
+from .jobs import (ReportError, kept_files, report_run, run_and_report, start_output,
+                   write_failure_summary)
+
+#: The options of ``formation run`` that go to the runner as they are.
+RUN_OPTIONS = ("stop_time", "step_size", "algorithm", "output_interval", "outputs")
+
+
+def results_folder(name, suffix="", echo=print):
+    """``results/<name><suffix>`` for a system's name read from a file, made safe (and said so).
+
+    Examples
+    --------
+    >>> results_folder("paper", "_hil")
+    PosixPath('results/paper_hil')
+    >>> results_folder("/etc", echo=None)
+    PosixPath('results/_etc')
+    """
+    safe = folder_name(name or "")
+    if safe != name and echo is not None:
+        echo(f"note: the system's name {name!r} is not a safe folder name; the results go to "
+             f"results/{safe}{suffix}/")
+    return Path("results") / f"{safe}{suffix}"
+
+
+def _written(out, fmt, summary):
+    return (f"wrote {out}/ (results.{fmt}, summary.json"
+            + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "") + ")")
+
+
+def command(args):
+    """``formation run PATH|FILE.toml|NAME|paper [--robots URL,...]``: exit 0, else raises.
+
+    Raises
+    ------
+    formation_fmu.errors.FormationError
+        Bad input (2), a failed FMU, hook, build, link or output file (1; the
+        rows computed before are kept and counted), a stop signal (130, 143).
+    """
+    fmt = getattr(args, "output_format", "csv")
+    if args.csv and fmt != "csv":
+        raise InputError(f"--csv {args.csv}: --format {fmt} writes OUT/results.{fmt}; use --out")
+    robots = getattr(args, "robots", None)
+    if robots and args.real_time is not None and args.real_time != 1.0:
+        raise InputError(f"--real-time {args.real_time:g}: with --robots the link paces the run "
+                         "at the wall clock (factor 1); robots do not run faster")
+    build_dir = Path(args.build_dir)
+    target = resolve_target(args.path, build_dir, echo=None if robots else print)
+    if target.main_job and args.csv:
+        raise InputError("--csv: the main job writes OUT/results.csv; use --out")
+    from ..ssp.reader import read_system
+    system = read_system(target.path, fmu_search=(build_dir / "fmus",))
+    for note in system.notes:
+        print(f"note: {note}")
+    sf = target.scenario_file
+    out = Path(args.out) if args.out else results_folder(system.name, "_hil" if robots else "")
+    options = {k: getattr(args, k) for k in RUN_OPTIONS if getattr(args, k, None) is not None}
+    if sf is not None:
+        options.setdefault("algorithm", sf.algorithm)
+    schedule = None
+    if sf is not None and sf.schedule:
+        from ..scenarios.reader import ScheduleHook
+        schedule = ScheduleHook(sf)
+    csv = Path(args.csv) if args.csv else None
+    if robots:
+        summary = _run_linked(args, system, out, csv, fmt, options, schedule)
+    else:
+        summary = _run_offline(args, system, out, csv, fmt, options, schedule)
+    print(_written(out, fmt, summary))
+    return 0
+
+
+def _pairs(schedule, system, value):
+    """The formation pairs at a time, the schedule's changes applied (None: the system's)."""
+    if schedule is None:
+        return None
+    from ..analysis.metrics import formation_pairs
+    base = formation_pairs(system, value)
+    return lambda time: schedule.pairs(base, time)
+
+
+def _run_offline(args, system, out, csv, fmt, options, schedule):
+    """The runner's run of *system* and its report; the content of summary.json."""
+    from ..cosim import Simulation
+    sim = Simulation(system, **options)
+    _, summary = run_and_report(sim, out, csv_path=csv,
+                                progress=False if args.no_progress else None,
+                                real_time=args.real_time, on_step=schedule,
+                                pairs=_pairs(schedule, system, sim.value), output_format=fmt)
+    return summary
+
+
+def _run_linked(args, system, out, csv, fmt, options, schedule):
+    """The robot link's run of *system* (its plants are the robots) and its report.
+
+    The rows go to the output file as the run goes; ``summary.json`` adds the
+    key ``link`` (with ``real_time``: the rig's real-time configuration).
+    After a failure or an interrupt the file holds every row computed and
+    ``summary.json`` the run's summary with its ``failure`` and the link's report.
+    """
+    from ..analysis.report import summary_dict, write_summary
+    from ..cosim import FMUError, HookError, Interrupted, OutputError
+    from ..hil.netlink.controller import run
+
+    def with_link(summary, link):
+        summary["link"] = link.report()
+        if getattr(args, "realtime_state", None) is not None:
+            summary["link"]["real_time"] = args.realtime_state
+        return summary
+
+    urls = [u.strip() for u in args.robots.split(",") if u.strip()]
+    target, files = start_output(out, csv, fmt)
+    try:
+        result, link = run(system, urls, hold_time=args.hold_time, max_age=args.max_age,
+                           bind=args.bind, connect_timeout=args.connect_timeout, keep=False,
+                           on_step=schedule, spin=args.spin, **options, **files)
+    except (FMUError, HookError, Interrupted, OutputError) as exc:
+        link = getattr(exc, "link", None)
+        if exc.summary is not None:
+            summary = summary_dict(exc.summary, {})
+            write_failure_summary(out, with_link(summary, link) if link is not None else summary)
+        exc.reports = [link.format()] if link is not None else []
+        raise
+    except ValueError as exc:       # the link's own checks of its options and addresses
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(str(exc)) from exc
+    print(result.summary.format())
+    print(link.format())
+    try:
+        summary = report_run(link.simulation, result, out,
+                             pairs=_pairs(schedule, system, link.simulation.value), system=system)
+        write_summary(out, with_link(summary, link))
+    except OSError as exc:
+        raise ReportError(exc, kept_files(target, out)) from None
+    return summary
