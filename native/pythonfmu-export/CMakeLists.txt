@@ -35,7 +35,23 @@ set(CMAKE_WINDOWS_EXPORT_ALL_SYMBOLS ON)
 
 # Force to use stable Python ABI https://docs.python.org/3/c-api/stable.html
 option (USE_PYTHON_SABI "Use Python stable ABI" ON)
-if (USE_PYTHON_SABI AND CMAKE_VERSION VERSION_GREATER_EQUAL 3.26)
+# formation-fmu: PYTHONFMU_PYTHON_INCLUDE_DIR (the building interpreter's own
+# sysconfig include folder, passed by formation_fmu.build.wrapper) replaces
+# FindPython on Linux and macOS: the library links no libpython there, it only needs
+# the headers, and FindPython takes the first python3.X-config on PATH (another
+# Python's, or a pyenv shim that fails) when no Interpreter component is asked for.
+if (PYTHONFMU_PYTHON_INCLUDE_DIR AND NOT WIN32)
+  if (NOT EXISTS "${PYTHONFMU_PYTHON_INCLUDE_DIR}/Python.h")
+    message(FATAL_ERROR "no Python.h in PYTHONFMU_PYTHON_INCLUDE_DIR=${PYTHONFMU_PYTHON_INCLUDE_DIR}")
+  endif ()
+  if (USE_PYTHON_SABI)
+    add_compile_definitions(Py_LIMITED_API)
+  endif ()
+  add_library(Python3::Module INTERFACE IMPORTED)
+  set_target_properties(Python3::Module PROPERTIES
+          INTERFACE_INCLUDE_DIRECTORIES "${PYTHONFMU_PYTHON_INCLUDE_DIR}")
+  message("Python headers: ${PYTHONFMU_PYTHON_INCLUDE_DIR}")
+elseif (USE_PYTHON_SABI AND CMAKE_VERSION VERSION_GREATER_EQUAL 3.26)
   add_compile_definitions(Py_LIMITED_API)
   find_package(Python3 REQUIRED COMPONENTS Development.SABIModule)
   add_library (Python3::Module ALIAS Python3::SABIModule)

@@ -115,9 +115,11 @@ def export_library(cache_dir=None, echo=None):
     cmake, cxx = _tools()
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="cmake_", dir=target.parent) as work:
+        # this interpreter's own headers, not what FindPython finds (the first
+        # python3.X-config on PATH: another Python's, when no venv is activated)
         steps = [[cmake, "-S", str(src), "-B", work, "-DCMAKE_BUILD_TYPE=Release",
-                  f"-DCMAKE_CXX_COMPILER={cxx}", f"-DPython3_EXECUTABLE={sys.executable}",
-                  "-DPython3_FIND_STRATEGY=LOCATION"],
+                  f"-DCMAKE_CXX_COMPILER={cxx}",
+                  f"-DPYTHONFMU_PYTHON_INCLUDE_DIR={sysconfig.get_paths()['include']}"],
                  [cmake, "--build", work, "--parallel", "2"]]
         for cmd in steps:
             proc = subprocess.run(cmd, capture_output=True, text=True)
