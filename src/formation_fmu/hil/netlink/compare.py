@@ -16,7 +16,7 @@ import numpy as np
 
 from ...analysis.metrics import formation_errors, formation_metrics, formation_pairs
 from . import launch
-from .controller import _is_robot
+from .plan import is_robot as _is_robot
 from .controller import run as run_linked
 
 

@@ -28,7 +28,6 @@ the command computed from it, on the robot's own clock (the arrival is the kerne
 receive time stamp, ``SO_TIMESTAMPNS``, where the system has it: a robot that reads
 its socket only at its tick still measures the link, not its own tick).
 """
-import ctypes
 import json
 import math
 import select
@@ -40,79 +39,13 @@ from array import array
 from collections import deque
 
 from . import protocol as P
+from .plant import FmuPlant  # noqa: F401 (its old place)
 from .timing import MAX_SAMPLES, new_session, quiet_gc, udp_socket
 
 #: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS, not in Python's socket module): the kernel
 #: stamps each datagram's arrival (CLOCK_REALTIME, struct timespec).  None elsewhere.
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswith("linux")
                          else None)
-
-
-class FmuPlant:
-    """A RobotPlant FMU as the robot: one fmi2SetReal, fmi2DoStep, fmi2GetReal per tick.
-
-    Parameters
-    ----------
-    fmu : path
-        RobotPlant.fmu (or any FMU with inputs tau_l, tau_r and outputs x, y,
-        theta, v, omega).
-    parameters : dict
-        Parameter values by variable name (e.g. a system component's bindings).
-    name : str
-        FMI instance name.
-    start_time : float
-        [s] the FMU's own start time (its time goes on in steps of ``h``).
-    """
-
-    def __init__(self, fmu, parameters=None, name="robot", start_time=0.0):
-        from ...cosim.host import Slave
-        self.slave = Slave(fmu, name)
-        ints = {k for k, v in self.slave.types.items() if v in ("Integer", "Boolean")}
-        params = {k: (int(v) if k in ints else float(v)) for k, v in (parameters or {}).items()}
-        for k in params:
-            if k not in self.slave.vr:
-                raise ValueError(f"{fmu}: no variable {k!r}")
-        self.slave.initialize(start_time=start_time, parameters=params)
-        fn = self.slave.fmu._functions
-        self._c = self.slave.fmu.component
-        self._set, self._do, self._get = fn["fmi2SetReal"], fn["fmi2DoStep"], fn["fmi2GetReal"]
-        vr = self.slave.vr
-        self._in_vr = (ctypes.c_uint * 2)(vr["tau_l"], vr["tau_r"])
-        self._in = (ctypes.c_double * 2)()
-        names = [n for n, _ in P.VALUES[P.STATE]]
-        self._out_vr = (ctypes.c_uint * len(names))(*[vr[n] for n in names])
-        self._out = (ctypes.c_double * len(names))()
-        self.t = self.t0 = start_time
-        self.steps = 0
-        self._read()
-
-    def _read(self):
-        if self._get(self._c, self._out_vr, len(self._out), self._out) > 1:
-            raise RuntimeError(f"fmi2GetReal failed: {self.slave.texts()[-3:]}")
-        self._state = tuple(self._out)
-
-    def state(self):
-        """(x [m], y [m], theta [rad], v [m/s], omega [rad/s]) now."""
-        return self._state
-
-    def apply(self, tau_l, tau_r):
-        """Wheel torques [N.m] for the next :meth:`advance`."""
-        self._in[0], self._in[1] = tau_l, tau_r
-        if self._set(self._c, self._in_vr, 2, self._in) > 1:
-            raise RuntimeError(f"fmi2SetReal failed: {self.slave.texts()[-3:]}")
-
-    def advance(self, h):
-        """Integrate over *h* [s] (one fmi2DoStep)."""
-        st = self._do(self._c, self.t, h, 1)
-        if st > 1:
-            raise RuntimeError(f"fmi2DoStep at t = {self.t!r} s returned status "
-                               f"{st}: {' | '.join(self.slave.texts()[-3:])}")
-        self.steps += 1                # t_k = t_0 + k h, as the runner counts (no sum of h)
-        self.t = self.t0 + self.steps * h
-        self._read()
-
-    def close(self):
-        self.slave.close()
 
 
 class RobotSide:

@@ -1,0 +1,217 @@
+"""One robot's link state on the controller side: its socket, what it sent and took, its
+counts and its one-way latency (:class:`Peer`)."""
+import math
+import select
+import socket
+import time
+from collections import deque
+
+import numpy as np
+
+from . import protocol as P
+from .plan import LinkError
+from .timing import udp_socket
+
+#: Transitions kept per robot in full: the first ones and the last ones (all are counted).
+TRANSITIONS_KEPT = 1000
+#: Points whose timings (and datagrams whose one-way latency) are collected before they go
+#: to the run's statistics (:class:`.stats.Samples`) at once.
+TIMING_BLOCK = 4096
+#: The link's modes per robot (docs/hil.md, "Faults, hold and safe stop").
+MODES = ("connected", "holding", "safe_stop")
+#: Fault classes the controller side counts (every one drops the datagram but "lost").
+FAULTS = P.DECODE_FAULTS + ("foreign_source", "foreign_id", "duplicate", "out_of_order",
+                            "stale", "lost")
+
+
+class Peer:
+    """One robot's link state on the controller side."""
+
+    def __init__(self, spec, bind, n_points, column):
+        self.spec = spec
+        self.id = spec.robot_id
+        try:
+            self.addr = socket.getaddrinfo(spec.address[0], spec.address[1], socket.AF_INET,
+                                           socket.SOCK_DGRAM)[0][4]
+            self.sock = udp_socket((bind, 0))
+        except OSError as exc:
+            raise LinkError(f"robot {self.id} ({spec.url}): {exc}") from None
+        self.seq = 0
+        self.track = P.SeqTracker()
+        self.counts = dict.fromkeys(FAULTS, 0)
+        self.received = self.accepted = self.sent = self.send_errors = 0
+        self.state = None            # newest accepted Message
+        self.queue = deque(maxlen=64)  # accepted, not yet used (t ascending)
+        self.current = None          # the state of this point
+        self.state_rx_ns = 0
+        self.used = None             # the Message last set as inputs
+        self.fresh = False           # inputs of this point fresh
+        self.fresh_wall = 0.0
+        self.good = (0.0, 0.0)
+        self.mode = "connected"
+        self.first_transitions = []          # the first TRANSITIONS_KEPT, then the last ones
+        self.last_transitions = deque(maxlen=TRANSITIONS_KEPT)
+        self.n_transitions = 0
+        self.sessions = 1
+        self.points = [0] * len(MODES)        # points per mode (a running count)
+        self.column = column                  # its first column among the link's
+        # preallocated (a growing list copies itself now and then: a pause in a step)
+        from .stats import Samples
+        self.one_way = Samples(2 * n_points + 1000)
+        self.one_way_block = np.zeros(TIMING_BLOCK, np.int64)
+        self.n_one_way = 0                    # in the block
+
+    @property
+    def transitions(self):
+        """The mode changes kept: every one up to :data:`TRANSITIONS_KEPT`, else the first
+        and the last :data:`TRANSITIONS_KEPT` (``n_transitions`` counts them all)."""
+        return self.first_transitions + list(self.last_transitions)
+
+    def add_transition(self, entry):
+        self.n_transitions += 1
+        if len(self.first_transitions) < TRANSITIONS_KEPT:
+            self.first_transitions.append(entry)
+        else:
+            self.last_transitions.append(entry)
+
+    def one_way_ns(self, rx_ns, sent_ns):
+        """Keep one datagram's one-way latency [ns] (to the statistics a block at a time,
+        :meth:`flush_one_way`, outside the receive)."""
+        if self.n_one_way == TIMING_BLOCK:
+            self.flush_one_way()
+        self.one_way_block[self.n_one_way] = rx_ns - sent_ns
+        self.n_one_way += 1
+
+    def flush_one_way(self):
+        if self.n_one_way:
+            self.one_way.add(self.one_way_block[:self.n_one_way])
+            self.n_one_way = 0
+
+    def one_way_stats(self):
+        """:func:`.stats.describe_ns` of every one-way latency so far."""
+        self.flush_one_way()
+        return self.one_way.describe()
+
+    def command(self, step, t, now, hold_time, S0, echo):
+        """Send the command for *t*: the controller's torque (the inputs of the point before
+        were fresh), the last such torque held for *hold_time* [s] of wall time since the
+        last fresh state, else zero with SAFE_STOP.  Returns ``(tau, mode)``."""
+        if self.fresh:                # still the previous point's: the inputs tau came from
+            tau = (step.get(self.spec.torque[0]), step.get(self.spec.torque[1]))
+            self.good = tau
+            mode, flags = "connected", 0
+        elif now - self.fresh_wall <= hold_time:
+            tau, mode, flags = self.good, "holding", 0
+        else:
+            tau, mode, flags = (0.0, 0.0), "safe_stop", P.SAFE_STOP
+        if mode != self.mode:
+            self._transition(t, now, mode, hold_time, S0, echo)
+        self.send(flags, t, tau, time.monotonic_ns())
+        self.points[MODES.index(mode)] += 1
+        return tau, mode
+
+    def _transition(self, t, now, mode, hold_time, S0, echo):
+        age = (t - self.current.t) if self.current is not None else math.nan
+        why = {"connected": "fresh state again",
+               "holding": f"no fresh state (newest {age * 1e3:.1f} ms old): holding the last "
+                          "torque",
+               "safe_stop": f"no fresh state for {now - self.fresh_wall:.4f} s > hold time "
+                            f"{hold_time:g} s: zero torque"}[mode]
+        entry = {"robot": self.id, "t": t, "wall": now - S0, "from": self.mode, "to": mode,
+                 "why": why}
+        self.add_transition(entry)
+        self.mode = mode
+        if echo is not None:
+            echo(f"link: robot {self.id} ({self.spec.component}) t = {t:.3f} s, wall "
+                 f"{entry['wall']:.3f} s: {mode}: {why}")
+
+    def send(self, kind_flags, t, tau, now_ns):
+        self.seq += 1
+        used = self.used
+        msg = P.encode(P.COMMAND, self.id, self.session, self.seq, now_ns, t, tau,
+                       echo_seq=used.seq if used else 0, echo_ns=used.sent_ns if used else 0,
+                       flags=kind_flags)
+        try:
+            self.sock.sendto(msg, self.addr)
+            self.sent += 1
+        except OSError:               # buffer full, no route: the robot sees a gap
+            self.send_errors += 1
+
+
+    def drain(self, t, max_age, h, echo, buf, mv):
+        """Read every datagram waiting; keep the valid, fresh states (*buf*, *mv*: a receive
+        buffer shared by the peers).  *t* [s] the point, *max_age* [s], *h* [s] the step."""
+        p = self
+        sock = p.sock
+        counts = p.counts
+        limit = t - max_age - 1e-9 * h
+        while True:
+            try:
+                n, addr = sock.recvfrom_into(buf)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:          # e.g. ICMP port unreachable reported on the socket
+                continue
+            rx = time.monotonic_ns()
+            p.received += 1
+            if addr != p.addr:
+                counts["foreign_source"] += 1
+                continue
+            try:
+                m = P.decode(mv[:n])
+            except P.ProtocolError as exc:
+                counts[exc.fault] += 1
+                continue
+            if m.robot_id != p.id:
+                counts["foreign_id"] += 1
+                continue
+            if m.kind != P.STATE:
+                counts["bad_kind"] += 1
+                continue
+            if m.session != p.track.session and m.t < limit:
+                counts["stale"] += 1         # an old session's leftover: not a restart
+                continue
+            new_session = m.session != p.track.session and p.track.session is not None
+            verdict = p.track.classify(m.session, m.seq)
+            if verdict != "new":
+                counts[verdict] += 1
+                continue
+            if m.t < limit:
+                counts["stale"] += 1
+                continue
+            if new_session:
+                p.sessions += 1
+            if new_session and echo is not None:
+                echo(f"link: robot {p.id} ({p.spec.component}) t = {t:.3f} s: new robot "
+                          f"session {m.session:#010x} (the robot restarted)")
+            p.accepted += 1
+            p.state, p.state_rx_ns = m, rx
+            p.queue.append(m)
+            p.one_way_ns(rx, m.sent_ns)
+
+
+
+def connect(peers, t0, timeout, drain):
+    """HELLO every peer (every 20 ms, simulated time *t0*) until each answered with a valid
+    state (*drain(peer)* reads its socket); LinkError naming those that did not within
+    *timeout* [s]."""
+    clock = time.perf_counter
+    end = clock() + timeout
+    waiting = list(peers)
+    next_hello = 0.0
+    while waiting:
+        now = clock()
+        if now >= end:
+            names = ", ".join(f"robot {p.id} at {p.spec.url}" for p in waiting)
+            raise LinkError(f"no answer within {timeout:g} s from {names} "
+                            "(is `formation hil robot` running there?)")
+        if now >= next_hello:
+            for p in waiting:
+                p.send(P.HELLO, t0, (0.0, 0.0), time.monotonic_ns())
+            next_hello = now + 0.02
+        select.select([p.sock for p in waiting], [], [], max(0.0, min(end, next_hello) - now))
+        for p in waiting:
+            drain(p)
+        waiting = [p for p in waiting if p.state is None]
+    for p in peers:
+        p.fresh_wall = clock()
