@@ -5,19 +5,29 @@ import sys
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_wheel_contains_the_fmu_sources_and_the_build_finds_them(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps",
+    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
                           str(ROOT), "-w", str(tmp_path / "whl")],
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
+    # the build backend says nothing to warn about (the license as a TOML table did:
+    # "`project.license` as a TOML table is deprecated", building stops after 2027-02-18)
+    warnings = [line for line in (out.stdout + out.stderr).splitlines()
+                if "warning" in line.lower() or "deprecat" in line.lower()]
+    assert warnings == []
     wheel = next((tmp_path / "whl").glob("formation_fmu-*.whl"))
     site = tmp_path / "site"
     with zipfile.ZipFile(wheel) as z:
         names = z.namelist()
         z.extractall(site)
+        metadata = z.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
+    assert "License-Expression: MIT" in metadata.splitlines()      # the SPDX form (PEP 639)
     for model in ("RobotPlant", "FormationController", "LeaderTrajectory"):
         assert f"formation_fmu/fmu_sources/{model}/{model}.py" in names
         assert f"formation_fmu/fmu_sources/{model}/README.md" in names
