@@ -40,7 +40,7 @@ def fmus(fmu_dir):
 @pytest.fixture(scope="session")
 def paper_ssp(fmu_dir, tmp_path_factory):
     """build/ssp/paper.ssp made from the paper scenario and the freshly built FMUs (read only)."""
-    from formation_fmu.scenarios.model import PAPER
+    from formation_fmu.scenarios.shipped import PAPER
     from formation_fmu.ssp.archive import build_ssp
     return build_ssp(PAPER, tmp_path_factory.mktemp("ssp"), fmu_dir)
 

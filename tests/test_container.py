@@ -20,7 +20,7 @@ from fmpy import read_csv, read_model_description
 
 from formation_fmu.build.container import export_container, plan
 from formation_fmu.cosim import simulate
-from formation_fmu.scenarios.model import PAPER
+from formation_fmu.scenarios.shipped import PAPER
 from formation_fmu.ssp import read_system
 from formation_fmu.ssp.archive import build_ssp
 

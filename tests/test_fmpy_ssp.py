@@ -18,7 +18,7 @@ from formation_fmu.core import formation
 from formation_fmu.core.params import Gains, RobotParams
 from formation_fmu.external import fmpy_ssp, run_isolated
 from formation_fmu.cosim import simulate
-from formation_fmu.scenarios.model import PAPER
+from formation_fmu.scenarios.shipped import PAPER
 from formation_fmu.ssp.archive import build_ssp
 
 H = 1e-3

@@ -6,8 +6,9 @@ import pytest
 
 from formation_fmu.core.formation import formation_measures, wrap_angle
 from formation_fmu.cosim import simulate
-from formation_fmu.scenarios.model import (COLUMN, ComponentSpec, ExperimentSpec, Scenario,
-                                    controller, follower, leader_follower_connections)
+from formation_fmu.scenarios.model import (ComponentSpec, ExperimentSpec, Scenario, controller,
+                                          follower, leader_follower_connections)
+from formation_fmu.scenarios.shipped import COLUMN
 from formation_fmu.ssp.archive import build_ssp
 
 

@@ -17,21 +17,24 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "src" / "formation_fmu"
 
-#: Lowest first.  A unit is a top-level module or subpackage of formation_fmu;
-#: "__init__" is the package itself (its lazy ``simulate``).
-LAYERS = (
-    ("core",),                                           # the mathematics (stdlib, pythonfmu)
-    ("_version", "errors", "signals"),                   # version; the error model; stop signals
-    ("paths", "zipsafe"),                                # package files; zip bounds
-    ("ssp",),                                            # SSP 1.0 files <-> System
-    ("cosim", "scenarios"),                              # the runner; systems as data, TOML
-    ("analysis", "build"),                               # metrics, figures; building FMUs
-    ("external",),                                       # other tools: masters, python-control
-    ("hil",),                                            # real-time rigs, robots over UDP
-    ("pipeline",),                                       # the run path
-    ("studies",),                                        # sweeps, ablations, convergence
-    ("cli", "__init__"),                                 # the command line, the package API
+#: Lowest first: (units, what the layer does).  A unit is a top-level module or
+#: subpackage of formation_fmu; "__init__" is the package itself (its lazy
+#: ``simulate``).  docs/architecture.md's diagram is drawn from this table
+#: (:func:`mermaid`; ``python tests/test_layers.py --write`` rewrites it).
+LAYER_TABLE = (
+    (("core",), "the mathematics: plant, law, leader (stdlib; pythonfmu glue in fmi.py)"),
+    (("_version", "errors", "signals"), "the version; the error model; stop signals"),
+    (("paths", "zipsafe"), "where the package's files are; every zip from outside, bounded"),
+    (("ssp",), "SSP 1.0 files to and from a System"),
+    (("cosim", "scenarios"), "the co-simulation runner; systems as data and scenario files"),
+    (("analysis", "build"), "formation metrics, figures; building the FMUs and .ssp archives"),
+    (("external",), "other tools: libcosim, ecos, fmpy's master, the python-control model"),
+    (("hil",), "hardware in the loop: real-time rigs, robots over UDP"),
+    (("pipeline",), "the run path of formation run: build, read, run, metrics, report"),
+    (("studies",), "many runs: sweeps on dask, the paper's ablations, convergence"),
+    (("cli", "__init__"), "the formation command; formation_fmu.simulate"),
 )
+LAYERS = tuple(units for units, _ in LAYER_TABLE)
 LAYER = {unit: i for i, units in enumerate(LAYERS) for unit in units}
 #: The only third-party package core may import (core/fmi.py, the FMU glue).
 CORE_THIRD_PARTY = {"pythonfmu"}
@@ -107,6 +110,34 @@ def test_no_import_upwards_or_sideways():
     assert not wrong, "\n".join(wrong)
 
 
+def mermaid():
+    """The layer diagram of docs/architecture.md, drawn from :data:`LAYER_TABLE`."""
+    lines = ["```mermaid", "flowchart BT"]
+    ids = []
+    for i, (units, job) in enumerate(LAYER_TABLE):
+        names = ", ".join(f"{u}/" if (PACKAGE / u).is_dir() else u for u in units)
+        ids.append(f"L{i}")
+        lines.append(f'    L{i}["<b>{names}</b><br/>{job}"]')
+    lines += [f"    {upper} --> {lower}" for lower, upper in zip(ids, ids[1:])]
+    lines.append("```")
+    return "\n".join(lines) + "\n"
+
+
+ARCHITECTURE = ROOT / "docs" / "architecture.md"
+
+
+def _docs_diagram(text):
+    start = text.index("```mermaid")
+    return start, text.index("```\n", start + 3) + 4
+
+
+def test_the_docs_diagram_is_the_layer_table():
+    text = ARCHITECTURE.read_text()
+    start, end = _docs_diagram(text)
+    assert text[start:end] == mermaid(), ("docs/architecture.md's diagram differs from "
+                                          "LAYER_TABLE: run python tests/test_layers.py --write")
+
+
 def test_no_import_circle():
     sorter = TopologicalSorter({n: {m for m, _ in imps} for n, (_, imps) in GRAPH.items()})
     try:
@@ -151,3 +182,10 @@ def test_imports_are_resolved(tmp_path, source, expected):
     path = tmp_path / "mod.py"
     path.write_text(source)
     assert {m for m, _ in _imports(path, "formation_fmu.ssp.mod")} == expected
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
+    text = ARCHITECTURE.read_text()
+    start, end = _docs_diagram(text)
+    ARCHITECTURE.write_text(text[:start] + mermaid() + text[end:])
+    print(f"wrote {ARCHITECTURE}")

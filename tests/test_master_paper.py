@@ -6,7 +6,7 @@ import pytest
 from formation_fmu.external import reference
 from formation_fmu.core.formation import formation_measures
 from formation_fmu.cosim import Simulation, simulate
-from formation_fmu.scenarios.model import PAPER
+from formation_fmu.scenarios.shipped import PAPER
 from formation_fmu.ssp.model import Component, Connection, Experiment, System
 from formation_fmu.ssp.reader import read_system
 

@@ -12,7 +12,8 @@ from formation_fmu.external import reference
 from formation_fmu import simulate
 from formation_fmu.core import formation, plant, trajectory
 from formation_fmu.core.params import Gains, ParameterError, RobotParams
-from formation_fmu.scenarios.model import PAPER, ComponentSpec, ConnectionSpec, Scenario
+from formation_fmu.scenarios.model import ComponentSpec, ConnectionSpec, Scenario
+from formation_fmu.scenarios.shipped import PAPER
 from formation_fmu.ssp.reader import read_system
 from formation_fmu.ssp.writer import write_ssp_folder
 

@@ -8,7 +8,8 @@ import pytest
 from formation_fmu.cli import main
 from formation_fmu.external import differences, run_isolated
 from formation_fmu.cosim import simulate
-from formation_fmu.scenarios.model import COLUMN, PAPER
+from formation_fmu.scenarios.shipped import PAPER
+from formation_fmu.ssp.reader import read_system
 from formation_fmu.scenarios.reader import (ScenarioFileError, builtin, builtin_dir, builtin_names,
                                          loads, wedge_toml)
 from formation_fmu.ssp.writer import system_files
@@ -19,13 +20,6 @@ SHIPPED = ["chain4", "circle", "column", "eight", "leader_stop", "line_to_wedge"
 
 def test_the_shipped_scenarios_are_there():
     assert builtin_names() == SHIPPED
-
-
-@pytest.mark.parametrize("name, constant", [("paper", PAPER), ("column", COLUMN)])
-def test_python_constants_equal_the_shipped_files(name, constant):
-    sf = builtin(name)
-    assert sf.scenario.to_dict() == constant.to_dict()
-    assert system_files(sf.scenario) == system_files(constant)
 
 
 def test_paper_file_holds_table_1():
@@ -231,10 +225,22 @@ def test_write_ssp_output_runs_unmodified_in_libcosim_and_ecos(tmp_path, build_d
     assert theirs["follower4.x"][0] == -6.0
 
 
-def test_write_ssp_by_name_and_the_unchanged_paper_folder(tmp_path, capsys):
-    assert main(["write-ssp", str(tmp_path / "p")]) == 0
-    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == sorted(system_files(PAPER))
+@pytest.mark.parametrize("name", ["paper", "column", "wedge6"])
+def test_write_ssp_by_name_is_the_same_for_every_scenario(tmp_path, build_dir, capsys, name):
+    """`write-ssp paper DIR` wrote no .ssp while `write-ssp wedge6 DIR` did."""
+    out = tmp_path / name
+    assert main(["write-ssp", name, str(out), "--build-dir", str(build_dir)]) == 0
+    scenario = builtin(name).scenario
+    assert sorted(p.name for p in out.iterdir()) == sorted([*system_files(scenario),
+                                                            f"{name}.ssp"])
+    system = read_system(out / f"{name}.ssp")
+    assert sorted(system.components) == sorted(c.name for c in scenario.components)
+    assert capsys.readouterr().out.splitlines()[0].startswith(f"wrote {out / (name + '.ssp')}")
+
+
+def test_write_ssp_refuses_an_unknown_name(tmp_path, capsys):
     assert main(["write-ssp", "nosuch", str(tmp_path / "q")]) == 2
     assert "nosuch" in capsys.readouterr().err
+    assert not (tmp_path / "q").exists()
     with pytest.raises(ScenarioFileError, match="no built-in scenario 'nosuch'"):
         builtin("nosuch")

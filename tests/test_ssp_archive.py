@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from formation_fmu.cli import main
-from formation_fmu.scenarios.model import PAPER
+from formation_fmu.scenarios.shipped import PAPER
 from formation_fmu.ssp import SSPError, read_system
 from formation_fmu.ssp.archive import build_ssp
 from formation_fmu.ssp.writer import system_files
@@ -74,10 +74,11 @@ def test_formation_build_makes_fmus_and_ssp(tmp_path, capsys):
     assert "paper.ssp" in capsys.readouterr().out
 
 
-def test_write_ssp_command(tmp_path, capsys):
-    assert main(["write-ssp", str(tmp_path)]) == 0
+def test_write_ssp_command(tmp_path, build_dir, capsys):
+    assert main(["write-ssp", str(tmp_path), "--build-dir", str(build_dir)]) == 0
     for name, data in system_files(PAPER).items():
         assert (tmp_path / name).read_bytes() == data
+    assert read_system(tmp_path / "paper.ssp").name == "paper"
     assert main(["write-ssp", str(tmp_path), "--scenario", "nope"]) == 2
     assert "unknown scenario 'nope'" in capsys.readouterr().err
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from formation_fmu.scenarios.model import PAPER
+from formation_fmu.scenarios.shipped import PAPER
 from formation_fmu.ssp import SSPError, read_system, validate_system
 from formation_fmu.ssp.archive import pack
 from formation_fmu.ssp.writer import write_ssp_folder

@@ -7,7 +7,8 @@ import fmpy
 import pytest
 from lxml import etree
 
-from formation_fmu.scenarios.model import PAPER, ComponentSpec, ConnectionSpec, Scenario
+from formation_fmu.scenarios.model import ComponentSpec, ConnectionSpec, Scenario
+from formation_fmu.scenarios.shipped import PAPER
 from formation_fmu.ssp import SSPError
 from formation_fmu.ssp.writer import (scenario_interfaces, source_variables, system_files,
                                       write_ssp_folder)
@@ -28,7 +29,7 @@ def written():
 
 
 def test_committed_folder_holds_exactly_the_writer_output(written):
-    assert COMMITTED == sorted(written), "run `formation write-ssp ssp` and commit"
+    assert COMMITTED == sorted(written), "run `formation write-ssp paper ssp` and commit"
     for name, data in written.items():
         assert (SSP_DIR / name).read_bytes() == data, f"ssp/{name} differs from the writer"
 
@@ -214,21 +215,3 @@ def test_writer_rejects_bad_scenarios(scenario, needle):
         system_files(scenario, scenario_interfaces(scenario))
     assert needle in str(info.value)
 
-
-def test_scenario_round_trips_through_plain_data():
-    again = Scenario.from_dict(PAPER.to_dict())
-    assert again == PAPER
-    assert system_files(again) == system_files(PAPER)
-
-
-@pytest.mark.parametrize("data, needle", [
-    ({"name": "x", "components": [{"name": "a", "model": "M"}, {"name": "a", "model": "M"}]},
-     "duplicate"),
-    ({"name": "x", "components": [{"name": "a", "model": "M"}], "connections": [["a.y", "b.z"]]},
-     "unknown component 'b'"),
-    ({"name": "x", "components": [{"name": "a", "model": "M"}], "connections": [["a", "a.z"]]},
-     "element.connector"),
-])
-def test_scenario_rejects_bad_data(data, needle):
-    with pytest.raises(ValueError, match=needle):
-        Scenario.from_dict(data)

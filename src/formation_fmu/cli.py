@@ -47,39 +47,36 @@ def _cmd_validate(args):
 
 
 def _cmd_write_ssp(args):
-    """``formation write-ssp [FILE.toml|NAME] [DIR]``: exit 0, 1 (writing failed), 2 (bad input)."""
+    """``formation write-ssp [FILE.toml|NAME] [DIR]``: exit 0, 1 (the build failed), 2 (bad input).
 
+    The same for every scenario, the paper's included: ``DIR`` (default
+    ``build/ssp/<name>``, ``-native`` added with ``--native``) gets
+    ``SystemStructure.ssd``, one ``.ssv`` per component and ``<name>.ssp`` with
+    the FMUs (built when missing).  ``formation write-ssp paper ssp`` rewrites the
+    committed ``ssp/`` folder from paper.toml.
+    """
     from .errors import InputError, os_problem
-    from .scenarios.model import SCENARIOS
+    from .pipeline.scenario import write_ssp
     from .scenarios.reader import resolve
-    from .ssp.writer import write_ssp_folder
     where = list(args.where)
     if len(where) > 2:
         raise InputError(f"expected [FILE.toml|NAME] [DIR], got {' '.join(where)}")
     spec = where.pop(0) if len(where) == 2 or (where and where[0].endswith(".toml")) \
         else args.scenario
-    python_scenario = spec in SCENARIOS and not args.native   # its SSP files, no FMUs
-    sf = None if python_scenario else resolve(spec)
-    if sf is None and not python_scenario:
+    sf = resolve(spec)
+    if sf is None:
         raise InputError(f"unknown scenario {spec!r}; known: {', '.join(_builtin_names())}, "
                          "or a .toml file")
+    out = where[0] if where else f"build/ssp/{sf.scenario.name}{'-native' if args.native else ''}"
     try:
-        if sf is None:
-            for p in write_ssp_folder(SCENARIOS[spec], where[0] if where else "ssp"):
-                print(f"wrote {p}")
-        else:
-            from .pipeline.scenario import write_ssp
-            out = where[0] if where else \
-                f"build/ssp/{sf.scenario.name}{'-native' if args.native else ''}"
-            files, archive = write_ssp(sf, out, build_dir=args.build_dir, native=args.native)
-            for p in files + [archive]:
-                print(f"wrote {p}")
-            if sf.schedule:
-                print(f"note: {sf.path}: the schedule ({len(sf.schedule)} change(s)) is not part "
-                      "of the SSP files (SSP 1.0 has no events); `formation run` applies it, "
-                      "other masters run without it (docs/scenarios.md)")
+        files, archive = write_ssp(sf, out, build_dir=args.build_dir, native=args.native)
     except OSError as exc:
         raise InputError(f"cannot write the SSP files: {os_problem(exc)}") from exc
+    print(f"wrote {archive} and its {len(files)} SSP files in {out}/")
+    if sf.schedule:
+        print(f"note: {sf.path}: the schedule ({len(sf.schedule)} change(s)) is not part "
+              "of the SSP files (SSP 1.0 has no events); `formation run` applies it, "
+              "other masters run without it (docs/scenarios.md)")
     return 0
 
 
@@ -178,8 +175,8 @@ def main(argv=None):
     p = sub.add_parser("write-ssp", help="write SystemStructure.ssd and .ssv files of a scenario")
     p.add_argument("where", nargs="*", metavar="[FILE.toml|NAME] [DIR]",
                    help="a scenario file or a built-in scenario's name, and the output folder "
-                   "(default: ssp for the paper, else build/ssp/<name>; with a scenario file "
-                   "the folder also gets <name>.ssp with the FMUs)")
+                   "(default: build/ssp/<name>): its .ssd and .ssv files and <name>.ssp "
+                   "with the FMUs, for every scenario alike")
     p.add_argument("--scenario", default="paper", help="scenario name (default: paper)")
     p.add_argument("--build-dir", default="build", help="where the FMUs a scenario file's "
                    ".ssp needs are (built when missing; default: build)")

@@ -311,7 +311,7 @@ def build_all_native(out_dir="build/fmus-native", sources=None, models=MODELS, v
             echo(f"built {p}")
         paths.append(p)
     if ssp_dir is not None:
-        from ..scenarios.model import SCENARIOS
+        from ..scenarios.shipped import SCENARIOS
         from ..ssp.archive import pack
         from ..ssp.writer import system_files
         for scenario in SCENARIOS.values():

@@ -263,7 +263,7 @@ def build_all(out_dir="build/fmus", sources=None, models=MODELS, validate=True, 
             echo(f"built {p}")
         paths.append(p)
     if ssp_dir is not None:
-        from ..scenarios.model import SCENARIOS
+        from ..scenarios.shipped import SCENARIOS
         from ..ssp.archive import build_ssp
         for scenario in SCENARIOS.values():
             if {c.model for c in scenario.components} <= set(models):
@@ -296,7 +296,7 @@ def ensure_built(build_dir="build", echo=print):
     Path
         The paper's .ssp archive.
     """
-    from ..scenarios.model import PAPER
+    from ..scenarios.shipped import PAPER
     from ..ssp.archive import build_ssp
     build_dir = Path(build_dir)
     fmu_dir, ssp_dir = build_dir / "fmus", build_dir / "ssp"

@@ -27,6 +27,34 @@ def _read(path):
     return read_system(path)
 
 
+def recorded_variables(instances, names, outputs):
+    """``(recorded, read)``: the recorded ``(component, variable)`` in column order, and
+    what each instance reads every step (all outputs, plus recorded non-outputs)."""
+    by_name = {inst.name: inst for inst in instances}
+    read = {inst.name: [v.name for v in inst.unit.md.modelVariables
+                        if v.causality == "output" and kind_of(v) in TYPES]
+            for inst in instances}
+    if outputs is None:
+        return [(n, v) for n in names for v in read[n]], read
+    if isinstance(outputs, str):
+        outputs = [outputs]
+    recorded = []
+    for key in outputs:
+        c, v = split_name(key, names, "output")
+        var = by_name[c].unit.variables.get(v)
+        if var is None:
+            raise SetupError(f"output {key!r}: {c} ({by_name[c].unit.path.name}) has no "
+                             f"variable {v!r}")
+        if kind_of(var) not in TYPES:
+            raise SetupError(f"output {key!r} is of type {var.type}; the runner records "
+                             "Real, Integer and Boolean variables")
+        if v not in read[c]:
+            read[c].append(v)
+        if (c, v) not in recorded:
+            recorded.append((c, v))
+    return recorded, read
+
+
 class Simulation:
     """A system with its options checked, ready to :meth:`run`.
 
@@ -84,7 +112,7 @@ class Simulation:
         self._instances(names)
         self._parameters(names, parameters or {})
         self._connections()
-        self._recorded(names, outputs)
+        self.recorded, self.read = recorded_variables(self.instances, names, outputs)
         self._slots()
         self._loops(names)
 
@@ -146,34 +174,6 @@ class Simulation:
                                  f"{src_of[dst][0]}.{src_of[dst][1]}")
             src_of[dst] = (con.start_element, con.start_connector)
         self.src_of = src_of
-
-    def _recorded(self, names, outputs):
-        """What each instance reads every step (all outputs, plus recorded non-outputs)."""
-        by_name = self._by_name
-        read = {inst.name: [v.name for v in inst.unit.md.modelVariables
-                            if v.causality == "output" and kind_of(v) in TYPES]
-                for inst in self.instances}
-        if outputs is None:
-            recorded = [(n, v) for n in names for v in read[n]]
-        else:
-            if isinstance(outputs, str):
-                outputs = [outputs]
-            recorded = []
-            for key in outputs:
-                c, v = split_name(key, names, "output")
-                var = by_name[c].unit.variables.get(v)
-                if var is None:
-                    raise SetupError(f"output {key!r}: {c} ({by_name[c].unit.path.name}) has no "
-                                     f"variable {v!r}")
-                if kind_of(var) not in TYPES:
-                    raise SetupError(f"output {key!r} is of type {var.type}; the runner records "
-                                     "Real, Integer and Boolean variables")
-                if v not in read[c]:
-                    read[c].append(v)
-                if (c, v) not in recorded:
-                    recorded.append((c, v))
-        self.recorded = recorded
-        self.read = read
 
     def _slots(self):
         """Buffer layout: one buffer per type, instance slices in SSD order."""

@@ -63,7 +63,7 @@ import numpy as np
 from ..core import formation, plant, trajectory
 from ..core.params import (PAPER_F_MAX, PAPER_GAINS, PIONEER, Gains, ParameterError,
                           RobotParams, check_gains, check_positive, check_robot)
-from ..scenarios.model import PAPER
+from ..scenarios.shipped import PAPER
 
 #: Start values of the FMUs' parameters (a test checks them against the
 #: modelDescription.xml of the built FMUs).
@@ -412,7 +412,7 @@ def without_disturbance(scenario):
 
 
 def reference_paper(step_size=1e-3, stop_time=20.0, disturbance=True):
-    """The paper's closed loop (:data:`formation_fmu.scenarios.model.PAPER`) by the reference model.
+    """The paper's closed loop (:data:`formation_fmu.scenarios.shipped.PAPER`) by the reference model.
 
     Parameters
     ----------

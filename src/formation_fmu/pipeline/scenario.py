@@ -32,12 +32,12 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=Fa
     """
     from ..ssp.archive import build_ssp
     from ..ssp.writer import write_ssp_folder
+    files = write_ssp_folder(sf.scenario, out_dir)      # a folder that cannot be written: first
     if fmu_dir is None and native:
         from ..build.native_fmus import ensure_native
         fmu_dir = ensure_native(build_dir, echo)
     elif fmu_dir is None:
         fmu_dir = fmu_folder(build_dir, echo)
-    files = write_ssp_folder(sf.scenario, out_dir)
     return files, build_ssp(sf.scenario, out_dir, fmu_dir)
 
 

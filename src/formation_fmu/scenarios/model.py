@@ -2,21 +2,12 @@
 
 A :class:`Scenario` is the project's own, tool-independent description of a
 co-simulation.  The SSP writer (:mod:`formation_fmu.ssp.writer`) turns one into
-``SystemStructure.ssd`` and ``.ssv`` parameter sets.  :data:`PAPER` is the
-paper's system (Table 1 and section 4): a leader on a straight line, two
-followers holding rho_d = 2 m at phi_d = +pi/4 and -pi/4.
+``SystemStructure.ssd`` and ``.ssv`` parameter sets.
 
-The classes are plain frozen dataclasses built from dicts and tuples, so a
-scenario file (JSON, TOML) can later be loaded with :meth:`Scenario.from_dict`.
+The classes are plain frozen dataclasses; the scenario files (TOML) are read
+into them by :mod:`formation_fmu.scenarios.reader`, and the shipped ones are
+:mod:`formation_fmu.scenarios.shipped` (the paper's system is ``paper.toml``).
 
-Examples
---------
->>> PAPER.component("controller2").parameters["phi_d"]
--0.7853981633974483
->>> [c.name for c in PAPER.components]
-['leader', 'follower1', 'follower2', 'controller1', 'controller2']
->>> len(PAPER.connections)
-28
 """
 import math
 from dataclasses import dataclass, field
@@ -63,14 +54,6 @@ class ConnectionSpec:
     end_element: str
     end_connector: str
 
-    @classmethod
-    def parse(cls, start, end):
-        """Build from dotted names, ``parse("leader.x", "controller1.x_l")``."""
-        a, _, b = start.partition(".")
-        c, _, d = end.partition(".")
-        if not (a and b and c and d):
-            raise ValueError(f"connection {start!r} -> {end!r}: expected 'element.connector'")
-        return cls(a, b, c, d)
 
 
 @dataclass(frozen=True)
@@ -120,37 +103,6 @@ class Scenario:
                 return c
         raise KeyError(name)
 
-    @classmethod
-    def from_dict(cls, data):
-        """Build a scenario from plain data (e.g. a parsed JSON or TOML file).
-
-        ``{"name": ..., "components": [{"name", "model", "parameters"}],
-        "connections": [["a.x", "b.y"], ...], "experiment": {"start_time",
-        "stop_time", "step_size"}, "description": ...}``
-        """
-        return cls(
-            name=data["name"],
-            components=tuple(ComponentSpec(c["name"], c["model"], c.get("parameters", {}))
-                             for c in data["components"]),
-            connections=tuple(ConnectionSpec.parse(a, b) for a, b in data.get("connections", ())),
-            experiment=ExperimentSpec(**data.get("experiment", {})),
-            description=data.get("description", ""),
-        )
-
-    def to_dict(self):
-        """Plain-data form, the inverse of :meth:`from_dict`."""
-        return {
-            "name": self.name,
-            "description": self.description,
-            "components": [{"name": c.name, "model": c.model, "parameters": dict(c.parameters)}
-                           for c in self.components],
-            "connections": [[f"{c.start_element}.{c.start_connector}",
-                             f"{c.end_element}.{c.end_connector}"] for c in self.connections],
-            "experiment": {"start_time": self.experiment.start_time,
-                           "stop_time": self.experiment.stop_time,
-                           "step_size": self.experiment.step_size},
-        }
-
 
 #: Leader outputs and the controller inputs they feed.
 LEADER_TO_CONTROLLER = (("x", "x_l"), ("y", "y_l"), ("theta", "theta_l"), ("v", "v_l"),
@@ -191,47 +143,3 @@ def leader_follower_connections(leader_name, pairs):
         cons += [ConnectionSpec(fol, a, ctl, b) for a, b in FOLLOWER_TO_CONTROLLER]
         cons += [ConnectionSpec(ctl, a, fol, b) for a, b in CONTROLLER_TO_FOLLOWER]
     return tuple(cons)
-
-
-#: The paper's system: Table 1 poses, rho_d = 2 m, phi_d = +-pi/4, the gains
-#: and disturbance bounds of section 4, 0 to 20 s at 1 ms.
-PAPER = Scenario(
-    name="paper",
-    description=("Leader-follower formation of the paper: a leader on a straight line at "
-                 "1 m/s and two followers at rho_d = 2 m, phi_d = +pi/4 and -pi/4, "
-                 "with bounded random disturbances"),
-    components=(
-        ComponentSpec("leader", "LeaderTrajectory", {
-            "profile": 0, "x0": 0.0, "y0": 0.0, "theta0": 0.0, "v_ref": 1.0}),
-        follower("follower1", 0.0, -0.5, 0.0, seed=1),
-        follower("follower2", 1.0, 0.5, 0.0, seed=2),
-        controller("controller1", 2.0, math.pi / 4),
-        controller("controller2", 2.0, -math.pi / 4),
-    ),
-    connections=leader_follower_connections(
-        "leader", (("follower1", "controller1"), ("follower2", "controller2"))),
-    experiment=ExperimentSpec(0.0, 20.0, 1e-3),
-)
-
-#: A column: follower1 follows the leader and follower2 follows follower1, both
-#: 1.5 m straight behind (phi_d = 0): follower2's controller takes follower1's
-#: pose, velocities and accelerations as its leader's.
-COLUMN = Scenario(
-    name="column",
-    description=("Column of three robots: follower1 1.5 m behind the leader, follower2 "
-                 "1.5 m behind follower1 (a follower as another robot's leader)"),
-    components=(
-        ComponentSpec("leader", "LeaderTrajectory", {
-            "profile": 0, "x0": 0.0, "y0": 0.0, "theta0": 0.0, "v_ref": 1.0}),
-        follower("follower1", -1.0, -0.5, 0.0, seed=1),
-        follower("follower2", -3.0, 0.5, 0.0, seed=2),
-        controller("controller1", 1.5, 0.0),
-        controller("controller2", 1.5, 0.0),
-    ),
-    connections=(leader_follower_connections("leader", (("follower1", "controller1"),))
-                 + leader_follower_connections("follower1", (("follower2", "controller2"),))),
-    experiment=ExperimentSpec(0.0, 20.0, 1e-3),
-)
-
-#: Scenarios known by name (``formation write-ssp --scenario NAME``).
-SCENARIOS = {PAPER.name: PAPER, COLUMN.name: COLUMN}

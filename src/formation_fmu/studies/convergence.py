@@ -1,6 +1,6 @@
 """Convergence of the co-simulated closed loop in the communication step h.
 
-The paper's system (:data:`formation_fmu.scenarios.model.PAPER`) is run by the
+The paper's system (:data:`formation_fmu.scenarios.shipped.PAPER`) is run by the
 reference model (:mod:`formation_fmu.external.reference`, the same semantics as the
 Jacobi co-simulation) with h = 10, 5, 2, 1 and 0.5 ms, the disturbance on
 (or off), and every run is compared with the finest at the points of the
