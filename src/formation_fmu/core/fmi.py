@@ -147,7 +147,140 @@ _CAUSALITY = {
 }
 
 
-class Fmi2Slave(_PythonFmuSlave):
+class Messages:
+    """The messages half of :class:`Fmi2Slave`: errors, one-time warnings, bad inputs."""
+
+    def bad_inputs(self):
+        """Log and return True if an input is NaN or infinite (caller discards the step)."""
+        if self._input_values is not None:
+            # fast path: a sum is finite when every term is (an overflow to inf
+            # falls through to the exact check below)
+            total = sum(self._input_values(self))
+            if total - total == 0.0:
+                return False
+        for name in self._inputs:
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                self.error(f"input {name} = {value!r} at t = {self.time!r} s is not finite; "
+                           "step discarded")
+                return True
+        return False
+
+    def error(self, message):
+        """Log *message* with status error (the caller then discards the step)."""
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+
+    def warn_once(self, key, message):
+        """Log *message* as a warning the first time *key* is seen."""
+        if key not in self._warned:
+            self._warned.append(key)
+            self.log(f"{self.instance_name}: {message}", Fmi2Status.warning)
+
+
+class FmuState:
+    """The FMU-state half of :class:`Fmi2Slave`: get, set and (de)serialize, checked.
+
+    pythonfmu's default saves only the registered variables; a model's own
+    state (integrator, disturbance generator) comes in through
+    :meth:`extra_state` / :meth:`set_extra_state`, and every restored state is
+    checked before any of it is applied.
+    """
+
+    def extra_state(self):
+        """JSON-friendly internal state that is not an FMI variable."""
+        return None
+
+    def set_extra_state(self, state):
+        """Restore what :meth:`extra_state` returned (checked by :meth:`check_extra_state`)."""
+
+    def check_extra_state(self, extra):
+        """Raise :class:`StateError` unless *extra* is what :meth:`extra_state` returns."""
+        if extra is not None:
+            raise StateError(f"state 'extra' = {extra!r:.60} must be null for this model")
+
+    def restored(self):
+        """Called after an initialized state was restored (rebuild derived values)."""
+
+    def check_state(self, state):
+        """Raise :class:`StateError` unless *state* is a valid state of this model.
+
+        Checks the structure (:func:`check_state_structure`), one value per
+        variable of the right type (Real: a number, Integer: an int in the
+        32-bit range), and for an initialized state: every parameter passes its
+        check, every output is finite, ``extra`` passes
+        :meth:`check_extra_state`.  Inputs may be non-finite (a doStep refuses
+        them).  Nothing is changed.
+        """
+        check_state_structure(state)
+        values = state["values"]
+        if len(values) != len(self._names):
+            raise StateError(f"state 'values' has {len(values)} entries; this model has "
+                             f"{len(self._names)} variables")
+        init = state["initialized"]
+        for v, value in zip(self.VARIABLES, values):
+            if v.type == "Integer":
+                if not (isinstance(value, int) and not isinstance(value, bool)
+                        and INT32[0] <= value <= INT32[1]):
+                    raise StateError(f"state value of {v.name} = {value!r:.60} is not a 32-bit "
+                                     "integer")
+                continue
+            if not is_real(value):
+                raise StateError(f"state value of {v.name} = {value!r:.60} is not a number")
+            if not init or v.kind == "input":
+                continue
+            check = self._checks.get(v.name)
+            try:
+                if check is not None:
+                    check(v.name, value)
+                elif not math.isfinite(value):
+                    raise ParameterError(f"{v.name} = {value!r} is not a finite number")
+            except ParameterError as exc:
+                raise StateError(f"state value {exc}") from None
+        if init:
+            if state["extra"] is None and type(self).extra_state is not Fmi2Slave.extra_state:
+                raise StateError("state 'extra' is null in an initialized state")
+            self.check_extra_state(state["extra"])
+        elif state["extra"] is not None:
+            raise StateError("state 'extra' must be null in a state before initialization")
+
+    def _get_fmu_state(self):
+        return {"values": [getattr(self, n) for n in self._names],
+                "time": self.time,
+                "initialized": self._initialized,
+                "warned": list(self._warned),
+                "extra": self.extra_state() if self._initialized else None}
+
+    def _set_fmu_state(self, state):
+        try:
+            self.check_state(state)
+        except StateError as exc:
+            self.error(f"setFMUstate refused: {exc}; the instance keeps its state")
+            raise StateError(f"{self.instance_name}: setFMUstate refused: {exc}") from None
+        for v, value in zip(self.VARIABLES, state["values"]):
+            setattr(self, v.name, int(value) if v.type == "Integer" else float(value))
+        self.time = float(state["time"])
+        self._initialized = state["initialized"]
+        self._warned = list(state["warned"])
+        if state["extra"] is not None:
+            self.set_extra_state(state["extra"])
+        if self._initialized:
+            self.restored()
+
+    @staticmethod
+    def _fmu_state_from_bytes(state):
+        try:
+            value = json.loads(bytes(state).decode("utf-8"))
+        except (UnicodeDecodeError, ValueError) as exc:
+            raise StateError(f"deSerializeFMUstate refused: not a serialized FMU state "
+                             f"(not JSON: {exc})") from None
+        try:
+            check_state_structure(value)
+        except StateError as exc:
+            raise StateError(f"deSerializeFMUstate refused: {exc}") from None
+        return value
+
+
+class Fmi2Slave(Messages, FmuState, _PythonFmuSlave):
     """Base of the project's FMU classes (abstract: subclasses add ``do_step``).
 
     Subclasses set ``VARIABLES`` (a tuple of :class:`V`), ``default_experiment``
@@ -385,123 +518,3 @@ class Fmi2Slave(_PythonFmuSlave):
 
     def _restore_outputs(self, values):
         self.__dict__.update(zip(self._output_names, values))
-
-    def bad_inputs(self):
-        """Log and return True if an input is NaN or infinite (caller discards the step)."""
-        if self._input_values is not None:
-            # fast path: a sum is finite when every term is (an overflow to inf
-            # falls through to the exact check below)
-            total = sum(self._input_values(self))
-            if total - total == 0.0:
-                return False
-        for name in self._inputs:
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                self.error(f"input {name} = {value!r} at t = {self.time!r} s is not finite; "
-                           "step discarded")
-                return True
-        return False
-
-    def error(self, message):
-        """Log *message* with status error (the caller then discards the step)."""
-        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
-
-    def warn_once(self, key, message):
-        """Log *message* as a warning the first time *key* is seen."""
-        if key not in self._warned:
-            self._warned.append(key)
-            self.log(f"{self.instance_name}: {message}", Fmi2Status.warning)
-
-    # -- FMU state -----------------------------------------------------------
-    def extra_state(self):
-        """JSON-friendly internal state that is not an FMI variable."""
-        return None
-
-    def set_extra_state(self, state):
-        """Restore what :meth:`extra_state` returned (checked by :meth:`check_extra_state`)."""
-
-    def check_extra_state(self, extra):
-        """Raise :class:`StateError` unless *extra* is what :meth:`extra_state` returns."""
-        if extra is not None:
-            raise StateError(f"state 'extra' = {extra!r:.60} must be null for this model")
-
-    def restored(self):
-        """Called after an initialized state was restored (rebuild derived values)."""
-
-    def check_state(self, state):
-        """Raise :class:`StateError` unless *state* is a valid state of this model.
-
-        Checks the structure (:func:`check_state_structure`), one value per
-        variable of the right type (Real: a number, Integer: an int in the
-        32-bit range), and for an initialized state: every parameter passes its
-        check, every output is finite, ``extra`` passes
-        :meth:`check_extra_state`.  Inputs may be non-finite (a doStep refuses
-        them).  Nothing is changed.
-        """
-        check_state_structure(state)
-        values = state["values"]
-        if len(values) != len(self._names):
-            raise StateError(f"state 'values' has {len(values)} entries; this model has "
-                             f"{len(self._names)} variables")
-        init = state["initialized"]
-        for v, value in zip(self.VARIABLES, values):
-            if v.type == "Integer":
-                if not (isinstance(value, int) and not isinstance(value, bool)
-                        and INT32[0] <= value <= INT32[1]):
-                    raise StateError(f"state value of {v.name} = {value!r:.60} is not a 32-bit "
-                                     "integer")
-                continue
-            if not is_real(value):
-                raise StateError(f"state value of {v.name} = {value!r:.60} is not a number")
-            if not init or v.kind == "input":
-                continue
-            check = self._checks.get(v.name)
-            try:
-                if check is not None:
-                    check(v.name, value)
-                elif not math.isfinite(value):
-                    raise ParameterError(f"{v.name} = {value!r} is not a finite number")
-            except ParameterError as exc:
-                raise StateError(f"state value {exc}") from None
-        if init:
-            if state["extra"] is None and type(self).extra_state is not Fmi2Slave.extra_state:
-                raise StateError("state 'extra' is null in an initialized state")
-            self.check_extra_state(state["extra"])
-        elif state["extra"] is not None:
-            raise StateError("state 'extra' must be null in a state before initialization")
-
-    def _get_fmu_state(self):
-        return {"values": [getattr(self, n) for n in self._names],
-                "time": self.time,
-                "initialized": self._initialized,
-                "warned": list(self._warned),
-                "extra": self.extra_state() if self._initialized else None}
-
-    def _set_fmu_state(self, state):
-        try:
-            self.check_state(state)
-        except StateError as exc:
-            self.error(f"setFMUstate refused: {exc}; the instance keeps its state")
-            raise StateError(f"{self.instance_name}: setFMUstate refused: {exc}") from None
-        for v, value in zip(self.VARIABLES, state["values"]):
-            setattr(self, v.name, int(value) if v.type == "Integer" else float(value))
-        self.time = float(state["time"])
-        self._initialized = state["initialized"]
-        self._warned = list(state["warned"])
-        if state["extra"] is not None:
-            self.set_extra_state(state["extra"])
-        if self._initialized:
-            self.restored()
-
-    @staticmethod
-    def _fmu_state_from_bytes(state):
-        try:
-            value = json.loads(bytes(state).decode("utf-8"))
-        except (UnicodeDecodeError, ValueError) as exc:
-            raise StateError(f"deSerializeFMUstate refused: not a serialized FMU state "
-                             f"(not JSON: {exc})") from None
-        try:
-            check_state_structure(value)
-        except StateError as exc:
-            raise StateError(f"deSerializeFMUstate refused: {exc}") from None
-        return value
