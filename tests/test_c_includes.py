@@ -9,6 +9,7 @@ circle is two C files that need each other (``fmi.c`` <-> ``params.c``, through
 ``params.h`` including ``fmi.h``, before this test).
 """
 import re
+import subprocess
 from graphlib import CycleError, TopologicalSorter
 from pathlib import Path
 
@@ -98,3 +99,14 @@ def test_the_check_finds_the_circle_the_sources_had(tmp_path):
 def test_the_package_c_files_are_found():
     names = {f.name for f in c_files()}
     assert {"_steploop.c", "fmi.c", "params.c", "shortest_repr.h", "plant.c"} <= names
+
+
+def test_each_header_is_in_the_repository_once():
+    """One copy of each vendored or shared header (the FMI 2.0 headers, the repr formatter)."""
+    tracked = subprocess.run(["git", "ls-files", "*.h", "*.hpp"], cwd=ROOT, capture_output=True,
+                             text=True, check=True).stdout.split()
+    names = {}
+    for path in tracked:
+        names.setdefault(Path(path).name, []).append(path)
+    twice = {n: p for n, p in names.items() if len(p) > 1}
+    assert not twice, f"headers in the repository more than once: {twice}"

@@ -75,4 +75,13 @@ endif ()
 
 message("Building pythonfmu-export for platform ${TARGET_PLATFORM}")
 
+# formation-fmu: the FMI 2.0 headers (fmi2Functions.h, ...) are not vendored here but taken from
+# the native FMUs' folder: fmu_sources/native_fmi of the checkout; formation-fmu's build
+# (formation_fmu.build.wrapper) passes the folder it finds (a wheel's copy too).
+set(FMI2_HEADERS "${CMAKE_CURRENT_SOURCE_DIR}/../../fmu_sources/native_fmi" CACHE PATH
+    "the folder of the FMI 2.0 headers")
+if (NOT EXISTS "${FMI2_HEADERS}/fmi2Functions.h")
+  message(FATAL_ERROR "FMI2_HEADERS=${FMI2_HEADERS} holds no fmi2Functions.h (pass -DFMI2_HEADERS=.../fmu_sources/native_fmi)")
+endif ()
+
 add_subdirectory(src)

@@ -1,10 +1,6 @@
 
 set(headers
 
-        "fmi/fmi2Functions.h"
-        "fmi/fmi2FunctionTypes.h"
-        "fmi/fmi2TypesPlatform.h"
-
         "pythonfmu/fmu_except.hpp"
         "pythonfmu/Logger.hpp"
 
@@ -20,7 +16,8 @@ set(sources
 add_library(pythonfmu-export ${sources} ${headers})
 target_compile_features(pythonfmu-export PUBLIC "cxx_std_17")
 
-target_include_directories(pythonfmu-export PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")
+# formation-fmu: the FMI 2.0 headers are the native FMUs' (one copy in the repository)
+target_include_directories(pythonfmu-export PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}" "${FMI2_HEADERS}")
 
 target_link_libraries (pythonfmu-export PRIVATE Python3::Module)
 

@@ -26,6 +26,7 @@ import zipfile
 from pathlib import Path
 
 from ..errors import BuildError
+from ..paths import find_sources
 
 LIBRARY_NAME = "libpythonfmu-export.so"
 _HERE = Path(__file__).resolve()
@@ -49,12 +50,24 @@ def source_dir():
                  "found beside the package; run from a checkout of formation-fmu")
 
 
+#: The FMI 2.0 headers the library includes: the native FMUs' copy (the one in the repository).
+FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+
+
+def fmi2_headers():
+    """The folder of the FMI 2.0 headers: ``fmu_sources/native_fmi`` (the checkout's or a wheel's)."""
+    return find_sources() / "native_fmi"
+
+
 def _digest(src):
     """Digest of the sources and of the Python the library is compiled for (12 hex digits)."""
     h = hashlib.sha256()
     h.update(sys.version.encode())
     h.update(str(sysconfig.get_paths()["include"]).encode())
     files = [src / "CMakeLists.txt"] + [p for p in (src / "src").rglob("*") if p.is_file()]
+    for name in FMI2_HEADERS:
+        h.update(name.encode())
+        h.update((fmi2_headers() / name).read_bytes())
     for f in sorted(files):
         h.update(str(f.relative_to(src)).encode())
         h.update(f.read_bytes())
@@ -119,7 +132,8 @@ def export_library(cache_dir=None, echo=None):
         # python3.X-config on PATH: another Python's, when no venv is activated)
         steps = [[cmake, "-S", str(src), "-B", work, "-DCMAKE_BUILD_TYPE=Release",
                   f"-DCMAKE_CXX_COMPILER={cxx}",
-                  f"-DPYTHONFMU_PYTHON_INCLUDE_DIR={sysconfig.get_paths()['include']}"],
+                  f"-DPYTHONFMU_PYTHON_INCLUDE_DIR={sysconfig.get_paths()['include']}",
+                  f"-DFMI2_HEADERS={fmi2_headers()}"],
                  [cmake, "--build", work, "--parallel", "2"]]
         for cmd in steps:
             proc = subprocess.run(cmd, capture_output=True, text=True)

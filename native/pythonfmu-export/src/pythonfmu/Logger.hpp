@@ -2,7 +2,7 @@
 #ifndef PYTHONFMU_LOGGER_HPP
 #define PYTHONFMU_LOGGER_HPP
 
-#include "fmi/fmi2Functions.h"
+#include "fmi2Functions.h" // formation-fmu: fmu_sources/native_fmi's, the one copy (FMI2_HEADERS)
 
 #include <algorithm>
 #include <string>

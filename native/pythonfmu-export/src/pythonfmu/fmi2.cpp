@@ -1,7 +1,7 @@
 
 #include "Logger.hpp"
 #include "SlaveInstance.hpp"
-#include "fmi/fmi2Functions.h"
+#include "fmi2Functions.h" // formation-fmu: fmu_sources/native_fmi's, the one copy (FMI2_HEADERS)
 #include "fmu_except.hpp"
 
 #include <exception>
