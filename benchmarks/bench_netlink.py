@@ -104,7 +104,8 @@ def show(r):
     from formation_fmu.hil.netlink.stats import format_us
     from formation_fmu.hil.realtime import describe
     rt = r["controller_real_time"]
-    print(f"[{r['configuration']}, spin {r['spin'] * 1e6:g} us] {r['seconds']:g} s at 1 kHz (wall {r['wall_time']:.1f} s), "
+    print(f"[{r['configuration']}, spin {r['spin'] * 1e6:g} us] {r['seconds']:g} s at 1 kHz "
+          f"(wall {r['wall_time']:.1f} s), "
           f"load average {r['load_average_before'][0]:.1f} before, "
           f"{r['load_average_after'][0]:.1f} after; controller "
           f"{describe(rt) if rt else 'normal priority, any CPU'}")

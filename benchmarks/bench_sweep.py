@@ -173,8 +173,8 @@ def plain_round(datas, paths, stop_time, workers):
 
 
 def show(info, serial_cpu):
-    print(f"    start {info['start']:.2f} s (cluster, workers by {info['method']}, scatter, submit); tail {info['tail']:.2f} s; "
-          f"close {info['close']:.2f} s")
+    print(f"    start {info['start']:.2f} s (cluster, workers by {info['method']}, scatter, submit); "
+          f"tail {info['tail']:.2f} s; close {info['close']:.2f} s")
     for k, p in enumerate(info["workers"]):
         print(f"    worker {k}: {p['runs']} runs, busy {p['busy']:.1f} s, first run "
               f"{p['first']:.2f} s against {p['median']:.2f} s (median of the others), "

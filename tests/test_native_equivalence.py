@@ -88,7 +88,7 @@ def test_every_output_equals_the_python_fmu(fmus, native_fmus, model):
         outs = pair[0].names("output")
         rows = [[s.get(*outs)] for s in pair]
         t = t0
-        for k in range(STEPS):
+        for _ in range(STEPS):
             h = rng.choice([1e-3, 2e-3, u(rng, 1e-4, 2e-2)])
             x = inputs()
             for s, r in zip(pair, rows):

@@ -104,7 +104,7 @@ def test_plain_robot_without_the_package_interoperates(paper, tmp_path):
     sent_cmds = {round(t * 1000): (a, b) for t, a, b in zip(d["time"], d["follower1.tau_l"],
                                                             d["follower1.tau_r"])}
     assert len(taken) > 300
-    for seq, t, a, b, flags in taken.values():     # every command it took is one we sent
+    for _seq, t, a, b, flags in taken.values():     # every command it took is one we sent
         assert sent_cmds[round(t * 1000)] == (a, b) or flags & P.END
     _check_rules(d, link)
 

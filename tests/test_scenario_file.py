@@ -8,7 +8,6 @@ import pytest
 from formation_fmu.cli import main
 from formation_fmu.external import differences, run_isolated
 from formation_fmu.cosim import simulate
-from formation_fmu.scenarios.shipped import PAPER
 from formation_fmu.ssp.reader import read_system
 from formation_fmu.scenarios.reader import (ScenarioFileError, builtin, builtin_dir, builtin_names,
                                          loads, wedge_toml)

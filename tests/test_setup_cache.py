@@ -185,7 +185,7 @@ def test_a_cached_fmu_is_charged_to_the_archives_budget(ssp):
             src.budget.limit = src.budget.used     # full now: one more FMU is refused
             problems = []
             ssp_fmus.model_description(src.base / "resources" / "LeaderTrajectory.fmu",
-                                       "leader", lambda m, *a: problems.append(m), {}, src)
+                                       "leader", lambda m, *a, p=problems: p.append(m), {}, src)
             assert len(problems) == 1 and "extracting it would bring the total" in problems[0]
         finally:
             src.archive.cleanup()

@@ -76,10 +76,10 @@ def check_integer(name, value):
     Examples
     --------
     >>> check_integer("seed", 2**31 - 1)
-    >>> check_integer("seed", 2**40 + 3)
+    >>> check_integer("seed", 2**40 + 3)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    formation_fmu.core.params.ParameterError: seed = 1099511627779 is outside the FMI 2.0 Integer range [-2147483648, 2147483647] (32 bits)
+    formation_fmu.core.params.ParameterError: seed = 1099511627779 is outside the FMI 2.0 Integer range ... (32 bits)
     """
     if isinstance(value, bool) or not isinstance(value, int):
         raise ParameterError(f"{name} = {value!r} is not an integer")

@@ -9,7 +9,6 @@ into them by :mod:`formation_fmu.scenarios.reader`, and the shipped ones are
 :mod:`formation_fmu.scenarios.shipped` (the paper's system is ``paper.toml``).
 
 """
-import math
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping, Tuple, Union

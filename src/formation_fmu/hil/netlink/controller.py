@@ -349,7 +349,8 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         bad options of the runner (``keep=False`` without a file, ...).
     LinkError
         a robot did not answer.
-    formation_fmu.cosim.FMUError, formation_fmu.cosim.hook.HookError, formation_fmu.cosim.Interrupted, formation_fmu.cosim.OutputError
+    formation_fmu.cosim.FMUError, formation_fmu.cosim.hook.HookError, formation_fmu.cosim.Interrupted,
+    formation_fmu.cosim.OutputError
         as :func:`formation_fmu.simulate`; ``.result`` holds the rows (with the
         link's columns; None with ``keep=False``: they are in the file),
         ``.link`` the link; every robot was sent END.
