@@ -24,6 +24,7 @@ PACKAGE = ROOT / "src" / "formation_fmu"
 LAYER_TABLE = (
     (("core",), "the mathematics: plant, law, leader (stdlib; pythonfmu glue in fmi.py)"),
     (("_version", "errors", "signals"), "the version; the error model; stop signals"),
+    (("inputs",), "files from outside: regular files only, every read bounded"),
     (("paths", "zipsafe"), "where the package's files are; every zip from outside, bounded"),
     (("ssp",), "SSP 1.0 files to and from a System"),
     (("cosim", "scenarios"), "the co-simulation runner; systems as data and scenario files"),

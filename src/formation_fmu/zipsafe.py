@@ -27,6 +27,7 @@ import zlib
 from pathlib import Path, PurePosixPath
 
 from .errors import InputError
+from .inputs import InputFileError, open_regular
 
 #: Most entries of one archive.
 MAX_ENTRIES = 10_000
@@ -89,11 +90,12 @@ def open_zip(path, display=None):
     """``zipfile.ZipFile(path)``, or ArchiveError naming *display* (default: *path*)."""
     display = str(path) if display is None else display
     try:
+        open_regular(path).close()     # a device or FIFO is refused, never read
+    except InputFileError as exc:
+        reason = "is a folder, not a zip archive" if "folder" in exc.reason else exc.reason
+        raise ArchiveError(reason, display) from None
+    try:
         return zipfile.ZipFile(path)
-    except FileNotFoundError:
-        raise ArchiveError("no such file", display) from None
-    except IsADirectoryError:
-        raise ArchiveError("is a folder, not a zip archive", display) from None
     except OSError as exc:
         raise ArchiveError(f"cannot read: {exc.strerror or exc}", display) from None
     except CORRUPT as exc:
@@ -177,7 +179,11 @@ def digest(path):
         The file cannot be read.
     """
     h = hashlib.sha256()
-    with open(path, "rb") as f:
+    try:
+        f = open_regular(path)
+    except InputFileError as exc:
+        raise OSError(exc.reason) from None
+    with f:
         while chunk := f.read(2**20):
             h.update(chunk)
     return h.hexdigest()

@@ -85,8 +85,10 @@ class Scenario:
     def __post_init__(self):
         object.__setattr__(self, "components", tuple(self.components))
         object.__setattr__(self, "connections", tuple(self.connections))
-        names = [c.name for c in self.components]
-        dup = sorted({n for n in names if names.count(n) > 1})
+        names = {}
+        for c in self.components:
+            names[c.name] = names.get(c.name, 0) + 1
+        dup = sorted(n for n, count in names.items() if count > 1)
         if dup:
             raise ValueError(f"scenario {self.name!r}: duplicate component names {dup}")
         for con in self.connections:
@@ -97,10 +99,11 @@ class Scenario:
 
     def component(self, name):
         """The component called *name* (KeyError if there is none)."""
-        for c in self.components:
-            if c.name == name:
-                return c
-        raise KeyError(name)
+        index = self.__dict__.get("_index")
+        if index is None:
+            index = {c.name: c for c in self.components}
+            object.__setattr__(self, "_index", index)
+        return index[name]
 
 
 #: Leader outputs and the controller inputs they feed.

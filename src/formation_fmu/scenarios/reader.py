@@ -46,6 +46,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Optional, Tuple
 
+from ..inputs import InputFileError, exists, read_regular, shown
 from ..core.params import INTEGER_MAX, INTEGER_MIN, PAPER_F_MAX, PAPER_GAINS, PIONEER, ParameterError
 from ..core.plant import DEFAULT_H_D
 from ..core.trajectory import PROFILES
@@ -61,7 +62,18 @@ DISTURBANCE_KEYS = ("f_m1", "f_m2", "sigma1", "sigma2", "seed", "h_d")
 POSE_KEYS = ("x0", "y0", "theta0")
 #: Tolerance on (stop - start) / step being a whole number.
 GRID_TOLERANCE = 1e-9
+#: Largest scenario file read [bytes] (a 1,000-follower file with tables of its own is
+#: about 0.5 MiB).
+MAX_FILE_BYTES = 2 * 2**20
+#: Most followers of a scenario (2,001 FMU instances).
+MAX_FOLLOWERS = 1000
+#: Deepest nesting of arrays and tables in a scenario file (the format needs 3).
+MAX_DEPTH = 32
+#: Longest ``description`` [characters] (it goes into the .ssd).
+MAX_DESCRIPTION = 10_000
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+#: Characters XML 1.0 cannot hold (its Char production; TOML has no surrogates).
+_NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff]")
 
 
 class ScenarioFileError(InputError, ValueError):
@@ -160,9 +172,8 @@ class _Checker:
         self.file = file
 
     def fail(self, where, value, reason):
-        shown = _show(value)
-        head = f"{where} = {shown}: " if where else ""
-        raise ScenarioFileError(f"{self.file}: {head}{reason}")
+        head = f"{where} = {_show(value)}: " if where else ""
+        raise ScenarioFileError(f"{shown(self.file)}: {head}{reason}")
 
     def table(self, value, where, keys, required=()):
         if not isinstance(value, dict):
@@ -230,9 +241,12 @@ def _show(value):
     if isinstance(value, float) and math.isnan(value):
         return "nan"
     if isinstance(value, str):
-        return repr(value)
+        text = repr(value)
+        return text if len(text) <= 60 else text[:56] + "...'"
     if isinstance(value, dict):
         return "{...}"
+    if isinstance(value, list) and any(isinstance(v, (dict, list)) for v in value):
+        return "[...]"
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
@@ -250,6 +264,9 @@ _SCHEDULE = ("time", "set", "ramp")
 def load(path):
     """Read and check the scenario file *path*.
 
+    Only a regular file is read (a device, a FIFO or a link to one is refused at
+    once), and at most :data:`MAX_FILE_BYTES` of it.
+
     Raises
     ------
     ScenarioFileError
@@ -257,12 +274,12 @@ def load(path):
     """
     p = Path(path)
     try:
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise ScenarioFileError(f"{p}: cannot read: {exc.strerror or exc}") from None
+        text = read_regular(p, MAX_FILE_BYTES).decode("utf-8")
+    except InputFileError as exc:
+        raise ScenarioFileError(f"{shown(p)}: {exc.reason}") from None
     except UnicodeDecodeError as exc:
-        raise ScenarioFileError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start})") \
-            from None
+        raise ScenarioFileError(f"{shown(p)}: not UTF-8 text ({exc.reason} at byte "
+                                f"{exc.start})") from None
     return loads(text, p)
 
 
@@ -271,18 +288,45 @@ def loads(text, path="<string>"):
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioFileError(f"{path}: not valid TOML: {exc}") from None
+        raise ScenarioFileError(f"{shown(path)}: not valid TOML: {exc}") from None
+    except RecursionError:             # tomllib recurses once per level of nesting
+        raise ScenarioFileError(f"{shown(path)}: arrays or tables nested more than "
+                                f"{MAX_DEPTH} deep (the limit of a scenario file)") from None
     return from_data(data, path)
+
+
+def _nesting(ck, data):
+    """ScenarioFileError where *data* nests arrays and tables more than MAX_DEPTH deep
+    (walked without recursion: the checks, messages and copies after it do recurse)."""
+    todo = [(data, "", 0)]
+    while todo:
+        value, where, depth = todo.pop()
+        if depth > MAX_DEPTH:
+            ck.fail(where, value, f"arrays or tables nested more than {MAX_DEPTH} deep (the "
+                    "limit of a scenario file)")
+        if isinstance(value, dict):
+            todo += [(v, f"{where}.{k}" if where else str(k), depth + 1)
+                     for k, v in value.items()]
+        elif isinstance(value, list):
+            todo += [(v, f"{where}[{i}]", depth + 1) for i, v in enumerate(value)]
 
 
 def from_data(data, path="<data>"):
     """Check parsed scenario *data* (the TOML's dict) and build the :class:`ScenarioFile`."""
     ck = _Checker(path)
+    _nesting(ck, data)
     ck.table(data, "", _TOP)
     if "leader" not in data:
         ck.fail("", None, "leader: missing (a [leader] table is required)")
     name = ck.name(data.get("name", Path(str(path)).stem if path else "scenario"), "name")
     description = ck.string(data.get("description", ""), "description")
+    if len(description) > MAX_DESCRIPTION:
+        ck.fail("description", description, f"{len(description)} characters, more than "
+                f"{MAX_DESCRIPTION} (the limit of a description)")
+    bad = _NOT_XML.search(description)
+    if bad:
+        ck.fail("description", description, f"holds the character U+{ord(bad.group()):04X}, "
+                "which an SSP file (XML 1.0) cannot hold (tabs and line breaks it can)")
 
     exp = ck.table(data.get("experiment", {}), "experiment", _EXPERIMENT)
     start = ck.number(exp.get("start_time", 0.0), "experiment.start_time")
@@ -313,6 +357,9 @@ def from_data(data, path="<data>"):
     if not isinstance(raw, list):
         ck.fail("followers", raw, f"an array of tables ([[followers]]) expected, got "
                 f"{_type_name(raw)}")
+    if len(raw) > MAX_FOLLOWERS:
+        ck.fail("followers", raw, f"{len(raw)} followers, more than the {MAX_FOLLOWERS} a "
+                "scenario may have")
     followers, plants, controllers = [], [], []
     seen = {"leader": "leader"}
     for i, f in enumerate(raw):
@@ -362,9 +409,10 @@ def from_data(data, path="<data>"):
         followers.append(Follower(fname, cname, follows, rho_d, phi_d))
     _check_graph(ck, followers)
 
-    connections = ()
+    connections = []
     for fol in followers:
-        connections += leader_follower_connections(fol.follows, ((fol.name, fol.controller),))
+        connections.extend(leader_follower_connections(fol.follows,
+                                                       ((fol.name, fol.controller),)))
     try:
         scenario = Scenario(name=name, description=description,
                             components=(leader,) + tuple(plants) + tuple(controllers),
@@ -401,7 +449,11 @@ def _leader(ck, table):
 
 
 def _check_graph(ck, followers):
-    """Every ``follows`` names the leader or a follower; no robot follows itself; no cycle."""
+    """Every ``follows`` names the leader or a follower; no robot follows itself; no cycle.
+
+    Linear in the followers: each is walked once, towards the leader, until the walk
+    reaches one known to lead there.
+    """
     index = {f.name: i for i, f in enumerate(followers)}
     for i, f in enumerate(followers):
         if f.follows == f.name:
@@ -409,17 +461,34 @@ def _check_graph(ck, followers):
         if f.follows != "leader" and f.follows not in index:
             ck.fail(f"followers[{i}].follows", f.follows,
                     "no such robot (the leader is 'leader'; followers: "
-                    f"{', '.join(index) or 'none'})")
+                    f"{_names(index)})")
+    reaches = {"leader"}                  # robots known to lead to the leader
     for i, f in enumerate(followers):
-        chain, cur = [f.name], f.follows
-        while cur != "leader":
-            if cur in chain:
-                loop = chain[chain.index(cur):] + [cur]
+        walk, at = {}, f.name             # {robot: its place in this walk}
+        while at not in reaches:
+            if at in walk:
+                loop = list(walk)[walk[at]:] + [at]
                 ck.fail(f"followers[{i}].follows", f.follows,
                         f"a cycle of followers that never reaches the leader: "
-                        f"{' -> '.join(loop)}")
-            chain.append(cur)
-            cur = followers[index[cur]].follows
+                        f"{_chain(loop)}")
+            walk[at] = len(walk)
+            at = followers[index[at]].follows
+        reaches.update(walk)
+
+
+def _names(index, most=8):
+    """The followers' names for a message, at most *most* of them."""
+    names = list(index)
+    if len(names) <= most:
+        return ", ".join(names) or "none"
+    return f"{', '.join(names[:most])}, ... ({len(names) - most} more)"
+
+
+def _chain(loop, head=4, tail=2):
+    """``a -> b -> c``, with the middle of a long loop left out: ``... (N more) ...``."""
+    if len(loop) <= head + tail + 1:
+        return " -> ".join(loop)
+    return " -> ".join(loop[:head] + [f"... ({len(loop) - head - tail} more)"] + loop[-tail:])
 
 
 def _schedule(ck, raw, scenario, followers, start, stop):
@@ -575,7 +644,7 @@ def resolve(spec):
     p = Path(spec)
     if p.suffix == ".toml":
         return load(p)
-    if not p.exists() and spec in builtin_names():
+    if not exists(p) and spec in builtin_names():
         return builtin(spec)
     return None
 
@@ -610,4 +679,23 @@ def wedge_toml(n, name=None, stop_time=20.0, rho_d=2.0):
         lines += ["", "[[followers]]", f'name = "follower{i}"', f'follows = "{ahead}"',
                   f"rho_d = {float(rho_d)!r}", f"phi_d = {side * q!r}",
                   f"x0 = {round(-off + 0.3, 6)!r}", f"y0 = {round(-side * off + side * 0.2, 6)!r}"]
+    return "\n".join(lines) + "\n"
+
+
+def chain_toml(n, name=None, stop_time=20.0, rho_d=1.5):
+    """TOML text of a chain (a column) of *n* followers, each *rho_d* straight behind the
+    robot ahead of it (the load-time benchmark and the size tests use it).
+
+    Examples
+    --------
+    >>> [f.follows for f in loads(chain_toml(3)).followers]
+    ['leader', 'follower1', 'follower2']
+    """
+    lines = [f'name = "{name or f"chain{n}"}"', "", "[experiment]",
+             f"stop_time = {float(stop_time)!r}", "step_size = 0.001", "",
+             "[leader]", 'profile = "line"']
+    for i in range(1, n + 1):
+        ahead = "leader" if i == 1 else f"follower{i - 1}"
+        lines += ["", "[[followers]]", f'follows = "{ahead}"', f"rho_d = {float(rho_d)!r}",
+                  "phi_d = 0.0", f"x0 = {-rho_d * i + 0.2!r}", "y0 = 0.1"]
     return "\n".join(lines) + "\n"

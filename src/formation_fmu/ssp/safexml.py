@@ -14,11 +14,11 @@ both SSP schemas takes about 2 ms, validating the paper's files 0.5 ms.)
 """
 import functools
 import hashlib
-import os
 from pathlib import Path
 
 from lxml import etree
 
+from ..inputs import InputFileError, read_regular
 from .errors import SSPError
 
 #: Largest XML file read (bytes).
@@ -90,12 +90,11 @@ def read_xml_digest(path, display):
     validated once per process.
     """
     try:
-        size = os.path.getsize(path)
-        if size > MAX_XML_BYTES:
-            raise SSPError(f"XML file of {size} bytes is larger than {MAX_XML_BYTES}", display)
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise SSPError(f"cannot read: {exc.strerror or exc}", display) from None
+        data = read_regular(path, MAX_XML_BYTES)
+    except InputFileError as exc:
+        if exc.reason.startswith("larger than"):
+            raise SSPError(f"XML file larger than {MAX_XML_BYTES} bytes", display) from None
+        raise SSPError(exc.reason, display) from None
     digest = hashlib.sha256(data).hexdigest()
     return parse_xml(data, display, digest), digest
 

@@ -14,9 +14,11 @@ the same bytes again writes the files it extracted to then into the new
 folder instead of checking and decompressing it again; an archive with any
 byte changed is checked and extracted afresh.
 """
+import errno
 import functools
 import hashlib
 import os
+import stat
 import tempfile
 import threading
 from collections import OrderedDict
@@ -25,6 +27,7 @@ from pathlib import Path
 from urllib.parse import unquote, urlparse
 
 from .. import zipsafe
+from ..inputs import kind, shown
 from .errors import SSPError
 from .writer import SSD_NAME
 
@@ -158,11 +161,23 @@ class Source:
 def open_source(path):
     """The :class:`Source` of an .ssp (extracted safely), a folder or an .ssd file."""
     path = Path(path)
-    if not path.exists():
-        raise SSPError("no such file or folder", path)
-    if path.is_dir():
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise SSPError("no such file or folder", shown(path)) from None
+    except OSError as exc:
+        if exc.errno == errno.ENAMETOOLONG:
+            raise SSPError("the path is too long for this system (ENAMETOOLONG)",
+                           shown(path)) from None
+        raise SSPError(f"cannot read: {exc.strerror or exc}", shown(path)) from None
+    if not (stat.S_ISDIR(mode) or stat.S_ISREG(mode)):
+        raise SSPError(f"is {kind(mode)}, not a regular file; refusing to read it", path)
+    if stat.S_ISDIR(mode):
         ssd = path / SSD_NAME
         if not ssd.is_file():
+            if ssd.exists():
+                raise SSPError(f"is {kind(ssd.stat().st_mode)}, not a regular file; refusing "
+                               "to read it", ssd)
             raise SSPError(f"folder has no {SSD_NAME}", path)
         return Source(ssd, path, label=str(path))
     if path.suffix.lower() == ".ssd":
