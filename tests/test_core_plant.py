@@ -56,16 +56,12 @@ def test_rk4_matches_solve_ivp_over_one_second():
     state = plant.integrate(x0, 1.0, 1e-3, *tau, *f, *p)
 
     def rhs(t, x):
-        return plant.update(t, x, (*tau, *f), p)
+        """Kinematics (1) and dynamics (4): (x', y', theta', v', omega')."""
+        v_dot, omega_dot = plant.accelerations(x[3], x[4], *tau, *f, *p)
+        return (x[3] * np.cos(x[2]), x[3] * np.sin(x[2]), x[4], v_dot, omega_dot)
 
     ref = solve_ivp(rhs, (0.0, 1.0), x0, method="DOP853", rtol=1e-13, atol=1e-14).y[:, -1]
     assert np.max(np.abs(np.array(state) - ref)) < 1e-8
-
-
-def test_update_accepts_a_dict_of_params():
-    x = (0, 0, 0.1, 1.0, 0.2)
-    u = (0.1, 0.2, 0.0, 0.0)
-    assert plant.update(0, x, u, PIONEER._asdict()) == plant.update(0, x, u, PIONEER)
 
 
 @pytest.mark.parametrize("h,h_max,n", [(1e-3, 1e-3, 1), (0.01, 1e-3, 10), (2.5e-3, 1e-3, 3),

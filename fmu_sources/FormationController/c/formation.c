@@ -57,23 +57,26 @@ SurfaceTerms surface_terms(double x_l, double y_l, double theta_l, double v_l, d
     SurfaceTerms st;
     double c = cos(theta_f), s = sin(theta_f);
     double cl = cos(theta_l), sl = sin(theta_l);
-    /* virtual follower (5), (6) and its acceleration without the z' part */
-    double xh_d = c * v_f - D_f * s * omega_f;
-    double yh_d = s * v_f + D_f * c * omega_f;
+    double rh[6], rv[6];
+    /* the virtual follower's acceleration without the z' part */
     double ww = omega_f * omega_f;
     double xh_dd0 = -s * omega_f * v_f - D_f * c * ww;
     double yh_dd0 = c * omega_f * v_f - D_f * s * ww;
-    /* virtual leader (7), (8) and its acceleration */
+    /* the virtual leader's acceleration */
     double vv = v_l + D_l * omega_l;
     double av = v_dot_l + D_l * omega_dot_l;
-    double xv_d = cl * vv, yv_d = sl * vv;
     double xv_dd = -sl * omega_l * vv + cl * av;
     double yv_dd = cl * omega_l * vv + sl * av;
-    /* errors (9) and their derivatives */
-    double x_e = x_f + D_f * c - (x_l + D_l * sl);
-    double y_e = y_f + D_f * s - (y_l - D_l * cl);
-    double th_e = wrap_angle(theta_f - theta_l);
-    double xe_d = xh_d - xv_d, ye_d = yh_d - yv_d, the_d = omega_f - omega_l;
+    /* errors (9) and their derivatives: R_h (5), (6) less R_v (7), (8) */
+    double x_e, y_e, th_e, xe_d, ye_d, the_d;
+    virtual_follower(x_f, y_f, theta_f, v_f, omega_f, D_f, rh);
+    virtual_leader(x_l, y_l, theta_l, v_l, omega_l, D_l, rv);
+    x_e = rh[0] - rv[0];
+    y_e = rh[1] - rv[1];
+    th_e = wrap_angle(rh[2] - rv[2]);
+    xe_d = rh[3] - rv[3];
+    ye_d = rh[4] - rv[4];
+    the_d = rh[5] - rv[5];
     /* sliding variables (10) and their derivatives (z' part excluded) */
     double s_x = xe_d + k1 * x_e;
     double s_y = ye_d + k2 * y_e;

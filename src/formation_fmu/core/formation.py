@@ -120,22 +120,20 @@ def surface_terms(x_l, y_l, theta_l, v_l, omega_l, v_dot_l, omega_dot_l,
     c, s = cos(theta_f), sin(theta_f)
     cl, sl = cos(theta_l), sin(theta_l)
     # virtual follower (5), (6) and its acceleration without the z' part
-    xh_d = c * v_f - D_f * s * omega_f
-    yh_d = s * v_f + D_f * c * omega_f
+    x_h, y_h, th_h, xh_d, yh_d, thh_d = virtual_follower(x_f, y_f, theta_f, v_f, omega_f, D_f)
     ww = omega_f * omega_f
     xh_dd0 = -s * omega_f * v_f - D_f * c * ww
     yh_dd0 = c * omega_f * v_f - D_f * s * ww
     # virtual leader (7), (8) and its acceleration
+    x_v, y_v, th_v, xv_d, yv_d, thv_d = virtual_leader(x_l, y_l, theta_l, v_l, omega_l, D_l)
     vv = v_l + D_l * omega_l
     av = v_dot_l + D_l * omega_dot_l
-    xv_d, yv_d = cl * vv, sl * vv
     xv_dd = -sl * omega_l * vv + cl * av
     yv_dd = cl * omega_l * vv + sl * av
     # errors (9) and their derivatives
-    x_e = x_f + D_f * c - (x_l + D_l * sl)
-    y_e = y_f + D_f * s - (y_l - D_l * cl)
-    th_e = wrap_angle(theta_f - theta_l)
-    xe_d, ye_d, the_d = xh_d - xv_d, yh_d - yv_d, omega_f - omega_l
+    x_e, y_e = x_h - x_v, y_h - y_v
+    th_e = wrap_angle(th_h - th_v)
+    xe_d, ye_d, the_d = xh_d - xv_d, yh_d - yv_d, thh_d - thv_d
     # sliding variables (10) and their derivatives (z' part excluded)
     s_x = xe_d + k1 * x_e
     s_y = ye_d + k2 * y_e

@@ -59,34 +59,6 @@ def accelerations(v, omega, tau_l, tau_r, f1, f2, m, I, r, b, d):
     return v_dot, omega_dot
 
 
-def update(t, x, u, params):
-    """Right-hand side of the plant in python-control's ``update(t, x, u, params)`` form.
-
-    Parameters
-    ----------
-    t : float
-        Time [s] (unused: the plant is time invariant).
-    x : sequence of 5 floats
-        ``(x, y, theta, v, omega)``.
-    u : sequence of 4 floats
-        ``(tau_l, tau_r, f1, f2)``.
-    params : RobotParams or dict
-        ``m, I, r, b, d``.
-
-    Returns
-    -------
-    tuple of 5 floats
-        ``(x', y', theta', v', omega')``.
-    """
-    if isinstance(params, dict):
-        m, I, r, b, d = (params[k] for k in ("m", "I", "r", "b", "d"))
-    else:
-        m, I, r, b, d = params
-    theta, v, omega = x[2], x[3], x[4]
-    v_dot, omega_dot = accelerations(v, omega, u[0], u[1], u[2], u[3], m, I, r, b, d)
-    return (v * math.cos(theta), v * math.sin(theta), omega, v_dot, omega_dot)
-
-
 def rk4_step(state, h, tau_l, tau_r, f1, f2, m, I, r, b, d):
     """One classical Runge-Kutta step of length *h* with torques and disturbance held.
 

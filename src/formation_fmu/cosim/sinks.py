@@ -246,10 +246,3 @@ class MemorySink:
         data = np.concatenate(self.blocks) if len(self.blocks) > 1 else self.blocks[0]
         self.blocks = [data]
         return data.view(dtype).reshape(-1)
-
-
-def check_format(fmt):
-    """*fmt* if it is one of :data:`FORMATS`, else ValueError naming it."""
-    if fmt not in FORMATS:
-        raise ValueError(f"format {fmt!r} unknown; use one of {', '.join(FORMATS)}")
-    return fmt
