@@ -19,7 +19,8 @@ from formation_fmu.core.formation import control
 from formation_fmu.core.params import Gains, RobotParams
 from formation_fmu.cosim import FMUError, SetupError, simulate
 from formation_fmu.cosim.instances import Instance as _Instance
-from formation_fmu.cosim.hook import HookError, OverrideError, Pacer
+from formation_fmu.cosim.hook import HookError, OverrideError
+from formation_fmu.cosim.pacing import Pacer
 from formation_fmu.scenarios.shipped import PAPER
 from formation_fmu.ssp.archive import build_ssp
 

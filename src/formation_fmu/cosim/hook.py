@@ -1,19 +1,8 @@
-"""Hardware (or an operator) in the loop: real-time pacing and the step hook of the runner.
+"""Hardware (or an operator) in the loop: the step hook of the runner.
 
-:func:`formation_fmu.cosim.simulate` takes two options for this:
+:func:`formation_fmu.cosim.simulate` takes two options for this: ``real_time``
+(pacing, :mod:`formation_fmu.cosim.pacing`) and
 
-``real_time=FACTOR``
-    each communication point ``t_k`` is reached no earlier than its wall-clock
-    target ``w_0 + (t_k - t_0) / FACTOR`` (1.0: wall clock, 2.0: twice as
-    fast), ``w_0`` being the wall time at which stepping starts.  The runner
-    sleeps (:func:`time.sleep`) until shortly before the target and spins on
-    :func:`time.perf_counter` for the last :data:`SPIN` seconds; it sleeps
-    in slices of :data:`SLICE` and looks at the run's Ctrl-C and SIGTERM flag
-    between them, so that a slow paced run stops within one slice (see
-    :class:`Pacer`).  A
-    communication point computed after its target is *late*; it is counted,
-    its lateness kept, and the runner goes on at once: later targets do not
-    move (the run catches up when it can).  See :class:`Pacer`.
 ``on_step=callable``
     called with a :class:`Step` at ``t_0`` (after initialization, before the
     first step) and after every communication step, once the row of that point
@@ -25,20 +14,10 @@
 The runner's normal path (neither option) does not use this module.
 """
 import math
-import threading
-import time
 
 from ..core.params import ParameterError, check_integer
 from ..errors import FormationError, InputError
 from .errors import RunStopped
-
-#: [s] of wall time before a target spent spinning on perf_counter instead of sleeping.
-SPIN = 2e-4
-#: [s] the longest single sleep of a wait: a stop (Ctrl-C, SIGTERM) is seen within this.
-SLICE = 0.05
-#: [s] the longest paced run accepted: the longest wait the platform's clocks can express.
-MAX_PACED_WALL = threading.TIMEOUT_MAX
-
 
 class HookError(RunStopped, RuntimeError):
     """The ``on_step`` hook raised an exception; the run stopped.
@@ -71,112 +50,6 @@ class RunEndedError(FormationError, RuntimeError):
 def hook_name(hook):
     """How messages name a hook: its ``__qualname__`` (else ``__name__``, else ``repr``)."""
     return getattr(hook, "__qualname__", None) or getattr(hook, "__name__", None) or repr(hook)
-
-
-def check_real_time(factor):
-    """The real-time factor, checked: None, or a finite number > 0.
-
-    Raises
-    ------
-    ValueError
-        naming the value.
-    """
-    if factor is None:
-        return None
-    if isinstance(factor, bool) or not isinstance(factor, (int, float)) \
-            or not math.isfinite(factor) or factor <= 0:
-        raise ValueError(f"real_time (--real-time) = {factor!r}: the real-time factor must be "
-                         "a finite number > 0 (1.0 = wall clock, 2.0 = twice as fast)")
-    return float(factor)
-
-
-def check_paced_span(factor, start, stop):
-    """Check that a run from *start* to *stop* [s] paced at *factor* fits :data:`MAX_PACED_WALL`.
-
-    Raises
-    ------
-    ValueError
-        naming the factor and the wall time it asks for.
-    """
-    wall = (stop - start) / factor
-    if not wall <= MAX_PACED_WALL:
-        raise ValueError(f"real_time (--real-time) = {factor!r}: pacing t = {start:g} .. "
-                         f"{stop:g} s at this factor takes {wall:.3g} s of wall clock, more "
-                         f"than the {MAX_PACED_WALL:.3g} s a wait can last on this platform "
-                         f"(about {MAX_PACED_WALL / 3.15576e7:.0f} years)")
-
-
-class Pacer:
-    """Holds each communication point back to its wall-clock target, counting overruns.
-
-    Parameters
-    ----------
-    factor : float
-        Real-time factor (> 0): simulated seconds per wall-clock second.
-    t0 : float
-        Simulated start time [s].
-    idle : callable, optional
-        ``idle(deadline)`` is called while there is time to spare before a
-        target (the runner writes CSV rows there); it must return well before
-        *deadline* (a perf_counter value).
-    stop : callable, optional
-        ``stop()`` true ends a wait early (the runner passes its Ctrl-C and
-        SIGTERM flag).
-
-    Attributes
-    ----------
-    late : int
-        Communication points computed after their target.
-    max_lateness : float
-        [s] the largest amount by which one was late (0 when none was).
-    """
-
-    def __init__(self, factor, t0, idle=None, stop=None):
-        self.factor, self.t0, self.idle = factor, t0, idle
-        self.stop = stop
-        self.late = 0
-        self.max_lateness = 0.0
-        self.wall0 = None
-        self.wall_end = None
-
-    def start(self):
-        """Take the wall-clock reference: ``t0`` is now."""
-        self.wall0 = self.wall_end = time.perf_counter()
-
-    def wait(self, t):
-        """Return once the wall clock has reached the target of simulated time *t* [s].
-
-        The wait sleeps in slices of at most :data:`SLICE` and looks at
-        ``stop`` before each: when it says stop, it returns False at once
-        (else True, at the target).
-        """
-        clock = time.perf_counter
-        target = self.wall0 + (t - self.t0) / self.factor
-        now = clock()
-        if now > target:
-            self.late += 1
-            if now - target > self.max_lateness:
-                self.max_lateness = now - target
-        else:
-            if self.idle is not None and target - now > 4 * SPIN:
-                self.idle(target - 2 * SPIN)
-                now = clock()
-            delay = target - now - SPIN
-            while delay > 0:
-                if self.stop is not None and self.stop():
-                    self.wall_end = clock()
-                    return False
-                time.sleep(min(delay, SLICE))
-                delay = target - clock() - SPIN
-            while clock() < target:
-                pass
-        self.wall_end = clock()
-        return True
-
-    @property
-    def wall_time(self):
-        """[s] from :meth:`start` to the end of the last :meth:`wait`."""
-        return self.wall_end - self.wall0
 
 
 class Step:

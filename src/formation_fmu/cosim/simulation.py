@@ -269,7 +269,7 @@ class Simulation:
             Ctrl-C or SIGTERM (``.signum``); ``.result`` holds the rows computed before.
         """
         if real_time is not None or on_step is not None:
-            from .hook import check_paced_span, check_real_time
+            from .pacing import check_paced_span, check_real_time
             try:
                 real_time = check_real_time(real_time)
                 if real_time is not None:
@@ -335,7 +335,7 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
         communication point is reached no earlier than its wall-clock target;
         late points are counted in the summary (see :mod:`formation_fmu.cosim.hook`).
         Default: as fast as possible.  The paced run may last at most
-        :data:`formation_fmu.cosim.hook.MAX_PACED_WALL` of wall clock (292 years).
+        :data:`formation_fmu.cosim.pacing.MAX_PACED_WALL` of wall clock (292 years).
     on_step : callable, optional
         ``on_step(step)`` with a :class:`formation_fmu.cosim.hook.Step` at the start
         time and after every communication step: ``step.time``,
