@@ -5,7 +5,7 @@ Usage: python benchmarks/bench_scale.py [--sizes 2 5 10 20 50] [--stop-time 2] [
                                         [--native] [--loop auto|python|compiled] [--outputs C.V ...]
                                         [--plot docs/performance_scale.png]
 
-Each size n is ``formation_fmu.scenarios.reader.wedge_toml(n)`` (the shipped
+Each size n is ``formation_fmu.scenarios.generate.wedge_toml(n)`` (the shipped
 wedge50.toml for n = 50): 2 n + 1 FMU instances.  A run is the project's
 runner (Jacobi, every output recorded, no CSV) over ``--stop-time`` seconds at
 1 ms; the figure is the stepping loop's wall time (RunSummary.step_wall_time,
@@ -31,7 +31,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from formation_fmu.scenarios.reader import loads, wedge_toml  # noqa: E402
+from formation_fmu.scenarios.generate import wedge_toml  # noqa: E402
+from formation_fmu.scenarios.reader import loads  # noqa: E402
 from formation_fmu.build.targets import fmu_folder  # noqa: E402
 from formation_fmu.pipeline.scenario import simulation  # noqa: E402
 

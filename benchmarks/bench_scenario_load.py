@@ -21,8 +21,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from formation_fmu.scenarios.reader import (MAX_FOLLOWERS, chain_toml, loads,  # noqa: E402
-                                            wedge_toml)
+from formation_fmu.scenarios.generate import chain_toml, wedge_toml  # noqa: E402
+from formation_fmu.scenarios.reader import MAX_FOLLOWERS, loads  # noqa: E402
 
 
 def main(argv=None):

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import pytest
 
+from formation_fmu.scenarios.generate import chain_toml
 from formation_fmu.scenarios.reader import (MAX_DEPTH, MAX_DESCRIPTION, MAX_FILE_BYTES,
-                                            MAX_FOLLOWERS, ScenarioFileError, chain_toml, loads)
+                                            MAX_FOLLOWERS, ScenarioFileError, loads)
 
 FORMATION = Path(sys.executable).with_name("formation")
 #: Seconds a refused input may take, the child's start (imports) included.
@@ -161,7 +162,8 @@ def test_a_chain_at_the_size_limit_loads_in_linear_time():
     within the bound, and the time per follower does not grow with the chain."""
     out = _load_in_child(
         "import time\n"
-        "from formation_fmu.scenarios.reader import MAX_FOLLOWERS, chain_toml, loads\n"
+        "from formation_fmu.scenarios.generate import chain_toml\n"
+        "from formation_fmu.scenarios.reader import MAX_FOLLOWERS, loads\n"
         "def t(n):\n"
         "    text = chain_toml(n)\n"
         "    best = 1e9\n"
@@ -253,3 +255,45 @@ def test_the_cli_refuses_a_control_character_in_one_line(build_dir, tmp_path, co
     code, err = formation(command, p, *extra, "--build-dir", build_dir, cwd=tmp_path)
     line = _one_line(err)
     assert code == 2 and str(p) in line and "U+0001" in line, err
+
+
+# -- issue 19: schedule entries that cannot act ----------------------------------------------
+
+
+@pytest.mark.parametrize("profile", ["line", "circle", "sinusoid", "eight"])
+@pytest.mark.parametrize("var", ["v_in", "omega_in"])
+def test_a_leader_input_scheduled_on_a_closed_form_leader_is_refused(profile, var):
+    text = chain_toml(1).replace('profile = "line"', f'profile = "{profile}"') + (
+        f'\n[[schedule]]\ntime = 0.5\nset = {{ "leader.{var}" = 0.0 }}\n')
+    with pytest.raises(ScenarioFileError, match=rf'f.toml: schedule\[0\].set."leader.{var}" = '
+                       rf"0.0: leader.{var} acts only with leader.profile = 'input' \(this "
+                       rf"leader's profile is '{profile}'\)"):
+        loads(text, "f.toml")
+
+
+def test_a_leader_input_is_scheduled_on_an_input_leader():
+    text = chain_toml(1).replace('profile = "line"', 'profile = "input"') + (
+        '\n[[schedule]]\ntime = 0.5\nset = { "leader.v_in" = 0.0 }\n')
+    assert loads(text).schedule[0].values == (("leader.v_in", "input", 0.0),)
+
+
+def test_the_cli_refuses_a_leader_input_on_a_line_leader(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(chain_toml(1) + '\n[[schedule]]\ntime = 0.5\nset = { "leader.v_in" = 0.0 }\n')
+    code, err = formation("run", p, "--no-progress", cwd=tmp_path)
+    line = _one_line(err)
+    assert code == 2 and str(p) in line and "leader.v_in" in line, err
+
+
+def test_entries_past_the_stop_time_are_noted_in_one_line(build_dir, tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(chain_toml(1) + '\n[[schedule]]\ntime = 0.05\nset = { "follower1.rho_d" = 2.0 }'
+                 '\n\n[[schedule]]\ntime = 0.5\nset = { "follower1.rho_d" = 1.0 }'
+                 '\n\n[[schedule]]\ntime = 0.8\nset = { "follower1.phi_d" = 0.1 }\n')
+    r = subprocess.run([str(FORMATION), "run", str(p), "--no-progress", "--stop-time", "0.1",
+                        "--build-dir", str(build_dir), "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=BOUND, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    notes = [line for line in r.stdout.splitlines() if line.startswith("note:")]
+    assert notes == [f"note: {p}: schedule[1], schedule[2] (t = 0.5, 0.8 s) are after the stop "
+                     "time 0.1 s: not applied"], r.stdout

@@ -10,7 +10,8 @@ from formation_fmu.external import differences, run_isolated
 from formation_fmu.cosim import simulate
 from formation_fmu.ssp.reader import read_system
 from formation_fmu.scenarios.reader import (ScenarioFileError, builtin, builtin_dir, builtin_names,
-                                         loads, wedge_toml)
+                                         loads)
+from formation_fmu.scenarios.generate import wedge_toml
 from formation_fmu.ssp.writer import system_files
 
 SHIPPED = ["chain4", "circle", "column", "eight", "leader_stop", "line_to_wedge", "paper",

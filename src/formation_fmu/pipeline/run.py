@@ -81,7 +81,11 @@ def command(args):
         options.setdefault("algorithm", sf.algorithm)
     schedule = None
     if sf is not None and sf.schedule:
-        from ..scenarios.reader import ScheduleHook
+        from ..scenarios.schedule import ScheduleHook, not_reached
+        note = not_reached(sf.schedule, options.get("stop_time", system.experiment.stop_time),
+                           sf.path or sf.scenario.name)
+        if note is not None:
+            print(note)
         schedule = ScheduleHook(sf)
     csv = Path(args.csv) if args.csv else None
     if robots:

@@ -7,7 +7,7 @@ these; so do the sweeps (:mod:`formation_fmu.studies.sweep`) and the ablations
 from pathlib import Path
 
 from ..build.targets import fmu_folder
-from ..scenarios.reader import ScheduleHook
+from ..scenarios.schedule import ScheduleHook
 
 
 def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=False):

@@ -35,24 +35,23 @@ Examples
 ...       'phi_d = nan\\nx0 = 0.0\\ny0 = 0.0\\n', "f.toml")
 Traceback (most recent call last):
 ...
-formation_fmu.scenarios.reader.ScenarioFileError: f.toml: followers[0].phi_d = nan: not a finite number
+formation_fmu.scenarios.values.ScenarioFileError: f.toml: followers[0].phi_d = nan: not a finite number
 """
-import math
 import re
 import tomllib
 from dataclasses import dataclass, field
-from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Optional, Tuple
 
-from ..inputs import InputFileError, exists, read_regular, shown
-from ..core.params import INTEGER_MAX, INTEGER_MIN, PAPER_F_MAX, PAPER_GAINS, PIONEER, ParameterError
+from ..core.params import INTEGER_MAX, PAPER_F_MAX, PAPER_GAINS, PIONEER
 from ..core.plant import DEFAULT_H_D
 from ..core.trajectory import PROFILES
-from ..errors import InputError
-from .model import (ComponentSpec, ExperimentSpec, Scenario,
-                       leader_follower_connections)
+from ..inputs import InputFileError, exists, read_regular, shown
+from .generate import chain_toml, wedge_toml  # noqa: F401  (the reader's names since 0.1)
+from .model import ComponentSpec, ExperimentSpec, Scenario, leader_follower_connections
+from .schedule import ScheduleEntry, ScheduleHook, read_schedule  # noqa: F401  (likewise)
+from .values import Checker, ScenarioFileError, settable, type_name, variables
 
 #: Names of the coupling algorithms (as :data:`formation_fmu.cosim.ALGORITHMS`).
 ALGORITHMS = ("jacobi", "gauss-seidel")
@@ -71,37 +70,8 @@ MAX_FOLLOWERS = 1000
 MAX_DEPTH = 32
 #: Longest ``description`` [characters] (it goes into the .ssd).
 MAX_DESCRIPTION = 10_000
-_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 #: Characters XML 1.0 cannot hold (its Char production; TOML has no surrogates).
 _NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff]")
-
-
-class ScenarioFileError(InputError, ValueError):
-    """A scenario file that cannot be used: ``FILE: key.path = value: reason``."""
-
-
-@dataclass(frozen=True)
-class ScheduleEntry:
-    """One scheduled change.
-
-    Attributes
-    ----------
-    time : float
-        [s] when the change starts (applied at the first communication point >= time).
-    values : tuple of (str, str, float)
-        ``(component.variable, kind, value)``; kind is ``"tunable"`` (set with
-        :meth:`formation_fmu.cosim.hook.Step.tune`) or ``"input"`` (an unconnected
-        input, set with :meth:`formation_fmu.cosim.hook.Step.set`; it keeps the value).
-    ramp : float
-        [s] 0: a step change; > 0: the value goes linearly from the one in force
-        to the new one over this time.
-    where : str
-        The entry's key path (``schedule[0]``), for messages.
-    """
-    time: float
-    values: Tuple[Tuple[str, str, float], ...]
-    ramp: float = 0.0
-    where: str = ""
 
 
 @dataclass(frozen=True)
@@ -144,111 +114,7 @@ class ScenarioFile:
         c = self.scenario.component(comp)
         if var in c.parameters:
             return float(c.parameters[var])
-        return float(_variables(c.model)[var].start)
-
-
-# -- the models' interfaces (from fmu_sources, with the FMUs' own range checks) -------------
-
-
-@lru_cache(maxsize=None)
-def _variables_cached(model):
-    from ..ssp.writer import source_variables
-    return {v.name: v for v in source_variables(model)}
-
-
-def _variables(model):
-    return _variables_cached(model)
-
-
-def _settable(model, kinds=("parameter", "tunable")):
-    return {n: v for n, v in _variables(model).items() if v.kind in kinds}
-
-
-# -- checking values -----------------------------------------------------------------------
-
-
-class _Checker:
-    def __init__(self, file):
-        self.file = file
-
-    def fail(self, where, value, reason):
-        head = f"{where} = {_show(value)}: " if where else ""
-        raise ScenarioFileError(f"{shown(self.file)}: {head}{reason}")
-
-    def table(self, value, where, keys, required=()):
-        if not isinstance(value, dict):
-            self.fail(where, value, f"a table expected, got {_type_name(value)}")
-        for k in value:
-            if k not in keys:
-                path = f"{where}.{k}" if where else k
-                self.fail(path, value[k], f"unknown key (known here: {', '.join(keys)})")
-        for k in required:
-            if k not in value:
-                self.fail("", None, f"{where + '.' if where else ''}{k}: missing (required)")
-        return value
-
-    def number(self, value, where):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(where, value, f"a number expected, got {_type_name(value)}")
-        value = float(value)
-        if not math.isfinite(value):
-            self.fail(where, value, "not a finite number")
-        return value
-
-    def integer(self, value, where):
-        if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(where, value, f"an integer expected, got {_type_name(value)}")
-        if not INTEGER_MIN <= value <= INTEGER_MAX:       # it would wrap in the FMU
-            self.fail(where, value, f"outside the FMI 2.0 Integer range [{INTEGER_MIN}, "
-                      f"{INTEGER_MAX}] (32 bits)")
-        return value
-
-    def string(self, value, where):
-        if not isinstance(value, str):
-            self.fail(where, value, f"a string expected, got {_type_name(value)}")
-        return value
-
-    def name(self, value, where):
-        self.string(value, where)
-        if not _NAME.match(value):
-            self.fail(where, value, "a name of letters, digits and '_' expected "
-                      "(it names an FMU instance and a file)")
-        return value
-
-    def variable(self, var, value, where):
-        """*value* for FMU variable *var* (a core.fmi.V): type, finiteness, the FMU's check."""
-        if var.type == "Integer":
-            v = self.integer(value, where)
-        else:
-            v = self.number(value, where)
-        if var.check is not None:
-            try:
-                var.check(var.name, v)
-            except ParameterError as exc:
-                reason = str(exc)
-                prefix = f"{var.name} = {v!r} "
-                self.fail(where, value, reason[len(prefix):] if reason.startswith(prefix)
-                          else reason)
-        return v
-
-
-def _type_name(value):
-    return {bool: "a boolean", str: "a string", int: "an integer", float: "a number",
-            dict: "a table", list: "an array"}.get(type(value), type(value).__name__)
-
-
-def _show(value):
-    if isinstance(value, float) and math.isnan(value):
-        return "nan"
-    if isinstance(value, str):
-        text = repr(value)
-        return text if len(text) <= 60 else text[:56] + "...'"
-    if isinstance(value, dict):
-        return "{...}"
-    if isinstance(value, list) and any(isinstance(v, (dict, list)) for v in value):
-        return "[...]"
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+        return float(variables(c.model)[var].start)
 
 
 # -- reading -------------------------------------------------------------------------------
@@ -258,7 +124,6 @@ _TOP = ("name", "description", "experiment", "leader", "followers", "plant", "co
 _EXPERIMENT = ("start_time", "stop_time", "step_size", "algorithm")
 _FOLLOWER = ("name", "follows", "rho_d", "phi_d") + POSE_KEYS + ("seed", "plant", "controller",
                                                                  "disturbance")
-_SCHEDULE = ("time", "set", "ramp")
 
 
 def load(path):
@@ -313,7 +178,7 @@ def _nesting(ck, data):
 
 def from_data(data, path="<data>"):
     """Check parsed scenario *data* (the TOML's dict) and build the :class:`ScenarioFile`."""
-    ck = _Checker(path)
+    ck = Checker(path)
     _nesting(ck, data)
     ck.table(data, "", _TOP)
     if "leader" not in data:
@@ -345,8 +210,8 @@ def from_data(data, path="<data>"):
         ck.fail("experiment.algorithm", algorithm, f"unknown; use one of {', '.join(ALGORITHMS)}")
 
     leader = _leader(ck, data["leader"])
-    plant_vars = _settable("RobotPlant")
-    ctl_vars = _settable("FormationController")
+    plant_vars = settable("RobotPlant")
+    ctl_vars = settable("FormationController")
     plant_keys = tuple(k for k in plant_vars if k not in POSE_KEYS + DISTURBANCE_KEYS)
     ctl_keys = tuple(k for k in ctl_vars if k not in ("rho_d", "phi_d"))
     plant = _values(ck, data.get("plant", {}), "plant", plant_keys, plant_vars)
@@ -356,7 +221,7 @@ def from_data(data, path="<data>"):
     raw = data.get("followers", [])
     if not isinstance(raw, list):
         ck.fail("followers", raw, f"an array of tables ([[followers]]) expected, got "
-                f"{_type_name(raw)}")
+                f"{type_name(raw)}")
     if len(raw) > MAX_FOLLOWERS:
         ck.fail("followers", raw, f"{len(raw)} followers, more than the {MAX_FOLLOWERS} a "
                 "scenario may have")
@@ -420,7 +285,7 @@ def from_data(data, path="<data>"):
                             experiment=ExperimentSpec(start, stop, step))
     except ValueError as exc:
         ck.fail("", None, str(exc))
-    schedule = _schedule(ck, data.get("schedule", []), scenario, followers, start, stop)
+    schedule = read_schedule(ck, data.get("schedule", []), scenario, followers, start, stop)
     return ScenarioFile(scenario, algorithm, schedule, tuple(followers),
                         Path(path) if isinstance(path, (str, Path)) else None, data)
 
@@ -431,7 +296,7 @@ def _values(ck, table, where, keys, variables):
 
 
 def _leader(ck, table):
-    variables = _settable("LeaderTrajectory", ("parameter", "tunable", "input"))
+    variables = settable("LeaderTrajectory", ("parameter", "tunable", "input"))
     keys = tuple(variables)
     ck.table(table, "leader", keys)
     profile = table.get("profile", "line")
@@ -491,133 +356,6 @@ def _chain(loop, head=4, tail=2):
     return " -> ".join(loop[:head] + [f"... ({len(loop) - head - tail} more)"] + loop[-tail:])
 
 
-def _schedule(ck, raw, scenario, followers, start, stop):
-    if not isinstance(raw, list):
-        ck.fail("schedule", raw, f"an array of tables ([[schedule]]) expected, got "
-                f"{_type_name(raw)}")
-    ctl_of = {f.name: f.controller for f in followers}
-    connected = {(c.end_element, c.end_connector) for c in scenario.connections}
-    models = {c.name: c.model for c in scenario.components}
-    entries = []
-    for i, e in enumerate(raw):
-        w = f"schedule[{i}]"
-        ck.table(e, w, _SCHEDULE, required=("time", "set"))
-        t = ck.number(e["time"], f"{w}.time")
-        if not start <= t <= stop:
-            ck.fail(f"{w}.time", t, f"outside the run ({start!r} to {stop!r} s)")
-        ramp = ck.number(e.get("ramp", 0.0), f"{w}.ramp")
-        if ramp < 0.0:
-            ck.fail(f"{w}.ramp", ramp, "must be >= 0")
-        sets = e["set"]
-        if not isinstance(sets, dict) or not sets:
-            ck.fail(f"{w}.set", sets, "a non-empty table of \"robot.variable\" = value expected")
-        values = []
-        for key, value in sets.items():
-            kw = f'{w}.set."{key}"'
-            comp, _, var = key.partition(".")
-            if comp in ctl_of and var in ("rho_d", "phi_d"):
-                comp = ctl_of[comp]
-            if comp not in models:
-                ck.fail(kw, value, f"no robot or component {comp!r} "
-                        f"(components: {', '.join(models)})")
-            v = _variables(models[comp]).get(var)
-            if v is None or v.kind not in ("tunable", "input"):
-                kinds = "no such variable" if v is None else f"a {v.kind}"
-                ck.fail(kw, value, f"{comp}.{var} is {kinds}: only tunable parameters and "
-                        "unconnected inputs can be scheduled")
-            if v.kind == "input" and (comp, var) in connected:
-                ck.fail(kw, value, f"{comp}.{var} is a connected input (its connection sets it "
-                        "at every step)")
-            values.append((f"{comp}.{var}", v.kind, ck.variable(v, value, kw)))
-        entries.append(ScheduleEntry(t, tuple(values), ramp, w))
-    return tuple(sorted(entries, key=lambda en: en.time))
-
-
-# -- the schedule as an on_step hook ---------------------------------------------------------
-
-
-class ScheduleHook:
-    """``on_step`` hook (:mod:`formation_fmu.cosim.hook`) that applies a scenario's schedule.
-
-    A step change at time T is applied at the first communication point
-    ``t_k >= T - h/2`` (it holds from the step that starts there); a ramp moves
-    the value linearly from the one in force at T to the new one at T + ramp,
-    set again at every point in between.  Tunable parameters go through
-    :meth:`~formation_fmu.cosim.hook.Step.tune`, unconnected inputs through
-    :meth:`~formation_fmu.cosim.hook.Step.set` (they keep the value).
-
-    Parameters
-    ----------
-    scenario_file : ScenarioFile
-    extra : sequence of ScheduleEntry, optional
-        Further changes (e.g. an ablation's constant disturbance at t = 0).
-    """
-
-    def __init__(self, scenario_file, extra=()):
-        self.entries = sorted(tuple(scenario_file.schedule) + tuple(extra), key=lambda e: e.time)
-        self.current = {}
-        for e in self.entries:
-            for name, _, _ in e.values:
-                self.current.setdefault(name, scenario_file.initial_value(name))
-        self.half = 0.5 * scenario_file.scenario.experiment.step_size
-        self.next = 0
-        self.ramps = []          # (entry, {name: from value}) in progress
-        self.log = []            # (t, name, value) as applied
-        self.__qualname__ = f"schedule of {scenario_file.scenario.name}"
-
-    def __call__(self, step):
-        t = step.time
-        while self.next < len(self.entries) and self.entries[self.next].time <= t + self.half:
-            e = self.entries[self.next]
-            self.next += 1
-            if e.ramp > 0.0:
-                self.ramps.append((e, {n: self.current[n] for n, _, _ in e.values}))
-            else:
-                for name, kind, value in e.values:
-                    self._apply(step, name, kind, value)
-        if self.ramps:
-            still = []
-            for e, start in self.ramps:
-                frac = min(1.0, (t - e.time) / e.ramp)
-                for name, kind, value in e.values:
-                    self._apply(step, name, kind, start[name] + frac * (value - start[name]))
-                if frac < 1.0:
-                    still.append((e, start))
-            self.ramps = still
-
-    def _apply(self, step, name, kind, value):
-        if kind == "tunable":
-            step.tune(name, value)
-        else:
-            step.set(name, value)
-        self.current[name] = value
-        self.log.append((step.time, name, value))
-
-    def series(self, name, time, initial):
-        """The value of *name* at each of *time* [s] as applied by this hook (*initial* before)."""
-        import numpy as np
-        t = np.asarray(time, dtype=float)
-        out = np.full(t.shape, float(initial))
-        for when, n, value in self.log:
-            if n == name:
-                out[t >= when - self.half] = value
-        return out
-
-    def pairs(self, pairs, time):
-        """*pairs* (:class:`formation_fmu.analysis.metrics.Pair`) with the desired values in time."""
-        from dataclasses import replace
-        out = []
-        for p in pairs:
-            kw = {}
-            for var in ("rho_d", "phi_d"):
-                name = f"{p.controller}.{var}"
-                if any(n == name for _, n, _ in self.log):
-                    series = self.series(name, time, getattr(p, var))
-                    kw[var], kw[f"{var}_t"] = float(series[-1]), series
-            out.append(replace(p, **kw) if kw else p)
-        return out
-
-
 # -- the built-in scenarios ----------------------------------------------------------------
 
 
@@ -649,53 +387,3 @@ def resolve(spec):
     return None
 
 
-def wedge_toml(n, name=None, stop_time=20.0, rho_d=2.0):
-    """TOML text of a wedge of *n* followers: two wings of chains behind the leader.
-
-    Follower ``2k - 1`` is on the right wing and follower ``2k`` on the left,
-    each *rho_d* behind and beside the robot ahead of it on its wing
-    (``phi_d = +-pi/4``), starting a little off its place.  The shipped
-    ``wedge50.toml`` is ``wedge_toml(50)``; the scale benchmark uses 2 to 50.
-
-    Examples
-    --------
-    >>> [f.follows for f in loads(wedge_toml(4)).followers]
-    ['leader', 'leader', 'follower1', 'follower2']
-    """
-    name = name or f"wedge{n}"
-    q = math.pi / 4
-    lines = [f"# A wedge of {n} followers in two wings (written by "
-             f"formation_fmu.scenarios.reader.wedge_toml({n})).",
-             f'name = "{name}"',
-             f'description = "Wedge of {n} followers in two wings, each robot {rho_d!r} m '
-             'behind and beside the one ahead"', "",
-             "[experiment]", f"stop_time = {float(stop_time)!r}", "step_size = 0.001", "",
-             "[leader]", 'profile = "line"', "v_ref = 1.0"]
-    for i in range(1, n + 1):
-        side = 1.0 if i % 2 else -1.0           # right wing: phi_d = +pi/4, y < 0
-        rank = (i + 1) // 2
-        ahead = "leader" if rank == 1 else f"follower{i - 2}"
-        off = rho_d * math.cos(q) * rank
-        lines += ["", "[[followers]]", f'name = "follower{i}"', f'follows = "{ahead}"',
-                  f"rho_d = {float(rho_d)!r}", f"phi_d = {side * q!r}",
-                  f"x0 = {round(-off + 0.3, 6)!r}", f"y0 = {round(-side * off + side * 0.2, 6)!r}"]
-    return "\n".join(lines) + "\n"
-
-
-def chain_toml(n, name=None, stop_time=20.0, rho_d=1.5):
-    """TOML text of a chain (a column) of *n* followers, each *rho_d* straight behind the
-    robot ahead of it (the load-time benchmark and the size tests use it).
-
-    Examples
-    --------
-    >>> [f.follows for f in loads(chain_toml(3)).followers]
-    ['leader', 'follower1', 'follower2']
-    """
-    lines = [f'name = "{name or f"chain{n}"}"', "", "[experiment]",
-             f"stop_time = {float(stop_time)!r}", "step_size = 0.001", "",
-             "[leader]", 'profile = "line"']
-    for i in range(1, n + 1):
-        ahead = "leader" if i == 1 else f"follower{i - 1}"
-        lines += ["", "[[followers]]", f'follows = "{ahead}"', f"rho_d = {float(rho_d)!r}",
-                  "phi_d = 0.0", f"x0 = {-rho_d * i + 0.2!r}", "y0 = 0.1"]
-    return "\n".join(lines) + "\n"

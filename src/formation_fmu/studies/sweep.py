@@ -43,7 +43,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..scenarios.reader import ScenarioFileError, ScheduleHook, from_data
+from ..scenarios.reader import ScenarioFileError, from_data
+from ..scenarios.schedule import ScheduleHook
 
 #: ``name`` or ``name[index]``, one step of a key path.
 _STEP = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?")
