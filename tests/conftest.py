@@ -98,3 +98,32 @@ def master_clock():
     """
     return accumulating_clock
 
+
+
+def _built_host(locate):
+    """*locate*'s result (:mod:`formation_fmu.external.hosts`); when the tool is not built,
+    the test is skipped with one line, or fails if ``$FORMATION_HOSTS_REQUIRED`` is set
+    (``scripts/test-hosts.sh`` sets it: there a missing tool is a failure)."""
+    import os
+
+    from formation_fmu.external import ExternalToolError
+    try:
+        return locate()
+    except ExternalToolError as exc:
+        if os.environ.get("FORMATION_HOSTS_REQUIRED"):
+            pytest.fail(str(exc))
+        pytest.skip(str(exc))
+
+
+@pytest.fixture(scope="session")
+def omsimulator():
+    """OMSimulator's install prefix (scripts/build-hosts.sh); skips the test when not built."""
+    from formation_fmu.external.hosts import omsimulator_prefix
+    return _built_host(omsimulator_prefix)
+
+
+@pytest.fixture(scope="session")
+def fmusim():
+    """The fmusim program (scripts/build-hosts.sh); skips the test when not built."""
+    from formation_fmu.external.hosts import fmusim_program
+    return _built_host(fmusim_program)

@@ -316,7 +316,8 @@ FOLDER_CASES = [
     ("parameter-mapping", _ssd_edit(BINDING, BINDING.replace(
         "/>", "><ssd:ParameterMapping source='m.ssm'/></ssd:ParameterBinding>")), {}, SSD,
      ["ParameterMapping", "not supported"]),
-    ("bad-step", _ssd_edit('stepSize="0.001"', 'stepSize="-1"'), {}, SSD,
+    ("bad-step", _ssd_edit('<ffmu:Experiment stepSize="0.001"', '<ffmu:Experiment stepSize="-1"'),
+     {}, SSD,
      ["stepSize='-1'", "positive"]),
     ("stop-before-start", _ssd_edit('stopTime="20.0"', 'stopTime="-1.0"'), {}, SSD,
      ["stopTime=-1.0", "not after"]),

@@ -182,8 +182,21 @@ def test_default_experiment_and_step_annotations():
 
 def test_root_declares_the_namespaces():
     nsmap = _ssd().nsmap
-    for p in ("ssd", "ssc", "ssv", "ssb", "osp"):
+    for p in ("ssd", "ssc", "ssv", "ssb", "osp", "oms"):
         assert p in nsmap
+
+
+def test_the_system_carries_omsimulators_annotation(written):
+    """OMSimulator's program needs it (tests/test_omsimulator.py) and matches the prefixed
+    names literally, reading the first ssc:Annotation only: these bytes, the System's one."""
+    system = _ssd().find("ssd:System", NS)
+    anns = system.findall("ssd:Annotations/ssc:Annotation", NS)
+    assert [a.get("type") for a in anns] == ["org.openmodelica"]
+    assert system[-1].tag == f"{{{NS['ssd']}}}Annotations"        # last, as the schema orders
+    assert (b'    <ssd:Annotations>\n      <ssc:Annotation type="org.openmodelica">\n'
+            b'        <oms:Annotations>\n          <oms:SimulationInformation>\n'
+            b'            <oms:FixedStepMaster description="oms-ma" stepSize="0.001"/>\n'
+            ) in written["SystemStructure.ssd"]
 
 
 def _scenario(components, connections):

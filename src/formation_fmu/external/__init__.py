@@ -14,6 +14,11 @@ ecos
     ecos through ecospy, and ecos's command-line program (a non-Python host).
 fmpy_ssp
     fmpy's own minimal SSP master, the parameters passed by hand.
+omsimulator
+    OMSimulator (OpenModelica) through its Python API and its command-line program,
+    built from source by ``scripts/build-hosts.sh`` (:mod:`.hosts` says where).
+fmusim
+    One FMU in Reference-FMUs' fmusim, built by the same script.
 
 :func:`run_isolated` runs an adapter in a child process, so that a tool that
 crashes (ecos segfaults on a Python exception inside an FMU) fails the call
@@ -30,9 +35,10 @@ from .common import ExternalToolError, SspSummary, differences, summary
 
 __all__ = ["ExternalToolError", "SspSummary", "differences", "run_isolated", "summary", "TOOLS"]
 
-#: Adapter modules :func:`run_isolated` knows; "ecos-cli" is ecos's command-line program,
-#: "fmpy-ssp" fmpy's own SSP master (:mod:`formation_fmu.external.fmpy_ssp`).
-TOOLS = ("libcosim", "ecos", "ecos-cli", "fmpy-ssp")
+#: Adapter modules :func:`run_isolated` knows; "ecos-cli" and "omsimulator-cli" are the
+#: tools' command-line programs, "fmpy-ssp" fmpy's own SSP master
+#: (:mod:`formation_fmu.external.fmpy_ssp`).
+TOOLS = ("libcosim", "ecos", "ecos-cli", "fmpy-ssp", "omsimulator", "omsimulator-cli")
 
 
 def run_isolated(tool, ssp, stop_time=None, step_size=None, variables=None, timeout=None):
@@ -40,7 +46,7 @@ def run_isolated(tool, ssp, stop_time=None, step_size=None, variables=None, time
 
     Parameters
     ----------
-    tool : {"libcosim", "ecos", "ecos-cli", "fmpy-ssp"}
+    tool : {"libcosim", "ecos", "ecos-cli", "fmpy-ssp", "omsimulator", "omsimulator-cli"}
     ssp : path
     stop_time, step_size : float, optional
         As for the adapters' ``simulate``.
@@ -57,11 +63,12 @@ def run_isolated(tool, ssp, stop_time=None, step_size=None, variables=None, time
     """
     if tool not in TOOLS:
         raise ExternalToolError(f"unknown tool {tool!r}; known: {', '.join(TOOLS)}")
-    module = {"ecos-cli": "ecos", "fmpy-ssp": "fmpy_ssp"}.get(tool, tool)
+    cli = tool.endswith("-cli")
+    module = tool.removesuffix("-cli").replace("-", "_")
     with tempfile.TemporaryDirectory(prefix=f"formation_{module}_") as tmp:
         out = Path(tmp) / "result.npy"
         cmd = [sys.executable, "-m", f"formation_fmu.external.{module}", str(ssp), "--out", str(out)]
-        if tool == "ecos-cli":
+        if cli:
             cmd.append("--cli")
         if stop_time is not None:
             cmd += ["--stop-time", repr(float(stop_time))]

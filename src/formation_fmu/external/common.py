@@ -258,6 +258,20 @@ def module_main(tool, simulate, argv=None, extra=None):
     return 0
 
 
+def program_failure(what, proc):
+    """ExternalToolError for a tool's process that failed: its exit status (a signal
+    named) and the last lines of its output."""
+    rc = proc.returncode
+    if rc in (-11, 139):
+        how = " (segmentation fault, signal 11: is libpython preloaded?)"
+    elif rc < 0:
+        how = f" (killed by signal {-rc})"
+    else:
+        how = ""
+    tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-10:])
+    return ExternalToolError(f"{what} exited with {rc}{how}:\n{tail}")
+
+
 def differences(result, reference):
     """Largest absolute difference of every field of two results of the same run.
 

@@ -38,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import ExternalToolError, experiment, module_main, result_array, select, summary
+from .common import (ExternalToolError, experiment, module_main, program_failure, result_array,
+                     select, summary)
 
 
 def _parameter_set(s, parameter_set):
@@ -240,21 +241,11 @@ def simulate_cli(ssp, stop_time=None, step_size=None, variables=None, parameter_
         proc = subprocess.run(cmd, cwd=wd, env=host_environment() if env is None else env,
                               capture_output=True, text=True, timeout=timeout)
         if proc.returncode != 0:
-            tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-10:])
-            raise ExternalToolError(f"{ssp}: ecos's command-line program exited with "
-                                    f"{proc.returncode}{_signal(proc.returncode)}:\n{tail}")
+            raise program_failure(f"{ssp}: ecos's command-line program", proc)
         csv = wd / f"{ssp.stem}.csv"
         if not csv.is_file():
             raise ExternalToolError(f"{ssp}: ecos wrote no {csv.name} in {wd}")
         return read_cli_csv(csv, pairs)
-
-
-def _signal(rc):
-    if rc in (-11, 139):
-        return " (segmentation fault, signal 11: is libpython preloaded?)"
-    if rc < 0:
-        return f" (killed by signal {-rc})"
-    return ""
 
 
 def main(argv=None):

@@ -12,6 +12,14 @@ floats written with ``repr`` so they round-trip exactly):
     with the communication step: the project's own
     (``org.formation-fmu.experiment``, read by :mod:`formation_fmu.ssp.reader`)
     and the Open Simulation Platform's ``osp:FixedStepAlgorithm`` (libcosim).
+    The ``ssd:System`` carries the same step in OpenModelica's annotation
+    (``org.openmodelica``: ``oms:SimulationInformation/oms:FixedStepMaster``):
+    OMSimulator's command-line program refuses a system without it ("[NewSystem]
+    internal error") and takes its step from there only.  OMSimulator matches
+    these elements by their prefixed names (``ssd:Annotations``,
+    ``ssc:Annotation``, ``oms:...``) and reads only the first ``ssc:Annotation``
+    of an ``ssd:Annotations``: the prefixes are the ones declared here, and the
+    System has this annotation alone.
 ``<component>.ssv``
     One parameter set per component, all named after the scenario (``paper``;
     ecos applies a set only when asked for it by this name), bound from the
@@ -37,11 +45,14 @@ NS = {
     "ssb": "http://ssp-standard.org/SSP1/SystemStructureSignalDictionary",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
     "ffmu": "urn:formation-fmu:ssp",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 #: Annotation type of the project's experiment annotation (the step size).
 EXPERIMENT_ANNOTATION = "org.formation-fmu.experiment"
 #: Annotation type libcosim reads its fixed step from.
 OSP_ANNOTATION = "com.opensimulationplatform"
+#: Annotation type OMSimulator reads its master algorithm and step from.
+OMS_ANNOTATION = "org.openmodelica"
 SSD_NAME = "SystemStructure.ssd"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 SSV_TYPE = "application/x-ssp-parameter-set"
@@ -255,9 +266,17 @@ def ssd_bytes(scenario, interfaces):
             etree.SubElement(cons, _q("ssd", "Connection"),
                              startElement=con.start_element, startConnector=con.start_connector,
                              endElement=con.end_element, endConnector=con.end_connector)
+    exp = scenario.experiment
+    if exp.step_size is not None:
+        # OMSimulator's fixed-step master ("oms-ma") with the communication step
+        a = etree.SubElement(etree.SubElement(system, _q("ssd", "Annotations")),
+                             _q("ssc", "Annotation"), type=OMS_ANNOTATION)
+        info = etree.SubElement(etree.SubElement(a, _q("oms", "Annotations")),
+                                _q("oms", "SimulationInformation"))
+        etree.SubElement(info, _q("oms", "FixedStepMaster"), description="oms-ma",
+                         stepSize=repr(float(exp.step_size)))
     if units:
         _units_element(root, "ssd", units)
-    exp = scenario.experiment
     de = etree.SubElement(root, _q("ssd", "DefaultExperiment"),
                           startTime=repr(float(exp.start_time)),
                           stopTime=repr(float(exp.stop_time)))

@@ -1,9 +1,15 @@
-"""Each FMU alone under fmpy's command line (``fmpy simulate`` with an input file).
+"""Each FMU alone under a host's command line, with an input file: ``fmpy simulate``
+(the Python FMUs) and fmusim (the Python and the native FMUs).
 
 The expected trajectories are computed here with formation_fmu.core (the
-functions the FMUs wrap), stepping exactly as fmpy's co-simulation loop does:
+functions the FMUs wrap), stepping exactly as both hosts' co-simulation loops do:
 the inputs are applied at t_k (the input file holds one row per step, so no
-interpolation happens), the FMU steps to t_k + h, fmpy records the outputs.
+interpolation happens), the FMU steps to t_k + h, the host records the outputs.
+
+fmusim is built from source by ``scripts/build-hosts.sh`` (docs/importing.md); its
+cases are skipped with one line when it is not built.  It runs the Python FMUs with
+libpython preloaded (:func:`formation_fmu.external.ecos.host_environment`) and the
+native ones in a plain environment (no LD_PRELOAD, no PYTHONHOME).
 """
 import csv
 import math
@@ -30,26 +36,45 @@ def write_input(path, t, columns):
             w.writerow([repr(float(tk))] + [repr(float(columns[c][k])) for c in columns])
 
 
-def fmpy_simulate(fmu, tmp_path, stop, inputs, start_values=()):
+@pytest.fixture(params=[pytest.param(("fmpy", "fmus"), id="fmpy"),
+                        pytest.param(("fmusim", "fmus"), id="fmusim", marks=pytest.mark.slow),
+                        pytest.param(("fmusim", "native_fmus"), id="fmusim-native",
+                                     marks=pytest.mark.slow)])
+def host(request):
+    """``(tool, fixture name, {model: FMU})``: fmpy with the Python FMUs, fmusim with both kinds."""
+    tool, kind = request.param
+    if tool == "fmusim":
+        request.getfixturevalue("fmusim")          # skips when fmusim is not built
+    return tool, kind, request.getfixturevalue(kind)
+
+
+def host_simulate(host, model, tmp_path, stop, inputs, start_values=()):
+    tool, kind, fmus = host
     t = np.arange(int(round(stop / H)) + 1) * H
     write_input(tmp_path / "in.csv", t, {k: f(t) for k, f in inputs.items()})
-    args = [sys.executable, "-m", "fmpy.cli", "simulate", str(fmu), "--stop-time", repr(stop),
-            "--output-interval", repr(H), "--input-file", str(tmp_path / "in.csv"),
-            "--output-file", str(tmp_path / "out.csv")]
-    if start_values:
-        args += ["--start-values", *[str(x) for pair in start_values for x in pair]]
-    proc = subprocess.run(args, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    res = read_csv(tmp_path / "out.csv")
+    if tool == "fmusim":
+        from formation_fmu.external.fmusim import simulate_fmu
+        env = {"PATH": "/usr/bin:/bin"} if kind == "native_fmus" else None
+        res = simulate_fmu(fmus[model], stop, H, tmp_path / "in.csv", start_values, env=env,
+                           timeout=300)
+    else:
+        args = [sys.executable, "-m", "fmpy.cli", "simulate", str(fmus[model]),
+                "--stop-time", repr(stop), "--output-interval", repr(H),
+                "--input-file", str(tmp_path / "in.csv"), "--output-file", str(tmp_path / "out.csv")]
+        if start_values:
+            args += ["--start-values", *[str(x) for pair in start_values for x in pair]]
+        proc = subprocess.run(args, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        res = read_csv(tmp_path / "out.csv")
     assert len(res) == len(t) and np.max(np.abs(res["time"] - t)) < 1e-12
     return res, t, {k: f(t) for k, f in inputs.items()}
 
 
 @pytest.mark.parametrize("f_max, seed", [(0.0, 1), (0.5, 7)])
-def test_robot_plant_with_torque_input(fmus, tmp_path, f_max, seed):
+def test_robot_plant_with_torque_input(host, tmp_path, f_max, seed):
     x0, y0, th0 = 0.5, -1.0, 0.3
-    res, t, u = fmpy_simulate(
-        fmus["RobotPlant"], tmp_path, 1.0,
+    res, t, u = host_simulate(
+        host, "RobotPlant", tmp_path, 1.0,
         {"tau_l": lambda t: 0.8 + 0.5 * np.sin(3 * t), "tau_r": lambda t: 1.0 - 0.3 * np.cos(2 * t)},
         [("x0", x0), ("y0", y0), ("theta0", th0), ("f_m1", f_max), ("f_m2", f_max),
          ("sigma1", f_max / 2), ("sigma2", f_max / 2), ("seed", seed)])
@@ -70,7 +95,7 @@ def test_robot_plant_with_torque_input(fmus, tmp_path, f_max, seed):
     assert abs(res["x"][-1] - x0) > 0.01            # the robot moved
 
 
-def test_formation_controller_with_leader_and_follower_states(fmus, tmp_path):
+def test_formation_controller_with_leader_and_follower_states(host, tmp_path):
     leader = {"x_l": lambda t: 1.0 * t, "y_l": lambda t: 0 * t, "theta_l": lambda t: 0 * t,
               "v_l": lambda t: 1.0 + 0 * t, "omega_l": lambda t: 0 * t,
               "v_dot_l": lambda t: 0 * t, "omega_dot_l": lambda t: 0 * t}
@@ -78,7 +103,7 @@ def test_formation_controller_with_leader_and_follower_states(fmus, tmp_path):
                 "theta_f": lambda t: 0.1 * t, "v_f": lambda t: 0.8 + 0 * t,
                 "omega_f": lambda t: 0.1 + 0 * t}
     rho_d, phi_d = 2.0, math.pi / 4
-    res, t, u = fmpy_simulate(fmus["FormationController"], tmp_path, 0.5, {**leader, **follower},
+    res, t, u = host_simulate(host, "FormationController", tmp_path, 0.5, {**leader, **follower},
                               [("rho_d", rho_d), ("phi_d", phi_d)])
     order = [*leader, *follower]
     assert res["tau_l"][0] == 0.0 and res["tau_r"][0] == 0.0   # zero before the first sample
@@ -93,9 +118,9 @@ def test_formation_controller_with_leader_and_follower_states(fmus, tmp_path):
             assert got[n] == pytest.approx(want[n], abs=TOL), (n, k)
 
 
-def test_leader_profile_4_integrates_its_inputs(fmus, tmp_path):
+def test_leader_profile_4_integrates_its_inputs(host, tmp_path):
     x0, y0, th0 = 1.0, 2.0, 0.5
-    res, t, u = fmpy_simulate(fmus["LeaderTrajectory"], tmp_path, 1.0,
+    res, t, u = host_simulate(host, "LeaderTrajectory", tmp_path, 1.0,
                               {"v_in": lambda t: 1.0 + 0.5 * t, "omega_in": lambda t: 0.4 * np.sin(2 * t)},
                               [("profile", 4), ("x0", x0), ("y0", y0), ("theta0", th0)])
     x, y, th, v = x0, y0, th0, u["v_in"][0]
