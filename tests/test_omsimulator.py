@@ -25,8 +25,12 @@ TOL = 1e-9
 def assert_runner_equal(tool_result, ssp, stop_time=None):
     ours = simulate(ssp, stop_time=stop_time, echo=None)
     assert len(tool_result) == len(ours)
-    bad = {n: d for n, d in differences(tool_result, ours).items() if not d <= TOL}
+    diff = differences(tool_result, ours)
+    bad = {n: d for n, d in diff.items() if not d <= TOL}
     assert not bad, f"differences above {TOL}: {bad}"
+    worst = max((n for n in diff if n != "time"), key=diff.get)
+    print(f"{ssp.name}: {len(ours)} rows, largest difference {diff[worst]:.2g} ({worst}), "
+          f"time {diff['time']:.2g}")
     # the run did something: the followers moved (0.87 m in 2 s)
     assert abs(tool_result["follower1.x"][-1] - tool_result["follower1.x"][0]) > 0.5
 
