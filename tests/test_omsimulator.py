@@ -12,7 +12,6 @@ sample boundaries (measured: 2.0e-11 at most, follower2.omega_wl).
 import subprocess
 import zipfile
 
-import numpy as np
 import pytest
 
 from formation_fmu.cosim import simulate
