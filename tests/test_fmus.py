@@ -9,10 +9,9 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 
-from formation_fmu.build.python_fmus import MODELS, validate_fmu_file
+from formation_fmu.build.python_fmus import MODELS
 from formation_fmu.core import formation as fm
 from formation_fmu.core import plant
 from formation_fmu.core.params import PAPER_GAINS, PIONEER
@@ -35,11 +34,6 @@ def md_root(path):
 
 
 # ---------------------------------------------------------------- model description
-@pytest.mark.parametrize("model", MODELS)
-def test_fmpy_validate_reports_no_problems(fmus, model):
-    assert validate_fmu_file(fmus[model]) == []
-
-
 @pytest.mark.parametrize("model", MODELS)
 def test_every_real_has_a_description_and_a_defined_unit(fmus, model):
     root = md_root(fmus[model])
@@ -217,68 +211,15 @@ def test_plant_disturbance_is_unchanged_by_save_and_restore(fmus):
     s.close()
 
 
-def test_two_instances_keep_independent_state(fmus):
-    a = slave(fmus, "RobotPlant", seed=1)
-    b = slave(fmus, "RobotPlant", seed=2, x0=5.0)
-    solo = slave(fmus, "RobotPlant", seed=1)
-    for k in range(200):
-        a.set(tau_l=0.4, tau_r=0.1)
-        solo.set(tau_l=0.4, tau_r=0.1)
-        b.set(tau_l=-0.3, tau_r=0.3)
-        for s in (a, b, solo):
-            s.fmu.doStep(k * 1e-3, 1e-3)
-    assert a.get("x", "y", "theta", "v", "omega") == solo.get("x", "y", "theta", "v", "omega")
-    assert b.get("x") != a.get("x")
-    for s in (a, b, solo):
-        s.close()
-
-
 # ---------------------------------------------------------------- FMU state
-STEP_INPUTS = {
-    "RobotPlant": dict(tau_l=0.3, tau_r=0.5, f1_ext=0.01),
-    "FormationController": dict(x_l=0.1, v_l=1.0, x_f=-1.0, y_f=-1.0, v_f=0.5, omega_f=0.1),
-    "LeaderTrajectory": {},
-}
-STEP_PARAMS = {"RobotPlant": {}, "FormationController": {}, "LeaderTrajectory": {"profile": 3}}
-
-
-def _run(s, model, k0, n):
-    rows = []
-    outs = s.names("output")
-    for k in range(k0, k0 + n):
-        s.set(**{name: value * (1 + 0.01 * k) for name, value in STEP_INPUTS[model].items()})
-        s.fmu.doStep(k * 1e-3, 1e-3)
-        rows.append(s.get(*outs))
-    return rows
-
-
 @pytest.mark.parametrize("model", MODELS)
-def test_save_step_restore_step_is_bit_identical(fmus, model):
-    s = slave(fmus, model, **STEP_PARAMS[model])
-    _run(s, model, 0, 100)
-    state = s.fmu.getFMUstate()
-    first = _run(s, model, 100, 50)
-    s.fmu.setFMUstate(state)
-    again = _run(s, model, 100, 50)
-    assert again == first
-    s.fmu.freeFMUstate(state)
+def test_a_serialized_state_is_a_json_document(fmus, model):
+    """pythonfmu's format (the restore itself: tests/test_fmu_kinds.py, both kinds)."""
+    s = slave(fmus, model)
+    s.fmu.doStep(0.0, 1e-3)
+    data = s.fmu.serializeFMUstate(s.fmu.getFMUstate())
+    assert isinstance(json.loads(bytes(data).decode()), dict)
     s.close()
-
-
-@pytest.mark.parametrize("model", MODELS)
-def test_serialized_state_restores_into_another_instance(fmus, model):
-    s = slave(fmus, model, **STEP_PARAMS[model])
-    _run(s, model, 0, 100)
-    state = s.fmu.getFMUstate()
-    data = s.fmu.serializeFMUstate(state)
-    json.loads(bytes(data).decode())                     # a JSON document
-    first = _run(s, model, 100, 50)
-    other = slave(fmus, model, **STEP_PARAMS[model])
-    restored = other.fmu.deSerializeFMUstate(data)
-    other.fmu.setFMUstate(restored)
-    assert _run(other, model, 100, 50) == first
-    for x in (s, other):
-        x.close()
 
 
 # ---------------------------------------------------------------- bad input
@@ -322,9 +263,6 @@ def failing(fmus):
     """What each failing case returned and logged."""
     cases = [dict(id=f"{m}.{n}={v!r}", fmu=fmus[m], kind="init", name=n, value=v)
              for m, n, v in BAD_PARAMETERS]
-    cases += [dict(id="tunable", fmu=fmus["FormationController"], kind="set",
-                   sets=[["rho_d", 3.0], ["rho_d", -1.0]]),
-              dict(id="fixed", fmu=fmus["RobotPlant"], kind="set", sets=[["m", 12.0]])]
     return {c["id"]: _failing_call(c["fmu"], f"failing{i}", c) for i, c in enumerate(cases)}
 
 
@@ -334,19 +272,6 @@ def test_bad_parameter_fails_initialization_naming_variable_and_value(failing, m
     # fmi2Error (the wrapper library maps a Python exception to it, native/pythonfmu-export)
     assert res["status"] == ERROR
     assert f"{name} = {value!r}" in " ".join(res["errors"])
-
-
-def test_bad_tunable_fails_the_set_naming_variable_and_value(failing):
-    res = failing["tunable"]
-    assert res["seen"] == [3.0]                            # a valid change is accepted
-    assert res["status"] == ERROR
-    assert "rho_d = -1.0 must be > 0" in " ".join(res["errors"])
-
-
-def test_fixed_parameter_cannot_change_after_initialization(failing):
-    res = failing["fixed"]
-    assert res["status"] == ERROR and res["seen"] == []
-    assert "m is a fixed parameter" in " ".join(res["errors"])
 
 
 def test_after_an_error_a_saved_state_is_restored_and_the_run_goes_on(fmus):
@@ -386,70 +311,6 @@ def test_after_an_error_reset_gives_a_fresh_instance(fmus):
     s.initialize(parameters={"x0": 0.5})
     s.fmu.doStep(0.0, 1e-3)
     assert s.get("x") == pytest.approx(0.5, abs=1e-6)
-    s.close()
-
-
-@pytest.mark.parametrize("model,name", [("RobotPlant", "tau_l"), ("RobotPlant", "f2_ext"),
-                                        ("FormationController", "x_l"),
-                                        ("FormationController", "omega_f"),
-                                        ("LeaderTrajectory", "v_in")])
-@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
-def test_non_finite_input_discards_the_step_with_a_message(fmus, model, name, value):
-    s = slave(fmus, model, **({"profile": 4} if model == "LeaderTrajectory" else {}))
-    s.fmu.doStep(0.0, 1e-3)
-    before = s.get(*s.names("output"))
-    s.set(**{name: value})
-    with pytest.raises(FMICallException) as err:
-        s.fmu.doStep(1e-3, 1e-3)
-    assert err.value.status == 2                            # fmi2Discard
-    assert f"input {name} = {value!r}" in " ".join(s.texts("error"))
-    after = s.get(*s.names("output"))
-    assert after == before and all(math.isfinite(v) for v in after)
-    s.close()
-
-
-def test_leader_ignores_inputs_outside_input_mode(fmus):
-    s = slave(fmus, "LeaderTrajectory", profile=0)
-    s.set(v_in=math.nan)
-    s.fmu.doStep(0.0, 1e-3)                                 # no exception: v_in unused
-    assert s.get("x") == pytest.approx(1e-3)
-    s.close()
-
-
-def test_singular_G_warns_once_and_keeps_torques_bounded(fmus):
-    s = slave(fmus, "FormationController", tau_max=5.0)
-    s.set(x_l=0.0, v_l=0.0, x_f=-1.0, y_f=-1.0, v_f=0.3, omega_f=0.2)   # leader stopped
-    for k in range(20):
-        s.fmu.doStep(k * 1e-3, 1e-3)
-        tl, tr = s.get("tau_l", "tau_r")
-        assert math.isfinite(tl) and math.isfinite(tr) and abs(tl) <= 5 and abs(tr) <= 5
-    warnings = s.texts("warning")
-    assert len(warnings) == 1 and "det G" in warnings[0] and "v_l = 0.0" in warnings[0]
-    s.close()
-
-
-def test_fmpy_simulate_fmu_runs_each_model_as_built(fmus):
-    res = simulate_fmu(str(fmus["RobotPlant"]), stop_time=1.0,
-                       start_values={"f_m1": 0.0, "f_m2": 0.0, "v0": 1.0})
-    assert res["time"][-1] == pytest.approx(1.0)
-    # no torque, no disturbance, d omega^2 = 0: constant speed on a straight line
-    assert res["x"][-1] == pytest.approx(1.0, abs=1e-9)
-
-
-@pytest.mark.parametrize("model,params,want", [
-    ("RobotPlant", {"x0": 1.5, "theta0": 0.3, "v0": 0.2}, {"x": 1.5, "theta": 0.3, "v": 0.2}),
-    ("LeaderTrajectory", {"x0": -2.0, "y0": 4.0, "v_ref": 0.7}, {"x": -2.0, "y": 4.0, "v": 0.7}),
-    ("FormationController", {"rho_d": 3.0}, {"tau_l": 0.0, "tau_r": 0.0}),
-])
-def test_outputs_read_in_initialization_mode_are_the_initial_outputs(fmus, model, params, want):
-    """FMI 2.0 hosts (fmpy's container) may read outputs between enter- and exitInitializationMode."""
-    s = Slave(fmus[model], f"init_{next(_count)}")
-    s.fmu.setupExperiment(startTime=0.0)
-    s.fmu.enterInitializationMode()
-    s.set(**params)
-    assert s.get(*want) == list(want.values())
-    s.fmu.exitInitializationMode()
-    assert s.get(*want) == list(want.values())
     s.close()
 
 

@@ -16,7 +16,7 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 
-from formation_fmu.build.python_fmus import MODELS, validate_fmu_file
+from formation_fmu.build.python_fmus import MODELS
 from formation_fmu.build.native_fmus import NATIVE_ATTRIBUTES
 from formation_fmu.core.params import ParameterError
 from formation_fmu.cosim.host import Slave
@@ -67,11 +67,6 @@ def test_model_descriptions_are_equal_but_for_the_implementation(fmus, native_fm
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_fmpy_validate_reports_no_problems(native_fmus, model):
-    assert validate_fmu_file(native_fmus[model]) == []
-
-
-@pytest.mark.parametrize("model", MODELS)
 def test_sources_are_listed_and_shipped(native_fmus, model):
     with zipfile.ZipFile(native_fmus[model]) as z:
         names = set(z.namelist())
@@ -114,55 +109,8 @@ def test_fmpy_compiles_the_sources_of_an_fmu_without_binary(native_fmus, model, 
         np.testing.assert_allclose(theirs[name], ours[name], rtol=1e-12, atol=0, err_msg=name)
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_fmpy_simulate_runs_each_native_fmu(native_fmus, model):
-    res = simulate_fmu(str(native_fmus[model]), stop_time=1.0)
-    assert res["time"][-1] == pytest.approx(1.0)
-    assert all(np.isfinite(res[n]).all() for n in res.dtype.names)
-
-
 # ---------------------------------------------------------------- FMU state
-INPUTS = {
-    "RobotPlant": dict(tau_l=0.3, tau_r=0.5, f1_ext=0.01),
-    "FormationController": dict(x_l=0.1, v_l=1.0, x_f=-1.0, y_f=-1.0, v_f=0.5, omega_f=0.1),
-    "LeaderTrajectory": dict(v_in=0.4, omega_in=0.2),
-}
 PARAMS = {"RobotPlant": {}, "FormationController": {}, "LeaderTrajectory": {"profile": 4}}
-
-
-def _run(s, model, k0, n):
-    rows = []
-    outs = s.names("output")
-    for k in range(k0, k0 + n):
-        s.set(**{name: value * (1 + 0.01 * k) for name, value in INPUTS[model].items()})
-        s.fmu.doStep(k * 1e-3, 1e-3)
-        rows.append(s.get(*outs))
-    return rows
-
-
-@pytest.mark.parametrize("model", MODELS)
-def test_save_step_restore_step_is_bit_identical(native_fmus, model):
-    s = native(native_fmus, model, **PARAMS[model])
-    _run(s, model, 0, 100)
-    state = s.fmu.getFMUstate()
-    first = _run(s, model, 100, 50)
-    s.fmu.setFMUstate(state)
-    assert _run(s, model, 100, 50) == first
-    s.fmu.freeFMUstate(state)
-    s.close()
-
-
-@pytest.mark.parametrize("model", MODELS)
-def test_serialized_state_restores_into_another_instance(native_fmus, model):
-    s = native(native_fmus, model, **PARAMS[model])
-    _run(s, model, 0, 100)
-    data = s.fmu.serializeFMUstate(s.fmu.getFMUstate())
-    first = _run(s, model, 100, 50)
-    other = native(native_fmus, model, **PARAMS[model])
-    other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(data))
-    assert _run(other, model, 100, 50) == first
-    for x in (s, other):
-        x.close()
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -181,7 +129,8 @@ def test_a_corrupt_or_foreign_state_is_refused_with_a_message(native_fmus, model
     errors = " ".join(s.texts("error"))
     assert "not a serialized state" in errors and "another model or build" in errors
     assert "deSerializeFMUstate refused: state 'time' = nan is not a finite number" in errors
-    _run(s, model, 0, 3)                           # the instance is unharmed
+    for k in range(3):                             # the instance is unharmed
+        s.fmu.doStep(k * 1e-3, 1e-3)
     s.close()
     o.close()
 
@@ -189,36 +138,6 @@ def test_a_corrupt_or_foreign_state_is_refused_with_a_message(native_fmus, model
 def struct_nan():
     import struct
     return struct.pack("<d", math.nan)
-
-
-def test_two_instances_keep_independent_state(native_fmus):
-    a = native(native_fmus, "RobotPlant", seed=1)
-    b = native(native_fmus, "RobotPlant", seed=2, x0=5.0)
-    solo = native(native_fmus, "RobotPlant", seed=1)
-    for k in range(200):
-        for s, tl, tr in ((a, 0.4, 0.1), (solo, 0.4, 0.1), (b, -0.3, 0.3)):
-            s.set(tau_l=tl, tau_r=tr)
-            s.fmu.doStep(k * 1e-3, 1e-3)
-    assert a.get("x", "y", "theta", "v", "omega") == solo.get("x", "y", "theta", "v", "omega")
-    assert b.get("x") != a.get("x")
-    for s in (a, b, solo):
-        s.close()
-
-
-@pytest.mark.parametrize("model,params,want", [
-    ("RobotPlant", {"x0": 1.5, "theta0": 0.3, "v0": 0.2}, {"x": 1.5, "theta": 0.3, "v": 0.2}),
-    ("LeaderTrajectory", {"x0": -2.0, "y0": 4.0, "v_ref": 0.7}, {"x": -2.0, "y": 4.0, "v": 0.7}),
-    ("FormationController", {"rho_d": 3.0}, {"tau_l": 0.0, "tau_r": 0.0}),
-])
-def test_outputs_read_in_initialization_mode_are_the_initial_outputs(native_fmus, model, params, want):
-    s = Slave(native_fmus[model], f"ninit_{next(_count)}")
-    s.fmu.setupExperiment(startTime=0.0)
-    s.fmu.enterInitializationMode()
-    s.set(**params)
-    assert s.get(*want) == list(want.values())
-    s.fmu.exitInitializationMode()
-    assert s.get(*want) == list(want.values())
-    s.close()
 
 
 # ---------------------------------------------------------------- bad input
@@ -272,49 +191,15 @@ def test_unknown_profile_fails_initialization(native_fmus):
     s.fmu.freeInstance()
 
 
-@pytest.mark.parametrize("name,value,words", [
-    ("rho_d", -1.0, "rho_d = -1.0 must be > 0"),
-    ("phi_d", math.nan, "phi_d = nan is not a finite number"),
-    ("k1", 2.0, "k1 is a fixed parameter and cannot be set after initialization (value 2.0)"),
-    ("tau_l", 1.0, "tau_l is an output and cannot be set (value 1.0)"),
-])
-def test_a_refused_set_is_an_error_naming_variable_and_value(native_fmus, name, value, words):
-    s = native(native_fmus, "FormationController")
-    s.set(rho_d=3.0)                                     # a valid change is accepted
-    assert s.get("rho_d") == 3.0
-    with pytest.raises(FMICallException) as err:
-        s.set(**{name: value})
-    assert err.value.status == ERROR
-    assert s.texts("error") == [f"{s.fmu.instanceName}: {words}"]
-    assert s.get("rho_d") == 3.0
-    s.fmu.freeInstance()
-
-
-@pytest.mark.parametrize("model,name", [("RobotPlant", "tau_l"), ("RobotPlant", "f2_ext"),
-                                        ("FormationController", "x_l"),
-                                        ("FormationController", "omega_f"),
-                                        ("LeaderTrajectory", "v_in")])
-@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
-def test_non_finite_input_discards_the_step_with_a_message(native_fmus, model, name, value):
-    s = native(native_fmus, model, **PARAMS[model])
+def test_a_discarded_step_reports_its_last_successful_time(native_fmus):
+    """fmi2GetRealStatus(fmi2LastSuccessfulTime) after a non-finite input (the discard: test_fmu_kinds)."""
+    s = native(native_fmus, "RobotPlant")
     s.fmu.doStep(0.0, 1e-3)
-    before = s.get(*s.names("output"))
-    s.set(**{name: value})
+    s.set(tau_l=math.nan)
     with pytest.raises(FMICallException) as err:
         s.fmu.doStep(1e-3, 1e-3)
     assert err.value.status == DISCARD
-    assert s.texts("error") == [f"{s.fmu.instanceName}: input {name} = {value!r} at t = 0.001 s "
-                                "is not finite; step discarded"]
-    assert s.get(*s.names("output")) == before
     assert s.fmu.getRealStatus(2) == 1e-3         # fmi2LastSuccessfulTime
-    s.close()
-
-
-def test_leader_ignores_inputs_outside_input_mode(native_fmus):
-    s = native(native_fmus, "LeaderTrajectory", profile=0)
-    s.set(v_in=math.nan)
-    s.fmu.doStep(0.0, 1e-3)
-    assert s.get("x") == pytest.approx(1e-3)
     s.close()
 
 
@@ -409,19 +294,6 @@ def test_calls_out_of_order_are_errors_with_a_message(native_fmus):
         assert err.value.status == ERROR, what
         assert "is not allowed in the state step complete" in s.texts("error")[-1], what
     s.fmu.doStep(0.0, 1e-3)                     # the instance is unharmed
-    s.close()
-
-
-def test_singular_G_warns_once_and_keeps_torques_bounded(native_fmus):
-    s = native(native_fmus, "FormationController", tau_max=5.0)
-    s.set(x_l=0.0, v_l=0.0, x_f=-1.0, y_f=-1.0, v_f=0.3, omega_f=0.2)   # leader stopped
-    for k in range(20):
-        s.fmu.doStep(k * 1e-3, 1e-3)
-        tl, tr = s.get("tau_l", "tau_r")
-        assert math.isfinite(tl) and math.isfinite(tr) and abs(tl) <= 5 and abs(tr) <= 5
-    warnings = s.texts("warning")
-    assert len(warnings) == 1 and "det G = 0.0 m below g_min = 0.001 m at t = 0.0 s" in warnings[0]
-    assert "v_l = 0.0 m/s" in warnings[0]
     s.close()
 
 
