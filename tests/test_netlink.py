@@ -134,9 +134,10 @@ def _expect(report, kinds, first, last):
 COUNTED = {"truncated": ("truncate",), "oversized": ("oversize",), "bad_version": ("bad_version",),
            "bad_magic": ("bad_magic", "garbage"), "bad_crc": ("corrupt",),
            "foreign_id": ("foreign_id",)}
-#: faults after which the datagram never arrives whole: lost
-GONE = ("loss", "burst", "silent", "truncate", "oversize", "bad_version", "bad_magic", "garbage",
-        "corrupt", "foreign_id")
+#: faults after which the datagram never arrives: lost
+GONE = ("loss", "burst", "silent")
+#: faults after which it arrives malformed: counted in its class (COUNTED), not lost
+SPOILT = ("truncate", "oversize", "bad_version", "bad_magic", "garbage", "corrupt", "foreign_id")
 
 
 @pytest.mark.parametrize("name", list(FAULTS))
@@ -184,19 +185,22 @@ def test_faults_through_the_proxy(paper, paper_ssp, tmp_path, name):
         assert lo - drops <= rb["faults"]["foreign_source"] <= hi
         lo, hi = _expect(rob_in, ("duplicate", "stranger"), *rob_seen)   # the robot takes any
         assert lo - drops <= robot["faults"]["duplicate"] <= hi          # sender: a copy
-        # every datagram between the first and the last one seen that never arrived whole
-        # is lost, and only those: the ones the proxy spoilt, and at most those the kernel
-        # dropped, a sender or the proxy failed to send, or that were delayed past the end.
-        # (Spoilt ones after the last one seen are unrevealed, not lost: no later datagram
-        # shows the gap; before the first one seen the same.)
+        # every datagram between the first and the last one seen that never arrived is lost,
+        # and only those: the ones the proxy dropped, and at most those the kernel dropped,
+        # a sender or the proxy failed to send, or that were delayed past the end.  One that
+        # arrived malformed is counted in its class only (lost is the gaps less those), so a
+        # spoilt one outside the gaps seen (after the last one seen: unrevealed, no later
+        # datagram shows the gap; before the first one seen the same) makes lost one less.
         for side, counted, report, seen, unsent in (
                 ("controller", rb, ctl_in, ctl_seen,
                  robot["send_errors"] + ctl_in["forward_errors"]),
                 ("robot", robot, rob_in, rob_seen,
                  rb["send_errors"] + rob_in["forward_errors"])):
             gone = _expect(report, GONE, *seen)[0]
+            spoilt_in, spoilt = _expect(report, SPOILT, *seen)
             delayed = _expect(report, ("late", "reorder"), *seen)[0]
-            assert gone <= counted["faults"]["lost"] <= gone + delayed + drops + unsent, \
+            assert gone - (spoilt - spoilt_in) <= counted["faults"]["lost"] \
+                <= gone + delayed + drops + unsent, \
                 (side, seen, counted["faults"], report["injected"], drops, unsent)
         if "reorder" in to_ctl:
             lo, hi = _expect(ctl_in, ("reorder",), *ctl_seen)
@@ -309,12 +313,24 @@ def test_bad_link_options_exit_2(paper_ssp, tmp_path, args, message):
     (["--id", "1", "--component", "leader"], "not a robot plant"),
     (["--id", "1", "--set", "x0"], "NAME=VALUE"), (["--id", "1", "--set", "nope=1"], "nope"),
     (["--id", "1", "--timeout", "0"], "timeout"),
+    # R17: the FMU's refusal in one line, naming the value and the FMU file, not the folder
+    # it was extracted to; a bad step size blamed on --step-size (it was blamed on --spin)
+    (["--id", "1", "--set", "m=-1"], "follower1: m = -1.0 must be > 0 (RobotPlant.fmu)"),
+    (["--id", "1", "--set", "m=x"], "m = 'x': not a number"),
+    (["--id", "1", "--step-size", "nan"], "--step-size nan: must be a finite number > 0"),
+    (["--id", "1", "--step-size", "-1"], "--step-size -1.0"),
+    (["--id", "1", "--torque-limit", "0"], "--torque-limit 0.0"),
+    (["--id", "1", "--torque-limit", "inf"], "--torque-limit inf"),
 ])
 def test_bad_robot_options_exit_2(paper_ssp, args, message):
+    import tempfile
     p = subprocess.run([sys.executable, "-m", "formation_fmu.cli", "hil", "robot", "--system",
                         str(paper_ssp), "--port", "0", "--duration", "1", *args],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and message in p.stderr, (p.returncode, p.stderr)
+    assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr
+    # no temporary folder (the .ssp's extracted FMUs) but the one the test's .ssp is in
+    assert tempfile.gettempdir() not in p.stderr.replace(str(paper_ssp), "SSP"), p.stderr
 
 
 def test_a_robot_that_does_not_answer_is_an_error(paper):
@@ -438,7 +454,7 @@ def test_a_late_command_after_the_end_does_not_start_the_robot_again():
         assert robot.mode == "ended" and plant.applied[-1] == (0.0, 0.0)
         send(4)                             # the delayed one
         assert robot._drain(time.perf_counter()) is None and not robot.running
-        assert robot.counts["out_of_order"] == 1 and robot.track.lost == 0
+        assert robot.inbox.counts["out_of_order"] == 1 and robot.inbox.lost == 0
     finally:
         ctl.close()
         robot.sock.close()

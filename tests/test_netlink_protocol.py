@@ -75,7 +75,8 @@ def _corrupt(kind):
 
 
 def _nan_state():
-    return P.encode(P.STATE, **{**STATE, "values": (1.0, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0)})
+    return P.encode(P.STATE, **{**STATE, "values": (1.0, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0)},
+                    check=False)
 
 
 @pytest.mark.parametrize("data, fault", [
@@ -85,7 +86,7 @@ def _nan_state():
     (_corrupt("bad_magic"), "bad_magic"), (_corrupt("bad_version"), "bad_version"),
     (_corrupt("bad_kind"), "bad_kind"), (_corrupt("count"), "bad_kind"),
     (_corrupt("bad_crc"), "bad_crc"), (_nan_state(), "non_finite"),
-    (P.encode(P.COMMAND, 1, 1, 1, 0, math.inf, (0.0, 0.0)), "non_finite"),
+    (P.encode(P.COMMAND, 1, 1, 1, 0, math.inf, (0.0, 0.0), check=False), "non_finite"),
 ])
 def test_every_bad_datagram_is_one_named_fault(data, fault):
     with pytest.raises(P.ProtocolError) as info:

@@ -4,6 +4,8 @@ import signal
 import sys
 from pathlib import Path
 
+from .robot import TORQUE_LIMIT
+
 DEFAULT_PORT = 47000          #: robot N listens on DEFAULT_PORT + N unless --port is given
 
 
@@ -72,6 +74,9 @@ def add_parsers(sub):
     p.add_argument("--step-size", type=float, help="[s] one tick (default: the system's)")
     p.add_argument("--timeout", type=float, default=0.05,
                    help="[s] zero torque when no command arrived for this long (default 0.05)")
+    p.add_argument("--torque-limit", type=float, default=TORQUE_LIMIT, metavar="N.m",
+                   help="[N.m] a commanded torque beyond this is applied clamped to it, and "
+                   f"counted (default {TORQUE_LIMIT:g}; docs/hil.md)")
     p.add_argument("--duration", type=float, help="[s] stop after this wall time (default: "
                    "until Ctrl-C or SIGTERM)")
     p.add_argument("--once", action="store_true",
@@ -173,6 +178,10 @@ def robot_command(args):
     h = args.step_size if args.step_size is not None else step
     if h is None:
         return _fail(f"{path}: no step size; give --step-size")
+    for option, v in (("--step-size" if args.step_size is not None else f"{path}: step size", h),
+                      ("--timeout", args.timeout), ("--torque-limit", args.torque_limit)):
+        if not (math.isfinite(v) and v > 0):
+            return _fail(f"{option} {v!r}: must be a finite number > 0")
     if not (math.isfinite(args.spin) and 0 <= args.spin <= 0.5 * h):
         return _fail(f"--spin {args.spin!r}: seconds in 0 .. half the step size {0.5 * h:g} s")
     if not P.is_loopback(args.bind):
@@ -180,11 +189,12 @@ def robot_command(args):
               "(asked for with --bind)", flush=True)
     params = {**parameters, **overrides}
     try:
-        plant = FmuPlant(fmu, params, name=f"robot{args.id}", start_time=start)
-    except (ValueError, RuntimeError, OSError) as exc:
-        return _fail(f"{name} ({fmu}): {exc}")
+        plant = FmuPlant(fmu, params, name=name, start_time=start)
+    except (ValueError, RuntimeError, OSError) as exc:    # the FMU's file name, never the
+        return _fail(f"{path}: {exc}")                    # folder it was extracted to
     try:
-        robot = RobotSide(args.id, plant, (args.bind, port), h, args.timeout, spin=args.spin)
+        robot = RobotSide(args.id, plant, (args.bind, port), h, args.timeout, spin=args.spin,
+                          torque_limit=args.torque_limit)
     except (ValueError, OSError) as exc:
         plant.close()
         return _fail(f"udp://{args.bind}:{port}: {exc}")
@@ -216,8 +226,9 @@ def robot_command(args):
     from .stats import format_us
     faults = ", ".join(f"{k} {v}" for k, v in report["faults"].items() if v) or "none"
     print(f"robot {args.id}: ticks {report['ticks']} (late {report['ticks_late']}, max "
-          f"{report['max_lateness'] * 1e3:.3f} ms), commands {report['accepted']}/"
-          f"{report['received']}, faults: {faults}; round trip "
+          f"{report['max_lateness'] * 1e3:.3f} ms; held {report['ticks_held']}), commands "
+          f"{report['accepted']}/{report['received']} (late {report['commands_late']}, "
+          f"clamped {report['clamped']}), faults: {faults}; round trip "
           f"{format_us(report['round_trip'])}"
           + (f"; started {report['start_delay'] * 1e3:.3f} ms after the first command arrived"
              if report.get("start_delay") is not None else ""), flush=True)

@@ -106,6 +106,9 @@ class Link(LinkColumns):
                              f"({0.25 * step_size:g} s): a real-time process that polls "
                              "more meets the kernel's real-time throttling (stalls of "
                              "50 ms, docs/hil.md)")
+        if not max(abs(start_time), abs(stop_time)) <= P.MAX_VALUE:
+            raise ValueError(f"t = {start_time!r} .. {stop_time!r} s: the link's messages carry "
+                             f"times within +-{P.MAX_VALUE:g} s (docs/hil.md)")
         self.t0, self.h = start_time, step_size
         self.n = int(round((stop_time - start_time) / step_size))
         self.hold_time, self.max_age = float(hold_time), float(max_age)
@@ -199,9 +202,9 @@ class Link(LinkColumns):
             p.drain(t, self.max_age, self.h, self.echo, self.buf, self.mv)
             q, m = p.queue, p.current
             while q and q[0].t <= due:        # the newest state for t_k (a late point goes
-                m = q.popleft()               # through the queued states one by one)
-            if (m is None or m.t < limit) and q:
-                m = q.popleft()               # only newer ones: the earliest
+                if m is not None and m is not p.used:    # through the queued states one by
+                    p.skipped += 1                       # one); a newer one waits for its
+                m = q.popleft()                          # point: no state is used early
             p.current = m
             p.fresh = m is not None and m.t >= limit
             if p.fresh:
@@ -211,6 +214,7 @@ class Link(LinkColumns):
                 for i, name in p.spec.feeds:
                     step.set(name, values[i])
                 p.used = m
+                p.n_used += 1
             if m is not None and rec is not None:
                 c = p.column
                 rec[c:c + len(STATE_NAMES)] = m.values

@@ -8,11 +8,12 @@ def report(link):
     robots = []
     for p in link.peers:
         counts = dict(p.counts)
-        counts["lost"] = p.track.lost
+        counts["lost"] = p.lost
         robots.append({
             "robot_id": p.id, "url": p.spec.url, "component": p.spec.component,
-            "received": p.received, "accepted": p.accepted, "sent": p.sent,
-            "send_errors": p.send_errors, "seq_first": p.track.first,
+            "received": p.received, "accepted": p.accepted, "used": p.n_used,
+            "skipped": p.skipped, "overflow": p.overflow, "sent": p.sent,
+            "send_errors": p.send_errors, "recv_errors": p.recv_errors, "seq_first": p.track.first,
             "seq_last": p.track.last, "seq_sent": p.seq,
             "faults": counts, "transitions": p.transitions,
             "transitions_count": p.n_transitions, "sessions": p.sessions,

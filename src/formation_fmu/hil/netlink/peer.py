@@ -19,9 +19,16 @@ TRANSITIONS_KEPT = 1000
 TIMING_BLOCK = 4096
 #: The link's modes per robot (docs/hil.md, "Faults, hold and safe stop").
 MODES = ("connected", "holding", "safe_stop")
-#: Fault classes the controller side counts (every one drops the datagram but "lost").
+#: Fault classes the controller side counts: each drops the datagram, and a datagram
+#: received is either accepted or in exactly one of them.  "lost" is no class of datagrams:
+#: the robot's sequence numbers that never arrived (the gaps, less the datagrams that
+#: arrived malformed, :data:`MALFORMED`: those are counted in their class).
 FAULTS = P.DECODE_FAULTS + ("foreign_source", "foreign_id", "duplicate", "out_of_order",
                             "stale", "lost")
+#: The classes of a datagram that arrived from the robot's address but malformed.
+MALFORMED = P.DECODE_FAULTS + ("foreign_id",)
+#: Accepted states waiting for their point, at most (the oldest then goes: ``overflow``).
+QUEUE_MAX = 1024
 
 
 class Peer:
@@ -39,9 +46,10 @@ class Peer:
         self.seq = 0
         self.track = P.SeqTracker()
         self.counts = dict.fromkeys(FAULTS, 0)
-        self.received = self.accepted = self.sent = self.send_errors = 0
+        self.received = self.accepted = self.sent = self.send_errors = self.recv_errors = 0
+        self.n_used = self.skipped = self.overflow = 0  # accepted: used, superseded, pushed out
         self.state = None            # newest accepted Message
-        self.queue = deque(maxlen=64)  # accepted, not yet used (t ascending)
+        self.queue = deque()         # accepted, not yet used (t ascending; QUEUE_MAX)
         self.current = None          # the state of this point
         self.state_rx_ns = 0
         self.used = None             # the Message last set as inputs
@@ -60,6 +68,11 @@ class Peer:
         self.one_way = Samples(2 * n_points + 1000)
         self.one_way_block = np.zeros(TIMING_BLOCK, np.int64)
         self.n_one_way = 0                    # in the block
+
+    @property
+    def lost(self):
+        """The robot's sequence numbers never received (:data:`FAULTS`)."""
+        return max(0, self.track.lost - sum(self.counts[k] for k in MALFORMED))
 
     @property
     def transitions(self):
@@ -128,7 +141,7 @@ class Peer:
     def send(self, kind_flags, t, tau, now_ns):
         self.seq += 1
         used = self.used
-        msg = P.encode(P.COMMAND, self.id, self.session, self.seq, now_ns, t, tau,
+        msg = P.encode(P.COMMAND, self.id, self.session, self.seq, now_ns, t, P.clip(tau),
                        echo_seq=used.seq if used else 0, echo_ns=used.sent_ns if used else 0,
                        flags=kind_flags)
         try:
@@ -139,11 +152,9 @@ class Peer:
 
 
     def drain(self, t, max_age, h, echo, buf, mv):
-        """Read every datagram waiting; keep the valid, fresh states (*buf*, *mv*: a receive
-        buffer shared by the peers).  *t* [s] the point, *max_age* [s], *h* [s] the step."""
-        p = self
-        sock = p.sock
-        counts = p.counts
+        """Read every datagram waiting (:meth:`handle`); *buf*, *mv*: a receive buffer shared
+        by the peers.  *t* [s] the point, *max_age* [s], *h* [s] the step."""
+        sock, handle = self.sock, self.handle
         limit = t - max_age - 1e-9 * h
         while True:
             try:
@@ -151,45 +162,57 @@ class Peer:
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:          # e.g. ICMP port unreachable reported on the socket
+                self.recv_errors += 1
+                if self.recv_errors % 1000 == 0:
+                    return           # never spin on a socket that keeps failing
                 continue
-            rx = time.monotonic_ns()
-            p.received += 1
-            if addr != p.addr:
-                counts["foreign_source"] += 1
-                continue
-            try:
-                m = P.decode(mv[:n])
-            except P.ProtocolError as exc:
-                counts[exc.fault] += 1
-                continue
-            if m.robot_id != p.id:
-                counts["foreign_id"] += 1
-                continue
-            if m.kind != P.STATE:
-                counts["bad_kind"] += 1
-                continue
-            if m.session != p.track.session and m.t < limit:
-                counts["stale"] += 1         # an old session's leftover: not a restart
-                continue
-            new_session = m.session != p.track.session and p.track.session is not None
-            verdict = p.track.classify(m.session, m.seq)
-            if verdict != "new":
-                counts[verdict] += 1
-                continue
-            if m.t < limit:
-                counts["stale"] += 1
-                continue
-            if new_session:
-                p.sessions += 1
-            if new_session and echo is not None:
-                echo(f"link: robot {p.id} ({p.spec.component}) t = {t:.3f} s: new robot "
-                          f"session {m.session:#010x} (the robot restarted)")
-            p.accepted += 1
-            p.state, p.state_rx_ns = m, rx
-            p.queue.append(m)
-            p.one_way_ns(rx, m.sent_ns)
+            handle(mv[:n], addr, time.monotonic_ns(), t, limit, echo)
 
-
+    def handle(self, data, addr, rx, t, limit, echo=None):
+        """One datagram (*data* from *addr*, received at *rx* [ns, CLOCK_MONOTONIC]) at the
+        point *t* [s]: a state newer than *limit* [s] is accepted and queued, anything else
+        counted in exactly one class of :data:`FAULTS`."""
+        counts = self.counts
+        self.received += 1
+        if addr != self.addr:
+            counts["foreign_source"] += 1
+            return
+        try:
+            m = P.decode(data)
+        except P.ProtocolError as exc:
+            counts[exc.fault] += 1
+            return
+        if m.robot_id != self.id:
+            counts["foreign_id"] += 1
+            return
+        if m.kind != P.STATE:
+            counts["bad_kind"] += 1
+            return
+        track = self.track
+        if m.session != track.session and m.t < limit:
+            counts["stale"] += 1         # an old session's leftover: not a restart
+            return
+        new_session = m.session != track.session and track.session is not None
+        verdict = track.classify(m.session, m.seq)
+        if verdict != "new":
+            counts[verdict] += 1
+            return
+        if m.t < limit:
+            counts["stale"] += 1
+            return
+        if new_session:
+            self.sessions += 1
+            if echo is not None:
+                echo(f"link: robot {self.id} ({self.spec.component}) t = {t:.3f} s: new robot "
+                     f"session {m.session:#010x} (the robot restarted)")
+        self.accepted += 1
+        self.state, self.state_rx_ns = m, rx
+        queue = self.queue
+        if len(queue) >= QUEUE_MAX:
+            queue.popleft()
+            self.overflow += 1
+        queue.append(m)
+        self.one_way_ns(rx, m.sent_ns)     # both clocks < 2**63 (decode): fits in int64
 
 def connect(peers, t0, timeout, drain):
     """HELLO every peer (every 20 ms, simulated time *t0*) until each answered with a valid

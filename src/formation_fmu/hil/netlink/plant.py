@@ -1,7 +1,13 @@
 """A RobotPlant FMU as the robot of :class:`.robot.RobotSide` (:class:`FmuPlant`)."""
 import ctypes
+from pathlib import Path
 
+from ...errors import InputError
 from . import protocol as P
+
+
+class PlantError(InputError, ValueError):
+    """The plant refused its parameters (exit 2): the FMU's own message, its file's name."""
 
 
 class FmuPlant:
@@ -23,12 +29,26 @@ class FmuPlant:
     def __init__(self, fmu, parameters=None, name="robot", start_time=0.0):
         from ...cosim.host import Slave
         self.slave = Slave(fmu, name)
-        ints = {k for k, v in self.slave.types.items() if v in ("Integer", "Boolean")}
-        params = {k: (int(v) if k in ints else float(v)) for k, v in (parameters or {}).items()}
-        for k in params:
-            if k not in self.slave.vr:
-                raise ValueError(f"{fmu}: no variable {k!r}")
-        self.slave.initialize(start_time=start_time, parameters=params)
+        try:
+            ints = {k for k, v in self.slave.types.items() if v in ("Integer", "Boolean")}
+            params = {}
+            for k, v in (parameters or {}).items():
+                if k not in self.slave.vr:
+                    raise PlantError(f"no variable {k!r} in {Path(fmu).name}")
+                try:
+                    params[k] = int(v) if k in ints else float(v)
+                except (TypeError, ValueError):
+                    raise PlantError(f"{k} = {v!r}: not a number") from None
+            try:
+                self.slave.initialize(start_time=start_time, parameters=params)
+            except Exception as exc:         # fmpy's FMICallException: the FMU refused
+                said = [t for t in self.slave.texts("error") + self.slave.texts("fatal")
+                        if not t.startswith("Python exception")]
+                raise PlantError((said[0] if said else str(exc)) + f" ({Path(fmu).name})") \
+                    from None
+        except PlantError:
+            self.slave.fmu.freeInstance()
+            raise
         fn = self.slave.fmu._functions
         self._c = self.slave.fmu.component
         self._set, self._do, self._get = fn["fmi2SetReal"], fn["fmi2DoStep"], fn["fmi2GetReal"]

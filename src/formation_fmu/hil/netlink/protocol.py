@@ -25,8 +25,13 @@ offset      size   type   field         meaning
 
 A state is 108 bytes, a command 68.  :func:`decode` checks, in this order:
 length >= 4 and magic, version, kind and count, exact length, CRC, finite
-values; each failure is a :class:`ProtocolError` whose ``fault`` names the
-class counted by both sides (:data:`DECODE_FAULTS`).
+values, then every field's range (:data:`RANGES`: ``robot_id``, ``session`` and
+``seq`` not 0, ``sent_ns`` and ``echo_ns`` below 2**63, only the kind's flag bits,
+``|t|`` and every ``|value|`` at most 1e9); each failure is a :class:`ProtocolError`
+whose ``fault`` names the class counted by both sides (:data:`DECODE_FAULTS`).  A message
+that decodes has every field in range: a receiver may subtract two clocks (ns) in a
+signed 64-bit integer, and no value is beyond 1e9.  :func:`encode` refuses what
+:func:`decode` would (ValueError), so whatever one side sends the other can take.
 
 Examples
 --------
@@ -60,6 +65,17 @@ KIND_NAMES = {STATE: "state", COMMAND: "command"}
 #: zero torque because no command arrived within its own timeout.
 HELLO, SAFE_STOP, END, TIMEOUT = 1, 2, 4, 8
 FLAGS = {"hello": HELLO, "safe_stop": SAFE_STOP, "end": END, "timeout": TIMEOUT}
+#: The flag bits each kind may carry (a state flags END once the robot took the END).
+KIND_FLAGS = {STATE: TIMEOUT | END, COMMAND: HELLO | SAFE_STOP | END}
+#: The largest clock value [ns] of ``sent_ns`` and ``echo_ns``: a signed 64-bit integer's,
+#: so a difference of two fits in one (CLOCK_MONOTONIC reaches it after 292 years).
+MAX_NS = (1 << 63) - 1
+#: The largest ``|t|`` [s] and ``|value|`` (SI units) a message may carry.
+MAX_VALUE = 1e9
+#: Every integer and float field's range as :func:`decode` checks it (docs/hil.md).
+RANGES = {"robot_id": (1, 65535), "session": (1, 2**32 - 1), "seq": (1, 2**32 - 1),
+          "sent_ns": (0, MAX_NS), "echo_seq": (0, 2**32 - 1), "echo_ns": (0, MAX_NS),
+          "t": (-MAX_VALUE, MAX_VALUE), "values": (-MAX_VALUE, MAX_VALUE)}
 
 HEADER = struct.Struct("<4sBBHIIQIHHQd")
 CRC = struct.Struct("<I")
@@ -70,7 +86,7 @@ SIZE = {k: s.size + CRC.size for k, s in _BODY.items()}
 MAX_DATAGRAM = 2048
 #: Fault classes found by :func:`decode`.
 DECODE_FAULTS = ("truncated", "oversized", "bad_magic", "bad_version", "bad_kind", "bad_crc",
-                 "non_finite")
+                 "non_finite", "out_of_range")
 
 
 class ProtocolError(InputError, ValueError):
@@ -95,20 +111,27 @@ class Message(NamedTuple):
     values: Tuple[float, ...]
 
 
-def encode(kind, robot_id, session, seq, sent_ns, t, values, echo_seq=0, echo_ns=0, flags=0):
-    """One datagram of *kind* (:data:`STATE` or :data:`COMMAND`), CRC appended.
+def encode(kind, robot_id, session, seq, sent_ns, t, values, echo_seq=0, echo_ns=0, flags=0,
+           check=True):
+    """One datagram of *kind* (:data:`STATE` or :data:`COMMAND`), CRC appended (*check*
+    False: without the range checks, for a test's or a fuzzer's bad message).
 
     Raises
     ------
     struct.error
-        a field out of its range (e.g. ``robot_id`` > 65535, a negative ``seq``).
+        a field beyond its type (e.g. ``robot_id`` > 65535, a negative ``seq``).
     ValueError
-        the wrong number of values for *kind*.
+        the wrong number of values for *kind*; a field out of its range (:data:`RANGES`),
+        a flag the kind does not have, a value not finite.
     """
     body = _BODY[kind]
     if len(values) != len(VALUES[kind]):
         raise ValueError(f"a {KIND_NAMES[kind]} carries {len(VALUES[kind])} values, "
                          f"got {len(values)}")
+    bad = check and _out_of_range(kind, robot_id, session, seq, sent_ns, echo_seq, flags,
+                                  echo_ns, t, values)
+    if bad:
+        raise ValueError(f"{KIND_NAMES[kind]}: {bad}")
     buf = bytearray(SIZE[kind])
     body.pack_into(buf, 0, MAGIC, VERSION, kind, robot_id, session, seq, sent_ns, echo_seq,
                    flags, len(values), echo_ns, t, *values)
@@ -146,8 +169,45 @@ def decode(data):
     values = fields[12:]
     if not all(map(math.isfinite, values)) or not math.isfinite(fields[11]):
         raise ProtocolError("non_finite", f"t = {fields[11]!r}, values {values!r}")
+    if not (fields[3] and fields[4] and fields[5] and (fields[6] | fields[10]) <= MAX_NS
+            and not fields[8] & ~KIND_FLAGS[kind] and abs(fields[11]) <= MAX_VALUE
+            and max(map(abs, values)) <= MAX_VALUE):         # in one test when all is well
+        raise ProtocolError("out_of_range", _out_of_range(
+            kind, fields[3], fields[4], fields[5], fields[6], fields[7], fields[8], fields[10],
+            fields[11], values))
     return Message(kind, fields[3], fields[4], fields[5], fields[6], fields[7], fields[8],
                    fields[10], fields[11], values)
+
+
+def clip(values):
+    """*values* within +-:data:`MAX_VALUE` (NaN as 0.0): what a sender sends of a value a
+    message cannot carry (a diverged plant, a controller's torque beyond 1e9 N.m that the
+    robot clamps anyway).  The same tuple when every value is in range (the common case).
+
+    >>> clip((1.0, -2e9, float("nan")))
+    (1.0, -1000000000.0, 0.0)
+    """
+    if max(map(abs, values)) <= MAX_VALUE and all(map(math.isfinite, values)):
+        return values
+    return tuple(0.0 if v != v else math.copysign(min(abs(v), MAX_VALUE), v) for v in values)
+
+
+def _out_of_range(kind, robot_id, session, seq, sent_ns, echo_seq, flags, echo_ns, t, values):
+    """What is out of range (:data:`RANGES`, :data:`KIND_FLAGS`), or None; finite values."""
+    if robot_id and session and seq and (sent_ns | echo_ns) <= MAX_NS \
+            and not flags & ~KIND_FLAGS[kind] and abs(t) <= MAX_VALUE \
+            and max(map(abs, values)) <= MAX_VALUE and all(map(math.isfinite, values)):
+        return None
+    if not all(map(math.isfinite, values)) or not math.isfinite(t):
+        return f"t = {t!r}, values {values!r}: not finite"
+    if not robot_id or not session or not seq:
+        name = "robot_id" if not robot_id else "session" if not session else "seq"
+        return f"{name} 0 (reserved: 1 .. {RANGES[name][1]})"
+    if not (0 <= sent_ns <= MAX_NS and 0 <= echo_ns <= MAX_NS):
+        return f"sent_ns {sent_ns}, echo_ns {echo_ns}: a clock in 0 .. 2**63 - 1 ns"
+    if flags & ~KIND_FLAGS[kind]:
+        return f"flags {flags:#06x}: a {KIND_NAMES[kind]} has only {KIND_FLAGS[kind]:#06x}"
+    return f"t = {t!r} or a value of {values!r} beyond +-{MAX_VALUE:g}"
 
 
 def parse_address(text, what="address"):
@@ -210,7 +270,9 @@ class SeqTracker:
             self.session, self.first, self.last, self.mask, self.distinct = session, seq, seq, 1, 1
             return "new"
         if seq > self.last:
-            self.mask = ((self.mask << (seq - self.last)) | 1) & ((1 << self.WINDOW) - 1)
+            jump = seq - self.last       # a jump of 2**32 shifts nothing 4e9 bits (500 MB)
+            self.mask = ((self.mask << jump) | 1) & ((1 << self.WINDOW) - 1) \
+                if jump < self.WINDOW else 1
             self.last = seq
             self.distinct += 1
             return "new"

@@ -22,6 +22,12 @@ The loop, paced by the robot's own clock at one tick per step ``h``:
    advance the plant by ``h``;
 3. a tick found past its due time is *late* (counted; due times never move).
 
+What it takes is :class:`.inbox.Inbox`'s: every datagram in exactly one class, the
+torques clamped to ``torque_limit`` (counted), at most :data:`.inbox.PENDING_MAX`
+commands waiting.  A tick whose own command (dated by the tick, within half a step) had
+not arrived applies the previous one (``ticks_held``); a command that arrives after its
+tick is never applied out of order (``commands_late``: skipped for the newer one).
+
 The robot's round trip is ``now - echo_ns`` at the arrival of a command whose
 ``echo_seq`` names a state this robot sent: from sending a state to receiving
 the command computed from it, on the robot's own clock (the arrival is the kernel's
@@ -32,20 +38,17 @@ import json
 import math
 import select
 import socket
-import struct
-import sys
 import time
-from array import array
 from collections import deque
 
 from . import protocol as P
+from .inbox import SO_TIMESTAMPNS, Inbox, age_ns as _age_ns  # noqa: F401 (their old place)
 from .plant import FmuPlant  # noqa: F401 (its old place)
-from .timing import MAX_SAMPLES, new_session, quiet_gc, udp_socket
+from .timing import new_session, quiet_gc, udp_socket
 
-#: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS, not in Python's socket module): the kernel
-#: stamps each datagram's arrival (CLOCK_REALTIME, struct timespec).  None elsewhere.
-SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswith("linux")
-                         else None)
+#: [N.m] the default torque limit of a robot: over 4 times the largest torque of the paper's
+#: run (1.16 N.m); a command beyond it is applied clamped to it (docs/hil.md).
+TORQUE_LIMIT = 5.0
 
 
 class RobotSide:
@@ -68,22 +71,26 @@ class RobotSide:
     spin : float
         [s] before each tick spent spinning on the clock instead of sleeping in
         ``select`` (0 .. h/2; bounded: at most *spin* per tick).
+    torque_limit : float
+        [N.m] the largest torque applied (> 0, finite; default :data:`TORQUE_LIMIT`).
     """
 
     def __init__(self, robot_id, plant, bind=("127.0.0.1", 0), step_size=1e-3, timeout=0.05,
-                 echo=print, spin=0.0):
+                 echo=print, spin=0.0, torque_limit=TORQUE_LIMIT):
         if not 1 <= robot_id <= 65535:
             raise ValueError(f"robot id {robot_id!r} must be in 1 .. 65535")
-        if not (step_size > 0 and math.isfinite(step_size)):
-            raise ValueError(f"step size {step_size!r} s must be a finite number > 0")
-        if not (timeout > 0 and math.isfinite(timeout)):
-            raise ValueError(f"timeout {timeout!r} s must be a finite number > 0")
+        for name, v in (("step size", step_size), ("timeout", timeout),
+                        ("torque limit", torque_limit)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+                    not (v > 0 and math.isfinite(v)):
+                raise ValueError(f"{name} {v!r} must be a finite number > 0")
         if isinstance(spin, bool) or not isinstance(spin, (int, float)) or \
                 not 0 <= spin <= 0.5 * step_size:
             raise ValueError(f"spin {spin!r} s must be a number in 0 .. half the step size "
                              f"{0.5 * step_size:g} s")
         self.spin = float(spin)
         self.id, self.plant, self.h, self.timeout = robot_id, plant, step_size, timeout
+        self.torque_limit = float(torque_limit)
         self.echo = echo
         self.sock = udp_socket(bind)
         self.address = self.sock.getsockname()
@@ -92,137 +99,40 @@ class RobotSide:
             self._stamps = socket.CMSG_SPACE(16)
         except (TypeError, OSError):
             self._stamps = 0
-        self._starting = False           # idle -> running: arrivals of the commands kept
-        self._arrived = {}               # seq -> arrival (perf_counter) while starting
-        self._hello = None               # (session, t) of the last HELLO answered
         self.start_delay = None          # [s] from its arrival to the robot taking it
         self.session = new_session()
         self.seq = 0
         self.buf = bytearray(P.MAX_DATAGRAM)
-        self.counts = dict.fromkeys(P.DECODE_FAULTS + (
-            "foreign_id", "foreign_session", "duplicate", "out_of_order", "lost"), 0)
-        self.received = self.accepted = self.sent = self.hellos = self.send_errors = 0
+        self.sent = self.send_errors = 0
         self.transitions = []
-        self.rtt_ns = array("q")
-        self.rtt_count = 0
-        self.ticks = self.late = 0
+        self.ticks = self.late = self.ticks_held = self.commands_late = 0
         self.max_lateness = 0.0
         self.trace = deque(maxlen=600_000)
         self.stop_requested = False
         self._once = False
-        self._rebase = False
-        # link state
-        self.peer = None
-        self.ctl_session = None
-        self.ended_session = None        # the controller session whose END was taken
-        self.track = P.SeqTracker()
         self.cmd = None                  # the command applied (Message)
-        self.pending = deque()           # accepted commands for later ticks (t ascending)
-        self.cmd_wall = None             # its arrival, perf_counter [s]
-        self.rtt_seen = 0                # highest echo_seq already counted
         self.running = False
-        self.ended = False
         self.mode = "idle"
         self.wall0 = None
+        self.inbox = Inbox(self)
 
     # -- messages ---------------------------------------------------------------------
     def _send_state(self, t, flags):
         self.seq += 1
-        cmd = self.pending[-1] if self.pending else self.cmd
+        pending = self.inbox.pending
+        cmd = pending[-1] if pending else self.cmd
         msg = P.encode(P.STATE, self.id, self.session, self.seq, time.monotonic_ns(), t,
-                       self.plant.state(), echo_seq=cmd.seq if cmd else 0,
+                       P.clip(self.plant.state()), echo_seq=cmd.seq if cmd else 0,
                        echo_ns=cmd.sent_ns if cmd else 0, flags=flags)
         try:
-            self.sock.sendto(msg, self.peer)
+            self.sock.sendto(msg, self.inbox.peer)
             self.sent += 1
         except OSError:          # no route, buffer full: the controller sees a gap
             self.send_errors += 1
 
     def _drain(self, now):
         """Take every waiting datagram; return the first command that starts an idle robot."""
-        start = None
-        stamps, anc = self._stamps, ()
-        while True:
-            try:
-                if stamps:               # with the kernel's arrival time stamp
-                    n, anc, _, addr = self.sock.recvmsg_into([self.buf], stamps)
-                else:
-                    n, addr = self.sock.recvfrom_into(self.buf)
-            except (BlockingIOError, InterruptedError):
-                return start
-            except OSError:
-                continue
-            self.received += 1
-            try:
-                m = P.decode(memoryview(self.buf)[:n])
-            except P.ProtocolError as exc:
-                self.counts[exc.fault] += 1
-                continue
-            if m.robot_id != self.id:
-                self.counts["foreign_id"] += 1
-                continue
-            if m.kind != P.COMMAND:
-                self.counts["bad_kind"] += 1
-                continue
-            if m.flags & P.HELLO:
-                if not self.running or m.session == self.ctl_session:
-                    self.hellos += 1
-                    self._hello = (m.session, m.t)
-                    self.peer = addr
-                    self._send_state(m.t if not self.running else self._t(), 0)
-                continue
-            if m.flags & P.END and not self.running:
-                continue                 # the end of a run that never started here
-            if m.session != self.ctl_session:
-                if not self.running and m.session == self.ended_session:
-                    verdict = self.track.classify(m.session, m.seq)   # older than the END:
-                    self.counts["duplicate" if verdict == "duplicate" else "out_of_order"] += 1
-                    continue                     # a late datagram of the run that ended
-                if self.ctl_session is not None and self.running and \
-                        now - self.cmd_wall <= self.timeout:
-                    self.counts["foreign_session"] += 1     # another controller, ours is alive
-                    continue
-                if start is None and not self.running:
-                    start = m
-                    self._starting = True
-                self._lock(m, addr, now, anc)
-                continue
-            verdict = self.track.classify(m.session, m.seq)
-            if verdict != "new":
-                self.counts[verdict] += 1
-                continue
-            self._take(m, addr, now, anc)
-        return start
-
-    def _lock(self, m, addr, now, anc=()):
-        """Follow controller session ``m.session`` from command *m* on."""
-        if self.running:                  # a new controller: its time from the next tick on
-            self._log(f"new controller session {m.session:#010x} from {addr[0]}:{addr[1]}")
-        self._rebase = True
-        self.pending.clear()
-        self.ctl_session = m.session
-        self.rtt_seen = 0
-        self.track.classify(m.session, m.seq)
-        self._take(m, addr, now, anc)
-
-    def _take(self, m, addr, now, anc):
-        if self._starting:
-            age = _age_ns(anc)
-            if age is not None:
-                self._arrived[m.seq] = time.perf_counter() - age * 1e-9
-        self.accepted += 1
-        self.cmd_wall, self.peer = now, addr
-        self.pending.append(m)
-        if self.cmd is None:
-            self.cmd = m
-        if m.echo_seq > self.rtt_seen and m.echo_ns:
-            self.rtt_seen = m.echo_seq
-            self.rtt_count += 1
-            if len(self.rtt_ns) < MAX_SAMPLES:
-                age = _age_ns(anc)    # measured to the arrival, not to when we read it
-                self.rtt_ns.append(time.monotonic_ns() - (age or 0) - m.echo_ns)
-        if m.flags & P.END:
-            self.ended = True
+        return self.inbox.drain(self.sock, self.buf, self._stamps, now)
 
     def _t(self):
         return self.t_base + (self.j - self.j_base) * self.h
@@ -270,37 +180,21 @@ class RobotSide:
         return self.report()
 
     def _start(self, m):
-        self.running, self.ended = True, False
+        self.running, self.inbox.ended = True, False
         self.a0 = time.perf_counter()
         self.j = self.j_start = self.j_base = 0
         self.t_base = m.t
-        self._set_mode("commanded", f"first command from {self.peer[0]}:{self.peer[1]}")
+        peer = self.inbox.peer
+        self._set_mode("commanded", f"first command from {peer[0]}:{peer[1]}")
 
     def _take_time(self):
-        """Take the controller's time.  The start of a run (the first command carries
-        the time of the HELLO this robot answered): that command's time, the ticks
-        counted from its arrival (the kernel's stamp), the ticks due since then at once,
-        each with its own command, so the plant's time is t.  Else (a robot started
-        during a run, a new controller session): the oldest waiting command sent
-        together with the newest (within half a step), not one that waited in the
-        socket while this robot was starting (older by whole steps), from its arrival.
-        A robot woken late thus does not run behind the controller's points for the
-        whole run (its states would all come after their deadline)."""
-        self._rebase = False
-        pending = self.pending
-        first = pending[0]
-        if not (self._starting and self._hello == (first.session, first.t)):
-            newest = pending[-1]
-            while newest.sent_ns - pending[0].sent_ns > 0.5 * self.h * 1e9:
-                pending.popleft()
-        self.j_base, self.t_base = self.j, pending[0].t
-        if self._starting:               # the ticks' grid from that command's arrival
-            arrival = self._arrived.get(pending[0].seq)
-            if arrival is not None and 0.0 <= self.a0 - arrival < 0.5:
-                self.start_delay = self.a0 - arrival
-                self.a0 = arrival
-            self._starting = False
-            self._arrived.clear()
+        """Take the controller's time (:meth:`.inbox.Inbox.take_time`): from the next tick
+        on, its command's time; at the start of a run the ticks' grid from its arrival."""
+        t, arrival = self.inbox.take_time()
+        self.j_base, self.t_base = self.j, t
+        if arrival is not None and 0.0 <= self.a0 - arrival < 0.5:
+            self.start_delay = self.a0 - arrival
+            self.a0 = arrival
 
     def _tick(self, now):
         """One tick; False when the run is over (*once*)."""
@@ -309,39 +203,53 @@ class RobotSide:
             self.late += 1
             self.max_lateness = max(self.max_lateness, now - due)
         self._drain(now)
-        if self._rebase and self.pending:
+        inbox = self.inbox
+        if inbox.rebase and inbox.pending:
             self._take_time()
         self.ticks += 1
         flags = 0
-        if self.ended:
+        t = self._t()
+        if inbox.ended:
             tau = (0.0, 0.0)
             self._set_mode("ended", "END from the controller: zero torque")
             flags = P.END
-        elif now - self.cmd_wall > self.timeout:
+        elif now - inbox.cmd_wall > self.timeout:
             tau = (0.0, 0.0)
-            self._set_mode("timeout", f"no command for {now - self.cmd_wall:.4f} s "
+            self._set_mode("timeout", f"no command for {now - inbox.cmd_wall:.4f} s "
                            f"(timeout {self.timeout:g} s): zero torque")
             flags = P.TIMEOUT
         else:
-            t = self._t() + 1e-9 * self.h
-            pending = self.pending
-            while pending and pending[0].t <= t:       # the newest command due by now
-                self.cmd = pending.popleft()
+            self._due_command(t)
             tau = self.cmd.values
             self._set_mode("commanded", "commands again")
-        t = self._t()
         self._send_state(t, flags)
         self.plant.apply(*tau)
         self.trace.append((t, tau[0], tau[1], self.cmd.seq, self.cmd.t, flags))
         self.plant.advance(self.h)
         self.j += 1
-        if self.ended or flags:
+        if inbox.ended or flags:
             if self._once:
                 return False
-            if self.ended:
+            if inbox.ended:
                 self.running = False        # idle: wait for the next controller
-                self.ended_session, self.ctl_session = self.ctl_session, None
+                inbox.ended_session, inbox.ctl_session = inbox.ctl_session, None
         return True
+
+    def _due_command(self, t):
+        """The command of the tick at *t* (dated within half a step of it) becomes the one
+        applied; without one the previous is held (``ticks_held``).  A command dated
+        before that, found only now, came after its tick: never applied out of order
+        (``commands_late``)."""
+        pending, half = self.inbox.pending, 0.5 * self.h
+        own = False
+        while pending and pending[0].t <= t + half:
+            m = pending.popleft()
+            if m.t < t - half and m is not self.cmd:
+                self.commands_late += 1
+            else:
+                self.cmd, own = m, True
+        if not own:
+            self.ticks_held += 1
 
     def _wait(self, target):
         """Until *target*: without :attr:`spin` sleep in select() and read what arrives (the
@@ -373,37 +281,30 @@ class RobotSide:
     def report(self):
         """Counts, transitions, round-trip statistics and tick lateness, as plain data."""
         from .stats import describe_ns
+        inbox = self.inbox
         return {"robot_id": self.id, "address": f"udp://{self.address[0]}:{self.address[1]}",
                 "session": self.session, "start_delay": self.start_delay, "ticks": self.ticks,
-                "ticks_late": self.late,
-                "max_lateness": self.max_lateness, "received": self.received,
-                "accepted": self.accepted, "sent": self.sent, "hellos": self.hellos,
-                "send_errors": self.send_errors, "seq_sent": self.seq,
-                "faults": {**self.counts, "lost": self.track.lost},
-                "seq_first": self.track.first, "seq_last": self.track.last, "transitions": self.transitions,
-                "round_trip": describe_ns(self.rtt_ns, self.rtt_count)}
+                "ticks_late": self.late, "ticks_held": self.ticks_held,
+                "commands_late": self.commands_late, "torque_limit": self.torque_limit,
+                "max_lateness": self.max_lateness, **inbox.report(), "sent": self.sent,
+                "send_errors": self.send_errors,
+                "seq_sent": self.seq, "transitions": self.transitions,
+                "round_trip": describe_ns(inbox.rtt_ns, inbox.rtt_count)}
 
     def write_trace(self, path):
         """CSV of every tick kept: t [s], tau_l, tau_r [N.m] applied, command seq, flags."""
-        with open(path, "w") as f:
-            f.write("t,tau_l,tau_r,command_seq,command_t,flags\n")
-            for row in self.trace:
-                f.write("%r,%r,%r,%d,%r,%d\n" % row)
-
-
-def _age_ns(ancillary):
-    """[ns] since the datagram arrived, from its SO_TIMESTAMPNS stamp (CLOCK_REALTIME, so only
-    differences to the real-time clock now are used), or None without a sane stamp."""
-    for level, kind, data in ancillary:
-        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(data) >= 16:
-            sec, nsec = struct.unpack_from("@qq", data)
-            age = time.time_ns() - (sec * 1_000_000_000 + nsec)
-            return age if 0 <= age < 1_000_000_000 else None
-    return None
-
+        write_trace(self.trace, path)
 
 def dump(report, path):
     """Write a report (plain data) as JSON."""
     with open(path, "w") as f:
         json.dump(report, f, indent=2)
         f.write("\n")
+
+
+def write_trace(trace, path):
+    """*trace* rows (t, tau_l, tau_r, command seq, command t, flags) as CSV at *path*."""
+    with open(path, "w") as f:
+        f.write("t,tau_l,tau_r,command_seq,command_t,flags\n")
+        for row in trace:
+            f.write("%r,%r,%r,%d,%r,%d\n" % row)

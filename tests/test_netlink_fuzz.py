@@ -1,0 +1,346 @@
+"""The robot link's decoder and both sides' receive under hostile datagrams (issue 20: R1, R2,
+R3, R6): every integer field of every message through its extremes, every float through
+NaN, infinities and huge values, with a valid CRC so that the checks after it are reached.
+
+The rules: :func:`protocol.decode` returns a message whose every field is in range or raises
+``ProtocolError`` naming one class, never anything else; a robot (``Inbox.handle`` and its
+tick) and the controller side (``Peer.handle``) never raise on a datagram, count each one
+in exactly one class, keep their queues bounded, and a robot never applies a torque beyond
+its limit.  No timing: the receive rules are driven directly, sockets only as addresses.
+"""
+import math
+import socket
+import struct
+import zlib
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from formation_fmu.hil.netlink import protocol as P
+from formation_fmu.hil.netlink.inbox import DROPS, PENDING_MAX
+from formation_fmu.hil.netlink.peer import FAULTS, QUEUE_MAX, Peer
+from formation_fmu.hil.netlink.plan import RobotSpec
+from formation_fmu.hil.netlink.robot import RobotSide
+
+HEAD = struct.Struct("<4sBBHIIQIHHQd")
+SETTINGS = settings(max_examples=300, deadline=None, derandomize=True,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+def _extremes(bits):
+    top = (1 << bits) - 1
+    return st.one_of(st.sampled_from([0, 1, 2, top - 1, top, top >> 1, (top >> 1) + 1]),
+                     st.integers(0, top))
+
+
+U8, U16, U32, U64 = (_extremes(b) for b in (8, 16, 32, 64))
+FLOATS = st.one_of(st.sampled_from([0.0, -0.0, math.nan, math.inf, -math.inf, 1e300, -1e300,
+                                    P.MAX_VALUE, -P.MAX_VALUE, math.nextafter(P.MAX_VALUE, 2e9),
+                                    5e-324, 1e6, -1e6, 5.0, -5.0]),
+                   st.floats(allow_nan=True, allow_infinity=True))
+
+
+def raw(kind, robot_id, session, seq, sent_ns, echo_seq, flags, echo_ns, t, values,
+        version=P.VERSION, count=None, magic=P.MAGIC, crc=True):
+    """A datagram of any field values (no range check), its CRC right unless *crc* False."""
+    body = HEAD.pack(magic, version, kind, robot_id, session, seq, sent_ns, echo_seq, flags,
+                     len(values) if count is None else count, echo_ns, t) + \
+        struct.pack("<%dd" % len(values), *values)
+    return body + struct.pack("<I", zlib.crc32(body) ^ (0 if crc else 1))
+
+
+@st.composite
+def datagrams(draw, kind=None, robot_id=None, session=None):
+    """Datagrams with every field drawn through its extremes; mostly of the right version,
+    kind, count and CRC (so the checks after those are reached), some not, some cut or
+    grown."""
+    k = kind if kind is not None else draw(st.sampled_from([P.STATE, P.COMMAND, P.STATE,
+                                                            P.COMMAND, 0, 3, 255]))
+    n = len(P.VALUES.get(k, ())) or draw(st.integers(0, 8))
+    values = tuple(draw(st.lists(FLOATS, min_size=n, max_size=n)))
+    fields = dict(
+        robot_id=robot_id if robot_id is not None else draw(U16),
+        session=session if session is not None else draw(U32),
+        seq=draw(U32), sent_ns=draw(U64), echo_seq=draw(U32), flags=draw(U16),
+        echo_ns=draw(U64), t=draw(FLOATS), values=values)
+    odd = draw(st.integers(0, 19))
+    extra = {}
+    if odd == 0:
+        extra["version"] = draw(U8)
+    elif odd == 1:
+        extra["count"] = draw(U16)
+    elif odd == 2:
+        extra["crc"] = False
+    elif odd == 3:
+        extra["magic"] = draw(st.binary(min_size=4, max_size=4))
+    data = raw(k, **fields, **extra)
+    if odd == 4:
+        data = data[:draw(st.integers(0, len(data) - 1))]
+    elif odd == 5:
+        data += draw(st.binary(min_size=1, max_size=64))
+    return data
+
+
+def _in_range(m):
+    for name, (lo, hi) in P.RANGES.items():
+        for v in (m.values if name == "values" else (getattr(m, name),)):
+            assert lo <= v <= hi, (name, v)
+    assert not m.flags & ~P.KIND_FLAGS[m.kind]
+    assert all(math.isfinite(v) for v in m.values) and math.isfinite(m.t)
+
+
+@SETTINGS
+@given(datagrams())
+def test_decode_takes_only_messages_in_range_and_names_every_fault(data):
+    try:
+        m = P.decode(data)
+    except P.ProtocolError as exc:
+        assert exc.fault in P.DECODE_FAULTS
+        return
+    _in_range(m)
+    assert P.encode(m.kind, m.robot_id, m.session, m.seq, m.sent_ns, m.t, m.values,
+                    m.echo_seq, m.echo_ns, m.flags) == bytes(data)     # and it re-encodes
+
+
+@SETTINGS
+@given(st.binary(max_size=300))
+def test_decode_of_any_bytes_is_a_message_or_a_named_fault(data):
+    try:
+        _in_range(P.decode(data))
+    except P.ProtocolError as exc:
+        assert exc.fault in P.DECODE_FAULTS
+
+
+@SETTINGS
+@given(st.sampled_from([P.STATE, P.COMMAND]), U16, U32, U32, U64, U32, U16, U64, FLOATS,
+       st.data())
+def test_encode_refuses_exactly_what_decode_refuses(kind, rid, sess, seq, sent, eseq, flags,
+                                                    ens, t, data):
+    values = tuple(data.draw(st.lists(FLOATS, min_size=len(P.VALUES[kind]),
+                                      max_size=len(P.VALUES[kind]))))
+    try:
+        out = P.encode(kind, rid, sess, seq, sent, t, values, eseq, ens, flags)
+    except ValueError:
+        with pytest.raises(P.ProtocolError):
+            P.decode(raw(kind, rid, sess, seq, sent, eseq, flags, ens, t, values))
+        return
+    assert P.decode(out).values == values
+
+
+@pytest.mark.parametrize("field, value", [
+    ("robot_id", 0), ("session", 0), ("seq", 0), ("sent_ns", 2**63), ("sent_ns", 2**64 - 1),
+    ("echo_ns", 2**63), ("echo_ns", 2**64 - 1), ("flags", 0x10), ("flags", 0xFFFF),
+    ("t", 1e300), ("t", -2e9), ("values", (1e300, 0.0)), ("values", (0.0, -1.5e9)),
+])
+def test_each_field_out_of_range_is_refused(field, value):
+    good = dict(kind=P.COMMAND, robot_id=1, session=7, seq=3, sent_ns=10, echo_seq=1,
+                flags=0, echo_ns=5, t=0.5, values=(0.1, 0.2))
+    with pytest.raises(P.ProtocolError) as info:
+        P.decode(raw(**{**good, field: value}))
+    assert info.value.fault == "out_of_range"
+    assert P.decode(raw(**good)).seq == 3
+
+
+def test_a_jump_of_the_sequence_number_costs_no_memory():
+    """seq 1 then 2**32 - 1: the window's mask is not shifted by 4e9 bits (500 MB)."""
+    s = P.SeqTracker()
+    assert [s.classify(1, q) for q in (1, 2**32 - 1, 2**32 - 2)] == ["new", "new", "out_of_order"]
+    assert s.mask.bit_length() <= P.SeqTracker.WINDOW
+
+
+def test_clip():
+    assert P.clip((1.0, 2.0)) == (1.0, 2.0)
+    assert P.clip((math.inf, -math.inf, math.nan, -3e9)) == (1e9, -1e9, 0.0, -1e9)
+
+
+# -- the robot side ---------------------------------------------------------------------------
+class RailPlant:
+    """A plant without an FMU: moves at the torque it is given; keeps every torque applied."""
+
+    def __init__(self):
+        self.s = [0.0] * 7
+        self.applied = []
+
+    def state(self):
+        return tuple(self.s)
+
+    def apply(self, tau_l, tau_r):
+        self.applied.append((tau_l, tau_r))
+        self.s[3] = tau_l + tau_r
+
+    def advance(self, h):
+        self.s[0] += self.s[3] * h
+
+
+@pytest.fixture
+def robot():
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)   # where its states go, unread
+    sink.bind(("127.0.0.1", 0))
+    r = RobotSide(1, RailPlant(), step_size=1e-3, timeout=1e9, echo=None, torque_limit=5.0)
+    r.sink = sink.getsockname()
+    yield r
+    r.sock.close()
+    sink.close()
+
+
+def _check_robot(r):
+    inbox = r.inbox
+    assert inbox.received == inbox.accepted + inbox.hellos + sum(inbox.counts.values())
+    assert set(inbox.counts) == set(DROPS)
+    assert len(inbox.pending) <= PENDING_MAX
+    assert all(abs(a) <= r.torque_limit and abs(b) <= r.torque_limit
+               for a, b in r.plant.applied)
+    assert all(math.isfinite(v) for v in r.plant.state())
+    rep = r.report()                                    # plain data, every count in it
+    assert rep["faults"]["lost"] >= 0 and len(inbox.rtt_ns) <= inbox.rtt_count
+
+
+def _start(r, session=9):
+    """An HELLO and the first command of controller *session*: the robot runs."""
+    r.inbox.handle(P.encode(P.COMMAND, 1, session, 1, 1, 0.0, (0.0, 0.0), flags=P.HELLO),
+                   r.sink, 0.0)
+    first = r.inbox.handle(P.encode(P.COMMAND, 1, session, 2, 2, 0.0, (1.0, 1.0)), r.sink, 0.0)
+    assert first is not None
+    r.wall0 = 0.0
+    r._start(first)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(st.lists(st.one_of(datagrams(), datagrams(kind=P.COMMAND, robot_id=1),
+                          datagrams(kind=P.COMMAND, robot_id=1, session=9)),
+                min_size=1, max_size=60),
+       st.lists(st.booleans(), min_size=60, max_size=60))
+def test_a_robot_never_fails_on_a_datagram(robot, data, ticks):
+    """Idle and running, every datagram counted once; a tick after any of them works."""
+    r = robot
+    for i, d in enumerate(data):
+        if i == len(data) // 3 and not r.running:
+            _start(r)
+        first = r.inbox.handle(d, r.sink, 0.001 * i)
+        if first is not None and not r.running:
+            r.wall0 = 0.0
+            r._start(first)
+        if r.running and ticks[i]:
+            r._tick(0.001 * i)
+    _check_robot(r)
+
+
+def test_r1_a_forged_echo_does_not_kill_the_robot(robot):
+    """echo_seq 1, echo_ns 2**64 - 1 (killed the robot: array('q') overflow): refused; an echo
+    in range but of the future or of a state never sent: no round-trip sample."""
+    r = robot
+    _start(r)
+    r._tick(0.0)
+    bad = raw(P.COMMAND, 1, 9, 3, 3, 1, 0, 2**64 - 1, 0.001, (0.0, 0.0))
+    r.inbox.handle(bad, r.sink, 0.001)
+    assert r.inbox.counts["out_of_range"] == 1
+    for seq, echo_seq, echo_ns in ((4, 1, P.MAX_NS), (5, 2**32 - 1, 1)):
+        r.inbox.handle(P.encode(P.COMMAND, 1, 9, seq, 4, 0.001, (0.0, 0.0), echo_seq, echo_ns),
+                       r.sink, 0.001)
+    assert all(0 <= v for v in r.inbox.rtt_ns)
+    r._tick(0.001)
+    _check_robot(r)
+
+
+def test_r3_a_robot_clamps_every_torque_to_its_limit_and_counts_it(robot):
+    r = robot
+    _start(r)
+    for j, tau in enumerate([(1e6, -1e6), (3.0, -7.0), (P.MAX_VALUE, 1.0), (2.0, 2.0)], 1):
+        r.inbox.handle(P.encode(P.COMMAND, 1, 9, 2 + j, 10 + j, j * 1e-3, tau), r.sink, 0.0)
+    r.inbox.handle(raw(P.COMMAND, 1, 9, 7, 20, 0, 0, 0, 0.005, (1e300, 0.0)), r.sink, 0.0)
+    for _ in range(6):
+        r._tick(0.0)
+    assert r.plant.applied[:5] == [(1.0, 1.0), (5.0, -5.0), (3.0, -5.0), (5.0, 1.0), (2.0, 2.0)]
+    assert r.inbox.clamped == 3 and r.inbox.counts["out_of_range"] == 1
+    _check_robot(r)
+
+
+def test_r6_the_queue_of_pending_commands_is_bounded(robot):
+    """200k commands dated far ahead (+75 MB before): refused as early; within the window the
+    queue stops at PENDING_MAX, the rest counted."""
+    r = robot
+    _start(r)
+    for seq in range(3, 3003):
+        r.inbox.handle(P.encode(P.COMMAND, 1, 9, seq, seq, 1e8, (0.0, 0.0)), r.sink, 0.0)
+    assert r.inbox.counts["early"] == 3000 and len(r.inbox.pending) <= 1
+    for seq in range(3003, 6003):
+        r.inbox.handle(P.encode(P.COMMAND, 1, 9, seq, seq, 0.5 * (seq - 3003) * 1e-4,
+                                (0.0, 0.0)), r.sink, 0.0)
+    assert len(r.inbox.pending) == PENDING_MAX
+    assert r.inbox.counts["queue_full"] == 3000 - PENDING_MAX + 1
+    _check_robot(r)
+
+
+def test_late_commands_are_never_applied_out_of_order(robot):
+    """The command of tick 2 arrives after tick 2: tick 2 holds tick 1's, tick 3 takes its own;
+    the late one is counted, never applied."""
+    r = robot
+    _start(r)
+    r._tick(0.0)                                           # tick 0: the first command (1, 1)
+    r.inbox.handle(P.encode(P.COMMAND, 1, 9, 3, 3, 0.001, (2.0, 2.0)), r.sink, 0.0)
+    r._tick(0.0)                                           # tick 1: its own
+    r._tick(0.0)                                           # tick 2: none: hold
+    for seq, t, tau in ((4, 0.002, (3.0, 3.0)), (5, 0.003, (4.0, 4.0))):
+        r.inbox.handle(P.encode(P.COMMAND, 1, 9, seq, seq, t, tau), r.sink, 0.0)
+    r._tick(0.0)                                           # tick 3
+    assert r.plant.applied == [(1.0, 1.0), (2.0, 2.0), (2.0, 2.0), (4.0, 4.0)]
+    assert (r.ticks_held, r.commands_late) == (1, 1)
+
+
+# -- the controller side ----------------------------------------------------------------------
+@pytest.fixture
+def peer():
+    p = Peer(RobotSpec("udp://127.0.0.1:9", ("127.0.0.1", 9), 1, "follower1"), "127.0.0.1",
+             1000, 0)
+    p.session = 5
+    yield p
+    p.sock.close()
+
+
+@settings(max_examples=100, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(st.one_of(datagrams(), datagrams(kind=P.STATE, robot_id=1)),
+                          st.booleans()), min_size=1, max_size=80))
+def test_the_controller_side_never_fails_on_a_datagram(peer, data):
+    p = peer
+    for i, (d, ours) in enumerate(data):
+        p.handle(d, p.addr if ours else ("127.0.0.1", 10), 10**9 + i, 0.001 * i, -1.0)
+    assert p.received == p.accepted + sum(v for k, v in p.counts.items() if k != "lost")
+    assert set(p.counts) == set(FAULTS) and p.lost >= 0 and len(p.queue) <= QUEUE_MAX
+    for m in p.queue:
+        _in_range(m)
+    stats = p.one_way_stats()                 # R2: sent_ns >= 2**63 overflowed int64 here
+    assert stats["count"] == p.accepted if "count" in stats else True
+
+
+def test_r2_a_state_from_the_far_future_of_the_clock_is_refused(peer):
+    p = peer
+    for sent in (2**63, 2**64 - 1):
+        p.handle(raw(P.STATE, 1, 3, 1, sent, 0, 0, 0, 0.0, (0.0,) * 7), p.addr, 10**9, 0.0, -1.0)
+    p.handle(raw(P.STATE, 1, 3, 2, P.MAX_NS, 0, 0, 0, 0.0, (0.0,) * 7), p.addr, 0, 0.0, -1.0)
+    assert p.counts["out_of_range"] == 2 and p.accepted == 1
+    assert p.one_way_block[0] == -P.MAX_NS
+    p.one_way_stats()
+
+
+def test_the_controller_queue_is_bounded_and_counts_what_it_drops(peer):
+    p = peer
+    for seq in range(1, QUEUE_MAX + 11):
+        p.handle(P.encode(P.STATE, 1, 3, seq, seq, seq * 1e-3, (0.0,) * 7), p.addr, 0, 0.0,
+                 -1.0)
+    assert len(p.queue) == QUEUE_MAX and p.overflow == 10 and p.accepted == QUEUE_MAX + 10
+
+
+def test_a_malformed_datagram_is_counted_once_not_also_lost(peer):
+    """seq 2 arrives with a bad CRC: counted bad_crc, and not lost as well (it arrived)."""
+    p = peer
+    good = [P.encode(P.STATE, 1, 3, q, q, q * 1e-3, (0.0,) * 7) for q in (1, 2, 3, 4)]
+    spoilt = bytearray(good[1])
+    spoilt[60] ^= 1
+    for d in (good[0], bytes(spoilt), good[3]):       # seq 3 never arrives: lost
+        p.handle(d, p.addr, 0, 0.0, -1.0)
+    assert p.counts["bad_crc"] == 1 and p.lost == 1 and p.track.lost == 2
+    assert np.sum([p.accepted, *(v for k, v in p.counts.items() if k != "lost")]) == 3
