@@ -9,10 +9,11 @@ them together is :mod:`formation_fmu.pipeline.jobs`.  Written to the output fold
     every output of every component at every communication point (the runner's CSV);
 ``fig1_trajectories.png``
     the paper's Fig. 1: leader and followers in the x-y plane, start and end
-    markers and the formation shape at a few instants;
+    markers and the formation shape at six instants spread over the run;
 ``fig2_errors.png``
     the paper's Fig. 2: ``rho_d - rho`` and ``phi_d - phi`` of both followers
-    over time, with a zoom on the end of the run and the 0.01 tolerance band;
+    over time, with a zoom on the end of the run (scaled to the errors after they
+    settle) and the 0.01 tolerance band;
 ``summary.json``
     final, RMS and maximum errors over ``t >= 12 s``, settling times, wall time
     and real-time factor (see :func:`formation_fmu.analysis.metrics.formation_metrics`);
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics import PHI_TOLERANCE, RHO_TOLERANCE, T_REQUIREMENT, formation_errors
+from .metrics import PHI_TOLERANCE, RHO_TOLERANCE, T_REQUIREMENT, formation_errors, settling_time
 
 #: The report's files in the output folder, besides the CSV.
 SUMMARY_FILE = "summary.json"
@@ -72,16 +73,38 @@ def _plt():
 COLORS = {"leader": "black"}
 #: Followers beyond which the figures carry no legend (it would not fit).
 MAX_LEGEND = 8
-_CYCLE = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
+_CYCLE = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown",
+          "tab:pink", "tab:olive", "tab:cyan")      # MAX_LEGEND followers, each its own
 
 
-def plot_trajectories(data, pairs, path, instants=(0.0, 4.0, 8.0, 12.0, 16.0, 20.0)):
-    """Fig. 1: leader and followers in the x-y plane; formation shape at *instants* [s]."""
+#: How many instants Fig. 1 marks the formation at, spread evenly over the run.
+SNAPSHOTS = 6
+
+
+def snapshot_times(time, count=SNAPSHOTS):
+    """*count* instants from the first to the last row, evenly spaced (0, 4, ..., 20 s for
+    the paper's 20 s, 0, 12, ..., 60 s for a 60 s run).
+
+    >>> snapshot_times([0.0, 30.0]).tolist()
+    [0.0, 6.0, 12.0, 18.0, 24.0, 30.0]
+    """
+    return np.linspace(float(time[0]), float(time[-1]), count)
+
+
+def trajectories_figure(data, pairs, instants=None):
+    """Fig. 1 as a matplotlib figure: leader and followers in the x-y plane, the formation
+    shape at *instants* [s] (default :func:`snapshot_times` of the run).
+
+    A leader that is itself a follower (a chain, a tree) is drawn once, as that follower;
+    the one or more leaders that follow nobody are drawn in black.
+    """
     plt = _plt()
     fig, ax = plt.subplots(figsize=(12, 3.9))
     t = data["time"]
-    leaders = list(dict.fromkeys(p.leader for p in pairs))
-    robots = [(l, "leader", "black") for l in leaders] + [
+    followers = {p.follower for p in pairs}
+    roots = [name for name in dict.fromkeys(p.leader for p in pairs) if name not in followers]
+    robots = [(name, "leader" if name == "leader" else f"{name} (leader)", "black")
+              for name in roots] + [
         (p.follower, f"{p.follower} (rho_d = {p.rho_d:g} m, phi_d = {math.degrees(p.phi_d):+.0f} deg)",
          _CYCLE[i % len(_CYCLE)]) for i, p in enumerate(pairs)]
     for name, label, color in robots:
@@ -89,16 +112,28 @@ def plot_trajectories(data, pairs, path, instants=(0.0, 4.0, 8.0, 12.0, 16.0, 20
         ax.plot(x, y, color=color, lw=1.6, label=label)
         ax.plot(x[0], y[0], "o", color=color, ms=7, mfc="white", mew=1.6)
         ax.plot(x[-1], y[-1], "s", color=color, ms=7)
+    if instants is None:
+        instants = snapshot_times(t)
     shown = [t0 for t0 in instants if t[0] - 1e-9 <= t0 <= t[-1] + 1e-9]
+    lead = pairs[0].leader
+    near = 0.02 * max(np.ptp(data[f"{lead}.x"]), np.ptp(data[f"{lead}.y"]), 1e-9)
+    marks = []                  # [x, y, times]: instants at one place share one label
     for t0 in shown:
         k = int(np.argmin(np.abs(t - t0)))
         for p in pairs:
             ax.plot([data[f"{p.leader}.x"][k], data[f"{p.follower}.x"][k]],
                     [data[f"{p.leader}.y"][k], data[f"{p.follower}.y"][k]],
                     color="0.55", lw=0.9, ls="--", zorder=0)
-        lx, ly = data[f"{pairs[0].leader}.x"][k], data[f"{pairs[0].leader}.y"][k]
-        ax.annotate(f"t = {t[k]:g} s", (lx, ly), textcoords="offset points", xytext=(0, 12),
-                    ha="center", fontsize=8, color="0.3")
+        lx, ly = float(data[f"{lead}.x"][k]), float(data[f"{lead}.y"][k])
+        same = [m for m in marks if math.hypot(m[0] - lx, m[1] - ly) < near]
+        if same:
+            same[0][2].append(t[k])      # a closed path: back where an earlier mark is
+        else:
+            marks.append([lx, ly, [t[k]]])
+    for lx, ly, times in marks:
+        ax.annotate("t = " + ", ".join(f"{v:g}" for v in times) + " s", (lx, ly),
+                    textcoords="offset points", xytext=(0, 12), ha="center", fontsize=8,
+                    color="0.3")
     ax.plot([], [], "o", color="0.3", mfc="white", label="start")
     ax.plot([], [], "s", color="0.3", label="end")
     ax.plot([], [], color="0.55", ls="--", lw=0.9, label="formation (leader-follower)")
@@ -110,21 +145,58 @@ def plot_trajectories(data, pairs, path, instants=(0.0, 4.0, 8.0, 12.0, 16.0, 20
     if len(pairs) <= MAX_LEGEND:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return Path(path)
+    return fig
 
 
-def plot_errors(data, pairs, path, zoom_from=10.0):
-    """Fig. 2: rho_d - rho and phi_d - phi of each follower over time, and a zoom."""
+def plot_trajectories(data, pairs, path, instants=None):
+    """Fig. 1 (:func:`trajectories_figure`) written to *path*."""
+    return _save(trajectories_figure(data, pairs, instants), path)
+
+
+def zoom_start(time, zoom_from=None):
+    """Where the error figure's zoom begins: *zoom_from*, by default 10 s or the second
+    half of a run shorter than 20 s."""
+    if zoom_from is not None:
+        return float(zoom_from)
+    t0, t1 = float(time[0]), float(time[-1])
+    return min(10.0, t0 + 0.5 * (t1 - t0))
+
+
+def zoom_limit(time, errors, tolerance, zoom_from):
+    """Half the height of a zoom panel: the largest ``|error|`` after each error's
+    settling time (after *zoom_from*; all of it there for an error that never settles),
+    with a margin, and at least twice the tolerance (the band is seen).
+
+    >>> t = np.arange(0.0, 20.0, 1.0)
+    >>> zoom_limit(t, [np.where(t < 5, 1.0, 0.001)], 0.01, 10.0)     # settled: the band
+    0.02
+    >>> round(zoom_limit(t, [np.full(20, -0.15)], 0.01, 10.0), 4)    # never settles: its data
+    0.1725
+    """
+    peak = 0.0
+    for e in errors:
+        e = np.asarray(e, float)
+        ts = settling_time(time, e, tolerance)
+        start = zoom_from if ts is None else max(zoom_from, ts)
+        late = np.abs(e[np.asarray(time) >= start])
+        late = late[np.isfinite(late)]
+        if len(late):
+            peak = max(peak, float(late.max()))
+    return max(2.0 * tolerance, 1.15 * peak)
+
+
+def errors_figure(data, pairs, zoom_from=None):
+    """Fig. 2 as a matplotlib figure: rho_d - rho and phi_d - phi of each follower over
+    time, and a zoom from :func:`zoom_start` scaled by :func:`zoom_limit`."""
     plt = _plt()
     t = data["time"]
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.2), sharex="col",
                              gridspec_kw={"width_ratios": (1.6, 1)})
     errors = [formation_errors(data, p) for p in pairs]
+    zoom_from = zoom_start(t, zoom_from)
     zoom = t >= zoom_from
-    rows = (("rho_d - rho [m]", 0, RHO_TOLERANCE, "m"), ("phi_d - phi [rad]", 1, PHI_TOLERANCE, "rad"))
-    for r, (label, j, tol, unit) in enumerate(rows):
+    rows = (("rho_d - rho [m]", 0, RHO_TOLERANCE), ("phi_d - phi [rad]", 1, PHI_TOLERANCE))
+    for r, (label, j, tol) in enumerate(rows):
         for i, (p, e) in enumerate(zip(pairs, errors)):
             color = _CYCLE[i % len(_CYCLE)]
             axes[r, 0].plot(t, e[j], color=color, lw=1.2, label=p.follower)
@@ -133,25 +205,61 @@ def plot_errors(data, pairs, path, zoom_from=10.0):
         axes[r, 0].set_ylabel(label)
         axes[r, 0].axhline(0.0, color="0.5", lw=0.6)
         ax = axes[r, 1]
-        ax.axhspan(-tol, tol, color="tab:green", alpha=0.12,
-                   label=f"+-{tol:g} {unit} (required for t >= {T_REQUIREMENT:g} s)")
+        ax.axhspan(-tol, tol, color="tab:green", alpha=0.12)
         if t[0] <= T_REQUIREMENT <= t[-1]:
             for a in axes[r]:
                 a.axvline(T_REQUIREMENT, color="tab:green", lw=0.8, ls=":")
-        ax.set_ylim(-2 * tol, 2 * tol)
+        lim = zoom_limit(t, [e[j] for e in errors], tol, zoom_from)
+        ax.set_ylim(-lim, lim)
         ax.set_ylabel(label)
         for a in axes[r]:
             a.grid(True, alpha=0.3)
     axes[0, 0].set_title("Formation errors")
     axes[0, 1].set_title(f"Zoom, t >= {zoom_from:g} s")
     if len(pairs) <= MAX_LEGEND:
-        axes[0, 0].legend(fontsize=8)
-        axes[0, 1].legend(fontsize=7, loc="upper right")
+        # one legend, beside the full curves: in a zoom scaled to its data it hid some
+        from matplotlib.patches import Patch
+        band = Patch(color="tab:green", alpha=0.12,
+                     label=f"zoom: +-{RHO_TOLERANCE:g} m, +-{PHI_TOLERANCE:g} rad "
+                           f"(required for t >= {T_REQUIREMENT:g} s)")
+        handles = axes[0, 0].get_legend_handles_labels()[0] + [band]
+        axes[0, 0].legend(handles=handles, fontsize=8)
     for a in axes[1]:
         a.set_xlabel("time [s]")
     fig.tight_layout()
+    return fig
+
+
+def plot_errors(data, pairs, path, zoom_from=None):
+    """Fig. 2 (:func:`errors_figure`) written to *path*."""
+    return _save(errors_figure(data, pairs, zoom_from), path)
+
+
+def log_ticks(low, high):
+    """Tick values for a log axis from *low* to *high* whose labels do not crowd: the
+    powers of ten, else 1, 2 and 5 times them, else every whole multiple, the first of
+    these with two ticks in the range (a narrow range has few).
+
+    >>> log_ticks(2.5e-6, 4e-5)
+    [5e-06, 1e-05, 2e-05]
+    >>> log_ticks(1.2e-5, 3.5e-5)
+    [2e-05, 3e-05]
+    >>> log_ticks(1e-9, 1e-2)[:3]
+    [1e-09, 1e-08, 1e-07]
+    """
+    decades = range(math.floor(math.log10(low)), math.ceil(math.log10(high)) + 1)
+    ticks = []
+    for subs in ((1,), (1, 2, 5), range(1, 10)):
+        ticks = [float(f"{m}e{d}") for d in decades for m in subs
+                 if low <= float(f"{m}e{d}") <= high]
+        if len(ticks) >= 2:
+            break
+    return ticks
+
+
+def _save(fig, path):
     fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _plt().close(fig)
     return Path(path)
 
 
@@ -182,7 +290,8 @@ def summary_dict(run_summary, metrics):
 
 
 def _fmt(v, spec):
-    return "-" if v is None else format(v, spec)
+    """*v* formatted by *spec*; None as "-" in the same width."""
+    return format("-", ">" + spec.split(".")[0]) if v is None else format(v, spec)
 
 
 def format_table(metrics):

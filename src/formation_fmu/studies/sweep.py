@@ -609,6 +609,9 @@ def plot_distributions(rows, path, name):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FixedLocator, LogFormatterSciNotation, MaxNLocator, NullFormatter
+
+    from ..analysis.report import log_ticks
     ok = [r for r in rows if r["status"] == "ok"]
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8))
     settle = np.array([r["worst.settling_time"] for r in ok], float)
@@ -627,8 +630,15 @@ def plot_distributions(rows, path, name):
             bins = np.logspace(np.log10(v.min()), np.log10(v.max()) + 1e-9, 25)
             b.hist(v, bins=bins, alpha=0.6, color=color, label=label)
     b.set_xscale("log")
+    lo, hi = b.get_xlim()
+    b.xaxis.set_major_locator(FixedLocator(log_ticks(lo, hi)))    # labels that do not overlap
+    b.xaxis.set_major_formatter(LogFormatterSciNotation(labelOnlyBase=False,
+                                                        minor_thresholds=(np.inf, np.inf)))
+    b.xaxis.set_minor_formatter(NullFormatter())
     b.set_xlabel("final error, worst follower")
     b.legend(fontsize=8)
+    for ax in (a, b):
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))      # runs: whole numbers
     fig.suptitle(f"sweep of {name}: {len(rows)} runs")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
