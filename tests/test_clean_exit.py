@@ -28,7 +28,7 @@ from xml.etree import ElementTree as ET
 import pytest
 
 from formation_fmu.build.python_fmus import MODELS
-from formation_fmu.build.wrapper import export_library, source_dir
+from formation_fmu.build.wrapper import export_library, fmi2_headers
 
 HOST = Path(__file__).with_name("exit_host.py")
 C_HOST = Path(__file__).with_name("exit_host.c")
@@ -142,7 +142,7 @@ def test_a_non_python_host_exits_cleanly(fmus, tmp_path):
     cc = shutil.which("gcc") or shutil.which("cc")
     exe = tmp_path / "exit_host"
     subprocess.run([cc, "-std=gnu99", "-Wall", "-Wextra", "-Werror", "-I",
-                    str(source_dir() / "src" / "fmi"), str(C_HOST), "-o", str(exe), "-ldl"],
+                    str(fmi2_headers()), str(C_HOST), "-o", str(exe), "-ldl"],
                    check=True, capture_output=True, text=True)
     args = []
     for model in MODELS:
