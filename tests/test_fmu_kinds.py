@@ -197,3 +197,61 @@ def test_singular_G_warns_once_and_keeps_torques_bounded(built):
     assert len(warnings) == 1 and "det G = 0.0 m below g_min = 0.001 m at t = 0.0 s" in warnings[0]
     assert "v_l = 0.0 m/s" in warnings[0]
     s.close()
+
+
+def test_errors_and_warnings_reach_the_logger_with_logging_off(built):
+    """loggingOn = fmi2False: every error and warning still reaches the host's logger (the
+    Python FMUs' since native/pythonfmu-export fix 7; upstream sent none), its text as
+    the text, not as a printf format (a '%' in the instance name stays: fmpy's logger
+    proxy formats what it is given)."""
+    name = f"quiet_{next(_count)}_at_100%%"
+    s = Slave(built["RobotPlant"], name, logging_on=False)
+    s.fmu.setupExperiment(startTime=0.0)
+    s.set(m=-1.0)
+    s.fmu.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        s.fmu.exitInitializationMode()
+    assert [t for t in s.texts("error") if t.startswith(f"{name}: ") and "m = -1.0 must be > 0" in t], \
+        s.messages
+    s.fmu.freeInstance()
+    s = Slave(built["FormationController"], f"quiet_{next(_count)}", logging_on=False)
+    s.initialize(parameters=dict(tau_max=5.0))
+    s.set(x_l=0.0, v_l=0.0, x_f=-1.0, y_f=-1.0, v_f=0.3, omega_f=0.2)   # leader stopped
+    s.fmu.doStep(0.0, 1e-3)
+    assert len(s.texts("warning")) == 1 and "det G = 0.0 m below" in s.texts("warning")[0]
+    s.set(x_l=math.nan)
+    with pytest.raises(FMICallException) as err:
+        s.fmu.doStep(1e-3, 1e-3)
+    assert err.value.status == DISCARD
+    assert "input x_l = nan" in " ".join(s.texts("error"))
+    s.close()
+
+
+@pytest.mark.parametrize("t0", [math.nan, math.inf, -math.inf])
+def test_a_start_time_that_is_not_finite_is_refused(built, t0):
+    """fmi2SetupExperiment: fmi2Error with a message, the start time unchanged (0)."""
+    s = Slave(built["LeaderTrajectory"], f"start_{next(_count)}")
+    with pytest.raises(FMICallException) as err:
+        s.fmu.setupExperiment(startTime=t0)
+    assert err.value.status == ERROR
+    assert f"fmi2SetupExperiment: start time = {t0!r} s is not finite" in s.texts("error")[0]
+    s.fmu.enterInitializationMode()
+    s.fmu.exitInitializationMode()
+    assert s.get("x") == 0.0
+    s.fmu.doStep(0.0, 1e-3)
+    assert s.get("x") == pytest.approx(1e-3)               # from t = 0 at v_ref = 1 m/s
+    s.close()
+
+
+@pytest.mark.parametrize("t", [1e16, -1e16, 1e300])
+def test_the_plant_discards_a_step_beyond_the_disturbance_sample_range(built, t):
+    """|t / h_d| >= 9e15: no disturbance sample is defined there (core.plant.SAMPLE_RANGE)."""
+    s = slave(built, "RobotPlant")
+    before = s.get(*s.names("output"))
+    with pytest.raises(FMICallException) as err:
+        s.fmu.doStep(t, 1e-3)
+    assert err.value.status == DISCARD
+    assert (f"t = {t!r} s is beyond the disturbance's sample range (|t / h_d| >= 9e15)"
+            in " ".join(s.texts("error")))
+    assert s.get(*s.names("output")) == before
+    s.fmu.freeInstance()

@@ -129,40 +129,65 @@ def outcome(s, t, h):
     return 0
 
 
+def setup(s, t0):
+    """fmi2 status of fmi2SetupExperiment(start time t0) (0 ok)."""
+    from fmpy.fmi1 import FMICallException
+    try:
+        s.fmu.setupExperiment(startTime=t0)
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
 @pytest.mark.parametrize("model", list(CASE_MAKERS))
 def test_extreme_inputs_and_steps_give_the_python_fmus_outcome(fmus, native_fmus, model):
-    """Fuzz: inputs and step sizes from EXTREME among normal ones; native and Python agree.
+    """Fuzz: start times, current times, inputs and step sizes from EXTREME among normal
+    ones; native and Python agree.
 
-    Both OK: the same outputs (relative 1e-12).  Otherwise both return the same status
-    (fmi2Error for a step argument that is not finite and > 0, else fmi2Discard), log an
-    error and keep the outputs they had, which agree.
+    fmi2SetupExperiment: both accept the start time, or both refuse it (fmi2Error, one
+    that is not finite) with an error logged and start at 0.  Each step: both OK with the
+    same outputs (relative 1e-12), or both return the same status (fmi2Error for a
+    current time that is not finite or a step size that is not finite and > 0, else
+    fmi2Discard), log an error and keep the outputs they had, which agree.
     A case ends at its first failed step (the standard allows no step after a discard).
     """
     rng = random.Random(f"native-fuzz-{model}")
-    tally = {"ok": 0, "discard": 0, "bad argument": 0}
+    tally = {"ok": 0, "discard": 0, "bad argument": 0, "start refused": 0}
     for case in range(FUZZ_CASES):
         params, inputs = CASE_MAKERS[model](rng)
         if model == "LeaderTrajectory":
             params["profile"] = rng.choice([4, 4, params["profile"]])
         pair = [Slave(f[model], f"fz{model}_{next(_count)}") for f in (fmus, native_fmus)]
+        t = rng.choice(EXTREME) if rng.random() < 0.2 else 0.0
+        py, nat = (setup(s, t) for s in pair)
+        where = f"case {case}: setupExperiment(startTime = {t!r})"
+        assert py == nat == (0 if math.isfinite(t) else ERROR), \
+            (where, pair[0].texts("error"), pair[1].texts("error"))
+        if py:
+            assert pair[0].texts("error") and pair[1].texts("error"), where
+            tally["start refused"] += 1
+            t = 0.0                       # the instance keeps its start time
         for s in pair:
-            s.initialize(parameters=params)
-        outs, t = pair[0].names("output"), 0.0
+            s.set(**params)
+            s.fmu.enterInitializationMode()
+            s.fmu.exitInitializationMode()
+        outs = pair[0].names("output")
         for k in range(STEPS):
             x = {n: (rng.choice(EXTREME) if rng.random() < 0.3 else v) for n, v in inputs().items()}
             h = rng.choice(EXTREME) if rng.random() < 0.2 else rng.choice([1e-3, u(rng, 1e-4, 0.05)])
+            tk = rng.choice(EXTREME) if rng.random() < 0.1 else t
             for s in pair:
                 s.set(**x)
-            py, nat = (outcome(s, t, h) for s in pair)
+            py, nat = (outcome(s, tk, h) for s in pair)
             a, b = (np.array(s.get(*outs)) for s in pair)
-            where = f"case {case} step {k}: h = {h!r}, inputs {x}, params {params}"
+            where = f"case {case} step {k}: t = {tk!r}, h = {h!r}, inputs {x}, params {params}"
             if py == 0:
                 assert nat == 0, (where, pair[1].texts("error"))
                 assert np.isfinite(a).all() and (relative(a, b) <= REL).all(), where
                 tally["ok"] += 1
-                t += h
+                t = tk + h
                 continue
-            bad_argument = not (math.isfinite(h) and h > 0.0)
+            bad_argument = not (math.isfinite(h) and h > 0.0 and math.isfinite(tk))
             assert py == nat == (ERROR if bad_argument else DISCARD), \
                 (where, pair[0].texts("error"), pair[1].texts("error"))
             assert pair[0].texts("error") and pair[1].texts("error"), where

@@ -20,8 +20,9 @@ becomes fmi2Discard.  (pythonfmu's own library made every exception fmi2Fatal.)
 Refused calls (each logged with the variable and the value, nothing changed):
 
 * ``doStep`` with a current time that is not finite or a communication step
-  that is not finite and > 0 (:func:`check_step_arguments`): a bad argument,
-  refused with :class:`StepArgumentError` (fmi2Error), as the native FMUs do;
+  that is not finite and > 0 (:func:`check_step_arguments`), ``setupExperiment``
+  with a start time that is not finite: a bad argument, refused with
+  :class:`StepArgumentError` (fmi2Error), as the native FMUs do;
 * ``setFMUstate`` with a state that is not one of this model's states
   (:meth:`Fmi2Slave.check_state`: keys, types, sizes, finiteness, parameter
   ranges): refused with :class:`StateError` (fmi2Error), the instance keeps its state;
@@ -50,7 +51,8 @@ class StateError(ValueError):
 
 
 class StepArgumentError(ValueError):
-    """doStep called with a time that is not finite or a step that is not finite and > 0.
+    """doStep called with a time that is not finite or a step that is not finite and > 0,
+    or setupExperiment with a start time that is not finite.
 
     A bad argument from the host: raised (fmi2Error), the instance unchanged.
     """
@@ -426,6 +428,12 @@ class Fmi2Slave(Messages, FmuState, _PythonFmuSlave):
         """Compute initial outputs; called once at exitInitializationMode."""
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        """Take the start time; refuse one that is not finite (fmi2Error, the instance
+        unchanged), as the native FMUs do.  Stop time and tolerance are not used."""
+        if not math.isfinite(start_time):
+            message = f"fmi2SetupExperiment: start time = {start_time!r} s is not finite"
+            self.error(message)
+            raise StepArgumentError(f"{self.instance_name}: {message}")
         self.time = float(start_time)
 
     def enter_initialization_mode(self):

@@ -168,12 +168,17 @@ BOUNDARY_TOL = 1e-6
 #: this is refused (:func:`check_step`), so one doStep does at most
 #: ``2 * MAX_SUBSTEPS + 1`` RK4 sub-steps and draws at most ``MAX_SUBSTEPS + 2`` samples.
 MAX_SUBSTEPS = 100_000
+#: Largest |t / h_d| at which a step is taken: beyond 2**53 (9.007e15) the float
+#: t / h_d no longer tells one disturbance sample from the next (and t + h may equal t),
+#: so the sample in effect is not defined; :func:`advance` refuses such a time.
+SAMPLE_RANGE = 9.0e15
 
 
 class StepError(ValueError):
-    """A communication step the plant refuses (not finite, not > 0, or too long).
+    """A communication step the plant refuses (not finite, not > 0, or too long), or
+    one at a time beyond the disturbance's sample range.
 
-    The message names the step size and its value.
+    The message names the step size (or the time) and its value.
     """
 
 
@@ -393,7 +398,7 @@ def advance(state, t, h, h_max, h_d, tau_l, tau_r, f1_ext, f2_ext, seed, f_max, 
     Raises
     ------
     StepError
-        See :func:`check_step`.
+        See :func:`check_step`; also a time *t* with ``|t / h_d| >= SAMPLE_RANGE``.
 
     Examples
     --------
@@ -407,6 +412,9 @@ def advance(state, t, h, h_max, h_d, tau_l, tau_r, f1_ext, f2_ext, seed, f_max, 
     True
     """
     check_step(h, h_max, h_d)
+    if not abs(t / h_d) < SAMPLE_RANGE:
+        raise StepError(f"t = {t!r} s is beyond the disturbance's sample range "
+                        "(|t / h_d| >= 9e15)")
     f1 = f2 = 0.0
     for k, dt in sample_pieces(t, h, h_d):
         fr1, fr2 = disturbance_sample(seed, k, f_max, sigma)

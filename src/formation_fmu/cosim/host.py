@@ -200,6 +200,9 @@ class Slave:
         FMI instance name; messages are filed by it, so keep it unique.
     unzip_dir : str, optional
         Reuse an extracted folder.
+    logging_on : bool
+        ``fmi2Instantiate``'s loggingOn (default on: the debug categories too; errors
+        and warnings reach the log either way).
 
     Attributes
     ----------
@@ -211,7 +214,7 @@ class Slave:
         Everything the FMU logged; status is the fmi2Status number.
     """
 
-    def __init__(self, path, instance_name="instance", unzip_dir=None):
+    def __init__(self, path, instance_name="instance", unzip_dir=None, logging_on=True):
         path = str(path)
         self.md = read_model_description(path)
         self.unzip_dir = unzip_dir or (path if not path.endswith(".fmu") else extracted(path))
@@ -221,7 +224,7 @@ class Slave:
         self.fmu = FMU2SlaveCached(guid=self.md.guid, unzipDirectory=self.unzip_dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=instance_name)
-        self.fmu.instantiate(callbacks=_callbacks, loggingOn=True)
+        self.fmu.instantiate(callbacks=_callbacks, loggingOn=logging_on)
 
     def names(self, causality):
         """Names of the variables of one causality, in model-description order."""

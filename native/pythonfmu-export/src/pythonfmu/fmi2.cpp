@@ -25,8 +25,10 @@ public:
 protected:
     void debugLog(fmi2Status s, const std::string& category, const std::string& message) override
     {
+        // formation-fmu: the message goes as an argument of "%s" (upstream passed it as the
+        // format: a '%' in a name or a value was a directive); the category is never empty
         f_->logger(f_->componentEnvironment, instanceName_.c_str(),
-            s, category.empty() ? nullptr : category.c_str(), message.c_str());
+            s, category.c_str(), "%s", message.c_str());
     }
 
 private:
