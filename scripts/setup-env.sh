@@ -44,4 +44,25 @@ if [ -n "$NEED" ]; then
     echo "warning: missing$NEED; install with: sudo apt-get install -y$NEED" >&2
   fi
 fi
+# The native FMUs' other platforms (docs/native.md): win64 with mingw-w64, tested under wine64;
+# aarch64-linux with Debian's cross gcc, tested under qemu-aarch64.  Installing all five took
+# 44 s here (apt-get update included; `time apt-get install ...`, 2026-12-19).
+CROSS=""
+command -v x86_64-w64-mingw32-gcc >/dev/null || CROSS="$CROSS gcc-mingw-w64-x86-64-win32"
+{ command -v wine64 >/dev/null || [ -x /usr/lib/wine/wine64 ]; } || CROSS="$CROSS wine64"
+command -v aarch64-linux-gnu-gcc >/dev/null || CROSS="$CROSS gcc-aarch64-linux-gnu"
+[ -f /usr/aarch64-linux-gnu/include/stdio.h ] || CROSS="$CROSS libc6-dev-arm64-cross"
+command -v qemu-aarch64 >/dev/null || CROSS="$CROSS qemu-user"
+if [ -n "$CROSS" ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    t0=$(date +%s)
+    if apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $CROSS >/dev/null; then
+      echo "installed$CROSS in $(( $(date +%s) - t0 )) s" >&2
+    else
+      echo "warning: could not install$CROSS (no win64/aarch64 binaries; their tests skip)" >&2
+    fi
+  else
+    echo "warning: missing$CROSS (no win64/aarch64 binaries); install with: sudo apt-get install --no-install-recommends$CROSS" >&2
+  fi
+fi
 python -m pip install -q --upgrade pip

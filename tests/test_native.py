@@ -5,8 +5,11 @@ valgrind and the sanitizers are in tests/test_native_host.py.
 """
 import importlib.util
 import math
+import os
+import re
 import shutil
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -17,7 +20,7 @@ from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 
 from formation_fmu.build.python_fmus import MODELS
-from formation_fmu.build.native_fmus import NATIVE_ATTRIBUTES
+from formation_fmu.build.native_fmus import NATIVE_ATTRIBUTES, PLATFORMS, compiler, platforms
 from formation_fmu.core.params import ParameterError
 from formation_fmu.cosim.host import Slave
 
@@ -77,17 +80,91 @@ def test_sources_are_listed_and_shipped(native_fmus, model):
     assert f"binaries/linux64/{model}.so" in names and "documentation/index.html" in names
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_the_binary_exports_only_fmi2_and_needs_only_libc_and_libm(native_fmus, model, tmp_path):
-    with zipfile.ZipFile(native_fmus[model]) as z:
-        so = Path(z.extract(f"binaries/linux64/{model}.so", tmp_path))
-    dyn = subprocess.run(["readelf", "-d", "--dyn-syms", "-W", str(so)], capture_output=True,
+def exports_and_imports(binary, folder):
+    """(exported symbols, libraries needed) of a shipped binary, read with binutils."""
+    if folder == "win64":
+        objdump = shutil.which("x86_64-w64-mingw32-objdump")
+        if objdump is None:
+            pytest.skip("x86_64-w64-mingw32-objdump not installed (binutils-mingw-w64-x86-64)")
+        text = subprocess.run([objdump, "-p", str(binary)], capture_output=True, text=True,
+                              check=True).stdout
+        needed = sorted(line.split(":", 1)[1].strip() for line in text.splitlines()
+                        if "DLL Name:" in line)
+        table = text[text.index("[Ordinal/Name Pointer] Table"):].split("\n\n")[0]
+        exported = {line.split()[-1] for line in table.splitlines()[1:] if line.strip()}
+        return exported, needed
+    dyn = subprocess.run(["readelf", "-d", "--dyn-syms", "-W", str(binary)], capture_output=True,
                          text=True, check=True).stdout
     needed = sorted(line.split("[")[1].rstrip("]") for line in dyn.splitlines() if "(NEEDED)" in line)
-    assert needed == ["libc.so.6", "libm.so.6"]
     exported = {f[7] for f in (line.split() for line in dyn.splitlines())
                 if len(f) >= 8 and f[3] in ("FUNC", "OBJECT") and f[6] != "UND"}
-    assert exported and all(name.startswith("fmi2") for name in exported), exported
+    return exported, needed
+
+
+#: The C runtime each platform's binary may import (and nothing else).
+RUNTIME = {"linux64": ["libc.so.6", "libm.so.6"], "aarch64-linux": ["libc.so.6", "libm.so.6"],
+           "win64": ["KERNEL32.dll", "msvcrt.dll"]}
+
+
+@pytest.mark.parametrize("folder", [p.folder for p in PLATFORMS])
+@pytest.mark.parametrize("model", MODELS)
+def test_each_binary_exports_only_fmi2_and_imports_only_the_c_runtime(native_fmus, model, folder,
+                                                                       tmp_path):
+    platform = next(p for p in PLATFORMS if p.folder == folder)
+    name = f"binaries/{folder}/{model}{platform.suffix}"
+    with zipfile.ZipFile(native_fmus[model]) as z:
+        if name not in z.namelist():
+            assert compiler(platform) is None, f"{name} missing although its compiler is installed"
+            pytest.skip(f"{folder}: {platform.compiler} not installed (apt-get install {platform.package})")
+        binary = Path(z.extract(name, tmp_path))
+    exported, needed = exports_and_imports(binary, folder)
+    assert needed == RUNTIME[folder]
+    assert len(exported) == 34 and all(n.startswith("fmi2") for n in exported), exported
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_the_aarch64_binary_has_no_fused_multiply_add(native_fmus, model, tmp_path):
+    """-ffp-contract=off: gcc for aarch64 fuses a * b + c into fmadd in a GNU -std= mode."""
+    objdump = shutil.which("aarch64-linux-gnu-objdump")
+    with zipfile.ZipFile(native_fmus[model]) as z:
+        name = f"binaries/aarch64-linux/{model}.so"
+        if objdump is None or name not in z.namelist():
+            pytest.skip("aarch64-linux-gnu-objdump or the aarch64 binary missing (gcc-aarch64-linux-gnu)")
+        so = z.extract(name, tmp_path)
+    text = subprocess.run([objdump, "-d", so], capture_output=True, text=True, check=True).stdout
+    fused = re.findall(r"\sf(?:n)?m(?:add|sub)\s", text)
+    assert "fmul" in text and not fused, f"{len(fused)} fused multiply-adds"
+
+
+@pytest.mark.slow
+def test_two_builds_give_the_same_fmu_byte_for_byte(tmp_path):
+    """Every binary, the zip and its model description: the same bytes from the same sources."""
+    env = {k: v for k, v in os.environ.items() if k != "SOURCE_DATE_EPOCH"}
+    for d in ("a", "b"):
+        subprocess.run([sys.executable, "-c", "import sys; from formation_fmu.build.native_fmus "
+                        "import build_native_fmu; build_native_fmu('LeaderTrajectory', sys.argv[1])",
+                        str(tmp_path / d)], check=True, env=env, capture_output=True, timeout=600)
+    a, b = (tmp_path / d / "LeaderTrajectory.fmu" for d in ("a", "b"))
+    assert a.read_bytes() == b.read_bytes()
+    with zipfile.ZipFile(a) as z:
+        assert "generationDateAndTime" not in md_root(a).attrib
+        assert [i.date_time for i in z.infolist()] == [(1980, 1, 1, 0, 0, 0)] * len(z.infolist())
+
+
+def test_a_missing_cross_compiler_is_one_line_and_the_other_binaries_are_built(tmp_path, monkeypatch):
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "gcc").symlink_to(shutil.which("gcc"))
+    monkeypatch.setenv("PATH", str(bin_dir))
+    monkeypatch.delenv("CC", raising=False)
+    lines = []
+    found = platforms(echo=lines.append)
+    assert [p.folder for p, _ in found] == ["linux64"]
+    assert lines == [
+        "no win64 binaries: x86_64-w64-mingw32-gcc is not on PATH (Debian: apt-get install "
+        "gcc-mingw-w64-x86-64-win32)",
+        "no aarch64-linux binaries: aarch64-linux-gnu-gcc is not on PATH (Debian: apt-get install "
+        "gcc-aarch64-linux-gnu libc6-dev-arm64-cross)"]
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -85,18 +85,11 @@ struct Instance {
     size_t n_state;
 };
 
-NATIVE_INTERNAL void log_error(Instance *inst, const char *format, ...)
-#if defined(__GNUC__)
-    __attribute__((format(printf, 2, 3)))
-#endif
-    ;
+NATIVE_INTERNAL void log_error(Instance *inst, const char *format, ...) NATIVE_PRINTF(2, 3);
 /* 1 when the one-shot warning *key* was given. */
 NATIVE_INTERNAL int warned(const Instance *inst, size_t key);
 NATIVE_INTERNAL void warn_once(Instance *inst, size_t key, const char *format, ...)
-#if defined(__GNUC__)
-    __attribute__((format(printf, 3, 4)))
-#endif
-    ;
+    NATIVE_PRINTF(3, 4);
 
 /* fmi.py's bad_inputs: 1 (logged) when an input is not finite; what MODEL.bad_inputs = NULL does. */
 NATIVE_INTERNAL int bad_inputs(Instance *inst);

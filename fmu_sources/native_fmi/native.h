@@ -11,6 +11,17 @@
 #define NATIVE_INTERNAL
 #endif
 
+/* printf-style arguments checked by the compiler.  On mingw plain `printf` means the Microsoft
+ * format (no %zu); the binaries are built with mingw's own C99 printf
+ * (__USE_MINGW_ANSI_STDIO), whose format is gnu_printf. */
+#if defined(__MINGW32__)
+#define NATIVE_PRINTF(fmt, args) __attribute__((format(gnu_printf, fmt, args)))
+#elif defined(__GNUC__)
+#define NATIVE_PRINTF(fmt, args) __attribute__((format(printf, fmt, args)))
+#else
+#define NATIVE_PRINTF(fmt, args)
+#endif
+
 /* 1 when x is finite (isfinite without relying on C99 classification macros' availability). */
 static inline int finite_value(double x)
 {

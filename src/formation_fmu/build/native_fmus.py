@@ -1,4 +1,9 @@
-"""Build the native FMUs: the same three models in C99, with a linux64 binary and their sources.
+"""Build the native FMUs: the same three models in C99, with their binaries and sources.
+
+Binaries for linux64 (gcc), win64 (Debian's x86_64-w64-mingw32-gcc) and aarch64-linux
+(aarch64-linux-gnu-gcc), each where its compiler is installed (:data:`PLATFORMS`; a missing
+cross compiler is one line, and the FMU carries the other binaries); every binary from the
+same sources and flags, byte for byte the same in every build (docs/native.md).
 
 ``formation build --native`` (``python build_fmus.py --native``) writes
 ``build/fmus-native/<Model>.fmu`` and ``build/ssp/<scenario>-native.ssp`` (the same
@@ -27,8 +32,10 @@ import subprocess
 import sys
 import tempfile
 import uuid
+from datetime import datetime, timezone
 import zipfile
 from pathlib import Path
+from typing import NamedTuple
 from xml.etree import ElementTree as ET
 
 from .._version import __version__
@@ -49,11 +56,39 @@ CORE_MODULES = {
 #: includes (visibility and finiteness; Python's repr of a double, also the runner's).
 FMI_LAYER = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
              "fmi.h", "fmi.c", "params.h", "params.c", "native.h", "shortest_repr.h")
-#: Compiler flags of the shipped binary.  -ffp-contract=off: no fused multiply-add,
-#: so every operation rounds as in Python (the results are the Python FMU's bits).
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off",
-          "-Wall", "-Wextra", "-Werror", "-pedantic")
+#: Compiler flags of every shipped binary.  -ffp-contract=off: no fused multiply-add
+#: (gcc emits FMA on aarch64 without it), so every operation rounds as in Python.
+COMMON_CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror",
+                 "-pedantic")
+#: The linux64 binary's flags (ELF: position independent, internal symbols hidden).
+CFLAGS = (*COMMON_CFLAGS, "-fPIC", "-fvisibility=hidden")
 LDFLAGS = ("-shared", "-Wl,--no-undefined", "-lm")
+
+
+class Platform(NamedTuple):
+    """One binary of the FMU: ``binaries/<folder>/<Model><suffix>``."""
+    folder: str
+    compiler: str            # the compiler's name on PATH; "" = $CC or gcc (linux64)
+    package: str             # the Debian package that installs it
+    suffix: str
+    cflags: tuple
+    ldflags: tuple
+
+
+#: The platforms, in the FMU's order.  win64: mingw's own C99 printf (the fmi.c messages'
+#: %zu; the format attribute is gnu_printf there), libgcc linked in (the DLL imports only
+#: KERNEL32 and msvcrt), no time stamp and a fixed image base (the same bytes every build).
+#: aarch64-linux: the FMI 3.0 platform tuple, which FMI 2.0.5 names for platforms other
+#: than x86 (docs/native.md).
+PLATFORMS = (
+    Platform("linux64", "", "gcc", ".so", CFLAGS, LDFLAGS),
+    Platform("win64", "x86_64-w64-mingw32-gcc", "gcc-mingw-w64-x86-64-win32", ".dll",
+             (*COMMON_CFLAGS, "-D__USE_MINGW_ANSI_STDIO=1"),
+             ("-shared", "-static-libgcc", "-Wl,--no-insert-timestamp,--disable-auto-image-base",
+              "-lm")),
+    Platform("aarch64-linux", "aarch64-linux-gnu-gcc", "gcc-aarch64-linux-gnu libc6-dev-arm64-cross",
+             ".so", CFLAGS, LDFLAGS),
+)
 #: Attributes of the model description that differ between the Python and the native FMU.
 NATIVE_ATTRIBUTES = {
     "fmiModelDescription": ("guid", "generationTool", "generationDateAndTime"),
@@ -184,6 +219,12 @@ def model_description(model, sources, guid, source_files):
             _forget(staged)
     root = ET.fromstring(complete_model_description(raw, variables, UNITS))
     root.set("guid", guid)
+    # the same bytes from the same sources: the build's date only where the builder fixes it
+    if os.environ.get("SOURCE_DATE_EPOCH", "").isdigit():
+        stamp = datetime.fromtimestamp(int(os.environ["SOURCE_DATE_EPOCH"]), timezone.utc)
+        root.set("generationDateAndTime", stamp.strftime("%Y-%m-%dT%H:%M:%SZ"))
+    else:
+        root.attrib.pop("generationDateAndTime", None)
     root.set("generationTool", f"formation-fmu {__version__} (native C99, build_native)")
     cs = root.find("CoSimulation")
     cs.set("needsExecutionTool", "false")
@@ -194,8 +235,16 @@ def model_description(model, sources, guid, source_files):
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True), variables
 
 
-def compiler():
-    """The C compiler: ``$CC`` or gcc."""
+def compiler(platform=PLATFORMS[0]):
+    """The C compiler of *platform*: for linux64 ``$CC`` or gcc; None for a missing cross compiler.
+
+    Raises
+    ------
+    BuildError
+        No compiler for linux64 (every FMU has that binary).
+    """
+    if platform.compiler:
+        return shutil.which(platform.compiler)
     cc = os.environ.get("CC") or "gcc"
     path = shutil.which(cc)
     if path is None:
@@ -203,25 +252,46 @@ def compiler():
     return path
 
 
-def compile_binary(source_dir, out, cflags=CFLAGS, ldflags=LDFLAGS):
+def platforms(echo=print):
+    """``[(Platform, compiler path)]`` of every platform whose compiler is installed.
+
+    Each missing cross compiler is one line to *echo*: the platform, the compiler, the
+    package that brings it.
+    """
+    found = []
+    for platform in PLATFORMS:
+        cc = compiler(platform)
+        if cc is None:
+            if echo:
+                echo(f"no {platform.folder} binaries: {platform.compiler} is not on PATH "
+                     f"(Debian: apt-get install {platform.package})")
+        else:
+            found.append((platform, cc))
+    return found
+
+
+def compile_binary(source_dir, out, cflags=CFLAGS, ldflags=LDFLAGS, cc=None):
     """Compile every ``.c`` file of *source_dir* into the shared library *out*.
+
+    The compiler runs in *source_dir* on the files' names, so that no folder name of
+    the build enters the binary (the same bytes from every build).
 
     Raises
     ------
     BuildError
         The compiler failed; the message holds its output.
     """
-    source_dir, out = Path(source_dir), Path(out)
+    source_dir, out = Path(source_dir), Path(out).resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [compiler(), *cflags, "-I", str(source_dir),
-           *sorted(str(p) for p in source_dir.glob("*.c")), "-o", str(out), *ldflags]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    cmd = [cc or compiler(), *cflags, "-I", ".",
+           *sorted(p.name for p in source_dir.glob("*.c")), "-o", str(out), *ldflags]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=source_dir)
     if proc.returncode != 0:
         raise BuildError(f"compiling {out.name} failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
     return out
 
 
-def build_native_fmu(model, out_dir, sources=None, validate=True):
+def build_native_fmu(model, out_dir, sources=None, validate=True, targets=None):
     """Build the native FMU of *model* into *out_dir* and return its path.
 
     Parameters
@@ -234,9 +304,13 @@ def build_native_fmu(model, out_dir, sources=None, validate=True):
         The ``fmu_sources`` folder (found automatically).
     validate : bool
         Run fmpy's validation and raise BuildError on problems.
+    targets : list of (Platform, compiler), optional
+        The binaries to build (default: :func:`platforms`, every installed compiler's).
     """
+    from ..ssp.archive import zip_entry
     if model not in MODELS:
         raise BuildError(f"unknown model {model!r}; known: {', '.join(MODELS)}")
+    targets = platforms() if targets is None else targets
     sources = find_sources(sources)
     files = native_files(model, sources)
     guid = native_guid(model, sources)
@@ -251,20 +325,24 @@ def build_native_fmu(model, out_dir, sources=None, validate=True):
         for name, path in files.items():
             shutil.copyfile(path, src / name)
         (src / "model_variables.h").write_text(variables_header(model, variables, guid))
-        so = compile_binary(src, tmp / "binaries" / "linux64" / f"{model}.so")
+        binaries = {f"binaries/{p.folder}/{model}{p.suffix}":
+                    compile_binary(src, tmp / p.folder / f"{model}{p.suffix}", p.cflags, p.ldflags, cc)
+                    for p, cc in targets}
         readme = Path(sources) / model / "README.md"
         if not readme.is_file():
             raise BuildError(f"{readme} is missing: every model states its equations there")
+        built = ", ".join(p.folder for p, _ in targets)
         doc = documentation_html(model, readme.read_text(), variables,
-                                 built_with="as C99 sources and a linux64 binary (native)")
+                                 built_with=f"as C99 sources and binaries for {built} (native)")
         target = out_dir / f"{model}.fmu"
         part = target.with_name(target.name + ".part")
-        with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", xml)
-            z.write(so, f"binaries/linux64/{model}.so")
+        with zipfile.ZipFile(part, "w") as z:
+            z.writestr(zip_entry("modelDescription.xml"), xml)
+            for name, path in binaries.items():
+                z.writestr(zip_entry(name), path.read_bytes())
             for p in sorted(src.iterdir()):
-                z.write(p, f"sources/{p.name}")
-            z.writestr("documentation/index.html", doc)
+                z.writestr(zip_entry(f"sources/{p.name}"), p.read_bytes())
+            z.writestr(zip_entry("documentation/index.html"), doc)
         part.replace(target)
     if validate:
         problems = validate_fmu_file(target)
@@ -305,8 +383,9 @@ def build_all_native(out_dir="build/fmus-native", sources=None, models=MODELS, v
     list of Path
     """
     paths = []
+    targets = platforms(echo)
     for model in models:
-        p = build_native_fmu(model, out_dir, sources, validate)
+        p = build_native_fmu(model, out_dir, sources, validate, targets)
         if echo:
             echo(f"built {p}")
         paths.append(p)

@@ -15,7 +15,8 @@ from .writer import SSD_NAME, system_files
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 
-def _entry(name, compress=True):
+def zip_entry(name, compress=True):
+    """A zip entry of a reproducible archive: fixed time stamp, mode 0644, deflated or stored."""
     info = zipfile.ZipInfo(name, date_time=ZIP_DATE)
     info.compress_type = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
     info.external_attr = 0o644 << 16
@@ -53,9 +54,9 @@ def pack(files, fmus, out_path, compress=True):
     try:
         with zipfile.ZipFile(tmp, "w") as z:
             for name, data in files.items():
-                z.writestr(_entry(name), data)
+                z.writestr(zip_entry(name), data)
             for model in sorted(fmus):
-                z.writestr(_entry(f"resources/{model}.fmu", compress),
+                z.writestr(zip_entry(f"resources/{model}.fmu", compress),
                            Path(fmus[model]).read_bytes())
         tmp.replace(out)
     except BaseException:
