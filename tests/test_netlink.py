@@ -235,6 +235,53 @@ def test_faults_through_the_proxy(paper, paper_ssp, tmp_path, name):
             assert rb["points"]["connected"] > 0
 
 
+def test_the_sample_delay_applies_each_torque_d_ticks_after_its_state(paper, paper_ssp, tmp_path):
+    """--delay-steps 20: the command a point computed from the state of tick k is applied by
+    the robot at tick k + 20, chosen by its date: at every tick the robot applies the tick's
+    own command or holds the one before, never one dated after the tick, never a late one
+    (whatever the timing); ticks 0 .. 19 get the controller's initial torques (zero)."""
+    d = 20
+    with launch.children() as kids:
+        robot = launch.robot(paper_ssp, 1, "--trace", str(tmp_path / "r.csv"),
+                             "--log", str(tmp_path / "r.json"))
+        kids.append(robot)
+        res, link = _run(paper, [robot.url], 1.0, delay_steps=d)
+        assert launch.stop(robot) == 0
+    assert link.report()["delay_steps"] == d
+    _check_rules(res.data, link)
+    data, tr = res.data, _trace(tmp_path / "r.csv")
+    sent = np.column_stack([data["follower1.tau_l"], data["follower1.tau_r"]])
+    run_ticks = (tr["flags"].astype(int) & (P.TIMEOUT | P.END)) == 0
+    t, ct = tr["t"][run_ticks], tr["command_t"][run_ticks]
+    assert np.all(ct <= t + 0.5e-3) and np.all(np.diff(ct) >= 0)     # never early, in order
+    changed = np.flatnonzero(np.diff(ct) != 0) + 1
+    assert np.all(np.abs(t[changed] - ct[changed]) < 0.5e-3)         # a new one: the tick's own
+    own = np.abs(tr["t"] - tr["command_t"]) < 0.5e-3
+    later = [j for j in np.rint(tr["t"][own] / 1e-3).astype(int) if d <= j < len(sent) + d - 2]
+    assert later, "no tick of the robot had its own command after the first d"
+    for ti, a, b in zip(tr["t"][own], tr["tau_l"][own], tr["tau_r"][own]):
+        j = int(round(ti / 1e-3))
+        if j < d:                                   # the initial torques (zero)
+            assert (a, b) == (0.0, 0.0)
+        elif j - d + 1 < len(sent) - 1:             # sent at point j - d + 1
+            assert (a, b) == tuple(sent[j - d + 1]), j
+    log = _robot_log(tmp_path / "r.json")
+    assert log["ticks_held"] >= int(np.sum(run_ticks & ~own)) - 1 and log["clamped"] == 0
+
+
+def test_a_link_run_with_delay_d_is_the_offline_run_with_a_transport_delay(paper_ssp, tmp_path):
+    """The link with --delay-steps 3 against the paper's system with a TransportDelay of 2
+    steps (the written .ssp): bit for bit up to the first point where a message was late
+    (at normal priority on a loaded machine that may be the first point; measured figures:
+    docs/hil.md)."""
+    from formation_fmu.hil.netlink.compare import compare, delayed_system
+    offline, hil, link, s = compare(paper_ssp, 1.0, work=tmp_path, delay_steps=3,
+                                    offline_path=delayed_system(3, tmp_path / "build"))
+    assert s["bit_identical_before"] and s["exact_until_point"] >= 1, s["exact_until_point"]
+    assert {c.name for c in read_system(delayed_system(3, tmp_path / "build")).components.values()} >= {
+        "follower1_delay", "follower2_delay"}
+
+
 def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path, monkeypatch):
     """A robot process killed and started again on its port: hold, safe stop, a new session."""
     import threading

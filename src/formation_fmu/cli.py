@@ -67,9 +67,12 @@ def _cmd_write_ssp(args):
     if sf is None:
         raise InputError(f"unknown scenario {spec!r}; known: {', '.join(_builtin_names())}, "
                          "or a .toml file")
-    out = where[0] if where else f"build/ssp/{sf.scenario.name}{'-native' if args.native else ''}"
+    delay = args.transport_delay
+    out = where[0] if where else (f"build/ssp/{sf.scenario.name}{f'_delay{delay}' if delay else ''}"
+                                  f"{'-native' if args.native else ''}")
     try:
-        files, archive = write_ssp(sf, out, build_dir=args.build_dir, native=args.native)
+        files, archive = write_ssp(sf, out, build_dir=args.build_dir, native=args.native,
+                                   transport_delay=delay)
     except OSError as exc:
         raise InputError(f"cannot write the SSP files: {os_problem(exc)}") from exc
     print(f"wrote {archive} and its {len(files)} SSP files in {out}/")
@@ -183,6 +186,10 @@ def main(argv=None):
     p.add_argument("--native", action="store_true",
                    help="the .ssp holds the native C FMUs of <build-dir>/fmus-native (built "
                    "when missing or stale); default folder build/ssp/<name>-native")
+    p.add_argument("--transport-delay", type=int, default=0, metavar="D",
+                   help="a TransportDelay FMU of D steps between each controller and its plant: "
+                   "offline the robot link's --delay-steps D + 1 (docs/hil.md, 'Timing'); "
+                   "default 0; folder build/ssp/<name>_delayD")
     p.set_defaults(func=_cmd_write_ssp)
     p = sub.add_parser("convergence", help="convergence study in the communication step "
                        "(reference model, paper scenario)")

@@ -38,6 +38,9 @@ from ..errors import BuildError
 from ..paths import CORE_DIR, find_sources  # noqa: F401  (part of this module's interface)
 
 MODELS = ("RobotPlant", "FormationController", "LeaderTrajectory")
+#: Models built when a system needs them, not by ``formation build``: the robot link's
+#: transport delay offline (docs/hil.md, "Timing"; :func:`ensure_model`).
+EXTRA_MODELS = ("TransportDelay",)
 
 
 def source_digest(sources, core_dir=CORE_DIR):
@@ -170,8 +173,8 @@ def build_fmu(model, out_dir, sources=None, validate=True, core_dir=CORE_DIR):
     from ..core.fmi import UNITS
 
     sources = find_sources(sources)
-    if model not in MODELS:
-        raise BuildError(f"unknown model {model!r}; known: {', '.join(MODELS)}")
+    if model not in MODELS + EXTRA_MODELS:
+        raise BuildError(f"unknown model {model!r}; known: {', '.join(MODELS + EXTRA_MODELS)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     digest = source_digest(sources, core_dir)
@@ -312,3 +315,11 @@ def ensure_built(build_dir="build", echo=print):
         if echo:
             echo(f"built {ssp}")
     return ssp
+
+
+def ensure_model(model, fmu_dir="build/fmus"):
+    """``<fmu_dir>/<model>.fmu``, built when missing or built from other sources."""
+    fmu = Path(fmu_dir) / f"{model}.fmu"
+    if not fmu.is_file() or bundled_digest(fmu) != source_digest(find_sources()):
+        build_fmu(model, fmu_dir)
+    return fmu

@@ -139,7 +139,10 @@ def _run_linked(args, system, out, csv, fmt, options, schedule):
     try:
         result, link = run(system, urls, hold_time=args.hold_time, max_age=args.max_age,
                            bind=args.bind, connect_timeout=args.connect_timeout, keep=False,
-                           on_step=schedule, spin=args.spin, **options, **files)
+                           on_step=schedule, spin=args.spin,
+                           delay_steps=getattr(args, "delay_steps", None),
+                           latency_budget=getattr(args, "latency_budget", None),
+                           **options, **files)
     except (FMUError, HookError, Interrupted, OutputError) as exc:
         link = getattr(exc, "link", None)
         if exc.summary is not None:

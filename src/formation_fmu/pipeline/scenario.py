@@ -10,7 +10,8 @@ from ..build.targets import fmu_folder
 from ..scenarios.schedule import ScheduleHook
 
 
-def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=False):
+def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=False,
+              transport_delay=0):
     """Write the scenario's SSP files into *out_dir* and the archive ``<out_dir>/<name>.ssp``.
 
     Parameters
@@ -24,6 +25,10 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=Fa
         with *native*, ``<build_dir>/fmus-native``, the native C FMUs, likewise).
     native : bool
         The archive holds the native FMUs (docs/native.md).
+    transport_delay : int
+        Steps of a TransportDelay between each controller and its plant
+        (:func:`formation_fmu.scenarios.model.with_transport_delay`; the robot link's
+        ``--delay-steps`` less one); Python FMUs only.
 
     Returns
     -------
@@ -32,13 +37,25 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=Fa
     """
     from ..ssp.archive import build_ssp
     from ..ssp.writer import write_ssp_folder
-    files = write_ssp_folder(sf.scenario, out_dir)      # a folder that cannot be written: first
+    from ..errors import InputError
+    from ..scenarios.model import with_transport_delay
+    if isinstance(transport_delay, bool) or not isinstance(transport_delay, int) or \
+            not 0 <= transport_delay <= 100_000:
+        raise InputError(f"--transport-delay {transport_delay!r}: whole steps in 0 .. 100000")
+    if transport_delay and native:
+        raise InputError("--transport-delay with --native: the TransportDelay FMU is Python "
+                         "only so far (docs/hil.md, 'Timing')")
+    scenario = with_transport_delay(sf.scenario, transport_delay)
+    files = write_ssp_folder(scenario, out_dir)      # a folder that cannot be written: first
     if fmu_dir is None and native:
         from ..build.native_fmus import ensure_native
         fmu_dir = ensure_native(build_dir, echo)
     elif fmu_dir is None:
         fmu_dir = fmu_folder(build_dir, echo)
-    return files, build_ssp(sf.scenario, out_dir, fmu_dir)
+    if transport_delay:
+        from ..build.python_fmus import ensure_model
+        ensure_model("TransportDelay", fmu_dir)
+    return files, build_ssp(scenario, out_dir, fmu_dir)
 
 
 def simulation(sf, ssp_dir, fmu_dir, compress=True, **options):

@@ -145,3 +145,29 @@ def leader_follower_connections(leader_name, pairs):
         cons += [ConnectionSpec(fol, a, ctl, b) for a, b in FOLLOWER_TO_CONTROLLER]
         cons += [ConnectionSpec(ctl, a, fol, b) for a, b in CONTROLLER_TO_FOLLOWER]
     return tuple(cons)
+
+
+def with_transport_delay(scenario, steps):
+    """*scenario* with a TransportDelay of *steps* communication steps between each
+    controller's torque outputs and its plant's torque inputs (``<plant>_delay``): offline
+    what the robot link computes with the sample delay ``d = steps + 1`` (docs/hil.md,
+    'Timing').  *steps* 0: the scenario itself."""
+    if steps == 0:
+        return scenario
+    torque = {a for a, _ in CONTROLLER_TO_FOLLOWER}
+    comps, cons, delays = list(scenario.components), [], {}
+    for con in scenario.connections:
+        if con.start_connector in torque and con.end_connector in torque and \
+                scenario.component(con.end_element).model == "RobotPlant":
+            name = f"{con.end_element}_delay"
+            if name not in delays:
+                delays[name] = ComponentSpec(name, "TransportDelay", {"steps": int(steps)})
+                comps.append(delays[name])
+            cons += [ConnectionSpec(con.start_element, con.start_connector, name,
+                                    f"{con.start_connector}_in"),
+                     ConnectionSpec(name, con.start_connector, con.end_element,
+                                    con.end_connector)]
+        else:
+            cons.append(con)
+    return Scenario(f"{scenario.name}_delay{steps}", tuple(comps), tuple(cons),
+                    scenario.experiment, scenario.description)

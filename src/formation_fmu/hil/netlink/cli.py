@@ -43,6 +43,15 @@ def add_run_options(p):
     p.add_argument("--bind", default="127.0.0.1",
                    help="local address of the controller side (default 127.0.0.1; another "
                    "only to reach robots off this machine, docs/hil.md)")
+    delay = p.add_mutually_exclusive_group()
+    delay.add_argument("--delay-steps", type=int, metavar="D",
+                       help="with --robots: a robot applies the torque computed from its state "
+                       "of tick k at tick k + D (1 .. 1000; default 1: the paper's system, "
+                       "every message within half a step); offline the same with "
+                       "`formation write-ssp --transport-delay D-1` (docs/hil.md, 'Timing')")
+    delay.add_argument("--latency-budget", type=float, metavar="S",
+                       help="[s] with --robots, instead of --delay-steps: the round trip to "
+                       "tolerate; D is the smallest with D h >= S (docs/hil.md)")
     p.add_argument("--connect-timeout", type=float, default=10.0,
                    help="[s] wait this long for every robot to answer (default 10)")
     p.add_argument("--spin", type=float, default=0.0, metavar="S",

@@ -64,8 +64,13 @@ def on_robot_time(hil, link, follower):
 
 
 def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_age=0.002,
-            work=None, rt_priority=None, cpu_controller=None, cpu_robots=None, spin=0.0):
+            work=None, rt_priority=None, cpu_controller=None, cpu_robots=None, spin=0.0,
+            delay_steps=1, offline_path=None):
     """Run offline and through the link; return ``(offline, hil, link, summary dict)``.
+
+    *delay_steps*: the link's sample delay d; *offline_path*: the system run offline
+    (default *system_path*; for d > 1 the system with a TransportDelay of d - 1 steps,
+    :func:`delayed_system`).
 
     *rt_priority*, *cpu_controller*, *cpu_robots*, *spin*: the real-time configuration
     (:mod:`formation_fmu.hil.realtime`) of the link run: the controller side (this process,
@@ -78,7 +83,7 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
     from ..realtime import RealTime
     from ...ssp.reader import read_system
     system = read_system(system_path)
-    sim = Simulation(system, stop_time=stop_time)
+    sim = Simulation(read_system(offline_path) if offline_path else system, stop_time=stop_time)
     offline = sim.run(progress=False).data
     work = Path(work) if work is not None else None
     traces = []
@@ -103,7 +108,8 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
         with RealTime(rt_priority, cpu_controller, echo=notices.append,
                       who="controller side") as ctx:
             result, link = run_linked(system, urls, stop_time=stop_time, hold_time=hold_time,
-                                      max_age=max_age, echo=None, spin=spin)
+                                      max_age=max_age, echo=None, spin=spin,
+                                      delay_steps=delay_steps)
         load1 = os.getloadavg()
         for r in robots:
             launch.stop(r)
@@ -132,6 +138,7 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
             if late.any() else None}
     k, same = exact_prefix(offline, hil, link, traces if work else [None] * len(link.peers))
     summary = {"stop_time": stop_time, "loss": loss, "hold_time": hold_time,
+               "delay_steps": delay_steps,
                "max_age": max_age, "offline": m_off, "hil": m_hil, "difference": diff,
                "exact_until_point": k, "exact_until_time": k * link.h,
                "bit_identical_before": same, "load_average": [load0[0], load1[0]],
@@ -141,6 +148,19 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
                "link": link.report()}
     link.pairs, link.aligned = pairs, aligned
     return offline, hil, link, summary
+
+
+def delayed_system(delay_steps, build_dir="build"):
+    """The paper's system with a TransportDelay of ``delay_steps - 1`` steps (built): the
+    offline run of the link's sample delay *delay_steps*."""
+    from ...build.python_fmus import ensure_built, ensure_model
+    from ...scenarios.model import with_transport_delay
+    from ...scenarios.shipped import PAPER
+    from ...ssp.archive import build_ssp
+    ensure_built(build_dir, echo=None)
+    fmus = Path(build_dir) / "fmus"
+    ensure_model("TransportDelay", fmus)
+    return build_ssp(with_transport_delay(PAPER, delay_steps - 1), Path(build_dir) / "ssp", fmus)
 
 
 def plot(offline, hil, pairs, path, title):
@@ -188,6 +208,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--max-age", type=float, default=0.002, help="[s] (formation run's)")
     ap.add_argument("--hold-time", type=float, default=0.02, help="[s] (formation run's)")
+    ap.add_argument("--delay-steps", type=int, default=1, metavar="D",
+                    help="the link's sample delay (the paper's system; offline with a "
+                    "TransportDelay of D - 1 steps)")
     ap.add_argument("--name", help="file name (default: hil_vs_offline, hil_lossN_vs_offline)")
     ap.add_argument("--rt-priority", type=int, metavar="N",
                     help="the link run at SCHED_FIFO N, memory locked (controller, robots, proxies)")
@@ -205,7 +228,10 @@ def main(argv=None):
     offline, hil, link, summary = compare(path, a.stop_time, a.loss, a.seed, a.hold_time,
                                           a.max_age, work=out, rt_priority=a.rt_priority,
                                           cpu_controller=a.cpu_controller,
-                                          cpu_robots=a.cpu_robots, spin=a.spin)
+                                          cpu_robots=a.cpu_robots, spin=a.spin,
+                                          delay_steps=a.delay_steps,
+                                          offline_path=delayed_system(a.delay_steps)
+                                          if a.delay_steps > 1 else None)
     for i in range(1, len(link.peers) + 1):
         (out / f"robot{i}.csv").unlink()
     r = summary["link"]

@@ -50,6 +50,8 @@ _is_robot = is_robot                 # its old name
 #: The link's columns per robot (``component.NAME``): the state used, the command sent,
 #: the mode (0 connected, 1 holding, 2 safe stop), the state's age [s].
 COLUMNS = STATE_NAMES + ("tau_l", "tau_r", "link_mode", "state_age")
+#: The largest sample delay d [steps] (a robot queues at most 1,024 commands).
+MAX_DELAY_STEPS = 1000
 _TAU, _MODE, _AGE = COLUMNS.index("tau_l"), COLUMNS.index("link_mode"), COLUMNS.index("state_age")
 
 
@@ -94,7 +96,12 @@ class Link(LinkColumns):
 
     def __init__(self, specs, start_time, stop_time, step_size, hold_time=0.02, max_age=0.002,
                  bind="127.0.0.1", connect_timeout=10.0, echo=print, spin=0.0, every=1,
-                 history=True):
+                 history=True, delay_steps=1):
+        if isinstance(delay_steps, bool) or not isinstance(delay_steps, int) or \
+                not 1 <= delay_steps <= MAX_DELAY_STEPS:
+            raise ValueError(f"--delay-steps {delay_steps!r}: a whole number of steps in 1 .. "
+                             f"{MAX_DELAY_STEPS} (docs/hil.md, 'Timing')")
+        self.d = delay_steps
         for name, v in (("hold_time", hold_time), ("max_age", max_age),
                         ("connect_timeout", connect_timeout), ("spin", spin)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
@@ -176,7 +183,8 @@ class Link(LinkColumns):
             rec0 = self._slot(0)
             for p, tau in zip(peers, self.tau0):
                 p.good = tau
-                p.send(0, self.t0, tau, time.monotonic_ns())
+                for j in range(self.d):      # the ticks before the first computed torque's:
+                    p.send(0, self.t0 + j * self.h, tau, time.monotonic_ns())   # the initial
                 if rec0 is not None:
                     c = p.column + _TAU
                     rec0[c], rec0[c + 1] = tau
@@ -233,7 +241,8 @@ class Link(LinkColumns):
 
     def _command(self, p, step, t, now):
         """Send robot *p* its command for *t*: the controller's torque, held, or zero."""
-        tau, mode = p.command(step, t, now, self.hold_time, self.S0, self.echo)
+        tau, mode = p.command(step, t, now, self.hold_time, self.S0, self.echo,
+                              self.t0 + (self.k - 1 + self.d) * self.h)
         rec, i = self.rec, MODES.index(mode)
         if rec is not None:
             c = p.column + _TAU
@@ -245,7 +254,7 @@ class Link(LinkColumns):
         clock = time.perf_counter
         h = self.h
         earliest = self.S0 + (k - 0.5) * h
-        deadline = self.S0 + (k + 0.5) * h
+        deadline = self.S0 + (k + 0.5 * self.d) * h
         now = clock()
         if now > deadline:
             self.late += 1
@@ -307,10 +316,28 @@ class Link(LinkColumns):
         return format_report(self.report(), len(self.peers))
 
 
+def delay_for(budget, h):
+    """The sample delay d [steps] for a round-trip latency *budget* [s] at the step *h* [s]:
+    the smallest d >= 1 with ``d h >= budget`` (docs/hil.md, 'Timing': a state may come
+    ``d h / 2`` after its tick, its command ``d h / 2`` before the tick it is for).
+
+    >>> delay_for(0.0, 1e-3), delay_for(0.0149, 1e-3), delay_for(0.015, 1e-3)
+    (1, 15, 15)
+    """
+    if isinstance(budget, bool) or not isinstance(budget, (int, float)) or \
+            not 0 <= budget < math.inf:
+        raise ValueError(f"--latency-budget {budget!r}: a finite number of seconds >= 0")
+    d = max(1, math.ceil(budget / h - 1e-9))
+    if d > MAX_DELAY_STEPS:
+        raise ValueError(f"--latency-budget {budget!r}: {d} steps of {h:g} s, more than "
+                         f"{MAX_DELAY_STEPS}")
+    return d
+
+
 def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         output_interval=None, outputs=None, parameters=None, hold_time=0.02, max_age=0.002,
         bind="127.0.0.1", connect_timeout=10.0, csv_path=None, npy_path=None, keep=True,
-        echo=print, on_step=None, spin=0.0):
+        echo=print, on_step=None, spin=0.0, delay_steps=None, latency_budget=None):
     """Run *system* with robots on the network in place of its plants.
 
     The rows (the system's and the link's columns) go to the output files as the run
@@ -325,7 +352,11 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
     stop_time, step_size, algorithm, output_interval, outputs, parameters
         As for :class:`formation_fmu.cosim.Simulation`; outputs of a replaced
         plant are the link's columns (always recorded).
-    hold_time, max_age, bind, connect_timeout, spin
+    hold_time, max_age, bind, connect_timeout, spin, delay_steps
+        See :class:`Link` (*delay_steps* default 1).
+    latency_budget : float, optional
+        [s] instead of *delay_steps*: the round trip to tolerate; d from it
+        (:func:`delay_for`).
         See :class:`Link`.
     csv_path, npy_path : path, optional
         The rows' CSV or .npy file, written as the run goes (every complete chunk
@@ -376,9 +407,14 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
     sim = Simulation(reduced, stop_time=stop_time, step_size=step_size, algorithm=algorithm,
                      outputs=outputs or None, output_interval=output_interval,
                      parameters=parameters)
+    if latency_budget is not None:
+        if delay_steps is not None:
+            raise ValueError("--delay-steps and --latency-budget: give one of them")
+        delay_steps = delay_for(latency_budget, sim.h)
     link = Link(specs, sim.start, sim.stop, sim.h, hold_time=hold_time, max_age=max_age,
                 bind=bind, connect_timeout=connect_timeout, echo=echo, spin=spin,
-                every=sim.every, history=keep)
+                every=sim.every, history=keep,
+                delay_steps=1 if delay_steps is None else delay_steps)
     link.simulation = sim             # its parameter values (sim.value), for the metrics
     done = False
     try:

@@ -105,10 +105,11 @@ class Peer:
         self.flush_one_way()
         return self.one_way.describe()
 
-    def command(self, step, t, now, hold_time, S0, echo):
-        """Send the command for *t*: the controller's torque (the inputs of the point before
-        were fresh), the last such torque held for *hold_time* [s] of wall time since the
-        last fresh state, else zero with SAFE_STOP.  Returns ``(tau, mode)``."""
+    def command(self, step, t, now, hold_time, S0, echo, tick_t=None):
+        """Send the command of the point *t* (dated *tick_t*, the tick it is for; default
+        *t*): the controller's torque (the inputs of the point before were fresh), the last
+        such torque held for *hold_time* [s] of wall time since the last fresh state, else
+        zero with SAFE_STOP.  Returns ``(tau, mode)``."""
         if self.fresh:                # still the previous point's: the inputs tau came from
             tau = (step.get(self.spec.torque[0]), step.get(self.spec.torque[1]))
             self.good = tau
@@ -119,7 +120,7 @@ class Peer:
             tau, mode, flags = (0.0, 0.0), "safe_stop", P.SAFE_STOP
         if mode != self.mode:
             self._transition(t, now, mode, hold_time, S0, echo)
-        self.send(flags, t, tau, time.monotonic_ns())
+        self.send(flags, t if tick_t is None else tick_t, tau, time.monotonic_ns())
         self.points[MODES.index(mode)] += 1
         return tau, mode
 
