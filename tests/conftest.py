@@ -3,7 +3,9 @@
 The session ends normally: the FMUs' wrapper library exits cleanly
 (native/pythonfmu-export/README.md, tests/test_clean_exit.py).
 """
+import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +14,10 @@ import pytest
 from formation_fmu.build.python_fmus import MODELS, build_all
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# The model-description cache on disk (formation_fmu.diskcache): the session's own folder,
+# empty at its start (not the user's ~/.cache), inherited by the processes tests start.
+os.environ["FORMATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="formation_cache_")
 
 
 @pytest.fixture(scope="session")

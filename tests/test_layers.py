@@ -25,7 +25,7 @@ LAYER_TABLE = (
     (("core",), "the mathematics: plant, law, leader (stdlib; pythonfmu glue in fmi.py)"),
     (("_version", "errors", "signals"), "the version; the error model; stop signals"),
     (("inputs",), "files from outside: regular files only, every read bounded"),
-    (("paths", "zipsafe"), "where the package's files are; every zip from outside, bounded"),
+    (("paths", "zipsafe", "diskcache"), "where the package's files are; zips from outside, bounded; the disk cache"),
     (("ssp",), "SSP 1.0 files to and from a System"),
     (("cosim", "scenarios"), "the co-simulation runner; systems as data and scenario files"),
     (("analysis", "build"), "formation metrics, figures; building the FMUs and .ssp archives"),

@@ -43,6 +43,13 @@ def replace_in(member, old, new):
     return change
 
 
+@pytest.fixture(autouse=True)
+def no_disk_cache(monkeypatch):
+    """These tests are of the in-process caches: the one on disk is off
+    (tests/test_diskcache.py has its own)."""
+    monkeypatch.setenv("FORMATION_CACHE_DIR", "off")
+
+
 @pytest.fixture
 def ssp(paper_ssp, tmp_path):
     """A private copy of paper.ssp (the tests change it in place)."""

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import diskcache
 from .errors import FATAL, STATUS, SetupError
 
 #: Types the master moves between FMUs, their ctypes and numpy types, get and set functions.
@@ -23,7 +24,9 @@ SET = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBo
 
 
 #: ``{SHA-256 of an .fmu file: (model description, extracted folder, variables, feedthrough)}``
-#: for the process: what :class:`Unit` read and checked of that content (shared, not changed).
+#: for the process: what :class:`Unit` read and checked of that content (shared, not changed);
+#: between processes the model description and feedthrough are kept on disk
+#: (:mod:`formation_fmu.diskcache`, kind ``unit``).
 _READ = {}
 
 
@@ -68,6 +71,8 @@ class Unit:
                 self.md, self.unzipdir, self.variables, self.feedthrough = hit
                 return
             key = key or zipsafe.digest(path)
+            if self._from_disk(path, display, key):
+                return
         try:
             if key is not None:
                 zipsafe.check_file(path, display)      # before fmpy reads anything of it
@@ -85,6 +90,19 @@ class Unit:
         self.feedthrough = self._dependencies()
         if key is not None:
             _READ[key] = (self.md, self.unzipdir, self.variables, self.feedthrough)
+            diskcache.store("unit", key, (self.md, self.feedthrough))
+
+    def _from_disk(self, path, display, key):
+        """Take the model description and feedthrough read of these bytes by an earlier
+        process (:mod:`formation_fmu.diskcache`); extract the file.  False on a miss."""
+        hit = diskcache.load("unit", key)
+        if hit is None:
+            return False
+        self.md, self.feedthrough = hit
+        self.unzipdir = extracted(path, display, key)
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        _READ[key] = (self.md, self.unzipdir, self.variables, self.feedthrough)
+        return True
 
     def _dependencies(self):
         """``{output: set of inputs it depends on directly}`` from ModelStructure/Outputs.

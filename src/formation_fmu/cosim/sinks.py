@@ -20,7 +20,6 @@ import functools
 import importlib
 import io
 import struct
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -114,6 +113,7 @@ class CsvSink(_FileSink):
         self.pool = None
         self.pending = collections.deque()      # (future text, rows), oldest first
         if thread if thread is not None else (compiled is not None and self.format is compiled):
+            from concurrent.futures import ThreadPoolExecutor   # only a CSV run needs it
             self.pool = ThreadPoolExecutor(self.FORMATTERS,
                                            thread_name_prefix=f"csv {self.path.name}")
 

@@ -9,7 +9,7 @@ fmpy reads them, and must be FMI 2.0 co-simulation.
 """
 from pathlib import Path
 
-from .. import zipsafe
+from .. import diskcache, zipsafe
 from .errors import SSPError
 from .safexml import MAX_XML_BYTES, parse_xml
 
@@ -87,10 +87,12 @@ def model_description(fmu, where, report, cache, src=None):
             md = _read(fmu, display, None)
         else:
             digest = (src.digests.get(key) if src is not None else None) or zipsafe.digest(fmu)
-            if digest in _CHECKED:
-                md, size = _CHECKED[digest]
+            hit = _CHECKED.get(digest) or diskcache.load("reader", digest)
+            if hit is not None:
+                md, size = hit
                 if budget is not None:
                     budget.take(size, display)
+                _CHECKED[digest] = hit
             else:
                 budget = budget or zipsafe.Budget()
                 used = budget.used
@@ -111,6 +113,7 @@ def model_description(fmu, where, report, cache, src=None):
         md = None
     if md is not None and digest is not None and digest not in _CHECKED:
         _CHECKED[digest] = (md, size)
+        diskcache.store("reader", digest, (md, size))
     cache[key] = md, digest
     return cache[key]
 

@@ -9,8 +9,9 @@ Both checks are made once per content in a process: the SHA-256 of bytes that
 passed defusedxml's check (:data:`_SAFE`) and of files found valid against a
 schema (:data:`_VALID`) are kept, and the same bytes are not checked again;
 bytes that differ in anything are.  Failures are not kept: they are reported
-every time.  (An on-disk cache of the schema checks would not pay: compiling
-both SSP schemas takes about 2 ms, validating the paper's files 0.5 ms.)
+every time.  Between processes both verdicts are kept on disk
+(:mod:`formation_fmu.diskcache`, kinds ``xml`` and ``valid_<schema>``): a later
+process does not import defusedxml nor compile a schema for bytes that passed.
 """
 import functools
 import hashlib
@@ -18,6 +19,7 @@ from pathlib import Path
 
 from lxml import etree
 
+from .. import diskcache
 from ..inputs import InputFileError, read_regular
 from .errors import SSPError
 
@@ -53,7 +55,9 @@ def parse_xml(data, display, digest=None):
         raise SSPError(f"XML file of {len(data)} bytes is larger than {MAX_XML_BYTES}", display)
     digest = digest or hashlib.sha256(data).hexdigest()
     if digest not in _SAFE:
-        _defused(data, display)
+        if not diskcache.load("xml", digest):
+            _defused(data, display)
+            diskcache.store("xml", digest, True)
         _SAFE.add(digest)
     try:
         root = etree.fromstring(data, etree.XMLParser(**_PARSER))
@@ -120,10 +124,15 @@ def conforms(tree_or_element, xsd, display, report, digest=None):
     """
     if digest is not None and (xsd, digest) in _VALID:
         return True
+    kind = "valid_" + Path(xsd).stem.replace("-", "_")
+    if digest is not None and diskcache.load(kind, digest):
+        _VALID.add((xsd, digest))
+        return True
     schema = _schema(xsd)
     if schema.validate(tree_or_element):
         if digest is not None:
             _VALID.add((xsd, digest))
+            diskcache.store(kind, digest, True)
         return True
     for e in schema.error_log:
         report(f"not valid SSP 1.0 ({xsd}): {e.message}", display, e.line)

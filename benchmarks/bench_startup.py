@@ -1,0 +1,148 @@
+#!/usr/bin/env python3
+"""Whole processes on paper-native.ssp: the runner's two entry points against ecos's process (issue 21).
+
+Usage: python benchmarks/bench_startup.py [--rounds 9] [--ssp build/ssp/paper-native.ssp]
+                                          [--cases simulate,run,ecos] [--modes cached,cold]
+
+Each case is one fresh process, from ``exec`` to exit, its CPU time (user + system,
+from ``os.wait4``: the child and whatever it waited for) and its peak RSS:
+
+* ``simulate``: ``python -c "import formation_fmu; formation_fmu.simulate(SSP)"``
+  (every output kept in memory, nothing written);
+* ``run``: ``formation run SSP --out TMP --no-progress`` (the CSV, summary.json and the
+  report's figures, as a user runs it);
+* ``ecos``: ``python -c`` with ecospy's ``EcosSimulation(step_size=1e-3, ssp_path=SSP)``,
+  ``init(parameter_set=NAME)``, ``step_until(20)``, ``terminate``, ``free`` (ecos's
+  whole process, nothing recorded, as docs/performance.md measures ecos elsewhere).
+
+In two modes:
+
+* ``cached``: byte-code written and used (``PYTHONDONTWRITEBYTECODE`` removed, one
+  unmeasured run of each case first), the runner's model-description cache on disk
+  warm (``FORMATION_CACHE_DIR``, a folder of this benchmark's, filled by that run);
+* ``cold``: no byte-code (``PYTHONDONTWRITEBYTECODE=1`` and a fresh, empty
+  ``PYTHONPYCACHEPREFIX``, so every module, the standard library's too, is compiled
+  from source) and a fresh, empty ``FORMATION_CACHE_DIR``: a first process.
+
+Every round runs every (mode, case) once, the order alternating from round to round
+(forward, then backward); the ratio is runner / ecos in the same round and mode,
+median over the rounds.  The load average is printed before and after: the machine is
+shared.
+"""
+import argparse
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = ("simulate", "run", "ecos")
+MODES = ("cached", "cold")
+
+
+def _argv(case, ssp, out, stop):
+    if case == "simulate":
+        return [sys.executable, "-c",
+                f"import formation_fmu; formation_fmu.simulate({str(ssp)!r})"]
+    if case == "run":
+        script = Path(sys.executable).with_name("formation")    # the console script
+        return [sys.executable, str(script), "run", str(ssp), "--out", str(out), "--no-progress"]
+    if case == "ecos":
+        return [sys.executable, "-c",
+                "from ecospy import EcosSimulation\n"
+                f"sim = EcosSimulation(step_size=1e-3, ssp_path={str(ssp)!r})\n"
+                "sim.init(start_time=0.0, parameter_set='paper')\n"
+                f"sim.step_until({stop!r})\n"
+                "sim.terminate()\nsim.free()\n"]
+    raise SystemExit(f"unknown case {case}")
+
+
+def measure(case, mode, ssp, scratch, stop):
+    """(CPU seconds, wall seconds, peak RSS MB) of one fresh process."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONDONTWRITEBYTECODE", "PYTHONPYCACHEPREFIX", "FORMATION_CACHE_DIR")}
+    env["PYTHONPATH"] = str(ROOT / "src")
+    if mode == "cold":
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
+        env["PYTHONPYCACHEPREFIX"] = tempfile.mkdtemp(prefix="pyc_", dir=scratch)
+        env["FORMATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="desc_", dir=scratch)
+    else:
+        env["FORMATION_CACHE_DIR"] = str(Path(scratch) / "desc_warm")
+    out = Path(tempfile.mkdtemp(prefix="out_", dir=scratch))
+    w0 = time.perf_counter()
+    proc = subprocess.Popen(_argv(case, ssp, out, stop), cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    err = proc.stderr.read()
+    _, status, ru = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - w0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise SystemExit(f"{case} ({mode}) failed, rc {proc.returncode}:\n{err.decode()[-3000:]}")
+    if case == "run" and not (out / "results.csv").is_file():
+        raise SystemExit("formation run wrote no results.csv")
+    shutil.rmtree(out, ignore_errors=True)
+    for key in ("PYTHONPYCACHEPREFIX", "FORMATION_CACHE_DIR"):
+        if mode == "cold":
+            shutil.rmtree(env[key], ignore_errors=True)
+    return ru.ru_utime + ru.ru_stime, wall, ru.ru_maxrss / 1024
+
+
+def _fmt(values, digits=3):
+    return (f"{statistics.median(values):.{digits}f} "
+            f"[{min(values):.{digits}f}, {max(values):.{digits}f}]")
+
+
+def _load():
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=9)
+    ap.add_argument("--ssp", default=str(ROOT / "build/ssp/paper-native.ssp"))
+    ap.add_argument("--stop", type=float, default=20.0, help="ecos's step_until time [s]")
+    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--modes", default=",".join(MODES))
+    args = ap.parse_args()
+    ssp = Path(args.ssp).resolve()
+    if not ssp.is_file():
+        raise SystemExit(f"{ssp}: not found (formation build --native)")
+    cases = [c for c in args.cases.split(",") if c]
+    modes = [m for m in args.modes.split(",") if m]
+    pairs = [(m, c) for m in modes for c in cases]
+    scratch = tempfile.mkdtemp(prefix="bench_startup_")
+    try:
+        print(f"load average before: {_load()}", flush=True)
+        for m, c in pairs:                   # byte-code and the description cache written
+            if m == "cached":
+                measure(c, m, ssp, scratch, args.stop)
+        res = {p: [] for p in pairs}
+        for r in range(args.rounds):
+            order = pairs if r % 2 == 0 else pairs[::-1]
+            for p in order:
+                res[p].append(measure(*p[::-1], ssp, scratch, args.stop))
+            print(f"round {r + 1}/{args.rounds} (load {_load()}): " + ", ".join(
+                f"{m}/{c} {res[m, c][-1][0]:.3f}" for m, c in pairs), flush=True)
+        print(f"load average after: {_load()}\n")
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    print(f"{ssp.name}, a fresh process per run, {args.rounds} rounds; median [min, max]; "
+          "ratio: median over the rounds of CPU / ecos's CPU in the same round and mode\n")
+    print("| mode | process | CPU [s] | wall [s] | peak RSS [MB] | CPU / ecos |")
+    print("|---|---|---|---|---|---|")
+    for m, c in pairs:
+        cpu = [x[0] for x in res[m, c]]
+        wall = [x[1] for x in res[m, c]]
+        rss = [x[2] for x in res[m, c]]
+        ratio = "-"
+        if (m, "ecos") in res and c != "ecos":
+            ratio = f"{statistics.median(a[0] / b[0] for a, b in zip(res[m, c], res[m, 'ecos'])):.2f}"
+        print(f"| {m} | {c} | {_fmt(cpu)} | {_fmt(wall)} | {statistics.median(rss):.0f} | {ratio} |")
+
+
+if __name__ == "__main__":
+    main()
