@@ -3,6 +3,7 @@
 
 Usage: python benchmarks/bench_startup.py [--rounds 9] [--ssp build/ssp/paper-native.ssp]
                                           [--cases simulate,run,ecos] [--modes cached,cold]
+                                          [--against SRC]
 
 Each case is one fresh process, from ``exec`` to exit, its CPU time (user + system,
 from ``os.wait4``: the child and whatever it waited for) and its peak RSS:
@@ -14,6 +15,11 @@ from ``os.wait4``: the child and whatever it waited for) and its peak RSS:
 * ``ecos``: ``python -c`` with ecospy's ``EcosSimulation(step_size=1e-3, ssp_path=SSP)``,
   ``init(parameter_set=NAME)``, ``step_until(20)``, ``terminate``, ``free`` (ecos's
   whole process, nothing recorded, as docs/performance.md measures ecos elsewhere).
+
+``--against SRC`` adds ``simulate@base`` and ``run@base``: the same with ``PYTHONPATH=SRC``
+(another version of the package, e.g. main before a change: ``git worktree add --detach
+/tmp/base COMMIT`` with its ``cosim/_steploop`` built or copied, then ``--against
+/tmp/base/src``).
 
 In two modes:
 
@@ -45,6 +51,7 @@ MODES = ("cached", "cold")
 
 
 def _argv(case, ssp, out, stop):
+    case = case.removesuffix("@base")
     if case == "simulate":
         return [sys.executable, "-c",
                 f"import formation_fmu; formation_fmu.simulate({str(ssp)!r})"]
@@ -61,11 +68,11 @@ def _argv(case, ssp, out, stop):
     raise SystemExit(f"unknown case {case}")
 
 
-def measure(case, mode, ssp, scratch, stop):
+def measure(case, mode, ssp, scratch, stop, against=None):
     """(CPU seconds, wall seconds, peak RSS MB) of one fresh process."""
     env = {k: v for k, v in os.environ.items()
            if k not in ("PYTHONDONTWRITEBYTECODE", "PYTHONPYCACHEPREFIX", "FORMATION_CACHE_DIR")}
-    env["PYTHONPATH"] = str(ROOT / "src")
+    env["PYTHONPATH"] = str(against if case.endswith("@base") else ROOT / "src")
     if mode == "cold":
         env["PYTHONDONTWRITEBYTECODE"] = "1"
         env["PYTHONPYCACHEPREFIX"] = tempfile.mkdtemp(prefix="pyc_", dir=scratch)
@@ -107,11 +114,16 @@ def main():
     ap.add_argument("--stop", type=float, default=20.0, help="ecos's step_until time [s]")
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--modes", default=",".join(MODES))
+    ap.add_argument("--against", metavar="SRC",
+                    help="also the cases simulate@base and run@base: the package in SRC")
     args = ap.parse_args()
     ssp = Path(args.ssp).resolve()
     if not ssp.is_file():
         raise SystemExit(f"{ssp}: not found (formation build --native)")
     cases = [c for c in args.cases.split(",") if c]
+    if args.against:
+        cases = [c for c in cases if c != "ecos"] + [
+            f"{c}@base" for c in cases if c != "ecos"] + (["ecos"] if "ecos" in cases else [])
     modes = [m for m in args.modes.split(",") if m]
     pairs = [(m, c) for m in modes for c in cases]
     scratch = tempfile.mkdtemp(prefix="bench_startup_")
@@ -119,12 +131,12 @@ def main():
         print(f"load average before: {_load()}", flush=True)
         for m, c in pairs:                   # byte-code and the description cache written
             if m == "cached":
-                measure(c, m, ssp, scratch, args.stop)
+                measure(c, m, ssp, scratch, args.stop, args.against)
         res = {p: [] for p in pairs}
         for r in range(args.rounds):
             order = pairs if r % 2 == 0 else pairs[::-1]
             for p in order:
-                res[p].append(measure(*p[::-1], ssp, scratch, args.stop))
+                res[p].append(measure(*p[::-1], ssp, scratch, args.stop, args.against))
             print(f"round {r + 1}/{args.rounds} (load {_load()}): " + ", ".join(
                 f"{m}/{c} {res[m, c][-1][0]:.3f}" for m, c in pairs), flush=True)
         print(f"load average after: {_load()}\n")

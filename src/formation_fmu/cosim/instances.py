@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import diskcache
-from .errors import FATAL, STATUS, SetupError
+from .errors import FATAL, STATUS, WARNING, SetupError
 
 #: Types the master moves between FMUs, their ctypes and numpy types, get and set functions.
 TYPES = ("Real", "Integer", "Boolean")
@@ -144,7 +144,10 @@ class Instance:
     def __init__(self, name, unit):
         self.name = name
         self.unit = unit
-        self.state = "new"      # new, instantiated, initialized, failed-<status>, freed
+        # new, instantiated, initialized, terminated (parked for another run),
+        # failed-<status>, freed
+        self.state = "new"
+        self.resets = 0         # how often fmi2Reset brought it back for another run
         self.slave = None
         self.c = None
         self.fn = None
@@ -172,6 +175,34 @@ class Instance:
 
     def failed(self, status):
         self.state = "failed-" + STATUS[status]
+
+    def park(self):
+        """After a run that ended well: ``fmi2Terminate``, the instance kept for another run
+        (state ``terminated``); freed instead when the FMU does not terminate cleanly."""
+        if self.state != "initialized":
+            self.shutdown()
+            return False
+        status = self.fn["fmi2Terminate"](self.c)
+        if status > WARNING:
+            self.failed(status)
+            self.shutdown()
+            return False
+        self.state = "terminated"
+        return True
+
+    def reset(self):
+        """A parked instance back to its state after ``fmi2Instantiate`` (``fmi2Reset``):
+        True, or False when the FMU refuses (the instance is then freed: instantiate anew)."""
+        if self.state != "terminated":
+            return False
+        status = self.fn["fmi2Reset"](self.c)
+        if status > WARNING:
+            self.failed(status)
+            self.shutdown()
+            return False
+        self.state = "instantiated"
+        self.resets += 1
+        return True
 
     def shutdown(self):
         """terminate and free, as far as the standard allows in the current state."""

@@ -17,7 +17,9 @@ Life cycle (FMI 2.0 section 4.2.4)
    meanwhile, :mod:`formation_fmu.cosim.interrupt`);
 6. ``terminate`` and ``freeInstance`` every instance, also after a failure,
    as far as the standard allows; hand over the last rows, close the files;
-   build the summary.
+   build the summary.  A :class:`formation_fmu.cosim.reuse.Reuse` run keeps
+   the instances after a run that ended well (``terminate`` only), and the
+   next run starts them with ``fmi2Reset`` instead of step 1.
 """
 import ctypes
 import time as _time
@@ -68,6 +70,7 @@ class Run:
         self.exchange = None
         self.hil = None
         self.interrupt = StopFlag()
+        self.completed = False          # every step done (the instances may be parked)
 
     # FMU log messages: one process-wide logger (fmpy's proxy is global), see fmuhost
     def _callbacks(self):
@@ -90,6 +93,8 @@ class Run:
     def _initialize(self, callbacks):
         sim = self.sim
         for inst in sim.instances:
+            if inst.reset():            # parked by the run before (cosim.reuse): fmi2Reset
+                continue
             if not inst.instantiate(callbacks):
                 msgs = [text for st, text in self.messages[inst.name] if st >= WARNING]
                 raise FMUError(inst.name, "fmi2Instantiate", "error (no instance)", self.t, msgs)
@@ -149,6 +154,7 @@ class Run:
                     self.notices.append(notice)
                 try:
                     self._step(stepper, bar)
+                    self.completed = True
                 finally:
                     step_wall = _time.perf_counter() - t_step0
             except (FMUError, HookError, OutputError) as exc:
@@ -188,8 +194,10 @@ class Run:
             bar.close()
         if self.hil is not None:
             self.hil.close(self.t)
+        park = self.sim.keep_instances and self.completed and not self.interrupt.raised
         for inst in reversed(self.sim.instances):
-            inst.shutdown()
+            if not (park and inst.park()):      # kept for the next run (cosim.reuse), or freed
+                inst.shutdown()
         if self.output is not None:
             try:
                 self.output.flush()

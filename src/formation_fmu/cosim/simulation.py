@@ -83,6 +83,9 @@ class Simulation:
         Gauss-Seidel order, loops, initial propagation passes, notices for the summary.
     """
 
+    #: Keep the instances after a run that ended well (set by :class:`.reuse.Reuse`).
+    keep_instances = False
+
     def __init__(self, system, start_time=None, stop_time=None, step_size=None,
                  algorithm="jacobi", outputs=None, output_interval=None, parameters=None):
         if not isinstance(system, System):
@@ -131,6 +134,11 @@ class Simulation:
                 units[key] = Unit(comp.fmu, comp.fmu_display, comp.fmu_digest)
             self.instances.append(Instance(name, units[key]))
         self._by_name = {inst.name: inst for inst in self.instances}
+
+    def bind(self, parameters):
+        """The next run's parameter values: the system's bindings, then *parameters*
+        (``{"component.variable": value}``), each checked (SetupError)."""
+        self._parameters(list(self.system.components), parameters)
 
     def _parameters(self, names, overrides):
         """Bindings, then overrides; each checked against its FMU variable."""

@@ -1,0 +1,114 @@
+"""Runs with the FMU instances kept and reset between them (issue 21): the rows of fresh instances.
+
+:class:`formation_fmu.cosim.reuse.Reuse` keeps each instance after a run that ended
+well and starts the next run with ``fmi2Reset``; these tests compare every run with
+the same run on fresh instances (a new Simulation each), bit for bit, for the
+pythonfmu FMUs and the native C FMUs, and check the fall-backs: an FMU that refuses
+the reset, a run that failed, a system of another structure.
+"""
+import shutil
+
+import pytest
+
+from formation_fmu.cosim import FMUError, SetupError, Simulation
+from formation_fmu.cosim.reuse import Reuse, same_structure
+from formation_fmu.ssp.reader import read_system
+
+#: Parameter sets that change the disturbance, the start and the gains: the runs differ.
+SETS = (
+    {"follower1.seed": 11, "follower2.x0": -1.25},
+    {"follower1.seed": 12, "controller1.k1": 3.5, "follower2.theta0": 0.3},
+    {},
+    {"follower1.seed": 11, "follower2.x0": -1.25},     # the first again: the first's rows
+)
+STOP = {"python": 0.3, "native": 2.0}
+
+
+@pytest.fixture(params=["python", "native"])
+def kind_system(request, paper_ssp, paper_native_ssp):
+    kind = request.param
+    return kind, read_system(paper_ssp if kind == "python" else paper_native_ssp)
+
+
+def fresh(system, stop, parameters):
+    return Simulation(system, stop_time=stop, parameters=parameters).run(progress=False)
+
+
+def test_reset_runs_equal_fresh_runs(kind_system):
+    kind, system = kind_system
+    stop = STOP[kind]
+    want = [fresh(system, stop, p).data for p in SETS]
+    assert want[0].tobytes() != want[1].tobytes() != want[2].tobytes()   # the sets matter
+    sim = Simulation(system, stop_time=stop)
+    with Reuse(sim) as runs:
+        got = [runs.run(p, progress=False).data for p in SETS]
+        assert runs.runs == len(SETS)
+        assert runs.resets == (len(SETS) - 1) * len(sim.instances)     # every one reset
+        assert {inst.state for inst in sim.instances} == {"terminated"}
+    assert {inst.state for inst in sim.instances} == {"freed"}
+    for p, a, b in zip(SETS, want, got):
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), p
+    assert got[0].tobytes() == got[3].tobytes()
+
+
+def test_an_fmu_that_refuses_the_reset_gets_a_fresh_instance(kind_system, monkeypatch):
+    kind, system = kind_system
+    stop = STOP[kind]
+    sim = Simulation(system, stop_time=stop)
+    with Reuse(sim) as runs:
+        runs.run(SETS[0], progress=False)
+        leader = sim.instances[[i.name for i in sim.instances].index("leader")]
+        real = leader.fn["fmi2Reset"]
+        leader.fn = dict(leader.fn, fmi2Reset=lambda c: 3)          # fmi2Error
+        got = runs.run(SETS[1], progress=False).data
+        assert leader.resets == 0 and runs.resets == len(sim.instances) - 1
+        assert leader.fn["fmi2Reset"] is not real        # a new instance: its own functions
+    assert got.tobytes() == fresh(system, stop, SETS[1]).data.tobytes()
+
+
+def test_after_a_failed_run_the_next_run_starts_afresh(kind_system):
+    kind, system = kind_system
+    stop = STOP[kind]
+    sim = Simulation(system, stop_time=stop)
+    with Reuse(sim) as runs:
+        runs.run(SETS[0], progress=False)
+
+        def fail(step):
+            if step.time > stop / 2:
+                raise RuntimeError("the hook stops this run")
+        with pytest.raises(Exception, match="the hook stops this run"):
+            runs.run(SETS[1], progress=False, on_step=fail)
+        assert {inst.state for inst in sim.instances} == {"freed"}
+        before = runs.resets
+        got = runs.run(SETS[2], progress=False).data
+        assert runs.resets == before                      # instantiated, not reset
+    assert got.tobytes() == fresh(system, stop, SETS[2]).data.tobytes()
+
+
+def test_an_fmu_error_frees_the_instances(paper_native_ssp):
+    system = read_system(paper_native_ssp)
+    sim = Simulation(system, stop_time=0.5)
+    with Reuse(sim) as runs:
+        runs.run({}, progress=False)
+        with pytest.raises((FMUError, SetupError)):
+            runs.run({"follower1.m": -1.0}, progress=False)    # refused by the FMU
+        assert all(inst.state in ("freed", "new") for inst in sim.instances)
+        got = runs.run({"follower1.seed": 5}, progress=False).data
+    assert got.tobytes() == fresh(system, 0.5, {"follower1.seed": 5}).data.tobytes()
+
+
+def test_a_system_of_the_same_structure_gives_its_bindings(paper_native_ssp, tmp_path):
+    system = read_system(paper_native_ssp)
+    other = read_system(shutil.copy(paper_native_ssp, tmp_path / "again.ssp"))
+    other.components["follower1"].parameters["seed"] = 77
+    assert same_structure(system, other)
+    sim = Simulation(system, stop_time=1.0)
+    with Reuse(sim) as runs:
+        runs.run({}, progress=False)
+        got = runs.run(system=other, progress=False).data
+    assert got.tobytes() == fresh(other, 1.0, {}).data.tobytes()
+    other.connections = other.connections[:-1]
+    assert not same_structure(system, other)
+    with Reuse(Simulation(system, stop_time=0.1)) as runs, \
+            pytest.raises(SetupError, match="differs from the planned"):
+        runs.run(system=other)
