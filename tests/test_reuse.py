@@ -62,7 +62,7 @@ def test_an_fmu_that_refuses_the_reset_gets_a_fresh_instance(kind_system, monkey
         leader.fn = dict(leader.fn, fmi2Reset=lambda c: 3)          # fmi2Error
         got = runs.run(SETS[1], progress=False).data
         assert leader.resets == 0 and runs.resets == len(sim.instances) - 1
-        assert leader.fn["fmi2Reset"] is not real        # a new instance: its own functions
+        assert leader.fn["fmi2Reset"] is real     # a new instance: the library's, not the patch
     assert got.tobytes() == fresh(system, stop, SETS[1]).data.tobytes()
 
 

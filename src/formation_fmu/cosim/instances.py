@@ -182,26 +182,25 @@ class Instance:
         if self.state != "initialized":
             self.shutdown()
             return False
-        status = self.fn["fmi2Terminate"](self.c)
-        if status > WARNING:
-            self.failed(status)
-            self.shutdown()
-            return False
-        self.state = "terminated"
-        return True
+        return self._call_or_free("fmi2Terminate", "terminated")
 
     def reset(self):
         """A parked instance back to its state after ``fmi2Instantiate`` (``fmi2Reset``):
         True, or False when the FMU refuses (the instance is then freed: instantiate anew)."""
         if self.state != "terminated":
             return False
-        status = self.fn["fmi2Reset"](self.c)
+        done = self._call_or_free("fmi2Reset", "instantiated")
+        self.resets += done
+        return done
+
+    def _call_or_free(self, function, state):
+        """*function* of the instance; then *state*, or failed and freed above a warning."""
+        status = self.fn[function](self.c)
         if status > WARNING:
             self.failed(status)
             self.shutdown()
             return False
-        self.state = "instantiated"
-        self.resets += 1
+        self.state = state
         return True
 
     def shutdown(self):
