@@ -112,3 +112,27 @@ def test_a_system_of_the_same_structure_gives_its_bindings(paper_native_ssp, tmp
     with Reuse(Simulation(system, stop_time=0.1)) as runs, \
             pytest.raises(SetupError, match="differs from the planned"):
         runs.run(system=other)
+
+
+def test_scenario_runs_equal_fresh_scenario_runs(fmu_dir, native_build, tmp_path):
+    """A sweep worker's runs (pipeline.scenario.ScenarioRuns): drawn seeds and a Real gain,
+    the rows of each run equal to those of its own fresh .ssp, both FMU kinds."""
+    from formation_fmu.pipeline.scenario import ScenarioRuns, simulation
+    from formation_fmu.scenarios.reader import builtin, from_data
+    from formation_fmu.studies.sweep import Vary, apply_draw, draw_runs
+    data = builtin("paper").data
+    draws = draw_runs(data, 3, [Vary.parse("followers[0].seed=uniform(1, 1000)"),
+                                Vary.parse("controller.p1=uniform(0.5, 1.5)")], seed=7)
+    for fmus, stop in ((fmu_dir, 0.2), (native_build[0], 1.0)):
+        pool = ScenarioRuns()
+        try:
+            for i, draw in enumerate(draws):
+                sf = from_data(apply_draw(data, draw), f"run {i}")
+                got = pool.run(sf, fmus, stop_time=stop).data
+                want = simulation(sf, tmp_path / f"{i}", fmus, compress=False,
+                                  stop_time=stop).run(progress=False).data
+                assert got.tobytes() == want.tobytes(), (fmus, draw)
+            kept, = pool._kept.values()
+            assert kept.runs == 3 and kept.resets == 2 * len(kept.sim.instances)
+        finally:
+            pool.close()

@@ -113,3 +113,63 @@ def run(sf, out_dir=None, build_dir="build", progress=None, echo=print, real_tim
     return run_and_report(sim, out, csv_path=csv_path, progress=progress, echo=echo,
                           real_time=real_time, on_step=hook, pairs=pairs,
                           output_format=output_format)
+
+
+def structure(scenario):
+    """What must be equal for two scenarios' runs to share FMU instances: every component's
+    name, model and parameter names, the connections and the default experiment."""
+    return (tuple((c.name, c.model, tuple(c.parameters)) for c in scenario.components),
+            scenario.connections, scenario.experiment)
+
+
+def parameters_of(scenario):
+    """``{"component.variable": value}``: every parameter value of *scenario*."""
+    return {f"{c.name}.{k}": v for c in scenario.components for k, v in c.parameters.items()}
+
+
+class ScenarioRuns:
+    """Runs of scenario files in one process (a sweep's worker), the FMU instances kept.
+
+    The first run of a structure (:func:`structure`, the FMU folder and the run's
+    options) writes and reads its .ssp and plans a Simulation, as
+    :func:`simulation`; later runs of that structure reuse its instances
+    (:class:`formation_fmu.cosim.reuse.Reuse`: ``fmi2Reset``, then the run's
+    parameters, :func:`parameters_of`), so that a run costs about its stepping
+    loop.  At most :attr:`capacity` structures are kept (the least recently used
+    freed first); :meth:`close` frees them all.  The rows are those of
+    ``simulation(...).run()`` (tests/test_reuse.py).
+    """
+
+    capacity = 4
+
+    def __init__(self):
+        import collections
+        import tempfile
+        self._kept = collections.OrderedDict()
+        self._dir = tempfile.TemporaryDirectory(prefix="formation-runs-")
+
+    def run(self, sf, fmu_dir, on_step=None, **options):
+        """The RunResult of *sf* (``progress=False``); raises what ``Simulation.run`` raises."""
+        from ..cosim.reuse import Reuse
+        options = {k: v for k, v in options.items() if v is not None}
+        options.setdefault("algorithm", sf.algorithm)
+        key = (structure(sf.scenario), str(fmu_dir),
+               tuple(sorted((k, tuple(v) if isinstance(v, list) else v)
+                            for k, v in options.items())))
+        reuse = self._kept.pop(key, None)
+        parameters = parameters_of(sf.scenario)
+        if reuse is None:
+            folder = Path(self._dir.name) / str(len(self._kept)) / str(id(key))
+            folder.mkdir(parents=True)
+            reuse = Reuse(simulation(sf, folder, fmu_dir, compress=False, **options))
+            parameters = {}                    # the .ssp's bindings are this run's
+        self._kept[key] = reuse
+        while len(self._kept) > self.capacity:
+            self._kept.popitem(last=False)[1].close()
+        return reuse.run(parameters, progress=False, on_step=on_step)
+
+    def close(self):
+        """Free every kept instance and the .ssp files."""
+        while self._kept:
+            self._kept.popitem()[1].close()
+        self._dir.cleanup()
