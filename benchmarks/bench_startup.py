@@ -4,6 +4,7 @@
 Usage: python benchmarks/bench_startup.py [--rounds 9] [--ssp build/ssp/paper-native.ssp]
                                           [--cases simulate,run,ecos] [--modes cached,cold]
                                           [--against SRC]
+       python benchmarks/bench_startup.py --parts 7
 
 Each case is one fresh process, from ``exec`` to exit, its CPU time (user + system,
 from ``os.wait4``: the child and whatever it waited for) and its peak RSS:
@@ -29,6 +30,10 @@ In two modes:
 * ``cold``: no byte-code (``PYTHONDONTWRITEBYTECODE=1`` and a fresh, empty
   ``PYTHONPYCACHEPREFIX``, so every module, the standard library's too, is compiled
   from source) and a fresh, empty ``FORMATION_CACHE_DIR``: a first process.
+
+``--parts N``: where a fresh ``simulate`` process's CPU time goes (byte-code and the
+description cache warm): the interpreter's start, each import (in order, each after the
+ones before it), reading, planning, the run, freeing; median over N processes.
 
 Every round runs every (mode, case) once, the order alternating from round to round
 (forward, then backward); the ratio is runner / ecos in the same round and mode,
@@ -98,6 +103,58 @@ def measure(case, mode, ssp, scratch, stop, against=None):
     return ru.ru_utime + ru.ru_stime, wall, ru.ru_maxrss / 1024
 
 
+#: The imports of ``--parts``, in this order (each after the ones before it): what
+#: ``formation_fmu.simulate`` imports, the third-party packages first.
+PARTS = ("numpy", "zipfile", "lxml.etree", "attrs", "fmpy", "formation_fmu.ssp.reader",
+         "formation_fmu.cosim")
+
+#: The child of ``--parts`` (``python -c``: nothing imported before it but what it needs).
+CHILD_PARTS = """
+import gc, importlib, json, sys, time
+t = time.process_time
+out = {"start (interpreter, site, the modules timing needs)": t()}
+for m in sys.argv[2:]:
+    t0 = t()
+    importlib.import_module(m)
+    out["import " + m] = t() - t0
+from formation_fmu.cosim import Simulation
+from formation_fmu.ssp.reader import read_system
+t0 = t()
+system = read_system(sys.argv[1])
+out["read_system (the .ssp extracted, its XML, each FMU's description)"] = t() - t0
+t0 = t()
+sim = Simulation(system)
+out["Simulation() (each FMU's Unit: description, extraction)"] = t() - t0
+t0 = t()
+res = sim.run(progress=False)
+out["run (load, instantiate, initialize, the 20,000 steps, free)"] = t() - t0
+t0 = t()
+del res, sim, system
+gc.collect()
+out["the result freed"] = t() - t0
+out["total to here"] = t()
+print(json.dumps({k: 1000 * v for k, v in out.items()}))
+"""
+
+
+def parts(ssp, processes, scratch):
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"),
+               FORMATION_CACHE_DIR=str(Path(scratch) / "desc_warm"))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    runs = []
+    for i in range(processes + 1):              # the first fills the caches
+        out = subprocess.run([sys.executable, "-c", CHILD_PARTS, str(ssp), *PARTS], env=env,
+                             capture_output=True, text=True, timeout=600, cwd=ROOT, check=True)
+        if i:
+            runs.append(__import__("json").loads(out.stdout.strip().splitlines()[-1]))
+    print(f"CPU time [ms] of each part in a fresh process, {processes} processes, median "
+          f"[min, max]; load average {_load()}\n")
+    print("| part | CPU [ms] |")
+    print("|---|---|")
+    for k in runs[0]:
+        print(f"| {k} | {_fmt([r[k] for r in runs], 1)} |")
+
+
 def _fmt(values, digits=3):
     return (f"{statistics.median(values):.{digits}f} "
             f"[{min(values):.{digits}f}, {max(values):.{digits}f}]")
@@ -114,12 +171,20 @@ def main():
     ap.add_argument("--stop", type=float, default=20.0, help="ecos's step_until time [s]")
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--modes", default=",".join(MODES))
+    ap.add_argument("--parts", type=int, metavar="N",
+                    help="only the CPU time of each import and step, N fresh processes")
     ap.add_argument("--against", metavar="SRC",
                     help="also the cases simulate@base and run@base: the package in SRC")
     args = ap.parse_args()
     ssp = Path(args.ssp).resolve()
     if not ssp.is_file():
         raise SystemExit(f"{ssp}: not found (formation build --native)")
+    if args.parts:
+        scratch = tempfile.mkdtemp(prefix="bench_startup_")
+        try:
+            return parts(ssp, args.parts, scratch)
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
     cases = [c for c in args.cases.split(",") if c]
     if args.against:
         cases = [c for c in cases if c != "ecos"] + [
