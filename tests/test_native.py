@@ -411,3 +411,20 @@ def test_a_missing_compiler_is_one_line_and_exit_1(tmp_path, monkeypatch, capsys
     assert main(["build", "--native", "--out", str(tmp_path)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no C compiler" in err[0]
+
+
+@pytest.mark.slow
+def test_ensure_native_rebuilds_an_fmu_that_lacks_an_installed_platform(tmp_path):
+    from formation_fmu.build.native_fmus import build_native_fmu, built_platforms, ensure_native
+    installed = platforms(echo=None)
+    if len(installed) == 1:
+        pytest.skip("no cross compiler installed (gcc-mingw-w64-x86-64-win32, gcc-aarch64-linux-gnu)")
+    out = tmp_path / "fmus-native"
+    for model in MODELS:
+        build_native_fmu(model, out, targets=installed[:1])
+    lines = []
+    ensure_native(tmp_path, echo=lines.append)
+    assert [line.split()[0] for line in lines] == ["built"] * len(MODELS)
+    assert all(built_platforms(out / f"{m}.fmu") == {p.folder for p, _ in installed} for m in MODELS)
+    ensure_native(tmp_path, echo=lines.append)                  # current now: nothing built
+    assert len(lines) == len(MODELS)

@@ -360,15 +360,27 @@ def built_guid(fmu_path):
         return None
 
 
+def built_platforms(fmu_path):
+    """The platform folders under ``binaries/`` of the FMU at *fmu_path* (empty if unreadable)."""
+    try:
+        with zipfile.ZipFile(fmu_path) as z:
+            return {n.split("/")[1] for n in z.namelist() if n.startswith("binaries/") and n.count("/") == 2}
+    except (OSError, zipfile.BadZipFile):
+        return set()
+
+
 def ensure_native(build_dir="build", echo=print):
     """``<build_dir>/fmus-native``, its FMUs built where missing or built from other sources.
 
     An FMU is current when its guid is :func:`native_guid` of the sources now (the guid
-    digests every source it is made from).
+    digests every source it is made from) and it has a binary for every platform whose
+    compiler is installed now.
     """
     sources = find_sources()
     out = Path(build_dir) / "fmus-native"
-    stale = tuple(m for m in MODELS if built_guid(out / f"{m}.fmu") != native_guid(m, sources))
+    folders = {p.folder for p, _ in platforms(echo=None)}
+    stale = tuple(m for m in MODELS if built_guid(out / f"{m}.fmu") != native_guid(m, sources)
+                  or built_platforms(out / f"{m}.fmu") != folders)
     if stale:
         build_all_native(out, sources, models=stale, echo=echo)
     return out
