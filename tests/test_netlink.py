@@ -282,6 +282,28 @@ def test_a_link_run_with_delay_d_is_the_offline_run_with_a_transport_delay(paper
         "follower1_delay", "follower2_delay"}
 
 
+def test_a_run_whose_robot_was_stopped_exits_3_naming_it(paper_ssp, tmp_path):
+    """A proxy silent from 0.1 to 0.9 s of a 1 s run: robot 1 in safe stop most of the run;
+    formation run --robots writes its files and exits 3 with one line naming robot 1 and
+    why (it exited 0 before); summary.json says the same."""
+    with launch.children() as kids:
+        robots = [launch.robot(paper_ssp, i) for i in (1, 2)]
+        kids += robots
+        proxy = launch.proxy(robots[0].url, "--silent", "0.1-0.9")
+        kids.append(proxy)
+        p = subprocess.run([sys.executable, "-m", "formation_fmu.cli", "run", str(paper_ssp),
+                            "--robots", f"{proxy.url},{robots[1].url}", "--stop-time", "1",
+                            "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                           timeout=120)
+    assert p.returncode == 3, (p.returncode, p.stderr)
+    assert p.stderr.count("\n") == 1 and "robot 1 (follower1): " in p.stderr and \
+        "of the points in hold or safe stop (more than 5%)" in p.stderr, p.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    v = summary["link"]["verdict"]
+    assert not v["ok"] and not v["robots"][0]["ok"] and v["robots"][0]["degraded_share"] > 0.5
+    assert (tmp_path / "out" / "results.csv").is_file()
+
+
 def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path, monkeypatch):
     """A robot process killed and started again on its port: hold, safe stop, a new session."""
     import threading
@@ -436,7 +458,8 @@ def test_the_real_time_configuration_end_to_end(paper_ssp, tmp_path):
                             "--robots", ",".join(k.url for k in kids), "--stop-time", "1",
                             "--out", str(tmp_path / "out"), *rt], capture_output=True,
                            text=True, timeout=180)
-        assert p.returncode == 0, p.stderr
+        assert p.returncode == 0 or (p.returncode == 3 and "verdict failed: robot" in p.stderr), \
+        p.stderr                         # 3: a robot degraded on a loaded machine (the verdict)
         for k in kids:
             assert k.wait(30) == 0, k.lines[-3:]           # --once: exits at END
     link = json.loads((tmp_path / "out" / "summary.json").read_text())["link"]

@@ -344,3 +344,28 @@ def test_a_malformed_datagram_is_counted_once_not_also_lost(peer):
         p.handle(d, p.addr, 0, 0.0, -1.0)
     assert p.counts["bad_crc"] == 1 and p.lost == 1 and p.track.lost == 2
     assert np.sum([p.accepted, *(v for k, v in p.counts.items() if k != "lost")]) == 3
+
+
+# -- the verdict ------------------------------------------------------------------------------
+def _summary(points, met=True):
+    return {"followers": {"follower1": {"requirement_met": met, "max_rho_error": 4.6,
+                                        "max_phi_error": 0.3}},
+            "link": {"robots": [{"robot_id": 1, "component": "follower1", "points": points}]}}
+
+
+@pytest.mark.parametrize("points, met, reasons", [
+    ({"connected": 950, "holding": 30, "safe_stop": 20}, True, []),            # 5.0 %: ok
+    ({"connected": 949, "holding": 31, "safe_stop": 20}, True, ["5.1% of the points"]),
+    ({"connected": 30, "holding": 0, "safe_stop": 970}, False,
+     ["97.0% of the points in hold or safe stop", "requirement not met (max |rho_d - rho| 4.6 m"]),
+    ({"connected": 1000, "holding": 0, "safe_stop": 0}, None, []),    # ends before t = 12 s
+])
+def test_the_verdict_names_the_robot_and_why(points, met, reasons):
+    from formation_fmu.hil.netlink.verdict import VerdictError, line, verdict
+    v = verdict(_summary(points, met))
+    assert v["ok"] is (not reasons) and len(v["robots"][0]["reasons"]) == len(reasons)
+    text = line(v)
+    assert (text is None) is (not reasons)
+    for r in reasons:
+        assert r in text and text.startswith("verdict failed: robot 1 (follower1): ")
+    assert VerdictError("x").exit_code == 3

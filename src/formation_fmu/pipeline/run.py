@@ -127,6 +127,7 @@ def _run_linked(args, system, out, csv, fmt, options, schedule):
     from ..analysis.report import summary_dict, write_summary
     from ..cosim import FMUError, HookError, Interrupted, OutputError
     from ..hil.netlink.controller import run
+    from ..hil.netlink.verdict import VerdictError, line as verdict_line, verdict
 
     def with_link(summary, link):
         summary["link"] = link.report()
@@ -159,7 +160,15 @@ def _run_linked(args, system, out, csv, fmt, options, schedule):
     try:
         summary = report_run(link.simulation, result, out,
                              pairs=_pairs(schedule, system, link.simulation.value), system=system)
-        write_summary(out, with_link(summary, link))
+        summary = with_link(summary, link)
+        summary["link"]["verdict"] = judged = verdict(summary)
+        write_summary(out, summary)
     except OSError as exc:
         raise ReportError(exc, kept_files(target, out)) from None
+    failed = verdict_line(judged)
+    print(f"  {failed}" if failed else "  verdict: every robot met the requirement, in hold or "
+          f"safe stop at most {judged['max_degraded']:.0%} of the points")
+    if failed:
+        print(_written(out, fmt, summary))
+        raise VerdictError(failed)
     return summary
