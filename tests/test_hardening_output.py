@@ -66,13 +66,19 @@ def test_file_size_limit(paper_native_ssp, tmp_path, fmt, limit):
                      r"kept (\d+) complete rows\n", proc.stderr)
     assert proc.returncode == 1 and m, proc.stderr
     recorded, kept = map(int, m.groups())
-    assert kept < recorded < 20001 and kept % 1000 in (0, 1)
+    assert 0 < kept < recorded < 20001
     raw = path.read_bytes()
     assert len(raw) <= limit
+    # every complete row that fit is kept (issue 20 C10: it was cut back to the last complete
+    # chunk of 1,000 rows: 0 rows at the smaller limit), so less than a row's bytes are left
     if fmt == "csv":
         assert raw.count(b"\n") == kept + 1 and raw.endswith(b"\n")      # the header, the rows
+        longest = max(len(line) + 1 for line in raw.splitlines())
+        assert limit - len(raw) < longest
     else:
-        assert np.load(path).shape == (kept,)
+        data = np.load(path)
+        assert data.shape == (kept,)
+        assert limit - len(raw) < data.dtype.itemsize
     if kept:
         rows = RowFile(path).read()
         assert len(rows) == kept and rows["time"][-1] == pytest.approx((kept - 1) * 1e-3)

@@ -56,8 +56,8 @@ class Interrupted(RunStopped, RuntimeError):
 class OutputError(FormationError, RuntimeError):
     """Writing the rows to an output file failed: a full disk, a file size limit, an I/O error.
 
-    Raised after every FMU was terminated and freed.  The file ends with the
-    last complete chunk of rows (a CSV in a complete line, a .npy with a
+    Raised after every FMU was terminated and freed.  The file holds every
+    complete row that reached it (a CSV ends in a complete line, a .npy has a
     header that counts exactly the rows it holds).
 
     Attributes

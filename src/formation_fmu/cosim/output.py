@@ -7,8 +7,8 @@ so a run's memory does not grow with its length.  After each chunk
 :class:`Output` hands the new rows to every sink
 (:mod:`formation_fmu.cosim.sinks`: the CSV file, the .npy file, the rows in
 memory when the caller keeps them) and the buffer starts over.  A sink
-that cannot write (a full disk, a file size limit) is cut back to its last
-complete chunk and the run stops with :class:`OutputError`; the other sinks
+that cannot write (a full disk, a file size limit) keeps every complete row
+that reached it (the rest of the chunk cut away) and the run stops with :class:`OutputError`; the other sinks
 go on receiving the rows until the end.
 
 A run may add columns of its own to every row (``columns``, e.g. the robot

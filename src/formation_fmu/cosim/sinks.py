@@ -2,8 +2,9 @@
 
 Each sink gets the rows chunk by chunk (:class:`formation_fmu.cosim.output.Output`)
 and knows how many complete rows it holds (``kept``).  A file sink that
-cannot write (``OSError``: a full disk, ``RLIMIT_FSIZE``, an I/O error) cuts
-its file back to the end of its last complete chunk before it raises, so a
+cannot write (``OSError``: a full disk, ``RLIMIT_FSIZE``, an I/O error) keeps
+every complete row that reached the file (a CSV's complete lines, a .npy
+file's whole rows) and cuts the rest of the chunk away before it raises, so a
 CSV always ends in a complete line and a .npy file's header counts exactly
 the rows that follow it.
 
@@ -30,15 +31,22 @@ NPY_MAGIC = b"\x93NUMPY"
 
 
 def _write_all(f, data):
-    """Write every byte of *data* to the raw file *f* (a write may be partial)."""
+    """Write every byte of *data* to the raw file *f* (a write may be partial).
+
+    An OSError carries ``written``: how many bytes of *data* reached the file before it.
+    """
     view = memoryview(data)
-    while len(view):
-        n = f.write(view)
-        view = view[n:]
+    done = 0
+    try:
+        while done < len(view):
+            done += f.write(view[done:])
+    except OSError as exc:
+        exc.written = done
+        raise
 
 
 class _FileSink:
-    """A file written in chunks; on an OSError cut back to the last complete chunk."""
+    """A file written in chunks; on an OSError cut back to its last complete row."""
 
     def __init__(self, path):
         self.path = Path(path)
@@ -54,12 +62,20 @@ class _FileSink:
             _write_all(self.f, data)
         except OSError as exc:
             self.broken = True
+            size, complete = self._complete(data, rows, getattr(exc, "written", 0))
+            self.end += size
+            self.kept += complete
             self._cut_back()
             if exc.filename is None:
                 exc.filename = str(self.path)
             raise
         self.end += len(data)
         self.kept += rows
+
+    def _complete(self, data, rows, written):
+        """``(bytes, rows)`` of the complete rows in the first *written* bytes of *data*
+        (*rows* rows; 0 rows: a header, kept whole or not at all)."""
+        return (len(data), rows) if written >= len(data) else (0, 0)
 
     def _cut_back(self):
         try:
@@ -116,6 +132,12 @@ class CsvSink(_FileSink):
             from concurrent.futures import ThreadPoolExecutor   # only a CSV run needs it
             self.pool = ThreadPoolExecutor(self.FORMATTERS,
                                            thread_name_prefix=f"csv {self.path.name}")
+
+    def _complete(self, data, rows, written):
+        if rows == 0 or written >= len(data):
+            return super()._complete(data, rows, written)
+        end = data.rfind(b"\n", 0, written) + 1          # a complete line is a complete row
+        return end, data.count(b"\n", 0, end)
 
     def write(self, block):
         """Append *block* (a 2-D float array), flushed to the file (later, with threads)."""
@@ -198,6 +220,12 @@ class NpySink(_FileSink):
     def _header(self, count):
         raw = self._text(count).encode(self.encoding)
         return self.prefix + raw + b" " * (self.size - self.prefix_len - len(raw) - 1) + b"\n"
+
+    def _complete(self, data, rows, written):
+        if rows == 0 or written >= len(data):
+            return super()._complete(data, rows, written)
+        whole = written // (8 * self.width)                # rows of float64, fixed size
+        return whole * 8 * self.width, whole
 
     def write(self, block):
         """Append *block*'s rows and rewrite the header's count."""
