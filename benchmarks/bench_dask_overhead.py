@@ -4,9 +4,9 @@
 Usage: python benchmarks/bench_dask_overhead.py [--runs 10] [--stop-time 10] [--rounds 2]
 
 Each round starts two LocalClusters of 2 worker processes one after the other,
-both through :func:`formation_fmu.studies.sweep.local_cluster`: one with dask's
+both through :func:`formation_fmu.studies.sweep_cluster.local_cluster`: one with dask's
 defaults (only the workers' profiler off, as the sweep had it before), one with
-:data:`formation_fmu.studies.sweep.CLUSTER_CONFIG`.  Each runs the same ``--runs``
+:data:`formation_fmu.studies.sweep_cluster.CLUSTER_CONFIG`.  Each runs the same ``--runs``
 paper runs (:func:`formation_fmu.studies.sweep.run_one`), and the CPU time of each
 thread is read from ``/proc/self/task`` before the first run and after the
 last, in this process (the scheduler, the nannies and the client share its
@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from formation_fmu.studies import sweep  # noqa: E402
+from formation_fmu.studies import sweep, sweep_cluster  # noqa: E402
 from formation_fmu.scenarios.reader import builtin  # noqa: E402
 from formation_fmu.build.targets import fmu_folder  # noqa: E402
 
@@ -53,12 +53,12 @@ def thread_cpu():
 def one(config, datas, fmus, stop_time):
     """{"client io loop", "client main", "worker event loop", "worker runs"}: % of a core."""
     from dask.distributed import Client
-    saved = sweep.CLUSTER_CONFIG
-    sweep.CLUSTER_CONFIG = config
+    saved = sweep_cluster.CLUSTER_CONFIG
+    sweep_cluster.CLUSTER_CONFIG = config
     try:
-        cluster = sweep.local_cluster(2)
+        cluster = sweep_cluster.local_cluster(2)
     finally:
-        sweep.CLUSTER_CONFIG = saved
+        sweep_cluster.CLUSTER_CONFIG = saved
     with cluster, Client(cluster) as client:
         f = client.scatter([fmus], broadcast=True)[0]
         c0, w0, t0 = thread_cpu(), client.run(thread_cpu), time.perf_counter()
@@ -87,7 +87,7 @@ def main(argv=None):
     got = {"dask defaults": [], "CLUSTER_CONFIG": []}
     loads = []
     for r in range(args.rounds):
-        for name, config in (("dask defaults", DEFAULTS), ("CLUSTER_CONFIG", sweep.CLUSTER_CONFIG)):
+        for name, config in (("dask defaults", DEFAULTS), ("CLUSTER_CONFIG", sweep_cluster.CLUSTER_CONFIG)):
             loads.append(os.getloadavg()[0])
             got[name].append(one(config, datas, fmus, args.stop_time))
             print(f"round {r + 1}, {name}: " + ", ".join(

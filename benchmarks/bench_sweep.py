@@ -39,7 +39,7 @@ and ``worker``) and the time each row reached this process:
 * start: from creating the cluster to the first run's start (worker processes
   started: forked from the forkserver, which the first sweep of the process starts
   and which imports dask and the runner, or spawned, each importing them,
-  :func:`formation_fmu.studies.sweep.worker_start_method`; the FMUs scattered, the runs
+  :func:`formation_fmu.studies.sweep_cluster.worker_start_method`; the FMUs scattered, the runs
   submitted);
 * per worker: runs, busy time (sum of the runs' wall times), the first run
   against the median of the others (imports, FMU extraction and loading in a
@@ -66,7 +66,8 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from formation_fmu.scenarios.reader import builtin  # noqa: E402
 from formation_fmu.build.targets import fmu_folder  # noqa: E402
-from formation_fmu.studies.sweep import apply_draw, draw_runs, read_fmus, run_one, run_tasks  # noqa: E402
+from formation_fmu.studies.draws import apply_draw, draw_runs  # noqa: E402
+from formation_fmu.studies.sweep import read_fmus, run_one, run_tasks  # noqa: E402
 
 
 def cpu_times():
@@ -130,7 +131,7 @@ def dask_round(datas, fmus, stop_time, workers):
         d1.update(descendants_cpu())
     m0 = time.thread_time()
     t0 = time.perf_counter()
-    from formation_fmu.studies.sweep import worker_start_method
+    from formation_fmu.studies.sweep_cluster import worker_start_method
     method = worker_start_method()
     got, _ = run_tasks([dict(data=d, stop_time=stop_time) for d in datas], fmus,
                        workers=workers, progress=False,

@@ -190,7 +190,7 @@ def _overlaps(boxes):
 
 @pytest.mark.parametrize("low, high", [(3e-6, 4e-5), (1.2e-5, 3.5e-5), (1e-9, 1e-2)])
 def test_sweep_histogram_tick_labels_do_not_overlap(monkeypatch, tmp_path, low, high):
-    from formation_fmu.studies import sweep
+    from formation_fmu.studies import sweep_table as sweep
     rng = np.random.default_rng(1)
     rows = [{"status": "ok", "worst.settling_time": 8.548 + 0.01 * rng.random(),
              "worst.final_rho_error": float(np.exp(rng.uniform(np.log(low), np.log(high)))),

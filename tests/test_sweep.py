@@ -15,8 +15,9 @@ import pytest
 
 from formation_fmu.cli import main
 from formation_fmu.scenarios.reader import builtin
-from formation_fmu.studies.sweep import (SweepError, Vary, apply_draw, draw_runs, expected_cost,
-                                 read_table, run_one, read_fmus, set_path, sweep)
+from formation_fmu.studies.draws import SweepError, Vary, apply_draw, draw_runs, set_path
+from formation_fmu.studies.sweep import expected_cost, read_fmus, run_one, sweep
+from formation_fmu.studies.sweep_table import read_table
 
 DASK = Path(sys.executable).with_name("dask")
 
@@ -118,7 +119,7 @@ def test_localcluster_sweep_reports_every_run(fmu_dir, tmp_path, port_8787_taken
 WORKER_ENV_SCRIPT = """
 import os, sys
 from dask.distributed import Client
-from formation_fmu.studies import sweep as S
+from formation_fmu.studies import sweep_cluster as S
 
 def worker_view():
     return os.environ.get("FORMATION_TEST_VAR"), "formation_fmu.cosim.run" in sys.modules
@@ -188,7 +189,7 @@ def test_cli_no_worker_process_is_bad_input(command, workers, tmp_path, capsys):
 
 
 def test_default_workers_are_the_usable_cpus():
-    from formation_fmu.studies.sweep import default_workers, resolve_workers
+    from formation_fmu.studies.sweep_cluster import default_workers, resolve_workers
     assert default_workers() == len(os.sched_getaffinity(0))
     assert resolve_workers(None) == default_workers() and resolve_workers(3) == 3
     with pytest.raises(SweepError, match="--workers 1.5"):
@@ -321,10 +322,10 @@ def test_ctrl_c_keeps_the_finished_runs(fmu_dir, tmp_path):
 def sweep_in_a_process(fmu_dir, tmp_path, tmpdir, runs):
     """``sweep(paper, runs)`` from a fresh Python process with TMPDIR=*tmpdir*: its stdout
     split (the worker start method, finished and failed runs)."""
-    script = ("from formation_fmu.studies import sweep as S\n"
+    script = ("from formation_fmu.studies import sweep as S, sweep_cluster as C\n"
               "from formation_fmu.scenarios.reader import builtin\n"
               "if __name__ == '__main__':\n"
-              "    print(S.worker_start_method())\n"
+              "    print(C.worker_start_method())\n"
               f"    res = S.sweep(builtin('paper'), {runs}, out_dir={str(tmp_path / 'out')!r}, "
               f"stop_time=0.2, fmu_dir={str(fmu_dir)!r}, progress=False, echo=None)\n"
               "    print(res.info['finished'], res.info['failed'])\n")

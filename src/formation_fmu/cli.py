@@ -233,11 +233,14 @@ def main(argv=None):
     p = sub.add_parser("sweep", help="Monte Carlo sweep of a scenario file on dask "
                        "(docs/results.md): runs.parquet, sweep.json, distributions.png")
     p.add_argument("scenario", metavar="FILE.toml|NAME")
-    p.add_argument("--runs", type=int, required=True, help="number of runs")
+    p.add_argument("--runs", type=int, required=True, help="number of runs (1 to 10000)")
     p.add_argument("--vary", action="append", metavar="KEY=DIST",
                    help="KEY=uniform(a, b) | normal(mu, sigma) | list(v1, ...), KEY a key path "
-                   "of the file (controller.p1, followers[0].x0); repeatable; none: the "
-                   "followers' disturbance seeds vary")
+                   "of the file (controller.p1, followers[0].x0); the values follow the "
+                   "declared type of the parameter, not the literals: real numbers for a Real "
+                   "one (uniform(-1, 1) on controller.p1), whole numbers for an Integer one "
+                   "(followers[0].seed; normal rounded), each checked before any run; "
+                   "repeatable; none: the followers' disturbance seeds vary")
     p.add_argument("--seed", type=int, default=0, help="the sweep's seed (default 0)")
     p.add_argument("--workers", type=int,
                    help="worker processes of the LocalCluster (default: the CPUs this "

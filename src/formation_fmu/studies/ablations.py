@@ -125,7 +125,7 @@ def cases():
 
 def case_data(case, seeds):
     """The scenario data of *case* with *seeds* (one per follower), or without seeds."""
-    from .sweep import set_path
+    from .draws import set_path
     d = copy.deepcopy(case.data if case.data is not None else builtin("paper").data)
     for k, v in case.edits.items():
         set_path(d, k, v)
@@ -140,7 +140,8 @@ def case_data(case, seeds):
 def run(groups=GROUPS, n_seeds=4, seed=0, scheduler=None, workers=None, fmu_dir=None,
         build_dir="build", progress=None, series=10):
     """Run the cases of *groups*; return ``[(case, [row per seed])]``."""
-    from .sweep import read_fmus, resolve_workers, run_tasks
+    from .sweep import read_fmus, run_tasks
+    from .sweep_cluster import resolve_workers
     if scheduler is None:
         workers = resolve_workers(workers)      # before anything is built or run
     if fmu_dir is None:
@@ -365,13 +366,9 @@ def command(args):
               "--seeds >= 1" if bad else f"formation ablations: --seeds {args.seeds}: need >= 1",
               file=sys.stderr)
         return 2
-    from .sweep import SweepError
-    try:
+    try:        # a bad --workers or --scheduler raises to the command line's handler
         results = run(groups, args.seeds, args.seed, args.scheduler, args.workers,
                       build_dir=args.build_dir, progress=False if args.no_progress else None)
-    except SweepError as exc:
-        print(f"formation ablations: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("formation ablations: interrupted; docs not written", file=sys.stderr)
         return 130

@@ -29,153 +29,31 @@ that died more often than the scheduler allows) is a row with its parameters
 and its error; it neither stops nor loses the others.  Ctrl-C cancels what has
 not finished and writes the rows that have.
 """
-import copy
 import hashlib
 import json
 import math
-import re
 import tempfile
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import FormationError
 from ..scenarios.reader import ScenarioFileError, from_data
 from ..scenarios.schedule import ScheduleHook
-
-#: ``name`` or ``name[index]``, one step of a key path.
-_STEP = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?")
-_DIST = re.compile(r"\s*(uniform|normal|list)\s*\((.*)\)\s*\Z", re.S)
-#: Largest seed drawn for ``--runs N`` alone.
-SEED_MAX = 2 ** 31 - 2
+from .draws import SweepError, Vary, apply_draw, draw_runs
+from .sweep_cluster import check_scheduler, connect, resolve_workers
+from .sweep_table import plot_distributions, write_table_with_reason
 
 
-class SweepError(InputError, ValueError):
-    """Bad sweep input (a --vary that cannot be used): one line, exit 2."""
+class SweepOutputError(FormationError):
+    """The sweep's table or sweep.json could not be written (exit 1); ``.result`` holds
+    every finished row (:class:`SweepResult`)."""
 
-
-# -- key paths and distributions -------------------------------------------------------------
-
-
-def parse_path(path):
-    """``"followers[0].x0"`` -> ``[("followers", 0), ("x0", None)]``."""
-    steps = []
-    for part in path.split("."):
-        m = _STEP.fullmatch(part)
-        if not m:
-            raise SweepError(f"--vary {path}: {part!r} is not a key (name or name[index])")
-        steps.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
-    return steps
-
-
-def set_path(data, path, value):
-    """Set key *path* of the scenario *data* (a dict, changed in place) to *value*.
-
-    Missing tables are created (``controller.p1`` without a ``[controller]``);
-    a list index must exist.
-    """
-    steps = parse_path(path)
-    node = data
-    for i, (key, index) in enumerate(steps):
-        last = i == len(steps) - 1
-        if not isinstance(node, dict):
-            raise SweepError(f"--vary {path}: {'.'.join(k for k, _ in steps[:i])} is not a table")
-        if index is None:
-            if last:
-                node[key] = value
-                return
-            node = node.setdefault(key, {})
-        else:
-            seq = node.get(key)
-            if not isinstance(seq, list) or index >= len(seq):
-                n = len(seq) if isinstance(seq, list) else 0
-                raise SweepError(f"--vary {path}: {key}[{index}] does not exist "
-                                 f"({key} has {n} entries)")
-            if last:
-                seq[index] = value
-                return
-            node = seq[index]
-
-
-def _value(text, where):
-    try:
-        return tomllib.loads(f"v = {text.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        raise SweepError(f"{where}: {text.strip()!r} is not a value (a number, or a "
-                         "string in quotes)") from None
-
-
-@dataclass(frozen=True)
-class Vary:
-    """One ``--vary KEY=DIST``."""
-    key: str
-    kind: str
-    args: tuple
-
-    @classmethod
-    def parse(cls, text):
-        key, sep, dist = text.partition("=")
-        key = key.strip()
-        m = _DIST.match(dist)
-        if not sep or not key or not m:
-            raise SweepError(f"--vary {text}: expected KEY=uniform(a, b), KEY=normal(mu, sigma) "
-                             "or KEY=list(v1, v2, ...)")
-        parse_path(key)
-        kind = m.group(1)
-        args = tuple(_value(a, f"--vary {text}") for a in m.group(2).split(",")
-                     if a.strip())
-        numbers = all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)
-        if kind in ("uniform", "normal"):
-            if len(args) != 2 or not numbers or not all(math.isfinite(a) for a in args):
-                raise SweepError(f"--vary {text}: {kind} takes two finite numbers")
-            if kind == "uniform" and not args[0] <= args[1]:
-                raise SweepError(f"--vary {text}: uniform(a, b) needs a <= b")
-            if kind == "normal" and not args[1] >= 0:
-                raise SweepError(f"--vary {text}: normal(mu, sigma) needs sigma >= 0")
-        elif not args:
-            raise SweepError(f"--vary {text}: list() needs at least one value")
-        return cls(key, kind, args)
-
-    def draw(self, rng, n):
-        """*n* values (a list) from *rng*."""
-        if self.kind == "list":
-            return [self.args[i % len(self.args)] for i in range(n)]
-        if self.kind == "uniform":
-            a, b = self.args
-            if isinstance(a, int) and isinstance(b, int):
-                return [int(v) for v in rng.integers(a, b + 1, n)]
-            return [float(v) for v in rng.uniform(a, b, n)]
-        mu, sigma = self.args
-        return [float(v) for v in rng.normal(mu, sigma, n)]
-
-
-def draw_runs(data, runs, varies, seed):
-    """The parameter sets of a sweep: ``[{key path: value}]``, one dict per run, in order.
-
-    With no *varies*, every follower's ``seed`` is drawn.
-    """
-    if runs < 1:
-        raise SweepError(f"--runs {runs}: need at least one run")
-    rng = np.random.default_rng(seed)
-    if not varies:
-        n = len(data.get("followers", []))
-        if n == 0:
-            raise SweepError("--runs alone varies the followers' seeds, and there are none")
-        varies = [Vary(f"followers[{i}].seed", "uniform", (1, SEED_MAX)) for i in range(n)]
-    columns = {v.key: v.draw(rng, runs) for v in varies}
-    return [{k: columns[k][i] for k in columns} for i in range(runs)]
-
-
-def apply_draw(data, draw):
-    """A deep copy of scenario *data* with the drawn values set."""
-    out = copy.deepcopy(data)
-    for key, value in draw.items():
-        set_path(out, key, value)
-    return out
-
+    def __init__(self, message, result):
+        super().__init__(message)
+        self.result = result
 
 # -- one run (in a worker) ---------------------------------------------------------------------
 
@@ -324,6 +202,7 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
     if scheduler is None:
         workers = resolve_workers(workers)
     draws = draw_runs(sf.data, runs, varies, seed)
+    _check_times(sf, stop_time, t_from)
     datas = [apply_draw(sf.data, d) for d in draws]
     try:          # a key the file format does not know fails the sweep, before any run
         from_data(datas[0], f"{sf.path or sf.scenario.name} with --vary")
@@ -331,6 +210,8 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
         if "unknown key" in str(exc):
             raise SweepError(str(exc)) from None
         # a bad drawn value is that run's failure, not the sweep's
+    if scheduler is not None:
+        check_scheduler(scheduler)      # before the FMUs are built: one line, bounded time
     out = Path(out_dir or Path("results") / f"sweep-{sf.scenario.name}")
     out.mkdir(parents=True, exist_ok=True)
     if fmu_dir is None:
@@ -352,34 +233,48 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
             "stop_time": stop_time, "t_from": t_from, "finished": len(ordered),
             "failed": sum(r["status"] != "ok" for r in ordered), "interrupted": interrupted,
             "wall_time": time.perf_counter() - t_start}
-    table = write_table(ordered, out)
-    (out / "sweep.json").write_text(json.dumps(info, indent=2) + "\n")
-    if ordered:
-        plot_distributions(ordered, out / "distributions.png", sf.scenario.name)
+    result = SweepResult(ordered, info, None)
+    _write_outputs(result, out, sf.scenario.name)
     if echo is not None:
         echo(f"sweep {sf.scenario.name}: {len(ordered)}/{runs} runs finished, "
-             f"{info['failed']} failed, {info['wall_time']:.1f} s; wrote {table}")
-    return SweepResult(ordered, info, table)
+             f"{info['failed']} failed, {info['wall_time']:.1f} s; wrote {result.table}")
+    return result
 
 
-#: dask settings of the sweep's own LocalCluster (not of a cluster given by ``--scheduler``).
-#: Each periodic job of dask wakes its process and, in a worker, takes the GIL from the run;
-#: with these, on 2 workers running runs, the client's process (scheduler and nannies) uses
-#: 1.1 % of a core instead of 5.0 % and each worker's event loop 0.6 % instead of 2.4 %
-#: (benchmarks/bench_dask_overhead.py; docs/performance.md, "Sweeps on dask").
-CLUSTER_CONFIG = {
-    # the statistical profiler samples the task thread every 10 ms, under the GIL
-    "distributed.worker.profile.enabled": False,
-    # every server (scheduler, nannies, workers) measured its event loop's latency every 20 ms
-    "distributed.admin.tick.interval": "1s",
-    # psutil's CPU, memory, disk and network figures every 0.5 s, for a dashboard (there is none)
-    "distributed.admin.system-monitor.interval": "5s",
-    # the nannies' and workers' memory limits checked every 0.1 s: once a second is enough
-    "distributed.worker.memory.monitor-interval": "1s",
-    # a worker gets its next run when its thread is free (no second run queued in it): no
-    # run waits behind a long one in one worker while the other has nothing left
-    "distributed.scheduler.worker-saturation": 1.0,
-}
+def _check_times(sf, stop_time, t_from):
+    """SweepError unless --stop-time ends the file's run on its grid and --t-from is finite."""
+    if stop_time is not None:
+        data = {k: v for k, v in sf.data.items() if k != "schedule"}   # its times: the file's
+        data["experiment"] = {**data.get("experiment", {}), "stop_time": stop_time}
+        try:
+            from_data(data, str(sf.path or sf.scenario.name))
+        except ScenarioFileError as exc:
+            reason = str(exc)
+            key = "experiment.stop_time = "
+            if key in reason:
+                reason = reason.split(key, 1)[1].split(": ", 1)[-1]
+            raise SweepError(f"--stop-time {stop_time!r}: {reason}") from None
+    if t_from is not None and (isinstance(t_from, bool) or not isinstance(t_from, (int, float))
+                               or not math.isfinite(t_from)):
+        raise SweepError(f"--t-from {t_from!r}: not a finite number")
+
+
+def _write_outputs(result, out, name):
+    """sweep.json, the table and the histograms; every finished row is in the table (a CSV
+    if pyarrow refuses their types) or, if a write fails, in the SweepOutputError raised."""
+    try:
+        result.table, reason = write_table_with_reason(result.rows, out)
+        if reason is not None:
+            result.info["table_note"] = reason
+        result.info["table"] = result.table.name
+        (out / "sweep.json").write_text(json.dumps(result.info, indent=2) + "\n")
+        if result.rows:
+            plot_distributions(result.rows, out / "distributions.png", name)
+    except OSError as exc:
+        from ..errors import os_problem
+        raise SweepOutputError(f"{os_problem(exc)} (writing the sweep's results; "
+                               f"{len(result.rows)} finished rows in memory only)",
+                               result) from None
 
 
 def expected_cost(task):
@@ -391,97 +286,6 @@ def expected_cost(task):
     exp = sf.scenario.experiment
     stop = exp.stop_time if task.get("stop_time") is None else task["stop_time"]
     return (stop - exp.start_time) / exp.step_size * len(sf.scenario.components)
-
-
-#: What the worker processes import before their first run: they are forked from a
-#: server process that imported these once (:func:`worker_start_method`).
-WORKER_MODULES = ["distributed", "numpy", "fmpy", "formation_fmu.studies.sweep",
-                  "formation_fmu.studies.sweep_worker", "formation_fmu.pipeline.scenario",
-                  "formation_fmu.analysis.metrics", "formation_fmu.cosim.run"]
-
-#: The environment the forkserver started with (None: not started by a sweep yet).
-_forkserver_env = None
-
-
-def worker_start_method():
-    """How the sweep's LocalCluster starts its worker processes: ``"forkserver"`` or ``"spawn"``.
-
-    A spawned worker starts Python, imports dask and the runner (0.6 s of CPU)
-    and, when it is closed, finalizes its interpreter (0.2 s before its nanny
-    sees it exit).  A worker forked from multiprocessing's forkserver (a
-    single-threaded process started once per client process, which imported
-    :data:`WORKER_MODULES`) does neither: it exits with ``os._exit``.  The
-    forkserver's children inherit the environment it started with, so the
-    forkserver is used only while ``os.environ`` is what it was then (the
-    first sweep of a process starts it); otherwise the workers are spawned and
-    see the environment as it is now.  They are spawned too where the
-    forkserver cannot listen: its Unix socket is named in multiprocessing's
-    temporary folder, and with a long ``TMPDIR`` the name does not fit in a
-    socket address (108 bytes).  (A forkserver that other code of the process
-    started before its first sweep is used as it is: its preload and
-    environment are that code's.)
-    """
-    import multiprocessing
-    import os
-    from multiprocessing import util
-    if "forkserver" not in multiprocessing.get_all_start_methods():
-        return "spawn"
-    # the socket: <temporary folder>/listener-XXXXXXXX and a NUL
-    if len(os.fsencode(util.get_temp_dir())) + len("/listener-XXXXXXXX") + 1 > 108:
-        return "spawn"
-    return "forkserver" if _forkserver_env in (None, dict(os.environ)) else "spawn"
-
-
-def default_workers():
-    """Worker processes of a LocalCluster by default: the CPUs this process may run on."""
-    import os
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:               # no sched_getaffinity on this platform
-        return os.cpu_count() or 1
-
-
-def resolve_workers(workers):
-    """*workers* checked (a whole number >= 1: a LocalCluster without workers would wait
-    for ever), or :func:`default_workers` for None; raises SweepError."""
-    if workers is None:
-        return default_workers()
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise SweepError(f"--workers {workers!r}: need at least one worker process")
-    return workers
-
-
-def local_cluster(workers):
-    """A LocalCluster of *workers* processes, one thread each, set up for runs (CLUSTER_CONFIG).
-
-    No dashboard, and the scheduler's HTTP server (which dask starts anyway, on
-    port 8787 by default, warning when it is taken) on a free port of 127.0.0.1.
-    The workers are forked from a forkserver when :func:`worker_start_method`
-    allows it, else spawned.
-    """
-    import logging
-    import os
-
-    import dask
-    from dask.distributed import LocalCluster
-    global _forkserver_env
-    method = worker_start_method()
-    starts_forkserver = method == "forkserver" and _forkserver_env is None
-    config = {**CLUSTER_CONFIG, "distributed.worker.multiprocessing-method": method}
-    with dask.config.set(config):
-        from distributed.utils import get_mp_context
-        context = get_mp_context()   # dask sets its own forkserver preload once: ours, after it
-        if starts_forkserver:
-            context.set_forkserver_preload(WORKER_MODULES)
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                               silence_logs=logging.ERROR)
-    if starts_forkserver:
-        # the nannies set dask's pre-spawn variables (OMP_NUM_THREADS, ...) before the
-        # forkserver started: this is its environment
-        _forkserver_env = dict(os.environ)
-    return cluster
 
 
 def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="runs", name="sweep",
@@ -523,18 +327,11 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
     """
     if scheduler is None:
         workers = resolve_workers(workers)
-    from dask.distributed import Client, as_completed
+    from dask.distributed import as_completed
     from tqdm import tqdm
     rows = {}
     interrupted = False
-    cluster = None
-    if scheduler is None:
-        from .sweep_worker import WorkerTemporaryFolder
-        cluster = local_cluster(workers)
-        client = Client(cluster)
-        client.register_plugin(WorkerTemporaryFolder())
-    else:
-        client = Client(scheduler, timeout=30)
+    client, cluster = connect(scheduler, workers)
     bar = None
     try:
         fmus_f = client.scatter([fmus], broadcast=True)[0]
@@ -573,99 +370,18 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
     return rows, interrupted
 
 
-def write_table(rows, out):
-    """``runs.parquet`` (pyarrow) or ``runs.csv``: every row, every column (None if missing)."""
-    columns = list(dict.fromkeys(k for r in rows for k in r))
-    full = [{k: r.get(k) for k in columns} for r in rows]
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError:
-        import csv
-        path = Path(out) / "runs.csv"
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=columns)
-            w.writeheader()
-            w.writerows(full)
-        return path
-    path = Path(out) / "runs.parquet"
-    pq.write_table(pa.Table.from_pylist(full), path)
-    return path
-
-
-def read_table(path):
-    """The rows of a sweep table (Parquet or CSV) as a list of dicts."""
-    path = Path(path)
-    if path.suffix == ".parquet":
-        import pyarrow.parquet as pq
-        return pq.read_table(path).to_pylist()
-    import csv
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def plot_distributions(rows, path, name):
-    """Histograms of the worst settling time and of the worst final errors of the runs."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import FixedLocator, LogFormatterSciNotation, MaxNLocator, NullFormatter
-
-    from ..analysis.report import log_ticks
-    ok = [r for r in rows if r["status"] == "ok"]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8))
-    settle = np.array([r["worst.settling_time"] for r in ok], float)
-    done = settle[np.isfinite(settle)]
-    if len(done):
-        a.hist(done, bins=min(30, max(5, len(done) // 3)), color="tab:blue")
-    a.set_xlabel("settling time, last follower (0.01 m, 0.01 rad) [s]")
-    a.set_ylabel("runs")
-    a.set_title(f"{len(done)} settled, {len(settle) - len(done)} not, "
-                f"{len(rows) - len(ok)} failed")
-    for key, color, label in (("worst.final_rho_error", "tab:red", "|rho_d - rho| [m]"),
-                              ("worst.final_phi_error", "tab:green", "|phi_d - phi| [rad]")):
-        v = np.array([r[key] for r in ok], float)
-        v = v[np.isfinite(v) & (v > 0)]
-        if len(v):
-            bins = np.logspace(np.log10(v.min()), np.log10(v.max()) + 1e-9, 25)
-            b.hist(v, bins=bins, alpha=0.6, color=color, label=label)
-    b.set_xscale("log")
-    lo, hi = b.get_xlim()
-    b.xaxis.set_major_locator(FixedLocator(log_ticks(lo, hi)))    # labels that do not overlap
-    b.xaxis.set_major_formatter(LogFormatterSciNotation(labelOnlyBase=False,
-                                                        minor_thresholds=(np.inf, np.inf)))
-    b.xaxis.set_minor_formatter(NullFormatter())
-    b.set_xlabel("final error, worst follower")
-    b.legend(fontsize=8)
-    for ax in (a, b):
-        ax.yaxis.set_major_locator(MaxNLocator(integer=True))      # runs: whole numbers
-    fig.suptitle(f"sweep of {name}: {len(rows)} runs")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def command(args):
-    """``formation sweep FILE.toml|NAME ...``: 0 every run ok, 1 some failed, 2 bad input,
-    130 interrupted (the finished runs are written)."""
-    import sys
-
+    """``formation sweep FILE.toml|NAME ...``: 0 every run ok, 1 some failed, 130 interrupted
+    (the finished runs are written); bad input raises (SweepError, ScenarioFileError: 2)."""
     from ..scenarios.reader import resolve
-    try:
-        sf = resolve(args.scenario)
-        if sf is None:
-            raise SweepError(f"{args.scenario}: not a scenario file (.toml) or a built-in "
-                             "scenario's name")
-        res = sweep(sf, args.runs, args.vary or (), seed=args.seed, out_dir=args.out,
-                    scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time,
-                    t_from=args.t_from, progress=False if args.no_progress else None,
-                    build_dir=args.build_dir)
-    except (SweepError, ScenarioFileError) as exc:
-        print(f"formation sweep: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"formation sweep: {exc}", file=sys.stderr)
-        return 2
+    sf = resolve(args.scenario)
+    if sf is None:
+        raise SweepError(f"{args.scenario}: not a scenario file (.toml) or a built-in "
+                         "scenario's name")
+    res = sweep(sf, args.runs, args.vary or (), seed=args.seed, out_dir=args.out,
+                scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time,
+                t_from=args.t_from, progress=False if args.no_progress else None,
+                build_dir=args.build_dir)
     if res.info["interrupted"]:
         return 130
     return 1 if res.info["failed"] else 0

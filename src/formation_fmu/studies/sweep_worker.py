@@ -1,6 +1,6 @@
 """The sweep's plugin for the worker processes of its own LocalCluster.
 
-A worker forked from the forkserver (:func:`formation_fmu.studies.sweep.worker_start_method`)
+A worker forked from the forkserver (:func:`formation_fmu.studies.sweep_cluster.worker_start_method`)
 ends with ``os._exit``: its ``atexit`` handlers and ``weakref.finalize`` clean-ups do not
 run, so the folders the runner keeps until the process ends (the FMUs extracted once per
 content, :func:`formation_fmu.cosim.host.extracted`; the .ssp files read) would stay in the
