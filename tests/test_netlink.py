@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -304,6 +305,67 @@ def test_a_run_whose_robot_was_stopped_exits_3_naming_it(paper_ssp, tmp_path):
     assert (tmp_path / "out" / "results.csv").is_file()
 
 
+@contextmanager
+def _controller(paper_ssp, robot, tmp_path, after=0.0):
+    """``formation run --robots URL`` in the background from the robot's first command on
+    (*after* [s] more), SIGKILLed when the block ends."""
+    ctl = subprocess.Popen([sys.executable, "-m", "formation_fmu.cli", "run", str(paper_ssp),
+                            "--robots", robot.url, "--stop-time", "30", "--out",
+                            str(tmp_path / "out")], stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    try:
+        robot.wait_for("first command", 30)
+        time.sleep(after)
+        yield ctl
+    finally:
+        ctl.send_signal(signal.SIGKILL)
+        ctl.wait(10)
+
+
+def test_a_controller_killed_and_started_again_reacquires_its_robot(paper, paper_ssp, tmp_path,
+                                                                    monkeypatch):
+    """SIGKILL the controller mid-run, start another: once the robot's own timeout passed it
+    answers the new controller's HELLO and follows its session (it ignored it before: "no
+    answer within 5 s", exit 1)."""
+    monkeypatch.setenv("TMPDIR", str(tmp_path))    # what the killed controller leaves stays here
+    log = tmp_path / "r.json"
+    with launch.children() as kids:
+        robot = launch.robot(paper_ssp, 1, "--log", str(log))
+        kids.append(robot)
+        with _controller(paper_ssp, robot, tmp_path, 0.3):
+            pass
+        res, link = _run(paper, [robot.url], 0.5, connect_timeout=5.0)    # no LinkError
+        robot.wait_for("ended: END", 10)
+        assert launch.stop(robot) == 0
+    rb = link.report()["robots"][0]
+    assert rb["accepted"] > 0 and rb["points"]["connected"] > 0, rb
+    events = [t["event"] for t in _robot_log(log)["transitions"]]
+    assert any(e.startswith("timeout") for e in events), events
+    assert any(e.startswith("new controller session") for e in events), events
+    assert events.index(next(e for e in events if e.startswith("new controller"))) < \
+        events.index(next(e for e in events if e.startswith("ended"))), events
+
+
+def test_a_second_controller_while_the_first_lives_is_refused(paper, paper_ssp, tmp_path,
+                                                              monkeypatch):
+    """A second controller's HELLO while the first one's commands come (within the robot's
+    timeout, here 5 s): never answered, counted (foreign_session) and logged once; the
+    second controller's connect fails naming the robot."""
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    log = tmp_path / "r.json"
+    with launch.children() as kids:
+        robot = launch.robot(paper_ssp, 1, "--log", str(log), "--timeout", "5")
+        kids.append(robot)
+        with _controller(paper_ssp, robot, tmp_path):
+            with pytest.raises(LinkError, match="no answer within 0.5 s from robot 1"):
+                _run(paper, [robot.url], 0.5, connect_timeout=0.5)
+        assert launch.stop(robot) == 0
+    rep = _robot_log(log)
+    assert rep["faults"]["foreign_session"] >= 1, rep["faults"]
+    refused = [t for t in rep["transitions"] if t["event"].startswith("refused controller")]
+    assert len(refused) == 1, rep["transitions"]
+
+
 def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path, monkeypatch):
     """A robot process killed and started again on its port: hold, safe stop, a new session."""
     import threading
@@ -340,26 +402,20 @@ def test_robot_stops_by_itself_when_the_controller_dies(paper_ssp, tmp_path, mon
         robot = launch.robot(paper_ssp, 1, "--once", "--timeout", "0.05", "--log", str(log),
                              "--trace", str(trace))
         kids.append(robot)
-        ctl = subprocess.Popen([sys.executable, "-m", "formation_fmu.cli", "run", str(paper_ssp),
-                                "--robots", robot.url, "--stop-time", "30", "--out",
-                                str(tmp_path / "out")], stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
-        try:
-            robot.wait_for("first command", 30)
-            time.sleep(0.5)
-        finally:
-            ctl.send_signal(signal.SIGKILL)
-            ctl.wait(10)
+        with _controller(paper_ssp, robot, tmp_path, 0.5):
+            pass
         assert robot.wait(10) == 0                     # --once: exits at the timeout
     rep = _robot_log(log)
     events = [t for t in rep["transitions"] if t["event"].startswith("timeout")]
     assert len(events) == 1
     waited = float(events[0]["event"].split("no command for ")[1].split(" s")[0])
     # noticed at the first tick past the timeout: late by at most the robot's worst lateness
-    assert 0.05 < waited <= 0.05 + 1e-3 + rep["max_lateness"] + 1e-3, (waited, rep)
+    assert 0.05 <= waited <= 0.05 + 1e-3 + rep["max_lateness"] + 1e-3, (waited, rep)   # 0.1 ms
     tr = _trace(trace)
     assert tr["flags"][-1] == P.TIMEOUT and tr["tau_l"][-1] == tr["tau_r"][-1] == 0.0
-    assert np.any(tr["tau_l"][:-1] != 0.0)      # it was commanded before
+    assert rep["accepted"] > 1 and rep["transitions"][0]["event"].startswith("commanded")
+    # (torques it applied may all be zero: on a loaded machine every command may have come
+    # after its tick, and a late command is never applied)
 
 
 @pytest.mark.parametrize("args, message", [

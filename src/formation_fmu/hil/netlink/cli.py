@@ -203,7 +203,8 @@ def robot_command(args):
         return _fail(f"{path}: {exc}")                    # folder it was extracted to
     try:
         robot = RobotSide(args.id, plant, (args.bind, port), h, args.timeout, spin=args.spin,
-                          torque_limit=args.torque_limit)
+                          torque_limit=args.torque_limit,
+                          echo=lambda line: print(line, flush=True))   # each line as it happens
     except (ValueError, OSError) as exc:
         plant.close()
         return _fail(f"udp://{args.bind}:{port}: {exc}")

@@ -62,6 +62,7 @@ class Inbox:
         self.starting = False            # idle -> running: arrivals of the commands kept
         self.arrived = {}                # seq -> arrival (perf_counter) while starting
         self.hello = None                # (session, t) of the last HELLO answered
+        self.refused = []                # the last sessions refused (logged once each)
         self.rtt_ns = array("q")
         self.rtt_count = 0
         self.rtt_seen = 0                # highest echo_seq already counted
@@ -118,7 +119,7 @@ class Inbox:
         running = robot.running
         if m.flags & P.HELLO:
             if running and m.session != self.ctl_session and self.alive(now):
-                self.counts["foreign_session"] += 1        # another controller, ours alive
+                self._refuse(m, addr)                      # another controller, ours alive
                 return None
             self.hellos += 1
             self.hello = (m.session, m.t)
@@ -135,7 +136,7 @@ class Inbox:
                 self.counts["duplicate" if verdict == "duplicate" else "out_of_order"] += 1
                 return None                      # a late datagram of the run that ended
             if running and self.alive(now):
-                self.counts["foreign_session"] += 1
+                self._refuse(m, addr)
                 return None
             if not running:
                 start = m
@@ -149,6 +150,18 @@ class Inbox:
         if not self._take(m, addr, now, anc):
             return None
         return start
+
+    def _refuse(self, m, addr):
+        """A datagram of another controller while ours is alive: counted, and the first one of
+        each such session (of the last 16) logged."""
+        self.counts["foreign_session"] += 1
+        if m.session not in self.refused:
+            if len(self.refused) >= 16:
+                self.refused.pop(0)
+            self.refused.append(m.session)
+            self.robot._log(f"refused controller session {m.session:#010x} from "
+                            f"{addr[0]}:{addr[1]}: controller {self.ctl_session:#010x} is "
+                            "alive")
 
     def _lock(self, m, addr):
         """Follow controller session ``m.session`` from command *m* on."""

@@ -4,6 +4,7 @@ Every child is started with its own ``--duration`` bound, waited for until it
 prints its address (bounded), and stopped by :func:`stop` (SIGTERM, then
 SIGKILL after a bounded wait), so nothing is left running.
 """
+import os
 import re
 import select
 import signal
@@ -23,6 +24,7 @@ class Child:
         self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True, bufsize=1)
         self.lines = []
+        self._partial = b""           # a line read in part (wait_for reads the descriptor)
         self.url = None
         try:
             self.url = self.wait_for(_ADDRESS, ready_timeout).group(1)
@@ -47,15 +49,21 @@ class Child:
             r, _, _ = select.select([self.proc.stdout], [], [], left)
             if not r:
                 continue
-            line = self.proc.stdout.readline()
-            if not line:
+            # the file descriptor itself: a buffered readline() may take several lines at
+            # once, and select() then waits for more while they sit in the buffer
+            chunk = os.read(self.proc.stdout.fileno(), 65536)
+            if not chunk:
                 raise RuntimeError(f"{' '.join(self.args[:6])}... exited "
                                    f"({self.proc.wait()}) before printing {pattern.pattern!r}; "
                                    f"output: {self.lines[-5:]}")
-            self.lines.append(line.rstrip("\n"))
-            m = pattern.search(line)
-            if m:
-                return m
+            *lines, self._partial = (self._partial + chunk).split(b"\n")
+            found = None
+            for line in lines:
+                text = line.decode("utf-8", "replace")
+                self.lines.append(text)
+                found = found or pattern.search(text)
+            if found:
+                return found
 
     def wait(self, timeout):
         """Wait for the exit (bounded); collect the rest of the output; return the exit code."""
@@ -64,7 +72,8 @@ class Child:
         except subprocess.TimeoutExpired:
             stop(self)
             raise
-        self.lines += out.splitlines()
+        self.lines += (self._partial.decode("utf-8", "replace") + out).splitlines()
+        self._partial = b""
         self.stopped = True           # exited, its output collected: stop() has nothing to do
         return self.proc.returncode
 
@@ -84,7 +93,8 @@ def stop(child, timeout=10.0):
             out, _ = p.communicate(timeout=timeout)
     else:
         out, _ = p.communicate()
-    child.lines += (out or "").splitlines()
+    child.lines += (getattr(child, "_partial", b"").decode("utf-8", "replace")
+                    + (out or "")).splitlines()
     return p.returncode
 
 

@@ -44,6 +44,7 @@ from collections import deque
 from . import protocol as P
 from .inbox import SO_TIMESTAMPNS, Inbox, age_ns as _age_ns  # noqa: F401 (their old place)
 from .plant import FmuPlant  # noqa: F401 (its old place)
+from .peer import TRANSITIONS_KEPT
 from .timing import new_session, quiet_gc, udp_socket
 
 #: [N.m] the default torque limit of a robot: over 4 times the largest torque of the paper's
@@ -88,9 +89,8 @@ class RobotSide:
                 not 0 <= spin <= 0.5 * step_size:
             raise ValueError(f"spin {spin!r} s must be a number in 0 .. half the step size "
                              f"{0.5 * step_size:g} s")
-        self.spin = float(spin)
+        self.spin, self.torque_limit = float(spin), float(torque_limit)
         self.id, self.plant, self.h, self.timeout = robot_id, plant, step_size, timeout
-        self.torque_limit = float(torque_limit)
         self.echo = echo
         self.sock = udp_socket(bind)
         self.address = self.sock.getsockname()
@@ -104,7 +104,9 @@ class RobotSide:
         self.seq = 0
         self.buf = bytearray(P.MAX_DATAGRAM)
         self.sent = self.send_errors = 0
-        self.transitions = []
+        self.transitions = []            # the first TRANSITIONS_KEPT, then the last ones:
+        self.last_transitions = deque(maxlen=TRANSITIONS_KEPT)   # a forger cycling sessions
+        self.n_transitions = 0                                   # cannot grow them
         self.ticks = self.late = self.ticks_held = self.commands_late = 0
         self.max_lateness = 0.0
         self.trace = deque(maxlen=600_000)
@@ -140,7 +142,10 @@ class RobotSide:
     def _log(self, text):
         t = self._t() if self.running else None
         wall = time.perf_counter() - self.wall0 if self.wall0 is not None else 0.0
-        self.transitions.append({"t": t, "wall": wall, "event": text})
+        entry = {"t": t, "wall": wall, "event": text}
+        self.n_transitions += 1          # the first and the last TRANSITIONS_KEPT are kept
+        (self.transitions if len(self.transitions) < TRANSITIONS_KEPT
+         else self.last_transitions).append(entry)
         if self.echo is not None:
             where = f"t = {t:.3f} s" if t is not None else "idle"
             self.echo(f"robot {self.id}: {where}, wall {wall:.3f} s: {text}")
@@ -288,7 +293,9 @@ class RobotSide:
                 "commands_late": self.commands_late, "torque_limit": self.torque_limit,
                 "max_lateness": self.max_lateness, **inbox.report(), "sent": self.sent,
                 "send_errors": self.send_errors,
-                "seq_sent": self.seq, "transitions": self.transitions,
+                "seq_sent": self.seq,
+                "transitions": self.transitions + list(self.last_transitions),
+                "transitions_count": self.n_transitions,
                 "round_trip": describe_ns(inbox.rtt_ns, inbox.rtt_count)}
 
     def write_trace(self, path):
