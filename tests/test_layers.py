@@ -185,8 +185,49 @@ def test_imports_are_resolved(tmp_path, source, expected):
     assert {m for m, _ in _imports(path, "formation_fmu.ssp.mod")} == expected
 
 
+#: Rows of docs/architecture.md's module table that are not modules of the package.
+OUTSIDE = (
+    ("fmu_sources/<Model>/", "one FMU: `<Model>.py` (thin wrapper) and `README.md` (equations)"),
+    ("fmu_sources/<Model>/c/", "the native FMU: the C port of its core module(s) and `<Model>.c` "
+     "(docs/native.md)"),
+    ("fmu_sources/native_fmi/", "the native FMUs' shared FMI 2.0 layer (fmi2 headers, fmi.c, "
+     "params.c); `shortest_repr.h`, the one C formatter of doubles (also `_steploop.c`'s)"),
+)
+
+
+def _job(path):
+    """A module's job: the first sentence of its docstring, on one line."""
+    doc = ast.get_docstring(ast.parse(path.read_text())) or ""
+    first = " ".join(doc.split("\n\n", 1)[0].split())
+    return first.replace("|", "\\|")
+
+
+def module_table():
+    """docs/architecture.md's module table: every module and its docstring's first paragraph."""
+    lines = ["| module | its job |", "|---|---|"]
+    for path in sorted(PACKAGE.rglob("*.py")):
+        lines.append(f"| `{path.relative_to(PACKAGE)}` | {_job(path)} |")
+    lines += [f"| `{name}` | {job} |" for name, job in OUTSIDE]
+    return "\n".join(lines) + "\n"
+
+
+def _docs_table(text):
+    start = text.index("| module | its job |")
+    end = text.index("\n\n", start) + 1
+    return start, end
+
+
+def test_the_docs_module_table_is_every_module_and_its_docstring():
+    text = ARCHITECTURE.read_text()
+    start, end = _docs_table(text)
+    assert text[start:end] == module_table(), ("docs/architecture.md's module table differs "
+                                               "from the modules' docstrings: run python "
+                                               "tests/test_layers.py --write")
+
 if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
     text = ARCHITECTURE.read_text()
     start, end = _docs_diagram(text)
-    ARCHITECTURE.write_text(text[:start] + mermaid() + text[end:])
+    text = text[:start] + mermaid() + text[end:]
+    start, end = _docs_table(text)
+    ARCHITECTURE.write_text(text[:start] + module_table() + text[end:])
     print(f"wrote {ARCHITECTURE}")
