@@ -37,7 +37,23 @@ def test_main_job_writes_results(paper_run):
     out = cwd / "results" / "paper"
     for name in ("results.csv", "fig1_trajectories.png", "fig2_errors.png", "summary.json"):
         assert (out / name).stat().st_size > 0, name
-    assert "follower1" in proc.stdout and "met" in proc.stdout      # the table
+    # the table: one line per follower, its numbers those of summary.json, ending "met"
+    # ("NOT met" when the requirement fails; a check for "met" alone passed on that too)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["requirement"]["met"] is True
+    lines = proc.stdout.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("follower "))
+    assert lines[head].split()[-1] == "requirement" and lines[head + 1].endswith("(t >= 12 s)")
+    keys = ("final_rho_error", "final_phi_error", "rms_rho_error", "rms_phi_error",
+            "max_rho_error", "max_phi_error", "settling_time_rho", "settling_time_phi")
+    for line, (name, m) in zip(lines[head + 2:], summary["followers"].items()):
+        words = line.split()
+        assert words[0] == name and words[-1] == "met" and "NOT" not in words, line
+        assert m["requirement_met"] is True
+        for word, key in zip(words[1:9], keys):      # printed with 3 significant digits
+            assert float(word) == pytest.approx(m[key], rel=6e-3, abs=6e-4 if "settling" in key else 0)
+    assert lines[head + 2 + len(summary["followers"])] == (
+        "wrote results/paper/ (results.csv, summary.json, fig1_trajectories.png, fig2_errors.png)")
 
 
 def _errors_from_csv(csv):
