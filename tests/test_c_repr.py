@@ -64,6 +64,7 @@ def program(tmp_path_factory):
     return d / "repr"
 
 
+@pytest.mark.slow
 def test_repr_real_and_its_fallback_write_what_python_repr_writes(program):
     x = doubles(6_000)
     out = subprocess.run([str(program)], input=x.tobytes(), capture_output=True, check=True,

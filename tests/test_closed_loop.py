@@ -47,6 +47,7 @@ def paper_run():
     return closed_loop()
 
 
+@pytest.mark.slow
 def test_both_followers_hold_the_formation_after_12_s(paper_run):
     t, rho, phi, _ = paper_run
     late = t >= 12.0
@@ -55,12 +56,14 @@ def test_both_followers_hold_the_formation_after_12_s(paper_run):
     assert np.max(np.abs(phi_d - phi[late])) <= 0.01
 
 
+@pytest.mark.slow
 def test_formation_starts_far_from_the_desired_pose(paper_run):
     """The test above is not trivially true: the initial errors are large."""
     t, rho, phi, _ = paper_run
     assert np.min(np.abs(2.0 - rho[0])) > 0.5
 
 
+@pytest.mark.slow
 def test_lyapunov_function_decreases_outside_the_chattering_band(paper_run):
     """V = S^T S / 2 decreases at every step while max |s_i| > 5 p h (the band of a sampled sgn)."""
     _, _, _, S = paper_run
@@ -74,6 +77,7 @@ def test_lyapunov_function_decreases_outside_the_chattering_band(paper_run):
         assert np.max(np.abs(S[3000:, i])) < band
 
 
+@pytest.mark.slow
 def test_the_switching_gain_is_what_rejects_the_disturbance(paper_run):
     """With P below the disturbance's |G f|, S leaves the band the paper's P keeps it in."""
     band = 5 * PAPER_GAINS.p1 * H

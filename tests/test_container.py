@@ -54,12 +54,14 @@ def max_differences(ours, runner):
     return {n: float(np.max(np.abs(ours[n] - runner[n]))) for n in runner.dtype.names}
 
 
+@pytest.mark.slow
 def test_fmpy_validate_finds_no_problem(container):
     proc = subprocess.run([sys.executable, "-m", "fmpy.cli", "validate", str(container)],
                           capture_output=True, text=True)
     assert proc.returncode == 0 and "No problems found" in proc.stdout, proc.stdout + proc.stderr
 
 
+@pytest.mark.slow
 def test_interface_exposes_errors_poses_and_the_papers_parameters(container, paper_ssp):
     md = read_model_description(str(container))
     by = {v.name: v for v in md.modelVariables}
@@ -85,6 +87,7 @@ def test_interface_exposes_errors_poses_and_the_papers_parameters(container, pap
     assert md.defaultExperiment.stopTime == "20.0" and md.defaultExperiment.stepSize == "0.001"
 
 
+@pytest.mark.slow
 def test_short_run_equals_the_runner_exactly(container, paper_ssp, tmp_path):
     """50 ms: every output of every component, every row, bit for bit.
 
@@ -113,6 +116,7 @@ def test_matches_the_runner_over_the_paper_run(container, paper_ssp, tmp_path):
     assert diff[worst] <= 1e-9, (worst, diff[worst])
 
 
+@pytest.mark.slow
 def test_start_values_reach_the_components(container, paper_ssp, tmp_path):
     """Changed start values act as the runner's parameter overrides, initial exchange included."""
     changed = {"follower2.x0": 3.0, "controller1.rho_d": 1.5}
@@ -126,6 +130,7 @@ def test_start_values_reach_the_components(container, paper_ssp, tmp_path):
     assert ours["controller1.tau_l"][1] != default["controller1.tau_l"][1]
 
 
+@pytest.mark.slow
 def test_command_line(paper_ssp, tmp_path):
     out = tmp_path / "C.fmu"
     proc = subprocess.run([sys.executable, "-m", "formation_fmu.cli", "export-container",

@@ -55,6 +55,7 @@ def test_paper_scenario_agrees_with_the_runner(paper_ssp, runner_20s, tool, tol,
         assert np.array_equal(theirs["time"][:-1], master_clock(len(runner_20s) - 1))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tool, tol", [("ecos", TOL), ("ecos-cli", CSV_TOL)])
 def test_short_run_agrees_with_the_runner(paper_ssp, tool, tol):
     ours = simulate(paper_ssp, stop_time=0.2, echo=None)
@@ -62,6 +63,7 @@ def test_short_run_agrees_with_the_runner(paper_ssp, tool, tol):
     assert_close(theirs, ours, tol)
 
 
+@pytest.mark.slow
 def test_the_clock_accumulates(paper_ssp):
     """ecos adds the step to its clock: after 1000 steps of 1 ms it is not exactly 1 s."""
     res = run_isolated("ecos", paper_ssp, stop_time=1.0, variables=["leader.x"])
@@ -70,6 +72,7 @@ def test_the_clock_accumulates(paper_ssp):
     assert res["time"][-1] == pytest.approx(1.0, abs=1e-12)
 
 
+@pytest.mark.slow
 def test_parameter_values_come_from_the_ssv_files(paper_ssp, tmp_path):
     """Edit one .ssv value: ecos's run and the runner's run of the edited SSP move together."""
     moved = edited_ssp(paper_ssp, tmp_path / "moved.ssp", "follower2.ssv",
@@ -79,6 +82,7 @@ def test_parameter_values_come_from_the_ssv_files(paper_ssp, tmp_path):
     assert_close(theirs, simulate(moved, stop_time=0.1, echo=None), TOL)
 
 
+@pytest.mark.slow
 def test_the_parameter_set_name_is_needed(paper_ssp):
     """Without the ssv:ParameterSet name ecos applies nothing (and says nothing): FMU defaults."""
     named = ecos.simulate(paper_ssp, stop_time=0.01, variables=["follower2.x"])
@@ -88,6 +92,7 @@ def test_the_parameter_set_name_is_needed(paper_ssp):
     assert unknown["follower2.x"][0] == 0.0
 
 
+@pytest.mark.slow
 def test_ecos_does_not_see_an_fmu_failure(paper_ssp, tmp_path):
     """A known limit, pinned: ecos ignores the status of exitInitializationMode and doStep.
 
@@ -106,6 +111,7 @@ def test_ecos_does_not_see_an_fmu_failure(paper_ssp, tmp_path):
         simulate(bad, stop_time=0.01, echo=None)
 
 
+@pytest.mark.slow
 def test_the_host_needs_the_libpython_preload(paper_ssp):
     """The command-line program without LD_PRELOAD: segmentation fault, reported as such."""
     env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}

@@ -72,6 +72,7 @@ def zero_first_sample_reference(scenario, stop_time):
     return out
 
 
+@pytest.mark.slow
 def test_first_sample_sees_zero_inputs(paper_ssp):
     """10 ms: the rows shifted, the plants' and the leader's rows the runner's, the controllers' first not."""
     theirs = run_isolated("fmpy-ssp", paper_ssp, stop_time=0.01)
@@ -101,6 +102,7 @@ def test_first_sample_sees_zero_inputs(paper_ssp):
         assert theirs[f"{c}.rho"][1] == pytest.approx(runner[f"{c}.rho"][2], abs=1e-5)
 
 
+@pytest.mark.slow
 def test_parameters_are_ignored_unless_passed_by_hand(paper_ssp):
     """Without the hand-made ParameterSet the followers start at the FMUs' defaults (0, 0)."""
     bare = fmpy_ssp.simulate(paper_ssp, stop_time=0.002, with_parameters=False)

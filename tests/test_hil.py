@@ -440,6 +440,7 @@ def _external(tool, ssp, factor, stop_time):
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_libcosim_real_time_mode(paper_ssp):
     """libcosim paced at 2 x real time: 0.5 s take >= 0.25 s and end where the runner ends."""
     out = _external("libcosim", paper_ssp, 2.0, 0.5)
@@ -448,6 +449,7 @@ def test_libcosim_real_time_mode(paper_ssp):
     assert out["follower1.x"] == pytest.approx(ours["follower1.x"][-1], abs=1e-9)
 
 
+@pytest.mark.slow
 def test_ecos_real_time_mode(paper_ssp):
     """ecos's runner at 2 x real time for 0.25 s of wall time: it advances, never ahead of pace."""
     out = _external("ecos", paper_ssp, 2.0, 0.5)

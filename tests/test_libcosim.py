@@ -27,12 +27,14 @@ def test_paper_scenario_agrees_with_the_runner(paper_ssp):
     assert_same_run(theirs, ours)
 
 
+@pytest.mark.slow
 def test_short_run_agrees_with_the_runner(paper_ssp):
     ours = simulate(paper_ssp, stop_time=0.2, echo=None)
     theirs = run_isolated("libcosim", paper_ssp, stop_time=0.2)
     assert_same_run(theirs, ours)
 
 
+@pytest.mark.slow
 def test_parameters_are_the_ssps(paper_ssp):
     """Values that only the .ssv files hold (the FMUs' defaults differ) show in libcosim's run."""
     res = run_isolated("libcosim", paper_ssp, stop_time=0.05)
@@ -44,6 +46,7 @@ def test_parameters_are_the_ssps(paper_ssp):
     assert res["controller1.phi"][1] > 0.0 > res["controller2.phi"][1]
 
 
+@pytest.mark.slow
 def test_initial_outputs_reach_the_inputs_before_the_first_step(paper_ssp):
     """The torques shown at t1 come from the initial outputs (x0, y0 of the .ssv), as in the runner."""
     ours = simulate(paper_ssp, stop_time=0.002, echo=None)
@@ -54,6 +57,7 @@ def test_initial_outputs_reach_the_inputs_before_the_first_step(paper_ssp):
     assert theirs["controller1.rho"][1] == pytest.approx(np.hypot(0.0 - 0.0, 0.0 + 0.5), abs=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kwargs, words", [
     (dict(step_size=1.5e-10), "nanoseconds"),
     (dict(stop_time=0.0105, step_size=1e-3), "whole number of steps"),
@@ -65,6 +69,7 @@ def test_bad_arguments_are_named(paper_ssp, kwargs, words):
         libcosim.simulate(paper_ssp, **kwargs)
 
 
+@pytest.mark.slow
 def test_a_failing_fmu_fails_the_call_not_the_caller(paper_ssp, tmp_path):
     """A bad mass fails the FMU's initialization (fmi2Error); libcosim aborts, the child dies, we report it."""
     import zipfile

@@ -167,6 +167,7 @@ def test_a_missing_cross_compiler_is_one_line_and_the_other_binaries_are_built(t
         "gcc-aarch64-linux-gnu libc6-dev-arm64-cross)"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_fmpy_compiles_the_sources_of_an_fmu_without_binary(native_fmus, model, tmp_path):
     """fmpy.build.build_platform_binary (fmpy 0.3.32's compile_platform_binary) on the sources."""

@@ -95,6 +95,7 @@ def fmpy_outputs(fmu, model):
     return y
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_the_c_host_runs_each_fmu_as_fmpy_does(built, native_fmus, model):
     proc, text = run_host([str(built["plain"]), *host_args(native_fmus[model], built[model]["plain"])])
@@ -119,6 +120,7 @@ def test_valgrind_memcheck_finds_nothing(built, native_fmus, model):
     assert "ERROR SUMMARY: 0 errors from 0 contexts" in text, text
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_address_and_undefined_behaviour_sanitizers_find_nothing(built, native_fmus, model):
     env_opts = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0",

@@ -74,6 +74,7 @@ def test_ecos_and_libcosim_run_the_native_system(paper_native_ssp, runs,
         assert_close(theirs, runs[impl], tol)
 
 
+@pytest.mark.slow
 def test_a_bad_parameter_is_named_by_every_host(paper_native_ssp, tmp_path):
     """m = -1: the runner and libcosim stop naming variable and value; ecos carries on, refused."""
     bad = tmp_path / "bad.ssp"

@@ -116,6 +116,7 @@ def reports(native_system, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_report_from_npy_equals_report_from_csv(reports):
     (dc, rc, sc), (dn, rn, sn) = reports["csv"], reports["npy"]
     assert (dc / "results.csv").exists() and not (dc / "results.npy").exists()
@@ -127,12 +128,14 @@ def test_report_from_npy_equals_report_from_csv(reports):
     assert rc._data is None and rn._data is None        # the pipeline kept no rows
 
 
+@pytest.mark.slow
 def test_report_metrics_equal_the_metrics_of_the_whole_array(native_system, reports):
     d, res, summary = reports["csv"]
     pairs = formation_pairs(native_system, Simulation(native_system).value)
     assert summary["followers"] == formation_metrics(res.data, pairs)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("block", [7, 1000, 4096])
 def test_metrics_block_by_block(native_system, reports, block):
     """Finals, maxima and settling times exact over any blocks; RMS to the last bits."""

@@ -205,6 +205,7 @@ def test_formation_run_file_writes_results_figures_and_summary(tmp_path, build_d
     assert summary["followers"]["follower4"]["leader"] == "follower3"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tool", ["libcosim", "ecos"])
 def test_write_ssp_output_runs_unmodified_in_libcosim_and_ecos(tmp_path, build_dir, tool):
     """chain4 with its plant/controller values: the .ssp from `formation write-ssp FILE DIR`
