@@ -6,6 +6,7 @@ import struct
 import zlib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from formation_fmu.hil.netlink import protocol as P
@@ -144,3 +145,54 @@ def test_loopback(host, loop):
 def test_proxy_fault_specs_are_checked(text, message):
     with pytest.raises(ValueError, match=message):
         Faults.parse(text)
+
+
+# -- the emulated networks (formation hil proxy --profile) -----------------------------------
+def _through(name, n=20000):
+    """Datagrams at 1 kHz through a proxy of profile *name* towards the robot, no sockets
+    used: ``(delays [s] of those forwarded, share lost, the faults noted)``."""
+    from formation_fmu.hil.netlink.proxy import FaultProxy, profile
+    faults, silent = profile(name)
+    proxy = FaultProxy(("127.0.0.1", 9), to_robot=faults, silent=silent, seed=7)
+    proxy.controller = ("127.0.0.1", 10)
+    try:
+        proxy.t_first = 0.0
+        for k in range(n):
+            data = P.encode(P.COMMAND, 1, 5, k + 1, 1, k * 1e-3, (0.0, 0.0))
+            proxy._handle("to_robot", data, k * 1e-3)
+        out = sorted(proxy.queue)
+        seqs = [struct.unpack_from("<I", d, 12)[0] for _, _, _, d, _ in out]
+        delays = [when - (q - 1) * 1e-3 for (when, *_), q in zip(out, seqs)]
+        return delays, seqs, 1 - len(out) / n, proxy.dirs["to_robot"].injected
+    finally:
+        proxy.close()
+
+
+@pytest.mark.parametrize("name, latency, jitter, lost", [
+    ("wired", 0.0002, 0.00005, (0.0, 0.0)), ("wifi", 0.003, 0.002, (0.005, 0.015)),
+    ("bad-wifi", 0.010, 0.005, (0.045, 0.085))])     # 5 % in bursts and 1 % outage
+def test_each_profile_delivers_its_latency_loss_and_order(name, latency, jitter, lost):
+    delays, seqs, share, injected = _through(name)
+    d = np.array(delays)
+    assert abs(d.mean() - latency) < 0.25 * latency + 0.3 * jitter, (d.mean(), latency)
+    assert 0.4 * jitter < d.std() < 1.6 * jitter + 1e-5, (d.std(), jitter)
+    assert d.min() >= 0.0
+    assert lost[0] <= share <= lost[1], share
+    reordered = sum(1 for a, b in zip(seqs, seqs[1:]) if b < a)
+    assert reordered <= len(injected.get("reorder", [])), reordered   # only those held back
+    if name == "bad-wifi":                     # bursts, not single losses; the outage
+        burst = sorted(injected["burst"])
+        runs = 1 + sum(1 for a, b in zip(burst, burst[1:]) if b != a + 1)
+        assert len(burst) / runs > 4, len(burst) / runs
+        assert len(injected["silent"]) == 200    # 5.0 .. 5.2 s at 1 kHz
+
+
+def test_profiles_are_checked():
+    from formation_fmu.hil.netlink.proxy import profile
+    with pytest.raises(ValueError, match="one of wired, wifi, bad-wifi"):
+        profile("lte")
+    with pytest.raises(ValueError, match="latency"):
+        Faults.parse("latency=-1")
+    with pytest.raises(ValueError, match="normal or lognormal"):
+        Faults.parse("distribution=pareto")
+    assert profile("wifi", "loss=0.2")[0].loss == 0.2

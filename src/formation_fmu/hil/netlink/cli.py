@@ -277,6 +277,11 @@ def add_proxy_parser(sub):
                    help="faults towards the controller (same names)")
     p.add_argument("--silent", action="append", default=[], metavar="FROM-TO",
                    help="[s] after the run's first command: nothing passes (repeatable)")
+    p.add_argument("--profile", metavar="NAME",
+                   help="a named network for both directions: wired (0.2 +- 0.05 ms), wifi "
+                   "(3 +- 2 ms, 1 %% loss, 0.1 %% reordered), bad-wifi (10 +- 5 ms, 5 %% "
+                   "lost in bursts, a 200 ms outage at 5 s); --to-robot/--to-controller "
+                   "add to it (docs/hil.md, 'Emulated networks')")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--duration", type=float, help="[s] stop after this wall time")
     p.add_argument("--report", help="write what was injected (JSON) here at exit")
@@ -298,9 +303,16 @@ def proxy_command(args):
             if not P.is_loopback(h):
                 raise ValueError(f"{h}: the proxy is for rehearsals on this machine "
                                  "(127.0.0.1 only)")
-        proxy = FaultProxy((socket.gethostbyname(host), port), (lhost, lport),
-                           Faults.parse(args.to_robot), Faults.parse(args.to_controller),
-                           [_window(w) for w in args.silent], args.seed)
+        silent = [_window(w) for w in args.silent]
+        if args.profile is not None:
+            from .proxy import profile
+            (to_robot, silent_p), (to_ctl, _) = (profile(args.profile, args.to_robot),
+                                                 profile(args.profile, args.to_controller))
+            silent += silent_p
+        else:
+            to_robot, to_ctl = Faults.parse(args.to_robot), Faults.parse(args.to_controller)
+        proxy = FaultProxy((socket.gethostbyname(host), port), (lhost, lport), to_robot,
+                           to_ctl, silent, args.seed)
         rt = realtime_context(args, "formation hil proxy")
     except (ValueError, OSError) as exc:
         print(f"formation hil proxy: {exc}", file=sys.stderr)

@@ -70,6 +70,19 @@ class Faults:
     late_delay: float = 0.02
     burst_every: int = 0
     burst_len: int = 0
+    #: A network's one-way latency [s]: each datagram delayed by a draw of mean *latency*
+    #: and standard deviation *jitter* (normal, cut at 0; ``lognormal`` with those moments),
+    #: successive draws correlated by *correlation* (an AR(1) process: a queue fills and
+    #: drains over many datagrams), the order kept (a datagram never passes the one before
+    #: it: ``reorder`` does that).
+    latency: float = 0.0
+    jitter: float = 0.0
+    distribution: str = "normal"
+    correlation: float = 0.99
+    #: Loss in bursts (Gilbert-Elliott): each datagram starts a burst with probability
+    #: *burst_p*; a burst loses every datagram and ends after each with 1 / *burst_mean*.
+    burst_p: float = 0.0
+    burst_mean: float = 1.0
 
     def __post_init__(self):
         total = 0.0
@@ -82,6 +95,17 @@ class Faults:
             raise ValueError(f"fault probabilities add up to {total:g} > 1")
         if not (self.late_delay >= 0 and math.isfinite(self.late_delay)):
             raise ValueError(f"late_delay = {self.late_delay!r}: seconds >= 0")
+        for name in ("latency", "jitter"):
+            v = getattr(self, name)
+            if not (0 <= v <= 10 and math.isfinite(v)):
+                raise ValueError(f"{name} = {v!r}: seconds in 0 .. 10")
+        if not 0 <= self.correlation < 1:
+            raise ValueError(f"correlation = {self.correlation!r}: in 0 .. 1 (1 excluded)")
+        if self.distribution not in ("normal", "lognormal"):
+            raise ValueError(f"distribution = {self.distribution!r}: normal or lognormal")
+        if not 0 <= self.burst_p <= 1 or not 1 <= self.burst_mean <= 1e6:
+            raise ValueError(f"burst_p = {self.burst_p!r} (0 .. 1), burst_mean = "
+                             f"{self.burst_mean!r} (1 .. 1e6 datagrams)")
         if self.burst_every < 0 or self.burst_len < 0 or (
                 self.burst_len and self.burst_len >= self.burst_every):
             raise ValueError(f"burst {self.burst_len} of every {self.burst_every}: need "
@@ -98,10 +122,44 @@ class Faults:
                 raise ValueError(f"fault {item!r}: expected NAME=VALUE with NAME one of "
                                  f"{', '.join(names)}")
             try:
-                kw[k] = int(v) if names[k] in (int, "int") else float(v)
+                kw[k] = v if names[k] in (str, "str") else \
+                    int(v) if names[k] in (int, "int") else float(v)
             except ValueError:
                 raise ValueError(f"fault {item!r}: {v!r} is not a number") from None
         return cls(**kw)
+
+
+#: Named networks (``formation hil proxy --profile``), each direction alike; *silent*: the
+#: outages [s] after the run's first command.  docs/hil.md, "Emulated networks".
+PROFILES = {
+    "wired": {"faults": {"latency": 0.0002, "jitter": 0.00005}, "silent": []},
+    "wifi": {"faults": {"latency": 0.003, "jitter": 0.002, "loss": 0.01, "reorder": 0.001},
+             "silent": []},
+    "bad-wifi": {"faults": {"latency": 0.010, "jitter": 0.005, "burst_p": 0.0053,
+                            "burst_mean": 10.0},      # 5 % lost, in bursts of 10 on average
+                 "silent": [(5.0, 5.2)]},             # and a 200 ms outage
+}
+
+
+def profile(name, extra=""):
+    """``(Faults, silent windows)`` of profile *name* (:data:`PROFILES`) with the faults of
+    *extra* (``"loss=0.1,..."``) added or overriding; ValueError naming an unknown one."""
+    if name not in PROFILES:
+        raise ValueError(f"--profile {name!r}: one of {', '.join(PROFILES)}")
+    base = PROFILES[name]
+    kw = dict(base["faults"])
+    kw.update({k: getattr(Faults.parse(extra), k) for k in
+               (item.partition("=")[0].strip() for item in extra.split(",") if item.strip())})
+    return Faults(**kw), list(base["silent"])
+
+
+def _draw(f, z):
+    """The latency [s] of *f* at the standard normal *z*: normal cut at 0, or lognormal of the
+    same mean and deviation."""
+    if f.distribution == "lognormal" and f.latency > 0:
+        s2 = math.log(1.0 + (f.jitter / f.latency) ** 2)
+        return math.exp(math.log(f.latency) - s2 / 2 + math.sqrt(s2) * z)
+    return max(0.0, f.latency + f.jitter * z)
 
 
 @dataclass
@@ -111,6 +169,9 @@ class _Direction:
     count: int = 0
     held: list = field(default_factory=list)
     late_until: float = 0.0
+    last_out: float = 0.0                # when the last delayed datagram goes (order kept)
+    z: float = 0.0                       # the latency's AR(1) state
+    in_burst: bool = False
     injected: dict = field(default_factory=dict)
 
     def note(self, kind, data):
@@ -171,6 +232,14 @@ class FaultProxy:
         if f.burst_every and (d.count - 1) % f.burst_every < f.burst_len:
             d.note("burst", data)
             return
+        if f.burst_p:                    # Gilbert-Elliott: in a burst every datagram is lost
+            if d.in_burst:
+                d.in_burst = d.rng.random() >= 1.0 / f.burst_mean
+            else:
+                d.in_burst = d.rng.random() < f.burst_p
+            if d.in_burst:
+                d.note("burst", data)
+                return
         u, kind, acc = d.rng.random(), None, 0.0
         for k in KINDS:
             acc += getattr(f, k)
@@ -192,6 +261,18 @@ class FaultProxy:
             d.note(kind, data)
             d.late_until = max(d.late_until, now + f.late_delay)
             self._out(d.late_until, sock, data, addr)
+            return
+        if f.latency or f.jitter:        # the network's latency, the order kept
+            d.z = f.correlation * d.z + math.sqrt(1 - f.correlation ** 2) * d.rng.gauss(0, 1)
+            when = max(now + _draw(f, d.z), d.last_out)
+            d.last_out = when
+            self._out(when, sock, data, addr)
+            if kind == "duplicate":
+                d.note(kind, data)
+                self._out(when, sock, data, addr)
+            for held in d.held:          # a reordered one: right after this one
+                self._out(when, sock, held, addr)
+            d.held.clear()
             return
         self._send(name, sock, data, addr)
         if kind == "duplicate":
