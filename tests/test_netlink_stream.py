@@ -239,7 +239,8 @@ LIMITED = textwrap.dedent("""
 
 def test_an_io_error_mid_run_keeps_the_complete_chunks(paper_ssp, tmp_path):
     """A file size limit (EFBIG, as a full disk) during a robot run: exit 1, the usual line,
-    the CSV cut back to its last complete chunk, summary.json with the failure."""
+    the CSV cut back to its last complete row (C10: every complete row that reached it, not
+    only its complete chunks), summary.json with the failure."""
     out = tmp_path / "out"
     with launch.children() as kids:
         kids.append(launch.robot(paper_ssp, 1, duration=90))
@@ -252,7 +253,7 @@ def test_an_io_error_mid_run_keeps_the_complete_chunks(paper_ssp, tmp_path):
                      r"(\d+) complete rows\n", p.stderr)
     assert m, p.stderr
     kept = int(m.group(2))
-    assert kept >= 1001 and (kept - 1) % 1000 == 0
+    assert kept >= 1001 and kept <= int(m.group(1))
     csv = (out / "results.csv").read_bytes()
     assert csv.endswith(b"\n") and csv.count(b"\n") == kept + 1
     assert json.loads((out / "summary.json").read_text())["failure"].startswith(
