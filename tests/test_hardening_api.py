@@ -6,6 +6,7 @@
 * a :class:`formation_fmu.cosim.hook.Step` kept past its run refuses every call
   (``tune`` on it reached a freed FMU instance and crashed the process).
 """
+import re
 import subprocess
 import sys
 import textwrap
@@ -129,3 +130,49 @@ def test_the_step_works_inside_the_hook(paper_ssp):
         step.tune("controller1.rho_d", 2.0)
     simulate(paper_ssp, stop_time=0.01, on_step=hook, echo=None)
     assert len(seen) == 11
+
+
+# -- issue 20 R19: simulate()'s arguments, each named; issue 19: silent by default ----------
+
+BAD_ARGUMENTS = [
+    ({"parameters": [1, 2]}, r"parameters = \[1, 2\]: a dict of \{'component.variable': value\} "
+                             r"expected, got a list"),
+    ({"parameters": {1: 2}}, r"parameters: the key 1 is not a 'component.variable' name"),
+    ({"keep": "no"}, r"keep = 'no': True or False expected"),
+    ({"outputs": 123}, r"outputs = 123: a list of 'component.variable' names expected"),
+    ({"outputs": ["leader.x", 5]}, r"outputs: 5 is not a 'component.variable' name"),
+    ({"csv_path": 123}, r"csv_path = 123: a path \(str or os.PathLike\) expected"),
+    ({"npy_path": 1.5}, r"npy_path = 1.5: a path \(str or os.PathLike\) expected"),
+    ({"progress": "yes"}, r"progress = 'yes': True, False or None expected"),
+    ({"echo": 3}, r"echo = 3: a callable \(e.g. print\) or None expected"),
+    ({"algorithm": 5}, r"algorithm 5 unknown; use one of jacobi, gauss-seidel"),
+]
+
+
+@pytest.mark.parametrize("options, message", BAD_ARGUMENTS,
+                         ids=[",".join(f"{k}={v!r}" for k, v in o.items()) for o, _ in BAD_ARGUMENTS])
+def test_a_bad_argument_of_simulate_is_a_setup_error_naming_it(paper_ssp, options, message):
+    with pytest.raises(SetupError, match=message):
+        simulate(paper_ssp, stop_time=0.01, **{"echo": None, **options})
+
+
+@pytest.mark.parametrize("system", [123, None, 1.5, ["a.ssp"]])
+def test_a_system_that_is_no_system_or_path_is_named(system):
+    with pytest.raises(SetupError, match=rf"system = {re.escape(repr(system))}: a System or "
+                       r"the path of an \.ssp, \.ssd or folder expected"):
+        simulate(system, echo=None)
+
+
+@pytest.mark.parametrize("path", ["/dev/full", "/proc/version"])
+def test_an_output_file_that_cannot_be_written_is_a_setup_error(paper_ssp, path):
+    """/dev/full: the .npy header's first write failed with a raw OSError before the run."""
+    with pytest.raises(SetupError, match=rf"^{path}: cannot write it \(npy_path\): "):
+        simulate(paper_ssp, stop_time=0.01, npy_path=path, echo=None)
+
+
+def test_simulate_is_silent_by_default(paper_ssp, capsys):
+    data = simulate(paper_ssp, stop_time=0.01, progress=False)
+    assert len(data) == 11
+    assert capsys.readouterr() == ("", "")
+    simulate(paper_ssp, stop_time=0.01, progress=False, echo=print)
+    assert "paper: jacobi, 5 FMUs" in capsys.readouterr().out

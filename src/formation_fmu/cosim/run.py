@@ -35,6 +35,7 @@ from .interrupt import StopFlag
 from .output import CHUNK_ROWS, Output, Rows, progress_bar
 from .pacing import Hil
 from .rowfile import RowFile
+from .arguments import unwritable
 from .sinks import CsvSink, MemorySink, NpySink
 from .summary import RunResult, RunSummary
 
@@ -182,10 +183,15 @@ class Run:
         """The sinks: the files asked for (opened here: OSError if they cannot be) and memory."""
         names = self.names
         sinks = [self.memory] if self.memory is not None else []
-        if self.csv_path is not None:
-            sinks.append(CsvSink(self.csv_path, names))
-        if self.npy_path is not None:
-            sinks.append(NpySink(self.npy_path, names))
+        for arg, path, sink in (("csv_path", self.csv_path, CsvSink),
+                                ("npy_path", self.npy_path, NpySink)):
+            if path is not None:
+                try:
+                    sinks.append(sink(path, names))
+                except OSError as exc:        # a folder or device it cannot write (/dev/full)
+                    for s in sinks:
+                        s.close()
+                    raise unwritable(arg, path, exc) from None
         return Output(self.rows, sinks, self.columns)
 
     def _close(self, bar):

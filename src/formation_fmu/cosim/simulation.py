@@ -11,6 +11,8 @@ from pathlib import Path
 
 from .hook import HookError
 from ..ssp.model import System
+from .arguments import (algorithm_arg, echo_arg, flag_arg, outputs_arg, parameters_arg,
+                        path_arg, system_arg)
 from .compiled import resolve_loop
 from .errors import FMUError, Interrupted, OutputError, SetupError
 from .instances import TYPES, Instance, Unit, kind_of
@@ -88,12 +90,11 @@ class Simulation:
 
     def __init__(self, system, start_time=None, stop_time=None, step_size=None,
                  algorithm="jacobi", outputs=None, output_interval=None, parameters=None):
+        outputs, parameters = outputs_arg(outputs), parameters_arg(parameters)
+        self.algorithm = algorithm_arg(algorithm, ALGORITHMS)
         if not isinstance(system, System):
-            system = _read(system)
+            system = _read(system_arg(system))
         self.system = system
-        if algorithm not in ALGORITHMS:
-            raise SetupError(f"algorithm {algorithm!r} unknown; use one of {', '.join(ALGORITHMS)}")
-        self.algorithm = algorithm
         exp = system.experiment
         self.start = start_time if start_time is not None else (exp.start_time or 0.0)
         self.stop = stop_time if stop_time is not None else exp.stop_time
@@ -287,7 +288,9 @@ class Simulation:
             if on_step is not None and not callable(on_step):
                 raise SetupError(f"on_step = {on_step!r} is not callable")
         loop = resolve_loop(loop)
-        check_kept(keep, csv_path, npy_path)
+        csv_path, npy_path = path_arg("csv_path", csv_path), path_arg("npy_path", npy_path)
+        flag_arg("progress", progress, none=True)
+        check_kept(flag_arg("keep", keep), csv_path, npy_path)
         return Run(self, csv_path, progress, real_time, on_step, loop, npy_path=npy_path,
                    keep=keep, columns=columns).execute()
 
@@ -300,7 +303,7 @@ def check_kept(keep, csv_path, npy_path):
 
 def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm="jacobi",
              outputs=None, output_interval=None, csv_path=None, progress=None, parameters=None,
-             echo=print, real_time=None, on_step=None, loop=None, npy_path=None, keep=True):
+             echo=None, real_time=None, on_step=None, loop=None, npy_path=None, keep=True):
     """Run an SSP system of FMI 2.0 co-simulation FMUs with a fixed-step master.
 
     Parameters
@@ -337,7 +340,8 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
         ``{"component.variable": value}`` set before initialization, over the
         system's parameter bindings.
     echo : callable or None
-        Called with the run summary's text at the end (default print; None: quiet).
+        Called with the run summary's text at the end (e.g. ``print``); default None:
+        silent, as a library is unless asked.
     real_time : float, optional
         Real-time factor (1.0 = wall clock, 2.0 = twice as fast): each
         communication point is reached no earlier than its wall-clock target;
@@ -372,6 +376,7 @@ def simulate(system, start_time=None, stop_time=None, step_size=None, algorithm=
         holds the rows computed before; every FMU was terminated and freed,
         the CSV flushed.
     """
+    echo_arg(echo)
     sim = Simulation(system, start_time, stop_time, step_size, algorithm, outputs,
                      output_interval, parameters)
     try:
