@@ -425,6 +425,10 @@ def test_robot_stops_by_itself_when_the_controller_dies(paper_ssp, tmp_path, mon
     (["--robots", "udp://127.0.0.1:1#leader"], "not a robot plant"),
     (["--robots", "udp://127.0.0.1:1", "--real-time", "2"], "factor 1"),
     (["--robots", "udp://127.0.0.1:1", "--hold-time", "nan"], "--hold-time"),
+    (["--robots", "udp://127.0.0.1:1", "--delay-steps", "0"], "--delay-steps 0"),
+    (["--robots", "udp://127.0.0.1:1", "--delay-steps", "1001"], "--delay-steps 1001"),
+    (["--robots", "udp://127.0.0.1:1", "--latency-budget", "nan"], "--latency-budget nan"),
+    (["--robots", "udp://127.0.0.1:1", "--latency-budget", "2"], "2000 steps"),
 ])
 def test_bad_link_options_exit_2(paper_ssp, tmp_path, args, message):
     p = subprocess.run([sys.executable, "-m", "formation_fmu.cli", "run", str(paper_ssp),

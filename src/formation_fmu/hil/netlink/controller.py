@@ -44,7 +44,8 @@ from .peer import FAULTS, MODES, TIMING_BLOCK, TRANSITIONS_KEPT, Peer, connect  
 from .columns import LinkColumns
 from .plan import COMMAND_NAMES, STATE_NAMES, LinkError, RobotSpec, is_robot, plan  # noqa: F401
 from .steptimes import ENTRY, LATENCIES, READY, SENT, WAKE, StepTimes  # noqa: F401
-from .timing import SPIN, new_session, quiet_gc
+from ...cosim.pacing import Pacer
+from .timing import new_session, quiet_gc
 
 _is_robot = is_robot                 # its old name
 #: The link's columns per robot (``component.NAME``): the state used, the command sent,
@@ -97,25 +98,9 @@ class Link(LinkColumns):
     def __init__(self, specs, start_time, stop_time, step_size, hold_time=0.02, max_age=0.002,
                  bind="127.0.0.1", connect_timeout=10.0, echo=print, spin=0.0, every=1,
                  history=True, delay_steps=1):
-        if isinstance(delay_steps, bool) or not isinstance(delay_steps, int) or \
-                not 1 <= delay_steps <= MAX_DELAY_STEPS:
-            raise ValueError(f"--delay-steps {delay_steps!r}: a whole number of steps in 1 .. "
-                             f"{MAX_DELAY_STEPS} (docs/hil.md, 'Timing')")
+        _check_options(start_time, stop_time, step_size, hold_time, max_age, connect_timeout,
+                       spin, delay_steps)
         self.d = delay_steps
-        for name, v in (("hold_time", hold_time), ("max_age", max_age),
-                        ("connect_timeout", connect_timeout), ("spin", spin)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v < 0 or (v == 0 and name == "connect_timeout"):
-                raise ValueError(f"--{name.replace('_', '-')} = {v!r}: must be a finite number "
-                                 f"of seconds >= 0{' (> 0)' if name == 'connect_timeout' else ''}")
-        if spin > 0.25 * step_size:     # at most half of each step polling, plus the step:
-            raise ValueError(f"--spin = {spin!r}: at most a quarter of the step size "
-                             f"({0.25 * step_size:g} s): a real-time process that polls "
-                             "more meets the kernel's real-time throttling (stalls of "
-                             "50 ms, docs/hil.md)")
-        if not max(abs(start_time), abs(stop_time)) <= P.MAX_VALUE:
-            raise ValueError(f"t = {start_time!r} .. {stop_time!r} s: the link's messages carry "
-                             f"times within +-{P.MAX_VALUE:g} s (docs/hil.md)")
         self.t0, self.h = start_time, step_size
         self.n = int(round((stop_time - start_time) / step_size))
         self.hold_time, self.max_age = float(hold_time), float(max_age)
@@ -180,6 +165,8 @@ class Link(LinkColumns):
                          for p in peers]          # with the second: after the first doStep
         elif k == 1:
             self.S0 = entry * 1e-9
+            self.pacer = Pacer(1.0, self.t0 + 0.5 * self.h)   # t_k's target S0 + (k - 1/2) h
+            self.pacer.wall0 = self.pacer.wall_end = self.S0
             rec0 = self._slot(0)
             for p, tau in zip(peers, self.tau0):
                 p.good = tau
@@ -253,7 +240,7 @@ class Link(LinkColumns):
         """Until every robot's newest state is for *t* (or later), within the point's window."""
         clock = time.perf_counter
         h = self.h
-        earliest = self.S0 + (k - 0.5) * h
+        earliest = self.S0 + (k - 0.5) * h     # = the pacer's target of t_k
         deadline = self.S0 + (k + 0.5 * self.d) * h
         now = clock()
         if now > deadline:
@@ -279,12 +266,8 @@ class Link(LinkColumns):
             elif now >= spin_to:      # past the window: sleep until the deadline
                 select.select(socks, [], [], deadline - now)
             # inside the window [due - spin, due + spin]: poll again (at most 2 spin per point)
-        now = clock()
-        if now < earliest:           # a robot ahead of the wall clock: keep the pace
-            if earliest - now > SPIN:
-                time.sleep(earliest - now - SPIN)
-            while clock() < earliest:
-                pass
+        if clock() < earliest:       # a robot ahead of the wall clock: keep the pace, as the
+            self.pacer.wait(t)       # runner's real-time runs do (S0 + (k - 1/2) h)
 
     # -- after the run -------------------------------------------------------------------
     def end(self):
@@ -314,6 +297,29 @@ class Link(LinkColumns):
         """A few lines for the terminal (:func:`.linkreport.format_report`)."""
         from .linkreport import format_report
         return format_report(self.report(), len(self.peers))
+
+
+def _check_options(start_time, stop_time, step_size, hold_time, max_age, connect_timeout,
+                   spin, delay_steps):
+    """ValueError naming the first of :class:`Link`'s options that cannot be used."""
+    if isinstance(delay_steps, bool) or not isinstance(delay_steps, int) or \
+            not 1 <= delay_steps <= MAX_DELAY_STEPS:
+        raise ValueError(f"--delay-steps {delay_steps!r}: a whole number of steps in 1 .. "
+                         f"{MAX_DELAY_STEPS} (docs/hil.md, 'Timing')")
+    for name, v in (("hold_time", hold_time), ("max_age", max_age),
+                    ("connect_timeout", connect_timeout), ("spin", spin)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v < 0 or (v == 0 and name == "connect_timeout"):
+            raise ValueError(f"--{name.replace('_', '-')} = {v!r}: must be a finite number "
+                             f"of seconds >= 0{' (> 0)' if name == 'connect_timeout' else ''}")
+    if spin > 0.25 * step_size:     # at most half of each step polling, plus the step:
+        raise ValueError(f"--spin = {spin!r}: at most a quarter of the step size "
+                         f"({0.25 * step_size:g} s): a real-time process that polls "
+                         "more meets the kernel's real-time throttling (stalls of "
+                         "50 ms, docs/hil.md)")
+    if not max(abs(start_time), abs(stop_time)) <= P.MAX_VALUE:
+        raise ValueError(f"t = {start_time!r} .. {stop_time!r} s: the link's messages carry "
+                         f"times within +-{P.MAX_VALUE:g} s (docs/hil.md)")
 
 
 def delay_for(budget, h):

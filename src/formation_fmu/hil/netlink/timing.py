@@ -4,8 +4,9 @@ import os
 import socket
 from contextlib import contextmanager
 
-#: [s] spent spinning on the clock before a deadline instead of sleeping (controller side).
-SPIN = 2e-4
+#: [s] spent spinning on the clock before a deadline instead of sleeping: the runner's
+#: (:data:`formation_fmu.cosim.pacing.SPIN`), whose Pacer paces the controller side too.
+from ...cosim.pacing import SPIN  # noqa: F401
 #: Round-trip samples kept (the count goes on beyond it).
 MAX_SAMPLES = 1_000_000
 
