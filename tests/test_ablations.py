@@ -65,3 +65,34 @@ def test_table_gives_median_and_range_and_counts_unsettled():
     text = table("switching", [(c, rows)])
     assert "2.00e-03 [1.00e-03, 3.00e-03]" in text
     assert "9.50 [9.00, 10.00] (1 of 3: none)" in text
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--groups", "switching", "nonsense"],
+     "--groups nonsense: known switching, boundary, mismatch, disturbance, circle"),
+    (["--seeds", "0"], "--seeds 0: need >= 1"),
+])
+def test_bad_options_exit_2_in_one_line(args, message, capsys, tmp_path):
+    from formation_fmu import cli
+    assert cli.main(["ablations", *args, "--docs", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"formation ablations: {message}\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_run_is_named_the_docs_written_and_the_exit_1(capsys, tmp_path, monkeypatch):
+    from formation_fmu import cli
+    from formation_fmu.studies import ablations
+    case = next(c for c in ablations.cases() if c.group == "switching")
+    runs = [{"status": "ok"}, {"status": "failed", "error": "FMU error at t = 3 s"}]
+    monkeypatch.setattr(ablations, "run", lambda *a, **k: [(case, runs)])
+    written = []
+    monkeypatch.setattr(ablations, "write_docs",
+                        lambda results, docs: written.append(results) or tmp_path / "results.md")
+    assert cli.main(["ablations", "--groups", "switching", "--docs", str(tmp_path)]) == 1
+    out, err = capsys.readouterr()
+    assert written == [[(case, runs)]]
+    assert out.splitlines() == [f"wrote {tmp_path / 'results.md'} and {tmp_path / 'results'}/ (1 cases)"]
+    assert err.splitlines() == [f"formation ablations: {case.label}: FMU error at t = 3 s",
+                                "formation ablations: 1 of 2 runs failed (each named above); "
+                                "the docs show the others"]

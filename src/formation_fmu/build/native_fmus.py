@@ -39,7 +39,7 @@ from typing import NamedTuple
 from xml.etree import ElementTree as ET
 
 from .._version import __version__
-from .python_fmus import (MODELS, _forget, _stage, complete_model_description, documentation_html,
+from .python_fmus import (MODELS, _forget, _stage, build_ssps, complete_model_description, documentation_html,
                     source_digest, validate_fmu_file)
 from ..errors import BuildError
 from ..paths import find_sources
@@ -402,15 +402,5 @@ def build_all_native(out_dir="build/fmus-native", sources=None, models=MODELS, v
             echo(f"built {p}")
         paths.append(p)
     if ssp_dir is not None:
-        from ..scenarios.shipped import SCENARIOS
-        from ..ssp.archive import pack
-        from ..ssp.writer import system_files
-        for scenario in SCENARIOS.values():
-            used = {c.model for c in scenario.components}
-            if used <= set(models):
-                p = pack(system_files(scenario), {m: Path(out_dir) / f"{m}.fmu" for m in used},
-                         Path(ssp_dir) / f"{scenario.name}-native.ssp")
-                if echo:
-                    echo(f"built {p}")
-                paths.append(p)
+        paths += build_ssps(out_dir, ssp_dir, models, "-native", echo)
     return paths

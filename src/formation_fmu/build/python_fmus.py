@@ -266,14 +266,22 @@ def build_all(out_dir="build/fmus", sources=None, models=MODELS, validate=True, 
             echo(f"built {p}")
         paths.append(p)
     if ssp_dir is not None:
-        from ..scenarios.shipped import SCENARIOS
-        from ..ssp.archive import build_ssp
-        for scenario in SCENARIOS.values():
-            if {c.model for c in scenario.components} <= set(models):
-                p = build_ssp(scenario, ssp_dir, out_dir)
-                if echo:
-                    echo(f"built {p}")
-                paths.append(p)
+        paths += build_ssps(out_dir, ssp_dir, models, "", echo)
+    return paths
+
+
+def build_ssps(fmu_dir, ssp_dir, models, suffix="", echo=print):
+    """``<ssp_dir>/<scenario><suffix>.ssp`` for every shipped scenario whose models are all
+    among *models* (built in *fmu_dir*); the list of paths (both FMU kinds' builds)."""
+    from ..scenarios.shipped import SCENARIOS
+    from ..ssp.archive import build_ssp
+    paths = []
+    for scenario in SCENARIOS.values():
+        if {c.model for c in scenario.components} <= set(models):
+            p = build_ssp(scenario, ssp_dir, fmu_dir, name=scenario.name + suffix)
+            if echo:
+                echo(f"built {p}")
+            paths.append(p)
     return paths
 
 

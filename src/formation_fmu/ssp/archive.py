@@ -66,8 +66,9 @@ def pack(files, fmus, out_path, compress=True):
 
 
 def build_ssp(scenario, out_dir="build/ssp", fmu_dir="build/fmus", interfaces=None,
-              compress=True):
-    """Write ``<out_dir>/<scenario.name>.ssp`` from the writer's files and built FMUs.
+              compress=True, name=None):
+    """Write ``<out_dir>/<name>.ssp`` (*name*: the scenario's name by default) from the
+    writer's files and built FMUs.
 
     Parameters
     ----------
@@ -84,6 +85,8 @@ def build_ssp(scenario, out_dir="build/ssp", fmu_dir="build/fmus", interfaces=No
         archive written in 0.08 s and extracted in 0.014 s (CPU time) when
         deflated, a 2.15 MB archive written in 0.009 s and extracted in 0.003 s
         when stored: the choice for an archive read once and removed (a sweep's run).
+    name : str, optional
+        The archive's file name without ``.ssp`` (e.g. ``paper-native``).
 
     Returns
     -------
@@ -98,4 +101,4 @@ def build_ssp(scenario, out_dir="build/ssp", fmu_dir="build/fmus", interfaces=No
                            "(run `formation build`)", fmu_dir)
         fmus[comp.model] = p
     files = system_files(scenario, interfaces)
-    return pack(files, fmus, Path(out_dir) / f"{scenario.name}.ssp", compress)
+    return pack(files, fmus, Path(out_dir) / f"{name or scenario.name}.ssp", compress)

@@ -357,24 +357,28 @@ def write_docs(results, docs="docs"):
 
 
 def command(args):
-    """``formation ablations``: run, write the docs; 0, or 1 if a run failed, 130 on Ctrl-C."""
+    """``formation ablations``: run, write the docs; 0, or 1 if a run failed (each named), 2 on
+    a bad option, 130 on Ctrl-C (docs not written); through :func:`formation_fmu.cli.run_command`."""
     import sys
+    from ..errors import FormationError, InputError
     groups = args.groups or GROUPS
     bad = [g for g in groups if g not in GROUPS]
-    if bad or args.seeds < 1:
-        print(f"formation ablations: --groups {' '.join(bad)}: known {', '.join(GROUPS)}; "
-              "--seeds >= 1" if bad else f"formation ablations: --seeds {args.seeds}: need >= 1",
-              file=sys.stderr)
-        return 2
-    try:        # a bad --workers or --scheduler raises to the command line's handler
-        results = run(groups, args.seeds, args.seed, args.scheduler, args.workers,
-                      build_dir=args.build_dir, progress=False if args.no_progress else None)
-    except KeyboardInterrupt:
-        print("formation ablations: interrupted; docs not written", file=sys.stderr)
-        return 130
+    if bad:
+        raise InputError(f"--groups {' '.join(bad)}: known {', '.join(GROUPS)}")
+    if args.seeds < 1:
+        raise InputError(f"--seeds {args.seeds}: need >= 1")
+    # a bad --workers or --scheduler raises to the command line's handler, and so do Ctrl-C
+    # and SIGTERM (before the docs are written: "interrupted by SIGINT", 130 or 143)
+    results = run(groups, args.seeds, args.seed, args.scheduler, args.workers,
+                  build_dir=args.build_dir, progress=False if args.no_progress else None)
     doc = write_docs(results, args.docs)
     failed = [(c.label, r["error"]) for c, rs in results for r in rs if r["status"] != "ok"]
-    for label, err in failed:
+    for label, err in failed:        # a failed run is a result: each named, the docs written
         print(f"formation ablations: {label}: {err}", file=sys.stderr)
     print(f"wrote {doc} and {Path(args.docs) / 'results'}/ ({len(results)} cases)")
-    return 1 if failed else 0
+    if failed:
+        runs = sum(len(rs) for _, rs in results)
+        raise FormationError(f"{len(failed)} of {runs} runs failed (each named above); "
+                             f"the docs show the others")
+    return 0
+
