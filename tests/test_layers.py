@@ -224,6 +224,44 @@ def test_the_docs_module_table_is_every_module_and_its_docstring():
                                                "from the modules' docstrings: run python "
                                                "tests/test_layers.py --write")
 
+
+# -- sizes: modules that fit their job (issue 19) -----------------------------------------
+#: [lines] at most in a module, and in one class or function of it.
+MAX_MODULE, MAX_DEFINITION = 600, 250
+SIZED = sorted(p for root in (PACKAGE, ROOT / "fmu_sources") for p in root.rglob("*.py"))
+
+
+def _too_long(path):
+    """The module's own length and each definition longer than the limits, as readable lines."""
+    text = path.read_text(encoding="utf-8")
+    where = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+    found = []
+    if text.count("\n") > MAX_MODULE:
+        found.append(f"{where}: {text.count(chr(10))} lines (at most {MAX_MODULE})")
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            length = node.end_lineno - node.lineno + 1
+            if length > MAX_DEFINITION:
+                found.append(f"{where}:{node.lineno}: {node.name} {length} lines "
+                             f"(at most {MAX_DEFINITION})")
+    return found
+
+
+def test_modules_classes_and_functions_within_the_limits():
+    assert len(SIZED) > 50              # the package and the FMU sources were found
+    assert [line for path in SIZED for line in _too_long(path)] == []
+
+
+def test_the_limits_catch_a_long_module_and_a_long_function(tmp_path):
+    body = "".join(f"    x{i} = {i}\n" for i in range(MAX_DEFINITION))
+    path = tmp_path / "sample.py"
+    path.write_text("def f():\n" + body + "\n" * (MAX_MODULE - MAX_DEFINITION))
+    found = _too_long(path)
+    assert [line.split(": ", 1)[1] for line in found] == [
+        f"{MAX_MODULE + 1} lines (at most {MAX_MODULE})",
+        f"f {MAX_DEFINITION + 1} lines (at most {MAX_DEFINITION})"]
+
+
 if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
     text = ARCHITECTURE.read_text()
     start, end = _docs_diagram(text)
