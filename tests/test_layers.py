@@ -23,7 +23,7 @@ PACKAGE = ROOT / "src" / "formation_fmu"
 #: (:func:`mermaid`; ``python tests/test_layers.py --write`` rewrites it).
 LAYER_TABLE = (
     (("core",), "the mathematics: plant, law, leader (stdlib; pythonfmu glue in fmi.py)"),
-    (("_version", "errors", "signals"), "the version; the error model; stop signals"),
+    (("_version", "errors", "signals", "timegrid"), "the version; the error model; stop signals; the time grid"),
     (("inputs",), "files from outside: regular files only, every read bounded"),
     (("paths", "zipsafe", "diskcache"), "where the package's files are; zips from outside, bounded; the disk cache"),
     (("ssp",), "SSP 1.0 files to and from a System"),

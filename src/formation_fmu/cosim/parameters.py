@@ -1,17 +1,10 @@
 """Names and values given by the user: ``"component.variable"`` names, parameter values, time grids."""
-import math
-import numbers
 
 from ..core.params import ParameterError, check_finite, check_integer
+from ..timegrid import GRID_TOLERANCE, steps  # noqa: F401  (GRID_TOLERANCE: cosim's name)
 from .errors import SetupError
 from .instances import kind_of
 
-#: Tolerance on (stop - start) / step_size and output_interval / step_size being integers.
-GRID_TOLERANCE = 1e-9
-#: The most steps a run may have: ``t_k = start + k h`` needs ``k`` exact as a float.
-MAX_STEPS = 2 ** 53
-#: A step must span at least this many float spacings near the grid's largest time.
-MIN_STEP_ULPS = 4
 
 
 def split_name(name, components, what):
@@ -33,42 +26,18 @@ def split_name(name, components, what):
 
 
 def grid(start, stop, h, what="stop_time"):
-    """Number of steps of size *h* from *start* to *stop*; SetupError unless an integer.
-
-    The grid must also be one the runner can step: at most :data:`MAX_STEPS`
-    steps (``t_k = start + k h`` is exact in ``k`` only up to 2**53), and a
-    step of at least :data:`MIN_STEP_ULPS` times the spacing of floats near
-    the grid's largest time (else the recorded times stop increasing).
+    """Number of steps of size *h* from *start* to *stop*; SetupError unless the grid is
+    usable (:func:`formation_fmu.timegrid.steps`, the one rule).
 
     Examples
     --------
     >>> grid(0.0, 20.0, 1e-3)
     20000
     """
-    for label, v in (("start_time", start), (what, stop), ("step_size", h)):
-        if v is None or isinstance(v, bool) or not isinstance(v, numbers.Real) \
-                or not math.isfinite(v):
-            raise SetupError(f"{label} = {v!r} is not a finite number")
-    start, stop, h = float(start), float(stop), float(h)
-    if h <= 0:
-        raise SetupError(f"step_size = {h!r} s must be > 0")
-    if stop <= start:
-        raise SetupError(f"{what} = {stop!r} s must be after start_time = {start!r} s")
-    ratio = (stop - start) / h
-    if not ratio <= MAX_STEPS:
-        raise SetupError(f"({what} - start_time) / step_size = ({stop!r} - {start!r}) / {h!r} = "
-                         f"{ratio:.3g} steps, more than the {MAX_STEPS:.3g} (2**53) a run can "
-                         "count exactly")
-    resolution = MIN_STEP_ULPS * math.ulp(max(abs(start), abs(stop)))
-    if h < resolution:
-        raise SetupError(f"step_size = {h!r} s is below the resolution of the times near "
-                         f"t = {max(abs(start), abs(stop)):g} s ({MIN_STEP_ULPS} float spacings "
-                         f"= {resolution:.3g} s): the recorded times would not increase")
-    n = round(ratio)
-    if n < 1 or abs(ratio - n) > GRID_TOLERANCE * ratio:
-        raise SetupError(f"({what} - start_time) / step_size = ({stop!r} - {start!r}) / {h!r} = "
-                         f"{ratio!r} is not an integer (tolerance {GRID_TOLERANCE:g} relative)")
-    return n
+    try:
+        return steps(start, stop, h, what)
+    except ValueError as exc:
+        raise SetupError(str(exc)) from None
 
 
 def parameter_value(where, inst, name, value):

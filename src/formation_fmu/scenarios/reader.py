@@ -48,6 +48,7 @@ from ..core.params import INTEGER_MAX, PAPER_F_MAX, PAPER_GAINS, PIONEER
 from ..core.plant import DEFAULT_H_D
 from ..core.trajectory import PROFILES
 from ..inputs import InputFileError, exists, read_regular, shown
+from ..timegrid import steps
 from .generate import chain_toml, wedge_toml  # noqa: F401  (the reader's names since 0.1)
 from .model import ComponentSpec, ExperimentSpec, Scenario, leader_follower_connections
 from .schedule import ScheduleEntry, ScheduleHook, read_schedule  # noqa: F401  (likewise)
@@ -59,8 +60,6 @@ ALGORITHMS = ("jacobi", "gauss-seidel")
 DISTURBANCE_KEYS = ("f_m1", "f_m2", "sigma1", "sigma2", "seed", "h_d")
 #: Pose keys of a follower (the plant's initial pose).
 POSE_KEYS = ("x0", "y0", "theta0")
-#: Tolerance on (stop - start) / step being a whole number.
-GRID_TOLERANCE = 1e-9
 #: Largest scenario file read [bytes] (a 1,000-follower file with tables of its own is
 #: about 0.5 MiB).
 MAX_FILE_BYTES = 2 * 2**20
@@ -201,10 +200,10 @@ def from_data(data, path="<data>"):
         ck.fail("experiment.step_size", step, "must be > 0")
     if not stop > start:
         ck.fail("experiment.stop_time", stop, f"must be after experiment.start_time = {start!r}")
-    n = (stop - start) / step
-    if abs(n - round(n)) > GRID_TOLERANCE * max(1.0, n):
-        ck.fail("experiment.stop_time", stop, f"(stop_time - start_time) / step_size = {n!r} "
-                "is not a whole number of steps")
+    try:
+        steps(start, stop, step)
+    except ValueError as exc:
+        ck.fail("experiment.stop_time", stop, f"no whole number of steps a run can take: {exc}")
     algorithm = ck.string(exp.get("algorithm", "jacobi"), "experiment.algorithm")
     if algorithm not in ALGORITHMS:
         ck.fail("experiment.algorithm", algorithm, f"unknown; use one of {', '.join(ALGORITHMS)}")
