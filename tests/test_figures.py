@@ -198,7 +198,8 @@ def test_sweep_histogram_tick_labels_do_not_overlap(monkeypatch, tmp_path, low, 
             for _ in range(40)]
     kept, close = [], plt.close
     monkeypatch.setattr(plt, "close", kept.append)          # the figure stays to be read
-    sweep.plot_distributions(rows, tmp_path / "distributions.png", "paper")
+    sweep.plot_distributions({k: [r[k] for r in rows] for k in rows[0]},
+                             tmp_path / "distributions.png", "paper")
     fig = kept[-1]
     try:
         fig.canvas.draw()

@@ -20,7 +20,8 @@ import pytest
 from formation_fmu.cli import main
 from formation_fmu.scenarios.reader import builtin
 from formation_fmu.studies.draws import MAX_RUNS, SweepError, Vary, draw_runs
-from formation_fmu.studies.sweep_table import plot_distributions, read_table, write_table
+from formation_fmu.studies.sweep_table import plot_distributions
+from formation_fmu.studies.windows import RowsFile, read_rows
 
 FORMATION = Path(sys.executable).with_name("formation")
 BOUND = 60
@@ -150,12 +151,20 @@ def test_a_billion_runs_is_refused_at_once_in_bounded_memory(build_dir, tmp_path
 # -- R14: a failed write never loses the finished rows --------------------------------------
 
 
-def test_a_table_pyarrow_refuses_is_written_as_csv_with_every_row(tmp_path):
-    rows = [{"run": 0, "status": "ok", "x": 1.0}, {"run": 1, "status": "ok", "x": "text"}]
-    path = write_table(rows, tmp_path)
-    assert path.name == "runs.csv"
-    back = read_table(path)
-    assert [r["x"] for r in back] == ["1.0", "text"] and len(back) == 2
+def test_a_row_pyarrow_refuses_is_kept_as_a_failed_run_with_every_other_row(tmp_path):
+    import pyarrow as pa
+    path = tmp_path / "runs.parquet"
+    schema = [("run", pa.int64()), ("status", pa.string()), ("error", pa.string()),
+              ("x", pa.float64())]
+    with RowsFile(path, schema) as table:
+        table.group = 2
+        for row in ({"run": 0, "status": "ok", "x": 1.0}, {"run": 1, "status": "ok", "x": "text"},
+                    {"run": 2, "status": "ok", "x": 3.0}):
+            table.write(row)
+    back = read_rows(path)
+    assert [(r["run"], r["status"], r["x"]) for r in back] == [(0, "ok", 1.0), (1, "failed", None),
+                                                                (2, "ok", 3.0)]
+    assert "refused this run's values" in back[1]["error"]
 
 
 # -- R21: every run failed -----------------------------------------------------------------
@@ -165,7 +174,9 @@ def test_the_plot_of_a_sweep_in_which_every_run_failed_warns_nothing(tmp_path):
     rows = [{"run": i, "status": "failed", "error": "x"} for i in range(3)]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        plot_distributions(rows, tmp_path / "d.png", "paper")
+        plot_distributions({k: [r.get(k) for r in rows] for k in
+                            ["status", "worst.settling_time", "worst.final_rho_error",
+                             "worst.final_phi_error"]}, tmp_path / "d.png", "paper")
     assert (tmp_path / "d.png").stat().st_size > 0
 
 

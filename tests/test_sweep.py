@@ -17,7 +17,6 @@ from formation_fmu.cli import main
 from formation_fmu.scenarios.reader import builtin
 from formation_fmu.studies.draws import SweepError, Vary, apply_draw, draw_runs, set_path
 from formation_fmu.studies.sweep import expected_cost, read_fmus, run_one, sweep
-from formation_fmu.studies.sweep_table import read_table
 
 DASK = Path(sys.executable).with_name("dask")
 
@@ -101,7 +100,7 @@ def test_localcluster_sweep_reports_every_run(fmu_dir, tmp_path, port_8787_taken
     res = sweep(builtin("paper"), 4, ["controller.p1=list(1.0, 0.0, -1.0)"], seed=1,
                 out_dir=tmp_path, workers=2, stop_time=0.3, fmu_dir=fmu_dir, progress=False,
                 echo=None)
-    rows = read_table(res.table)
+    rows = res.rows
     assert [r["run"] for r in rows] == [0, 1, 2, 3]
     assert [r["controller.p1"] for r in rows] == [1.0, 0.0, -1.0, 1.0]
     assert [r["status"] for r in rows] == ["ok", "ok", "failed", "ok"]
@@ -257,7 +256,7 @@ def test_sweep_on_a_cli_cluster_survives_a_killed_worker(fmu_dir, tmp_path, port
         log.close()
     assert killed
     assert "already in use" not in (tmp_path / "dask.log").read_text()
-    rows = read_table(res.table)
+    rows = res.rows
     assert [r["run"] for r in rows] == list(range(10))
     assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
     survivor = next(a for a, n in names.items() if n != killed[0])
@@ -292,7 +291,7 @@ def test_localcluster_sweep_survives_a_killed_worker(fmu_dir, tmp_path):
     res = sweep(builtin("paper"), 8, [], seed=3, out_dir=tmp_path, workers=2, stop_time=0.5,
                 fmu_dir=fmu_dir, progress=False, on_result=kill_a_worker, echo=None)
     assert killed
-    rows = read_table(res.table)
+    rows = res.rows
     assert [r["run"] for r in rows] == list(range(8))
     assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
     try:
@@ -313,7 +312,7 @@ def test_ctrl_c_keeps_the_finished_runs(fmu_dir, tmp_path):
 
     res = sweep(builtin("paper"), 8, [], seed=2, out_dir=tmp_path, workers=1, stop_time=0.3,
                 fmu_dir=fmu_dir, progress=False, on_result=interrupt, echo=None)
-    rows = read_table(res.table)
+    rows = res.rows
     assert sorted(r["run"] for r in rows) == sorted(seen)
     assert res.info["interrupted"] and res.info["finished"] == 2
     assert json.loads((tmp_path / "sweep.json").read_text())["interrupted"] is True

@@ -233,7 +233,7 @@ def main(argv=None):
     p = sub.add_parser("sweep", help="Monte Carlo sweep of a scenario file on dask "
                        "(docs/results.md): runs.parquet, sweep.json, distributions.png")
     p.add_argument("scenario", metavar="FILE.toml|NAME")
-    p.add_argument("--runs", type=int, required=True, help="number of runs (1 to 10000)")
+    p.add_argument("--runs", type=int, required=True, help="number of runs (1 to 10000000)")
     p.add_argument("--vary", action="append", metavar="KEY=DIST",
                    help="KEY=uniform(a, b) | normal(mu, sigma) | list(v1, ...), KEY a key path "
                    "of the file (controller.p1, followers[0].x0); the values follow the "
@@ -252,6 +252,9 @@ def main(argv=None):
                    help="[s] end of the transient for the metrics (default 12 s, or 60 %% of "
                    "a shorter run)")
     p.add_argument("--out", help="output folder (default: results/sweep-<name>)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the runs already in OUT/runs.parquet and run the others (the "
+                        "same scenario, --runs, --seed, --vary, --stop-time)")
     p.add_argument("--build-dir", default="build")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_sweep)

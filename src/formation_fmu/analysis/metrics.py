@@ -320,6 +320,17 @@ def _settle(time, e_rho, e_phi):
     return math.nan if a is None or b is None else max(a, b)
 
 
+#: The metrics of :func:`run_metrics`, per follower and ``worst``, in its order.
+RUN_METRICS = ("final_rho_error", "final_phi_error", "rms_rho_error", "rms_phi_error",
+               "settling_time", "chattering", "theta_e")
+
+
+def run_metric_names(followers):
+    """The keys :func:`run_metrics` returns for these followers, in its order."""
+    return [f"{f}.{k}" for f in followers for k in RUN_METRICS] + \
+        [f"worst.{k}" for k in RUN_METRICS]
+
+
 def run_metrics(data, pairs, t_from):
     """Per follower and worst over the formation, as one flat dict.
 

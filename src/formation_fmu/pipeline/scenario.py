@@ -137,16 +137,17 @@ class ScenarioRuns:
     parameters, :func:`parameters_of`), so that a run costs about its stepping
     loop.  At most :attr:`capacity` structures are kept (the least recently used
     freed first); :meth:`close` frees them all.  The rows are those of
-    ``simulation(...).run()`` (tests/test_reuse.py).
+    ``simulation(...).run()`` (tests/test_reuse.py).  The .ssp files go to a
+    temporary folder in *base* (default: the system's temporary folder).
     """
 
     capacity = 4
 
-    def __init__(self):
+    def __init__(self, base=None):
         import collections
         import tempfile
         self._kept = collections.OrderedDict()
-        self._dir = tempfile.TemporaryDirectory(prefix="formation-runs-")
+        self._dir = tempfile.TemporaryDirectory(prefix="formation-runs-", dir=base)
 
     def run(self, sf, fmu_dir, on_step=None, **options):
         """The RunResult of *sf* (``progress=False``); raises what ``Simulation.run`` raises."""

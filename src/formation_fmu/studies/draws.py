@@ -31,9 +31,10 @@ _STEP = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?")
 _DIST = re.compile(r"\s*(uniform|normal|list)\s*\((.*)\)\s*\Z", re.S)
 #: Largest seed drawn for ``--runs N`` alone.
 SEED_MAX = 2 ** 31 - 2
-#: Most runs of one sweep (every run's parameters are drawn and kept before the first
-#: starts: 3e6 runs took 5 GB, 1e9 a 7.45 GiB allocation).
-MAX_RUNS = 10_000
+#: Most runs of one sweep.  The sweep draws its parameters a window at a time
+#: (studies.windows.WindowDraws: memory flat in the number of runs), but every value is
+#: drawn and checked once before the first run, about 0.3 s per 10^6 runs and key.
+MAX_RUNS = 10_000_000
 #: The FMU each table of a scenario file sets (a follower's own tables alike).
 _TABLE_MODEL = {"plant": "RobotPlant", "disturbance": "RobotPlant",
                 "controller": "FormationController", "leader": "LeaderTrajectory"}
@@ -234,7 +235,7 @@ def check_runs(runs):
         raise SweepError(f"--runs {runs}: need at least one run")
     if runs > MAX_RUNS:
         raise SweepError(f"--runs {runs}: more than the {MAX_RUNS} runs a sweep may have "
-                         "(each run's parameters are drawn before the first starts)")
+                         "(every run's parameters are checked before the first starts)")
     return runs
 
 

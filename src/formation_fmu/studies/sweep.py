@@ -1,19 +1,23 @@
 """Monte Carlo sweeps of a scenario file on dask.distributed.
 
 ``formation sweep FILE.toml --runs N --vary KEY=DIST ...`` draws N parameter
-sets from the sweep's seed (reproducible: the draws are made up front in the
-client, in run order), submits one task per run to a dask cluster (a
-:class:`~dask.distributed.LocalCluster` of worker processes by default, an
-existing scheduler with ``--scheduler ADDRESS``), collects the results with
-:func:`~dask.distributed.as_completed` behind a progress bar and writes
+sets from the sweep's seed (reproducible, in run order; a window of runs at a
+time, :class:`.windows.WindowDraws`), submits one task per run to a dask cluster
+(a :class:`~dask.distributed.LocalCluster` of worker processes by default, an
+existing scheduler with ``--scheduler ADDRESS``), at most a window of them in
+flight, collects the results with :func:`~dask.distributed.as_completed` behind a
+progress bar and writes
 
-``runs.parquet`` (``runs.csv`` without pyarrow)
-    one row per run: ``run``, ``status`` (``ok`` or ``failed``), ``error``, the
-    drawn values (one column per key path), the metrics of
+``runs.parquet``
+    one row per run, written as the runs finish (in that order; :func:`.windows.read_rows`
+    gives them in run order): ``run``, ``status`` (``ok`` or ``failed``), ``error``,
+    the drawn values (one column per key path), the metrics of
     :func:`formation_fmu.analysis.metrics.run_metrics` (``worst.*`` and per follower),
     ``wall_time`` [s] and ``worker``;
 ``sweep.json``
-    the command's parameters, counts, wall time, whether it was interrupted;
+    the command's parameters, counts, wall time, whether it was interrupted, and the
+    summary table (min, median, max of the worst follower's metrics over the runs
+    that are ok, :func:`.windows.summary`, read from ``runs.parquet``; also printed);
 ``distributions.png``
     histograms of the settling time and of the final errors.
 
@@ -26,8 +30,10 @@ seed is drawn (``followers[i].seed``).
 
 A run that fails (a bad drawn value, an FMU error, NaN in the results, a worker
 that died more often than the scheduler allows) is a row with its parameters
-and its error; it neither stops nor loses the others.  Ctrl-C cancels what has
-not finished and writes the rows that have.
+and its error; it neither stops nor loses the others.  Ctrl-C (or SIGTERM) cancels
+what has not finished and keeps the rows that have; the same command with
+``--resume`` runs only the runs the table does not hold.  The client's memory does
+not grow with N (benchmarks/bench_sweep_memory.py).
 """
 import hashlib
 import json
@@ -42,9 +48,16 @@ import numpy as np
 from ..errors import FormationError
 from ..scenarios.reader import ScenarioFileError, from_data
 from ..scenarios.schedule import ScheduleHook
-from .draws import SweepError, Vary, apply_draw, draw_runs
+from .draws import SweepError, Vary, apply_draw, check_runs
 from .sweep_cluster import check_scheduler, connect, resolve_workers
-from .sweep_table import plot_distributions, write_table_with_reason
+from .sweep_table import plot_distributions
+from .windows import (RowsFile, WindowDraws, columns, earlier, finished, identity, read_rows,
+                      summary, summary_lines, table_columns)
+
+#: Runs drawn at a time (their draws and scenario data live until the run finishes).
+TAKE = 256
+#: The table's columns the histograms read.
+PLOTTED = ["status", "worst.settling_time", "worst.final_rho_error", "worst.final_phi_error"]
 
 
 class SweepOutputError(FormationError):
@@ -80,7 +93,26 @@ def _fmu_folder(fmus):
     return folder
 
 
-def run_one(index, data, fmus, stop_time=None, t_from=None, name="sweep", series=0):
+#: ``{folder: ScenarioRuns}``: the runs of this process with their FMU instances kept, one
+#: per dask worker folder (a worker's .ssp files are removed with its folder).
+_RUNS = {}
+
+
+def scenario_runs():
+    """This worker's :class:`formation_fmu.pipeline.scenario.ScenarioRuns` (made at its first run)."""
+    from ..pipeline.scenario import ScenarioRuns
+    try:
+        from distributed import get_worker
+        base = get_worker().local_directory
+    except (ImportError, ValueError):
+        base = None
+    runs = _RUNS.get(base)
+    if runs is None:
+        runs = _RUNS[base] = ScenarioRuns(base)
+    return runs
+
+
+def run_one(index, data, fmus, stop_time=None, t_from=None, name="sweep", series=0, reuse=True):
     """Run one drawn scenario and return its metrics; never raises for a failed run.
 
     Parameters
@@ -98,6 +130,10 @@ def run_one(index, data, fmus, stop_time=None, t_from=None, name="sweep", series
         > 0: also return ``series``, every *series*-th row of the time and of each
         follower's ``e_rho``, ``e_phi`` and its controller's ``tau_l``, ``theta_e``
         (``{name: ndarray}``, for plots).
+    reuse : bool
+        Run on the worker's kept FMU instances, reset between runs
+        (:func:`scenario_runs`; the same rows as fresh ones), else on fresh instances
+        from the run's own .ssp.
 
     Returns
     -------
@@ -125,11 +161,15 @@ def run_one(index, data, fmus, stop_time=None, t_from=None, name="sweep", series
             folder = _fmu_folder(fmus)
         else:
             folder = Path(next(iter(fmus.values()))).parent
-        with tempfile.TemporaryDirectory(prefix="formation-run-") as tmp:
-            sim = simulation(sf, tmp, folder, compress=False, stop_time=stop,
-                             outputs=needed_outputs(pairs))
-            hook = ScheduleHook(sf) if sf.schedule else None
-            result = sim.run(progress=False, on_step=hook)
+        hook = ScheduleHook(sf) if sf.schedule else None
+        if reuse:               # the worker's FMU instances, reset (cosim.reuse)
+            result = scenario_runs().run(sf, folder, on_step=hook, stop_time=stop,
+                                         outputs=needed_outputs(pairs))
+        else:
+            with tempfile.TemporaryDirectory(prefix="formation-run-") as tmp:
+                sim = simulation(sf, tmp, folder, compress=False, stop_time=stop,
+                                 outputs=needed_outputs(pairs))
+                result = sim.run(progress=False, on_step=hook)
         res = result.data
         if hook is not None:
             pairs = hook.pairs(pairs, res["time"])
@@ -160,10 +200,17 @@ def run_one(index, data, fmus, stop_time=None, t_from=None, name="sweep", series
 
 @dataclass
 class SweepResult:
-    """Rows in run order (finished runs only if interrupted) and the sweep's facts."""
-    rows: list
+    """The sweep's facts and its table; ``rows``: the table's rows in run order, read from
+    the file when first asked for (finished runs only if interrupted)."""
     info: dict
     table: Path = None
+    _rows: list = None
+
+    @property
+    def rows(self):
+        if self._rows is None:
+            self._rows = read_rows(self.table) if self.table is not None else []
+        return self._rows
 
 
 def read_fmus(fmu_dir):
@@ -174,7 +221,7 @@ def read_fmus(fmu_dir):
 
 def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=None,
           stop_time=None, t_from=None, progress=None, fmu_dir=None, build_dir="build",
-          on_result=None, echo=print):
+          on_result=None, echo=print, resume=False, window=None, reuse=True):
     """Run a sweep of scenario file *sf* on dask; see the module documentation.
 
     Parameters
@@ -193,6 +240,17 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
         Worker processes of the LocalCluster (default :func:`default_workers`).
     on_result : callable, optional
         ``on_result(row)`` after each finished run (tests use it to kill a worker).
+    resume : bool
+        Keep the rows of the ``runs.parquet`` in *out_dir* and run only the runs it
+        does not hold (the same scenario, seed, --vary and --stop-time: the same draws).
+    window : int, optional
+        Runs in flight at most (:func:`run_tasks`).
+    reuse : bool
+        The workers keep their FMU instances between runs (:func:`run_one`).
+
+    The rows go to ``runs.parquet`` as they finish (:class:`.windows.RowsFile`), the
+    parameters are drawn a window at a time (:class:`.windows.WindowDraws`, the draws of
+    :func:`.draws.draw_runs`): the client's memory does not grow with *runs*.
 
     Returns
     -------
@@ -201,11 +259,12 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
     varies = [v if isinstance(v, Vary) else Vary.parse(v) for v in varies]
     if scheduler is None:
         workers = resolve_workers(workers)
-    draws = draw_runs(sf.data, runs, varies, seed)
+    check_runs(runs)
+    draws = WindowDraws(sf.data, runs, varies, seed)    # every value drawn and checked
     _check_times(sf, stop_time, t_from)
-    datas = [apply_draw(sf.data, d) for d in draws]
+    probe = WindowDraws(sf.data, 1, varies, seed).take(1)[1][0]   # the keys and their types
     try:          # a key the file format does not know fails the sweep, before any run
-        from_data(datas[0], f"{sf.path or sf.scenario.name} with --vary")
+        from_data(apply_draw(sf.data, probe), f"{sf.path or sf.scenario.name} with --vary")
     except ScenarioFileError as exc:
         if "unknown key" in str(exc):
             raise SweepError(str(exc)) from None
@@ -214,30 +273,72 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
         check_scheduler(scheduler)      # before the FMUs are built: one line, bounded time
     out = Path(out_dir or Path("results") / f"sweep-{sf.scenario.name}")
     out.mkdir(parents=True, exist_ok=True)
+    path = out / "runs.parquet"
+    ident = identity(sf, runs, seed, draws.varies, stop_time, t_from)
+    schema = table_columns(sf, probe)
+    if resume:
+        earlier(path, ident, [n for n, _ in schema])       # before the FMUs are built
     if fmu_dir is None:
         from ..build.targets import fmu_folder
         fmu_dir = fmu_folder(build_dir)
     fmus = read_fmus(fmu_dir)
     t_start = time.perf_counter()
-    tasks = [dict(data=datas[i], stop_time=stop_time, t_from=t_from) for i in range(runs)]
 
-    rows, interrupted = run_tasks(tasks, fmus, scheduler=scheduler, workers=workers,
-                                  progress=progress, desc=f"sweep {sf.scenario.name}",
-                                  name=sf.scenario.name,
-                                  label=lambda i, row: {"run": i, **draws[i], **row},
-                                  on_result=on_result)
-    ordered = [rows[i] for i in sorted(rows)]
+    drawn = {}                          # the draws of the runs in flight
+
+    def tasks():                        # drawn a window at a time, as the runs finish
+        while draws.next < runs:
+            first, taken = draws.take(TAKE)
+            for i, d in enumerate(taken, first):
+                if not done[i]:
+                    drawn[i] = d
+                    yield i, dict(data=apply_draw(sf.data, d), stop_time=stop_time,
+                                  t_from=t_from, reuse=reuse)
+
+    def labelled(i, row):
+        return {"run": i, **drawn.pop(i), **row}
+    done = finished(path, runs) if resume else np.zeros(runs, bool)
+    counts = {"finished": int(done.sum()), "failed": 0, "resumed": int(done.sum())}
+    if resume and counts["finished"]:
+        counts["failed"] = int((columns(path, ["status"])["status"] != "ok").sum())
+    try:
+        table = RowsFile(path, schema, ident, resume=resume)
+    except OSError as exc:
+        from ..errors import os_problem
+        raise SweepOutputError(f"{os_problem(exc)} (writing {path})", None) from None
+
+    def keep(row):
+        table.write(row)
+        counts["finished"] += 1
+        counts["failed"] += row["status"] != "ok"
+        if on_result is not None:
+            on_result(row)
+    try:
+        with table:
+            _, interrupted = run_tasks(tasks(), fmus, scheduler=scheduler, workers=workers,
+                                       progress=progress, desc=f"sweep {sf.scenario.name}",
+                                       name=sf.scenario.name, label=labelled, on_result=keep,
+                                       window=window, total=runs - counts["resumed"], keep=False)
+    except OSError as exc:
+        from ..errors import os_problem
+        raise SweepOutputError(f"{os_problem(exc)} (writing {path}; the rows written before "
+                               "are in it)", None) from None
     info = {"scenario": str(sf.path or sf.scenario.name), "runs": runs, "seed": seed,
             "vary": [f"{v.key}={v.kind}{v.args}" for v in varies] or ["followers[*].seed"],
             "scheduler": scheduler or f"LocalCluster({workers} worker processes)",
-            "stop_time": stop_time, "t_from": t_from, "finished": len(ordered),
-            "failed": sum(r["status"] != "ok" for r in ordered), "interrupted": interrupted,
-            "wall_time": time.perf_counter() - t_start}
-    result = SweepResult(ordered, info, None)
+            "stop_time": stop_time, "t_from": t_from, "finished": counts["finished"],
+            "failed": counts["failed"], "interrupted": interrupted,
+            "resumed": counts["resumed"], "wall_time": time.perf_counter() - t_start}
+    result = SweepResult(info, path)
     _write_outputs(result, out, sf.scenario.name)
     if echo is not None:
-        echo(f"sweep {sf.scenario.name}: {len(ordered)}/{runs} runs finished, "
+        if counts["finished"]:
+            echo("\n".join(summary_lines(info["summary"])))
+        echo(f"sweep {sf.scenario.name}: {counts['finished']}/{runs} runs finished, "
              f"{info['failed']} failed, {info['wall_time']:.1f} s; wrote {result.table}")
+        if interrupted:
+            echo(f"the finished runs are in {path}; the same command with --resume runs "
+                 "the others")
     return result
 
 
@@ -260,21 +361,19 @@ def _check_times(sf, stop_time, t_from):
 
 
 def _write_outputs(result, out, name):
-    """sweep.json, the table and the histograms; every finished row is in the table (a CSV
-    if pyarrow refuses their types) or, if a write fails, in the SweepOutputError raised."""
+    """sweep.json and the histograms (from the table on disk, which holds every finished
+    row); a write that fails is a SweepOutputError naming what is kept."""
     try:
-        result.table, reason = write_table_with_reason(result.rows, out)
-        if reason is not None:
-            result.info["table_note"] = reason
         result.info["table"] = result.table.name
+        result.info["summary"] = summary(result.table)
         (out / "sweep.json").write_text(json.dumps(result.info, indent=2) + "\n")
-        if result.rows:
-            plot_distributions(result.rows, out / "distributions.png", name)
+        plotted = columns(result.table, PLOTTED)
+        if len(plotted["status"]):
+            plot_distributions(plotted, out / "distributions.png", name)
     except OSError as exc:
         from ..errors import os_problem
-        raise SweepOutputError(f"{os_problem(exc)} (writing the sweep's results; "
-                               f"{len(result.rows)} finished rows in memory only)",
-                               result) from None
+        raise SweepOutputError(f"{os_problem(exc)} (writing the sweep's results; every "
+                               f"finished row is in {result.table})", result) from None
 
 
 def expected_cost(task):
@@ -289,17 +388,21 @@ def expected_cost(task):
 
 
 def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="runs", name="sweep",
-              label=None, on_result=None):
+              label=None, on_result=None, window=None, total=None, keep=True):
     """Run :func:`run_one` for every task on dask and collect the rows as they finish.
 
-    The tasks are submitted longest first (:func:`expected_cost`; equal ones in
-    their order), so that the last to finish are short ones.
+    At most *window* runs are in flight (submitted, not finished); each finished
+    one makes room for the next.  The tasks of a list are submitted longest first
+    (:func:`expected_cost`; equal ones in their order), so that the last to
+    finish are short ones; an iterator's, in its order, each window's longest
+    first.
 
     Parameters
     ----------
-    tasks : list of dict
+    tasks : list of dict, or iterable of (index, dict)
         Keyword arguments of :func:`run_one` (``data``, ``stop_time``, ``t_from``,
-        ``series``); the index is the task's position.
+        ``series``, ``reuse``); a list's index is the task's position.  An iterable
+        of pairs is taken as the window empties (give *total* for the progress bar).
     fmus : dict
         ``{model: bytes}``, scattered to every worker once.
     scheduler : str, optional
@@ -311,13 +414,18 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
     on_result : callable, optional
         ``on_result(row)`` after the row is kept (it may raise KeyboardInterrupt,
         as Ctrl-C would).
+    window : int, optional
+        Runs in flight at most (default: 4 per worker thread, at least 16).
+    keep : bool
+        Return the rows (default); False: only hand them to *on_result* (memory
+        bounded by the window, whatever the number of tasks).
 
     Returns
     -------
     (dict, bool)
-        ``{index: row}`` of the finished tasks, and whether it was interrupted.
-        A task whose future failed (KilledWorker, ...) is a row with status
-        ``failed`` and the error.
+        ``{index: row}`` of the finished tasks (empty with ``keep=False``), and
+        whether it was interrupted.  A task whose future failed (KilledWorker,
+        ...) is a row with status ``failed`` and the error.
 
     Raises
     ------
@@ -329,6 +437,12 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
         workers = resolve_workers(workers)
     from dask.distributed import as_completed
     from tqdm import tqdm
+    if isinstance(tasks, list):
+        costs = [expected_cost(t) for t in tasks]
+        total = len(tasks)
+        pending = iter([(i, tasks[i]) for i in sorted(range(len(tasks)), key=lambda i: -costs[i])])
+    else:
+        pending = iter(tasks)
     rows = {}
     interrupted = False
     client, cluster = connect(scheduler, workers)
@@ -336,28 +450,42 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
     try:
         fmus_f = client.scatter([fmus], broadcast=True)[0]
         token = hashlib.sha256(f"{time.time_ns()}".encode()).hexdigest()[:8]
-        costs = [expected_cost(t) for t in tasks]
-        order = sorted(range(len(tasks)), key=lambda i: -costs[i])
-        futures = {client.submit(run_one, i, fmus=fmus_f, name=name,
-                                 key=f"formation-run-{i}-{token}", pure=False, **tasks[i]): i
-                   for i in order}
-        bar = tqdm(total=len(tasks), desc=desc, unit="run", disable=(progress is False),
-                   leave=False)
+        if window is None:
+            window = max(16, 4 * sum(client.nthreads().values()))
+        futures = {}
+
+        def submit(n):
+            batch = [t for _, t in zip(range(n), pending)]
+            batch.sort(key=lambda it: -expected_cost(it[1]))
+            for i, task in batch:
+                fut = client.submit(run_one, i, fmus=fmus_f, name=name,
+                                    key=f"formation-run-{i}-{token}", pure=False, **task)
+                futures[fut] = i
+                done.add(fut)
+
+        done = as_completed()
+        submit(window)
+        bar = tqdm(total=total, desc=desc, unit="run", disable=(progress is False), leave=False)
         failed = 0
         try:
-            for fut in as_completed(futures):
-                i = futures[fut]
+            for fut in done:
+                i = futures.pop(fut)
                 try:
                     row = fut.result()
                 except Exception as exc:           # KilledWorker, a lost scheduler, ...
                     row = {"status": "failed", "error": f"{type(exc).__name__}: {exc}"[:500],
                            "worker": ""}
-                rows[i] = row = row if label is None else label(i, row)
+                fut.release()
+                row = row if label is None else label(i, row)
+                if keep:
+                    rows[i] = row
                 failed += row["status"] != "ok"
                 bar.update(1)
                 bar.set_postfix(failed=failed)
                 if on_result is not None:
                     on_result(row)
+                if len(futures) < window:
+                    submit(window - len(futures))
         except KeyboardInterrupt:
             interrupted = True
             client.cancel(list(futures))
@@ -381,7 +509,7 @@ def command(args):
     res = sweep(sf, args.runs, args.vary or (), seed=args.seed, out_dir=args.out,
                 scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time,
                 t_from=args.t_from, progress=False if args.no_progress else None,
-                build_dir=args.build_dir)
+                build_dir=args.build_dir, resume=getattr(args, "resume", False))
     if res.info["interrupted"]:
         return 130
     return 1 if res.info["failed"] else 0

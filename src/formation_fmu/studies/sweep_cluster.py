@@ -136,7 +136,8 @@ CLUSTER_CONFIG = {
 WORKER_MODULES = ["distributed", "numpy", "fmpy", "formation_fmu.studies.sweep",
                   "formation_fmu.studies.draws", "formation_fmu.studies.sweep_cluster",
                   "formation_fmu.studies.sweep_worker", "formation_fmu.pipeline.scenario",
-                  "formation_fmu.analysis.metrics", "formation_fmu.cosim.run"]
+                  "formation_fmu.analysis.metrics", "formation_fmu.cosim.run",
+                  "formation_fmu.cosim.reuse"]
 
 #: The environment the forkserver started with (None: not started by a sweep yet).
 _forkserver_env = None

@@ -1,0 +1,126 @@
+"""A sweep in bounded memory (issue 21): the draws window by window, a bounded number of runs in
+flight, the rows streamed to runs.parquet, an interrupted sweep resumed."""
+import pytest
+
+from formation_fmu.scenarios.reader import builtin
+from formation_fmu.studies import sweep as sweep_module
+from formation_fmu.studies.draws import Vary, draw_runs
+from formation_fmu.studies.windows import WindowDraws, finished, read_rows
+
+PAPER = builtin("paper")
+VARIES = [Vary.parse("followers[0].x0=uniform(-1, 1)"), Vary.parse("controller.p1=list(1.0, 0.5, 2.0)"),
+          Vary.parse("followers[1].seed=uniform(1, 1000)"), Vary.parse("controller.k1=normal(1, 0.1)")]
+
+
+@pytest.mark.parametrize("varies", [[], VARIES])
+@pytest.mark.parametrize("runs, take", [(1000, 64), (5001, 1000), (10, 3), (1, 1)])
+def test_window_draws_are_draw_runs(varies, runs, take):
+    want = draw_runs(PAPER.data, runs, varies, 11)
+    draws, got = WindowDraws(PAPER.data, runs, varies, 11), []
+    while draws.next < runs:
+        first, window = draws.take(take)
+        assert first == len(got) and 0 < len(window) <= take
+        got += window
+    assert got == want
+    assert draws.take(5) == (runs, [])
+    assert WindowDraws(PAPER.data, runs, varies, 12).take(runs)[1] != want
+
+
+def test_at_most_window_runs_are_in_flight(native_fmus):
+    fmus = {m: p.read_bytes() for m, p in native_fmus.items()}
+    taken, seen = [], []
+
+    def tasks():
+        for i in range(24):
+            taken.append(i)
+            yield i, {"data": PAPER.data, "stop_time": 0.01}
+
+    def on_result(row):
+        seen.append(len(taken) - (len(seen) + 1))       # submitted and not finished
+    rows, interrupted = sweep_module.run_tasks(tasks(), fmus, workers=2, progress=False,
+                                               on_result=on_result, window=3, total=24,
+                                               keep=False)
+    assert not interrupted and rows == {} and len(seen) == 24 and len(taken) == 24
+    assert max(seen) <= 3 - 1 and max(seen) >= 1
+
+
+def _metrics(rows):
+    """The rows without the timing and the worker; NaN as a string (NaN != NaN)."""
+    return [{k: ("nan" if v != v else v) for k, v in r.items() if k not in ("wall_time", "worker")}
+            for r in rows]
+
+
+def test_an_interrupted_sweep_keeps_its_rows_and_resumes(native_build, tmp_path, capsys):
+    fmu_dir = native_build[0]
+    options = dict(runs=14, varies=["controller.p1=uniform(0.5, 1.5)"], seed=5, stop_time=0.05,
+                   t_from=0.02, fmu_dir=fmu_dir, workers=2, progress=False, window=4)
+    full = sweep_module.sweep(PAPER, out_dir=tmp_path / "full", **options)
+    assert full.info["finished"] == 14 and not full.info["interrupted"]
+
+    def stop_after(n):
+        count = []
+
+        def on_result(row):
+            count.append(row["run"])
+            if len(count) == n:
+                raise KeyboardInterrupt
+        return on_result, count
+    on_result, first_runs = stop_after(5)
+    cut = sweep_module.sweep(PAPER, out_dir=tmp_path / "cut", on_result=on_result, **options)
+    assert cut.info["interrupted"] and cut.info["finished"] == 5
+    assert "with --resume" in capsys.readouterr().out
+    path = tmp_path / "cut" / "runs.parquet"
+    assert set(map(int, finished(path, 14).nonzero()[0])) == set(first_runs)              # every finished row kept
+    again = []
+    resumed = sweep_module.sweep(PAPER, out_dir=tmp_path / "cut", resume=True,
+                                 on_result=lambda row: again.append(row["run"]), **options)
+    assert set(again).isdisjoint(first_runs)               # not run again
+    assert sorted(again + first_runs) == list(range(14))
+    assert resumed.info["resumed"] == 5 and resumed.info["finished"] == 14
+    assert _metrics(read_rows(path)) == _metrics(full.rows)
+    assert [r["run"] for r in full.rows] == list(range(14))
+
+
+def test_rows_of_a_streamed_sweep_equal_the_fresh_runs(native_build, tmp_path):
+    """reuse=True (the workers' instances kept) and reuse=False: the same table."""
+    options = dict(runs=6, seed=2, stop_time=0.05, t_from=0.02, fmu_dir=native_build[0],
+                   workers=2, progress=False)
+    a = sweep_module.sweep(PAPER, out_dir=tmp_path / "a", **options)
+    b = sweep_module.sweep(PAPER, out_dir=tmp_path / "b", reuse=False, **options)
+    assert _metrics(a.rows) == _metrics(b.rows) and len(a.rows) == 6
+    assert all(r["status"] == "ok" for r in a.rows)
+
+
+def test_resume_refuses_the_table_of_another_sweep(native_build, tmp_path):
+    """--resume with another --seed (other draws): one line naming the file, nothing run, the
+    table as it was."""
+    from formation_fmu.studies.draws import SweepError
+    options = dict(runs=3, stop_time=0.02, t_from=0.01, fmu_dir=native_build[0], workers=1,
+                   progress=False, out_dir=tmp_path, echo=None)
+    sweep_module.sweep(PAPER, seed=1, **options)
+    before = (tmp_path / "runs.parquet").read_bytes()
+    with pytest.raises(SweepError, match=r"runs.parquet: the runs of another sweep .*--seed"):
+        sweep_module.sweep(PAPER, seed=2, resume=True, **options)
+    with pytest.raises(SweepError, match=r"the runs of another sweep"):
+        sweep_module.sweep(PAPER, seed=1, resume=True, **{**options, "runs": 4})
+    assert (tmp_path / "runs.parquet").read_bytes() == before
+
+
+def test_the_summary_table_is_that_of_the_rows(native_build, tmp_path, capsys):
+    """sweep.json's summary (read from runs.parquet column by column) against the rows: min,
+    median and max of each worst.* metric over the runs that are ok; a failed run left out."""
+    import json
+
+    import numpy as np
+    res = sweep_module.sweep(PAPER, 5, ["controller.p1=list(1.0, 0.5, -1.0, 2.0, 0.7)"], seed=0,
+                             stop_time=0.05, t_from=0.02, fmu_dir=native_build[0], workers=2,
+                             progress=False, out_dir=tmp_path)
+    table = json.loads((tmp_path / "sweep.json").read_text())["summary"]
+    ok = [r for r in res.rows if r["status"] == "ok"]
+    assert table["ok"] == len(ok) == 4 and table["failed"] == 1
+    for key in ("worst.final_rho_error", "worst.chattering", "worst.rms_phi_error"):
+        v = [r[key] for r in ok]
+        assert table[key] == {"min": min(v), "median": float(np.median(v)), "max": max(v),
+                              "finite": 4}
+    out = capsys.readouterr().out
+    assert "| final_rho_error [m] |" in out and "4 runs ok, 1 failed" in out
