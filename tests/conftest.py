@@ -61,6 +61,15 @@ def native_build(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def fmi3_build(tmp_path_factory):
+    """The FMI 3.0 native FMUs and their .ssp archives, freshly built: ``(fmu folder, ssp folder)``."""
+    from formation_fmu.build.native_fmus import build_all_native
+    out = tmp_path_factory.mktemp("fmi3")
+    build_all_native(out / "fmus-fmi3", ssp_dir=out / "ssp", echo=None, fmi=3)
+    return out / "fmus-fmi3", out / "ssp"
+
+
+@pytest.fixture(scope="session")
 def native_fmus(native_build):
     """Model name -> path of the freshly built native FMU."""
     return {m: native_build[0] / f"{m}.fmu" for m in MODELS}

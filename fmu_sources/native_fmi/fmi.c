@@ -309,7 +309,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     return fmi2OK;
 }
 
-static fmi2Status no_variables(Instance *inst, const char *function, size_t nvr)
+fmi2Status no_variables(Instance *inst, const char *function, size_t nvr)
 {
     if (nvr == 0) return fmi2OK;
     log_error(inst, "%s: %s has no variables of this type", function, inst->model->identifier);

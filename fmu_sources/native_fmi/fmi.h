@@ -19,7 +19,11 @@
 
 #include <stddef.h>
 
+#ifdef NATIVE_FMI3
+#include "fmi2_internal.h"      /* an FMI 3.0 FMU: fmi3.c over these, only fmi3 exported */
+#else
 #include "fmi2Functions.h"
+#endif
 #include "native.h"
 #include "params.h"
 
@@ -90,6 +94,9 @@ NATIVE_INTERNAL void log_error(Instance *inst, const char *format, ...) NATIVE_P
 NATIVE_INTERNAL int warned(const Instance *inst, size_t key);
 NATIVE_INTERNAL void warn_once(Instance *inst, size_t key, const char *format, ...)
     NATIVE_PRINTF(3, 4);
+
+/* fmi2Error with a message unless nvr = 0 (*function* of a type the model has no variable of). */
+NATIVE_INTERNAL fmi2Status no_variables(Instance *inst, const char *function, size_t nvr);
 
 /* fmi.py's bad_inputs: 1 (logged) when an input is not finite; what MODEL.bad_inputs = NULL does. */
 NATIVE_INTERNAL int bad_inputs(Instance *inst);

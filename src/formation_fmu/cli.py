@@ -13,6 +13,7 @@ def _cmd_build(args):
     if args.native:
         from .build.native_fmus import build_all_native
         build_all_native(f"{args.out}/fmus-native", ssp_dir=f"{args.out}/ssp")
+        build_all_native(f"{args.out}/fmus-fmi3", ssp_dir=f"{args.out}/ssp", fmi=3)
     return 0
 
 
@@ -169,7 +170,8 @@ def main(argv=None):
     p = sub.add_parser("build", help="build build/fmus/*.fmu and build/ssp/*.ssp")
     p.add_argument("--out", default="build", help="output folder (default: build)")
     p.add_argument("--native", action="store_true",
-                   help="also build the native C FMUs: <out>/fmus-native/*.fmu, <out>/ssp/*-native.ssp")
+                   help="also build the native C FMUs: <out>/fmus-native/*.fmu, <out>/ssp/*-native.ssp "
+                   "(FMI 2.0) and <out>/fmus-fmi3/*.fmu, <out>/ssp/*-fmi3.ssp (FMI 3.0)")
     p.set_defaults(func=_cmd_build)
     p = sub.add_parser("validate", help="check FMUs (fmpy's validation) and SSP systems "
                        "(.ssp, folder or .ssd: schema, names, types, units, bindings)")

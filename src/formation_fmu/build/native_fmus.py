@@ -7,7 +7,11 @@ same sources and flags, byte for byte the same in every build (docs/native.md).
 
 ``formation build --native`` (``python build_fmus.py --native``) writes
 ``build/fmus-native/<Model>.fmu`` and ``build/ssp/<scenario>-native.ssp`` (the same
-SystemStructure.ssd and .ssv files as ``<scenario>.ssp``, with the native FMUs).
+SystemStructure.ssd and .ssv files as ``<scenario>.ssp``, with the native FMUs), and the
+FMI 3.0 co-simulation FMUs of the same sources, ``build/fmus-fmi3/<Model>.fmu`` and
+``build/ssp/<scenario>-fmi3.ssp`` (:mod:`formation_fmu.build.fmi3_description`: the model
+description rewritten in FMI 3.0's terms, FMI 3.0's platform folders; ``fmi3.c`` over the
+same FMI layer).
 
 One source for both model descriptions: the native FMU's modelDescription.xml is
 made exactly as the Python FMU's is, from the ``VARIABLES`` tuple of
@@ -56,6 +60,13 @@ CORE_MODULES = {
 #: includes (visibility and finiteness; Python's repr of a double, also the runner's).
 FMI_LAYER = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
              "fmi.h", "fmi.c", "params.h", "params.c", "native.h", "shortest_repr.h")
+#: What an FMI 3.0 FMU adds to the layer: the FMI 3.0 headers (BSD-2-Clause, fmpy's copies),
+#: fmi3.c (and fmi3_refused.c, what the models do not have) over fmi.c's fmi2 functions, and
+#: their declarations without export (-DNATIVE_FMI3).
+FMI3_LAYER = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h", "fmi2_internal.h",
+              "fmi3_layer.h", "fmi3.c", "fmi3_refused.c")
+#: The FMI 3.0 binaries' flag on top of each platform's: fmi.c's fmi2 functions stay internal.
+FMI3_CFLAGS = ("-DNATIVE_FMI3",)
 #: Compiler flags of every shipped binary.  -ffp-contract=off: no fused multiply-add
 #: (gcc emits FMA on aarch64 without it), so every operation rounds as in Python.
 COMMON_CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror",
@@ -104,11 +115,14 @@ _CHECKS = {None: "CHECK_FINITE", "check_finite": "CHECK_FINITE",
            "_check_nonzero": "CHECK_NONZERO"}
 
 
-def native_files(model, sources):
-    """The files of *model*'s ``sources/``: ``{name in sources/: path}`` (generated header excluded)."""
+def native_files(model, sources, fmi=2):
+    """The files of *model*'s ``sources/``: ``{name in sources/: path}`` (generated files excluded).
+
+    *fmi* 3: an FMI 3.0 FMU's (:data:`FMI3_LAYER` added).
+    """
     sources = Path(sources)
     files = {}
-    for name in FMI_LAYER:
+    for name in FMI_LAYER + (FMI3_LAYER if fmi == 3 else ()):
         files[name] = sources / "native_fmi" / name
     for module in CORE_MODULES[model]:
         for ext in (".h", ".c"):
@@ -121,19 +135,22 @@ def native_files(model, sources):
     return files
 
 
-def native_digest(model, sources):
+def native_digest(model, sources, fmi=2):
     """Digest of everything the native FMU is made from (Python sources and C sources)."""
     h = hashlib.sha256(source_digest(sources).encode())
-    for name, path in sorted(native_files(model, sources).items()):
+    if fmi == 3:
+        h.update(b"FMI 3.0")
+    for name, path in sorted(native_files(model, sources, fmi).items()):
         h.update(name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()
 
 
-def native_guid(model, sources):
-    """A GUID that changes with the sources (the binary checks it at fmi2Instantiate)."""
+def native_guid(model, sources, fmi=2):
+    """A GUID that changes with the sources (the binary checks it at fmi2Instantiate; FMI 3.0:
+    the instantiationToken)."""
     return str(uuid.uuid5(uuid.NAMESPACE_URL,
-                          f"urn:formation-fmu:{model}:{native_digest(model, sources)}"))
+                          f"urn:formation-fmu:{model}:{native_digest(model, sources, fmi)}"))
 
 
 def _c_string(text):
@@ -291,7 +308,7 @@ def compile_binary(source_dir, out, cflags=CFLAGS, ldflags=LDFLAGS, cc=None):
     return out
 
 
-def build_native_fmu(model, out_dir, sources=None, validate=True, targets=None):
+def build_native_fmu(model, out_dir, sources=None, validate=True, targets=None, fmi=2):
     """Build the native FMU of *model* into *out_dir* and return its path.
 
     Parameters
@@ -306,16 +323,23 @@ def build_native_fmu(model, out_dir, sources=None, validate=True, targets=None):
         Run fmpy's validation and raise BuildError on problems.
     targets : list of (Platform, compiler), optional
         The binaries to build (default: :func:`platforms`, every installed compiler's).
+    fmi : 2 or 3
+        3: the FMI 3.0 co-simulation FMU (:mod:`formation_fmu.build.fmi3_description`; the
+        platform folders FMI 3.0 names, ``sources/buildDescription.xml``).
     """
     from ..ssp.archive import zip_entry
+    from .fmi3_description import PLATFORM_FOLDERS, build_description, fmi3_model_description
     if model not in MODELS:
         raise BuildError(f"unknown model {model!r}; known: {', '.join(MODELS)}")
     targets = platforms() if targets is None else targets
     sources = find_sources(sources)
-    files = native_files(model, sources)
-    guid = native_guid(model, sources)
+    files = native_files(model, sources, fmi)
+    guid = native_guid(model, sources, fmi)
     c_files = sorted(n for n in files if n.endswith(".c"))
     xml, variables = model_description(model, sources, guid, c_files)
+    extra_cflags, folders = (), {p.folder: p.folder for p in PLATFORMS}
+    if fmi == 3:
+        xml, extra_cflags, folders = fmi3_model_description(xml), FMI3_CFLAGS, PLATFORM_FOLDERS
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="formation_native_") as tmpd:
@@ -325,15 +349,19 @@ def build_native_fmu(model, out_dir, sources=None, validate=True, targets=None):
         for name, path in files.items():
             shutil.copyfile(path, src / name)
         (src / "model_variables.h").write_text(variables_header(model, variables, guid))
-        binaries = {f"binaries/{p.folder}/{model}{p.suffix}":
-                    compile_binary(src, tmp / p.folder / f"{model}{p.suffix}", p.cflags, p.ldflags, cc)
+        binaries = {f"binaries/{folders[p.folder]}/{model}{p.suffix}":
+                    compile_binary(src, tmp / p.folder / f"{model}{p.suffix}",
+                                   (*p.cflags, *extra_cflags), p.ldflags, cc)
                     for p, cc in targets}
+        if fmi == 3:
+            (src / "buildDescription.xml").write_bytes(build_description(model, c_files))
         readme = Path(sources) / model / "README.md"
         if not readme.is_file():
             raise BuildError(f"{readme} is missing: every model states its equations there")
-        built = ", ".join(p.folder for p, _ in targets)
+        built = ", ".join(folders[p.folder] for p, _ in targets)
+        kind = "native" if fmi == 2 else "native, FMI 3.0"
         doc = documentation_html(model, readme.read_text(), variables,
-                                 built_with=f"as C99 sources and binaries for {built} (native)")
+                                 built_with=f"as C99 sources and binaries for {built} ({kind})")
         target = out_dir / f"{model}.fmu"
         part = target.with_name(target.name + ".part")
         with zipfile.ZipFile(part, "w") as z:
@@ -352,10 +380,12 @@ def build_native_fmu(model, out_dir, sources=None, validate=True, targets=None):
 
 
 def built_guid(fmu_path):
-    """The guid in the modelDescription.xml of the FMU at *fmu_path*; None if unreadable."""
+    """The guid (FMI 3.0: instantiationToken) in the modelDescription.xml of the FMU at
+    *fmu_path*; None if unreadable."""
     try:
         with zipfile.ZipFile(fmu_path) as z:
-            return ET.fromstring(z.read("modelDescription.xml")).get("guid")
+            root = ET.fromstring(z.read("modelDescription.xml"))
+            return root.get("guid") or root.get("instantiationToken")
     except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
         return None
 
@@ -369,26 +399,31 @@ def built_platforms(fmu_path):
         return set()
 
 
-def ensure_native(build_dir="build", echo=print):
-    """``<build_dir>/fmus-native``, its FMUs built where missing or built from other sources.
+def ensure_native(build_dir="build", echo=print, fmi=2):
+    """``<build_dir>/fmus-native`` (*fmi* 3: ``fmus-fmi3``), its FMUs built where missing or
+    built from other sources.
 
     An FMU is current when its guid is :func:`native_guid` of the sources now (the guid
     digests every source it is made from) and it has a binary for every platform whose
     compiler is installed now.
     """
+    from .fmi3_description import PLATFORM_FOLDERS
     sources = find_sources()
-    out = Path(build_dir) / "fmus-native"
-    folders = {p.folder for p, _ in platforms(echo=None)}
-    stale = tuple(m for m in MODELS if built_guid(out / f"{m}.fmu") != native_guid(m, sources)
+    out = Path(build_dir) / ("fmus-native" if fmi == 2 else "fmus-fmi3")
+    folders = {p.folder if fmi == 2 else PLATFORM_FOLDERS[p.folder] for p, _ in platforms(echo=None)}
+    stale = tuple(m for m in MODELS if built_guid(out / f"{m}.fmu") != native_guid(m, sources, fmi)
                   or built_platforms(out / f"{m}.fmu") != folders)
     if stale:
-        build_all_native(out, sources, models=stale, echo=echo)
+        build_all_native(out, sources, models=stale, echo=echo, fmi=fmi)
     return out
 
 
 def build_all_native(out_dir="build/fmus-native", sources=None, models=MODELS, validate=True,
-                     echo=print, ssp_dir=None):
+                     echo=print, ssp_dir=None, fmi=2):
     """Build every native FMU; with *ssp_dir*, also ``<ssp_dir>/<scenario>-native.ssp``.
+
+    *fmi* 3: the FMI 3.0 FMUs (``formation build --native`` puts them in ``build/fmus-fmi3``)
+    and ``<ssp_dir>/<scenario>-fmi3.ssp``.
 
     Returns
     -------
@@ -397,10 +432,10 @@ def build_all_native(out_dir="build/fmus-native", sources=None, models=MODELS, v
     paths = []
     targets = platforms(echo)
     for model in models:
-        p = build_native_fmu(model, out_dir, sources, validate, targets)
+        p = build_native_fmu(model, out_dir, sources, validate, targets, fmi)
         if echo:
             echo(f"built {p}")
         paths.append(p)
     if ssp_dir is not None:
-        paths += build_ssps(out_dir, ssp_dir, models, "-native", echo)
+        paths += build_ssps(out_dir, ssp_dir, models, "-native" if fmi == 2 else "-fmi3", echo)
     return paths
