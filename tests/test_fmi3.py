@@ -186,3 +186,67 @@ def test_instantiation_refused_for_event_mode_and_model_exchange(fmi3_fmus):
         assert got == ["me: LeaderTrajectory is a co-simulation FMU (model exchange asked)"]
     finally:
         s.close()
+
+
+# ------------------------------------------------------------------ the runner on FMI 3.0 FMUs
+
+def _same_rows(a, b):
+    assert a.dtype == b.dtype and a.shape == b.shape
+    for name in a.dtype.names:
+        assert np.array_equal(a[name], b[name]), name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_paper_system_on_fmi3_is_the_fmi2_native_run_bit_for_bit(fmi3_build, paper_native_ssp,
+                                                                  algorithm):
+    """paper-fmi3.ssp (the paper's SSD and .ssv files, FMI 3.0 FMUs) through the runner: every
+    column of every row of the 20 s run the same double as paper-native.ssp's."""
+    from formation_fmu.cosim import simulate
+    lines = []
+    fmi3 = simulate(str(fmi3_build[1] / "paper-fmi3.ssp"), algorithm=algorithm, echo=lines.append)
+    fmi2 = simulate(str(paper_native_ssp), algorithm=algorithm)
+    assert fmi3.shape == (20001,) and fmi3["time"][-1] == 20.0
+    _same_rows(fmi3, fmi2)
+    assert any("FMI 3.0 FMUs step in the Python loop" in line for line in lines)
+
+
+def test_fmi3_run_equals_fmi2_run_in_both_loops(fmi3_build, paper_native_ssp):
+    """2 s of the paper system: FMI 3.0 (Python loop, its only one) = FMI 2.0 compiled and
+    Python loops, bit for bit; parameters set by the run reach the FMI 3.0 FMUs."""
+    from formation_fmu.cosim import simulate
+    ssp = str(fmi3_build[1] / "paper-fmi3.ssp")
+    change = {"follower1.f_m1": 0.0, "controller2.k1": 3.0}
+    fmi3 = simulate(ssp, stop_time=2.0, parameters=change)
+    for loop in ("python", "auto"):
+        _same_rows(fmi3, simulate(str(paper_native_ssp), stop_time=2.0, parameters=change,
+                                  loop=loop))
+    assert not np.array_equal(fmi3, simulate(ssp, stop_time=2.0))
+
+
+def test_fmi3_failure_names_the_fmi3_function(fmi3_build):
+    """A parameter the model refuses: the FMUError names fmi3ExitInitializationMode and
+    carries the FMU's message."""
+    from formation_fmu.cosim import FMUError, simulate
+    with pytest.raises(FMUError) as info:
+        simulate(str(fmi3_build[1] / "paper-fmi3.ssp"), stop_time=0.1,
+                 parameters={"follower1.m": -1.0})
+    err = info.value
+    assert (err.instance, err.function, err.status) == ("follower1", "fmi3ExitInitializationMode",
+                                                        "error")
+    assert any("m" in m and "-1" in m for m in err.messages), err.messages
+
+
+def test_reuse_resets_fmi3_instances(fmi3_build):
+    """Runs with kept instances (fmi3Reset between them) give the rows of fresh instances."""
+    from formation_fmu.cosim import Simulation, simulate
+    from formation_fmu.cosim.reuse import Reuse
+    from formation_fmu.ssp.reader import read_system
+    ssp = str(fmi3_build[1] / "paper-fmi3.ssp")
+    sim = Simulation(read_system(ssp), stop_time=0.5)
+    with Reuse(sim) as runs:
+        rows = [runs.run({"follower1.seed": seed}).data for seed in (1, 2, 1)]
+        assert runs.resets > 0
+    _same_rows(rows[0], rows[2])
+    _same_rows(rows[1], simulate(ssp, stop_time=0.5, parameters={"follower1.seed": 2}))
+    assert not np.array_equal(rows[0], rows[1])

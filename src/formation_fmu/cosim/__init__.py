@@ -1,6 +1,7 @@
-"""Fixed-step co-simulation runner for SSP 1.0 systems of FMI 2.0 co-simulation FMUs.
+"""Fixed-step co-simulation runner for SSP 1.0 systems of FMI 2.0 and 3.0 co-simulation FMUs.
 
-Built on fmpy's :class:`fmpy.fmi2.FMU2Slave`: fmpy loads each FMU's shared
+Built on fmpy's :class:`fmpy.fmi2.FMU2Slave` (FMI 3.0: :class:`fmpy.fmi3.FMU3Slave`,
+seen in FMI 2.0's terms by :mod:`formation_fmu.cosim.fmi3`): fmpy loads each FMU's shared
 library and instantiates it; the stepping loop then calls the raw
 ``fmi2DoStep``, ``fmi2GetReal`` and ``fmi2SetReal`` functions with value
 reference and value arrays allocated once, so that a step costs one ``doStep``,

@@ -23,7 +23,8 @@ environment variable ``FORMATION_LOOP``, else ``"auto"``):
     the Python loop (the reference the compiled loop is tested against).
 
 A run with real-time pacing or an ``on_step`` hook steps in Python (the hook
-and the pacer act at every communication point).
+and the pacer act at every communication point), and so does a run with an FMI 3.0 FMU
+(a notice in the summary; :mod:`formation_fmu.cosim.fmi3`).
 """
 import ctypes
 import importlib
@@ -121,6 +122,9 @@ def make_stepper(run, loop):
     python = STEPPERS[run.sim.algorithm](run)
     if loop == "python" or run.hil is not None:
         return python, None
+    if any(inst.fmi3 for inst in run.sim.instances):
+        return python, ("FMI 3.0 FMUs step in the Python loop (the compiled loop calls FMI 2.0 "
+                        "functions)")
     fns, why = _functions()
     if fns is None:
         return python, f"compiled stepping loop not available, the Python loop runs: {why}"

@@ -46,6 +46,15 @@ def _log(component, name, status, category, message):
         pass
 
 
+def fmi3_logger(instance_name):
+    """An FMI 3.0 log callback (fmpy's ``FMU3Slave.instantiate(logMessage=...)``) filing each
+    message under *instance_name*, as :func:`_log` does for FMI 2.0 (the FMI 3.0 callback
+    is not variadic and names no instance: one per instance)."""
+    def log(environment, status, category, message):
+        _log(None, instance_name.encode("utf-8"), status, category, message)
+    return log
+
+
 _callbacks = fmi2CallbackFunctions()
 _callbacks.logger = fmi2CallbackLoggerTYPE(_log)
 _callbacks.allocateMemory = _calloc

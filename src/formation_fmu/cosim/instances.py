@@ -4,7 +4,9 @@ A :class:`Unit` is read once per FMU file (model description, extracted
 folder, direct feedthrough from ModelStructure); every component using that
 file gets its own :class:`Instance`: fmpy's ``FMU2Slave`` for loading the
 shared library, then the raw FMI functions, and the life-cycle state that
-decides which calls the standard still allows (FMI 2.0 section 4.2.4).
+decides which calls the standard still allows (FMI 2.0 section 4.2.4).  An FMI 3.0
+FMU is loaded with fmpy's ``FMU3Slave`` and seen in FMI 2.0's terms
+(:mod:`formation_fmu.cosim.fmi3`).
 """
 import ctypes
 import os
@@ -82,9 +84,14 @@ class Unit:
             raise SetupError(str(exc)) from None
         except Exception as exc:       # fmpy raises plain Exceptions on bad files
             raise SetupError(f"{display}: not a readable FMU: {exc}") from None
-        if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
-            raise SetupError(f"{display}: FMI {self.md.fmiVersion} FMU without FMI 2.0 "
-                             "co-simulation; the runner needs FMI 2.0 co-simulation FMUs")
+        if self.md.fmiVersion not in ("2.0", "3.0") or self.md.coSimulation is None:
+            raise SetupError(f"{display}: FMI {self.md.fmiVersion} FMU without co-simulation; "
+                             "the runner needs FMI 2.0 or 3.0 co-simulation FMUs")
+        if self.md.fmiVersion == "3.0":
+            from ..ssp.fmu_files import normalize
+            problem = normalize(self.md, display)
+            if problem is not None:
+                raise SetupError(problem)
         self.unzipdir = str(path) if key is None else extracted(path, display, key)
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.feedthrough = self._dependencies()
@@ -107,21 +114,29 @@ class Unit:
     def _dependencies(self):
         """``{output: set of inputs it depends on directly}`` from ModelStructure/Outputs.
 
-        A missing ``dependencies`` attribute means every input (FMI 2.0, 2.2.8);
-        every output has an entry, and only outputs have one.
+        A missing ``dependencies`` attribute means every input (FMI 2.0, 2.2.8; FMI 3.0,
+        2.4.8); every output has an entry, and only outputs have one.  FMI 2.0 names the
+        variables by index (``Outputs/Unknown index=``), FMI 3.0 by value reference
+        (``Output valueReference=``).
         """
         from defusedxml import ElementTree as DET
         inputs = {v.name for v in self.md.modelVariables if v.causality == "input"}
-        by_index = self.md.modelVariables
         root = DET.parse(os.path.join(self.unzipdir, "modelDescription.xml")).getroot()
+        if self.md.fmiVersion == "3.0":
+            by_vr = {str(v.valueReference): v for v in self.md.modelVariables}
+            unknowns, key, var = root.findall("ModelStructure/Output"), "valueReference", by_vr.get
+        else:
+            by_index = self.md.modelVariables
+            unknowns, key = root.findall("ModelStructure/Outputs/Unknown"), "index"
+            var = lambda i: by_index[int(i) - 1]          # noqa: E731
         deps = {}
-        for u in root.findall("ModelStructure/Outputs/Unknown"):
-            name = by_index[int(u.get("index")) - 1].name
+        for u in unknowns:
+            name = var(u.get(key)).name
             text = u.get("dependencies")
             if text is None:
                 deps[name] = set(inputs)
             else:
-                deps[name] = {by_index[int(i) - 1].name for i in text.split()} & inputs
+                deps[name] = {var(i).name for i in text.split()} & inputs
         for v in self.md.modelVariables:       # outputs not listed: treat as depending on all
             if v.causality == "output" and v.name not in deps:
                 deps[v.name] = set(inputs)
@@ -151,20 +166,39 @@ class Instance:
         self.slave = None
         self.c = None
         self.fn = None
+        #: an FMI 3.0 FMU: its functions are seen as FMI 2.0's (:mod:`formation_fmu.cosim.fmi3`)
+        self.fmi3 = unit.md.fmiVersion == "3.0"
+
+    def function_name(self, fmi2_name):
+        """The name of the FMI function the runner's *fmi2_name* call is (for messages)."""
+        if not self.fmi3:
+            return fmi2_name
+        from .fmi3 import NAMES
+        return NAMES.get(fmi2_name, fmi2_name)
 
     def instantiate(self, callbacks):
-        from .host import FMU2SlaveCached
+        from .host import FMU2SlaveCached, fmi3_logger
         md = self.unit.md
         try:
-            self.slave = FMU2SlaveCached(guid=md.guid, unzipDirectory=self.unit.unzipdir,
-                                   modelIdentifier=md.coSimulation.modelIdentifier,
-                                   instanceName=self.name)
+            if self.fmi3:
+                from fmpy.fmi3 import FMU3Slave
+                cls = FMU3Slave
+            else:
+                cls = FMU2SlaveCached
+            self.slave = cls(guid=md.guid, unzipDirectory=self.unit.unzipdir,
+                             modelIdentifier=md.coSimulation.modelIdentifier,
+                             instanceName=self.name)
         except Exception as exc:
             raise SetupError(f"{self.unit.display}: cannot load the FMU's binary for "
                              f"{self.name}: {exc}") from None
-        self.fn = self.slave._functions
         try:
-            self.slave.instantiate(callbacks=callbacks, loggingOn=True)
+            if self.fmi3:
+                from .fmi3 import fmi2_view
+                self.fn = fmi2_view(self.slave._functions)
+                self.slave.instantiate(loggingOn=True, logMessage=fmi3_logger(self.name))
+            else:
+                self.fn = self.slave._functions
+                self.slave.instantiate(callbacks=callbacks, loggingOn=True)
         except Exception:
             self.slave.freeLibrary()
             self.slave = None

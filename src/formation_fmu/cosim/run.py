@@ -84,7 +84,7 @@ class Run:
         """The FMUError of *status* from *function* of *inst* at the current time (marks it failed)."""
         inst.failed(status)
         msgs = [text for st, text in self.messages[inst.name] if st >= WARNING]
-        return FMUError(inst.name, function, STATUS[status], self.t, msgs)
+        return FMUError(inst.name, inst.function_name(function), STATUS[status], self.t, msgs)
 
     def _check(self, inst, function, status):
         if status > WARNING:
@@ -98,7 +98,8 @@ class Run:
                 continue
             if not inst.instantiate(callbacks):
                 msgs = [text for st, text in self.messages[inst.name] if st >= WARNING]
-                raise FMUError(inst.name, "fmi2Instantiate", "error (no instance)", self.t, msgs)
+                raise FMUError(inst.name, inst.function_name("fmi2Instantiate"),
+                               "error (no instance)", self.t, msgs)
         for inst in sim.instances:
             by_kind = defaultdict(list)
             for kind, vr, value in sim.param_values[inst.name]:

@@ -106,11 +106,16 @@ def model_description(fmu, where, report, cache, src=None):
     except Exception as exc:   # fmpy raises plain Exception for a bad modelDescription
         report(f"{where}: fmpy cannot read the model description of {display}: {exc}",
                *where_loc(where))
-    if md is not None and (md.fmiVersion != "2.0" or md.coSimulation is None):
-        report(f"{where}: {display} is not an FMI 2.0 co-simulation FMU "
+    if md is not None and (md.fmiVersion not in ("2.0", "3.0") or md.coSimulation is None):
+        report(f"{where}: {display} is not an FMI 2.0 or 3.0 co-simulation FMU "
                f"(fmiVersion {md.fmiVersion}, co-simulation "
                f"{'yes' if md.coSimulation else 'no'})", *where_loc(where))
         md = None
+    if md is not None and md.fmiVersion == "3.0":
+        problem = normalize(md, display)         # Float64 -> Real, Int32 -> Integer
+        if problem is not None:
+            report(f"{where}: {problem}", *where_loc(where))
+            md = None
     if md is not None and digest is not None and digest not in _CHECKED:
         _CHECKED[digest] = (md, size)
         diskcache.store("reader", digest, (md, size))
@@ -127,3 +132,26 @@ def _read(fmu, display, budget):
         data = zipsafe.read(fmu, "modelDescription.xml", display, budget, MAX_XML_BYTES)
     parse_xml(data, zipsafe.member(display, "modelDescription.xml"))
     return read_model_description(str(fmu), validate=False)
+
+
+#: FMI 3.0 types the runner moves -> the FMI 2.0 names the package uses (same C types).
+FMI3_TYPES = {"Float64": "Real", "Int32": "Integer"}
+
+
+def normalize(md, display):
+    """*md* (fmpy's model description of an FMI 3.0 FMU) in the runner's terms, in place.
+
+    Returns None, or the one line saying why the runner cannot run the FMU (a variable of
+    another type or an array, other than the independent variable).  Normalizing twice
+    (a description from a cache) changes nothing.
+    """
+    names = set(FMI3_TYPES.values())
+    for v in md.modelVariables:
+        if v.causality == "independent" or (v.type in names and not v.dimensions):
+            continue
+        if v.type not in FMI3_TYPES or v.dimensions:
+            shape = " array" if v.dimensions else ""
+            return (f"{display}: variable {v.name!r} is a {v.type}{shape}; the runner moves "
+                    "FMI 3.0 FMUs' Float64 and Int32 scalars only")
+        v.type = FMI3_TYPES[v.type]
+    return None
