@@ -76,21 +76,30 @@ def test_applied_restored_and_not_inherited():
                     return int.from_bytes(f.read(4), "little", signed=True)
             except OSError:
                 return None
+        def holds():  # this process holds a request: the device open (the limit is the least
+            fds = []  # of every process's requests, so another rig's 0 may stand after ours)
+            for fd in os.listdir("/proc/self/fd"):
+                try:
+                    fds.append(os.readlink(f"/proc/self/fd/{fd}"))
+                except OSError:
+                    pass
+            return realtime.CPU_LATENCY in fds
         before = realtime.current()
         with realtime.RealTime(5, 0) as rt:
-            inside, qos_inside = realtime.current(), qos()
+            inside, qos_inside, held = realtime.current(), qos(), holds()
             child = subprocess.run([sys.executable, "-c",
                                     "import os; print(os.sched_getscheduler(0))"],
                                    capture_output=True, text=True, timeout=30).stdout
         print(json.dumps({"before": before, "state": rt.state, "inside": inside,
                           "child": int(child), "after": realtime.current(),
-                          "qos_inside": qos_inside, "qos_after": qos()}))
+                          "qos_inside": qos_inside, "held": held, "held_after": holds()}))
     """)
     if ROOT:
         assert got["state"]["notices"] == []
         assert got["inside"] == {"policy": "SCHED_FIFO", "priority": 5, "cpus": [0],
                                  "memory_locked": True, "idle_latency_held": True}
-        assert got["qos_inside"] == 0 and got["qos_after"] != 0    # the request held, then gone
+        assert got["qos_inside"] == 0 and got["held"]              # the request held,
+        assert not got["held_after"]                                # then gone
     else:
         assert got["state"]["notices"] and got["inside"]["policy"] == "SCHED_OTHER"
     assert got["child"] == os.SCHED_OTHER

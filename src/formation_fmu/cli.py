@@ -286,7 +286,8 @@ def main(argv=None):
     p.add_argument("--build-dir", default="build", help="where 'paper' is built (default: build)")
     p.set_defaults(func=_cmd_export_container)
     args = parser.parse_args(argv)
-    return run_command(args.command, args.func, args)
+    command = " ".join(filter(None, (args.command, getattr(args, "hil_command", None))))
+    return run_command(command, args.func, args)
 
 
 def run_command(command, func, *args):

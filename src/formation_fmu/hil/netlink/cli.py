@@ -101,11 +101,6 @@ def add_parsers(sub):
     add_proxy_parser(hs)
 
 
-def _fail(message, code=2):
-    print(f"formation hil robot: {message}", file=sys.stderr)
-    return code
-
-
 def _value(text):
     for conv in (int, float):
         try:
@@ -145,54 +140,56 @@ def _plants(text, build_dir):
 
 
 def robot_command(args):
-    """``formation hil robot``: exit 0 when stopped, 1 when the plant failed, 2 bad input."""
+    """``formation hil robot``: exit 0 when stopped, 1 when the plant failed, 2 bad input
+    (each an error of :mod:`formation_fmu.errors`, printed by :func:`formation_fmu.cli.run_command`)."""
     from ...build.python_fmus import BuildError
     from ...cosim import SetupError
+    from ...errors import FormationError, InputError
     from ...ssp.errors import SSPError
     from . import protocol as P
     from .robot import FmuPlant, RobotSide, dump
 
     if not 1 <= args.id <= 65535:
-        return _fail(f"--id {args.id}: must be in 1 .. 65535")
+        raise InputError(f"--id {args.id}: must be in 1 .. 65535")
     port = args.port if args.port is not None else DEFAULT_PORT + args.id
     if not 0 <= port <= 65535:
-        return _fail(f"--port {port}: must be in 0 .. 65535")
+        raise InputError(f"--port {port}: must be in 0 .. 65535")
     try:
         rt = realtime_context(args, "formation hil robot")
     except ValueError as exc:
-        return _fail(exc)
+        raise InputError(str(exc)) from None
     overrides = {}
     for item in args.set:
         name, eq, value = item.partition("=")
         if not eq or not name:
-            return _fail(f"--set {item!r}: expected NAME=VALUE")
+            raise InputError(f"--set {item!r}: expected NAME=VALUE")
         overrides[name] = _value(value)
     try:
         plants, path, keep = _plants(args.system, args.build_dir)
     except BuildError as exc:
-        return _fail(f"build failed: {exc} (robots started together: run `formation build` "
-                     "first)", 1)
+        raise BuildError(f"{exc} (robots started together: run `formation build` first)") \
+            from None
     except (SSPError, SetupError, OSError, ValueError) as exc:
-        return _fail(exc)
+        raise InputError(str(exc)) from None
     name = args.component
     if name is None:
         if args.id > len(plants):
-            return _fail(f"--id {args.id}: {path} has {len(plants)} robot plant(s) "
+            raise InputError(f"--id {args.id}: {path} has {len(plants)} robot plant(s) "
                          f"({', '.join(plants) or 'none'}); give --component")
         name = list(plants)[args.id - 1]
     elif name not in plants:
-        return _fail(f"--component {name!r}: not a robot plant of {path} "
+        raise InputError(f"--component {name!r}: not a robot plant of {path} "
                      f"(plants: {', '.join(plants) or 'none'})")
     fmu, parameters, start, step = plants[name]
     h = args.step_size if args.step_size is not None else step
     if h is None:
-        return _fail(f"{path}: no step size; give --step-size")
+        raise InputError(f"{path}: no step size; give --step-size")
     for option, v in (("--step-size" if args.step_size is not None else f"{path}: step size", h),
                       ("--timeout", args.timeout), ("--torque-limit", args.torque_limit)):
         if not (math.isfinite(v) and v > 0):
-            return _fail(f"{option} {v!r}: must be a finite number > 0")
+            raise InputError(f"{option} {v!r}: must be a finite number > 0")
     if not (math.isfinite(args.spin) and 0 <= args.spin <= 0.5 * h):
-        return _fail(f"--spin {args.spin!r}: seconds in 0 .. half the step size {0.5 * h:g} s")
+        raise InputError(f"--spin {args.spin!r}: seconds in 0 .. half the step size {0.5 * h:g} s")
     if not P.is_loopback(args.bind):
         print(f"robot {args.id}: listening on {args.bind}, reachable from other machines "
               "(asked for with --bind)", flush=True)
@@ -200,14 +197,14 @@ def robot_command(args):
     try:
         plant = FmuPlant(fmu, params, name=name, start_time=start)
     except (ValueError, RuntimeError, OSError) as exc:    # the FMU's file name, never the
-        return _fail(f"{path}: {exc}")                    # folder it was extracted to
+        raise InputError(f"{path}: {exc}") from None       # folder it was extracted to
     try:
         robot = RobotSide(args.id, plant, (args.bind, port), h, args.timeout, spin=args.spin,
                           torque_limit=args.torque_limit,
                           echo=lambda line: print(line, flush=True))   # each line as it happens
     except (ValueError, OSError) as exc:
         plant.close()
-        return _fail(f"udp://{args.bind}:{port}: {exc}")
+        raise InputError(f"udp://{args.bind}:{port}: {exc}") from None
 
     def stop(signum, frame):
         robot.stop_requested = True
@@ -216,7 +213,7 @@ def robot_command(args):
     host, bound = robot.address
     print(f"robot {args.id} ({name}): listening on udp://{host}:{bound}, step {h:g} s, "
           f"timeout {args.timeout:g} s", flush=True)
-    code = 0
+    failure = None
     try:
         with rt:
             if rt.state is not None:
@@ -226,8 +223,7 @@ def robot_command(args):
         if rt.state is not None:
             report["real_time"] = rt.state
     except RuntimeError as exc:
-        print(f"formation hil robot: {name}: {exc}", file=sys.stderr)
-        report, code = robot.report(), 1
+        report, failure = robot.report(), FormationError(f"{name}: {exc}")
     finally:
         for s, h_ in previous.items():
             signal.signal(s, h_)
@@ -246,7 +242,9 @@ def robot_command(args):
         dump(report, args.log)
     if args.trace:
         robot.write_trace(args.trace)
-    return code
+    if failure is not None:           # the report is printed and written first
+        raise failure
+    return 0
 
 
 def _window(text):
@@ -315,8 +313,8 @@ def proxy_command(args):
                            to_ctl, silent, args.seed)
         rt = realtime_context(args, "formation hil proxy")
     except (ValueError, OSError) as exc:
-        print(f"formation hil proxy: {exc}", file=sys.stderr)
-        return 2
+        from ...errors import InputError
+        raise InputError(str(exc)) from None
 
     def stop(signum, frame):
         proxy.stop_requested = True
