@@ -111,7 +111,7 @@ def main(argv=None):
     data = simulate(ssp, stop_time=args.stop_time,
                     parameters={"leader.profile": 4, "leader.v_in": 1.0},
                     real_time=args.real_time, on_step=make_hook(JoystickStub(), RobotStub()),
-                    csv_path=out / "results.csv", progress=False)
+                    csv_path=out / "results.csv", progress=False, echo=print)   # the summary
     last = data[-1]
     for follower, phi_d in (("follower1", math.pi / 4), ("follower2", -math.pi / 4)):
         rho, phi = formation_measures(last["leader.x"], last["leader.y"], last["leader.theta"],
