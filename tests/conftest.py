@@ -5,6 +5,7 @@ The session ends normally: the FMUs' wrapper library exits cleanly
 """
 import os
 import shutil
+import subprocess
 import tempfile
 from pathlib import Path
 
@@ -67,6 +68,12 @@ def fmi3_build(tmp_path_factory):
     out = tmp_path_factory.mktemp("fmi3")
     build_all_native(out / "fmus-fmi3", ssp_dir=out / "ssp", echo=None, fmi=3)
     return out / "fmus-fmi3", out / "ssp"
+
+
+@pytest.fixture(scope="session")
+def fmi3_fmus(fmi3_build):
+    """Model name -> path of the freshly built FMI 3.0 FMU."""
+    return {m: fmi3_build[0] / f"{m}.fmu" for m in MODELS}
 
 
 @pytest.fixture(scope="session")
@@ -142,3 +149,37 @@ def fmusim():
     """The fmusim program (scripts/build-hosts.sh); skips the test when not built."""
     from formation_fmu.external.hosts import fmusim_program
     return _built_host(fmusim_program)
+
+
+def _exports_and_imports(binary, folder):
+    """(exported symbols, libraries needed) of a shipped binary, read with binutils."""
+    if folder == "win64":
+        objdump = shutil.which("x86_64-w64-mingw32-objdump")
+        if objdump is None:
+            pytest.skip("x86_64-w64-mingw32-objdump not installed (binutils-mingw-w64-x86-64)")
+        text = subprocess.run([objdump, "-p", str(binary)], capture_output=True, text=True,
+                              check=True).stdout
+        needed = sorted(line.split(":", 1)[1].strip() for line in text.splitlines()
+                        if "DLL Name:" in line)
+        table = text[text.index("[Ordinal/Name Pointer] Table"):].split("\n\n")[0]
+        exported = {line.split()[-1] for line in table.splitlines()[1:] if line.strip()}
+        return exported, needed
+    dyn = subprocess.run(["readelf", "-d", "--dyn-syms", "-W", str(binary)], capture_output=True,
+                         text=True, check=True).stdout
+    needed = sorted(line.split("[")[1].rstrip("]") for line in dyn.splitlines() if "(NEEDED)" in line)
+    exported = {f[7] for f in (line.split() for line in dyn.splitlines())
+                if len(f) >= 8 and f[3] in ("FUNC", "OBJECT") and f[6] != "UND"}
+    return exported, needed
+
+
+#: The C runtime each platform's binary may import (and nothing else).
+_exports_and_imports.RUNTIME = {"linux64": ["libc.so.6", "libm.so.6"], "aarch64-linux": ["libc.so.6", "libm.so.6"],
+           "win64": ["KERNEL32.dll", "msvcrt.dll"]}
+
+
+@pytest.fixture(scope="session")
+def linkage():
+    """``linkage(binary, folder)``: (exported symbols, libraries needed) of a shipped binary
+    (folder: its FMI 2.0 platform name), read with binutils; ``linkage.RUNTIME[folder]``: the
+    C runtime it may import."""
+    return _exports_and_imports

@@ -9,7 +9,6 @@ models do not have refused with a message.
 """
 import re
 import shutil
-import subprocess
 import zipfile
 from ctypes import byref, c_bool, c_double, c_uint
 
@@ -17,14 +16,9 @@ import numpy as np
 import pytest
 
 from formation_fmu.build.fmi3_description import PLATFORM_FOLDERS
-from formation_fmu.build.native_fmus import platforms
+from formation_fmu.build.native_fmus import PLATFORMS, compiler, platforms
 from formation_fmu.build.python_fmus import MODELS
 from formation_fmu.paths import find_sources
-
-
-@pytest.fixture(scope="module")
-def fmi3_fmus(fmi3_build):
-    return {m: fmi3_build[0] / f"{m}.fmu" for m in MODELS}
 
 
 def _md(path):
@@ -92,17 +86,22 @@ def _fmi3_exports():
     return set(re.findall(r"^FMI3_Export\s+\w+\s+(fmi3\w+);", header, re.M))
 
 
-@pytest.mark.skipif(shutil.which("nm") is None, reason="nm (binutils) is not installed")
+@pytest.mark.parametrize("platform", PLATFORMS, ids=[p.folder for p in PLATFORMS])
 @pytest.mark.parametrize("model", MODELS)
-def test_linux_binary_exports_exactly_the_fmi3_functions(fmi3_fmus, model, tmp_path):
+def test_each_binary_exports_exactly_the_fmi3_functions_and_imports_the_c_runtime(
+        fmi3_fmus, model, platform, tmp_path, linkage):
+    """The 75 functions fmi3Functions.h declares, nothing else (fmi.c's fmi2 functions stay
+    internal); the C runtime only."""
+    name = f"binaries/{PLATFORM_FOLDERS[platform.folder]}/{model}{platform.suffix}"
     with zipfile.ZipFile(fmi3_fmus[model]) as z:
-        so = tmp_path / "m.so"
-        so.write_bytes(z.read(f"binaries/x86_64-linux/{model}.so"))
-    out = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True,
-                         text=True, check=True).stdout
-    exported = {line.split()[-1] for line in out.splitlines() if line.strip()}
+        if name not in z.namelist():
+            assert compiler(platform) is None, f"{name} missing although its compiler is installed"
+            pytest.skip(f"{name}: {platform.compiler} not installed")
+        binary = z.extract(name, tmp_path)
+    exported, needed = linkage(binary, platform.folder)
     assert len(_fmi3_exports()) == 75
     assert exported == _fmi3_exports()
+    assert needed == linkage.RUNTIME[platform.folder]
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -116,6 +115,29 @@ def test_fmpy_simulate_is_the_fmi2_run_bit_for_bit(fmi3_fmus, native_fmus, model
     for name in runs[0].dtype.names:
         assert np.array_equal(runs[0][name], runs[1][name]), name
     assert any(np.ptp(runs[1][n]) > 0 for n in runs[1].dtype.names[1:])   # something moves
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_compiles_the_sources_of_an_fmu_without_binary(fmi3_fmus, model, tmp_path):
+    """fmpy.build.build_platform_binary reads sources/buildDescription.xml (the C files and
+    NATIVE_FMI3) and builds binaries/x86_64-linux; its results are the shipped binary's."""
+    from pathlib import Path
+
+    from fmpy import extract, simulate_fmu
+    from fmpy.build import build_platform_binary
+    unzipped = Path(extract(str(fmi3_fmus[model]), unzipdir=str(tmp_path / "fmu")))
+    shutil.rmtree(unzipped / "binaries")
+    (tmp_path / "cmake").mkdir()
+    build_platform_binary(unzipped, build_dir=tmp_path / "cmake")
+    assert (unzipped / "binaries" / "x86_64-linux" / f"{model}.so").is_file()
+    start = {"LeaderTrajectory": {"profile": 3}, "RobotPlant": {"v0": 0.5},
+             "FormationController": {"v_l": 1.0, "x_f": -1.0}}[model]
+    theirs = simulate_fmu(str(unzipped), stop_time=0.5, step_size=1e-3, start_values=start)
+    ours = simulate_fmu(str(fmi3_fmus[model]), stop_time=0.5, step_size=1e-3, start_values=start)
+    assert len(theirs) == 501
+    for name in ours.dtype.names:
+        np.testing.assert_allclose(theirs[name], ours[name], rtol=1e-12, atol=0, err_msg=name)
 
 
 class _Slave:

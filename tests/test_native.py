@@ -80,36 +80,10 @@ def test_sources_are_listed_and_shipped(native_fmus, model):
     assert f"binaries/linux64/{model}.so" in names and "documentation/index.html" in names
 
 
-def exports_and_imports(binary, folder):
-    """(exported symbols, libraries needed) of a shipped binary, read with binutils."""
-    if folder == "win64":
-        objdump = shutil.which("x86_64-w64-mingw32-objdump")
-        if objdump is None:
-            pytest.skip("x86_64-w64-mingw32-objdump not installed (binutils-mingw-w64-x86-64)")
-        text = subprocess.run([objdump, "-p", str(binary)], capture_output=True, text=True,
-                              check=True).stdout
-        needed = sorted(line.split(":", 1)[1].strip() for line in text.splitlines()
-                        if "DLL Name:" in line)
-        table = text[text.index("[Ordinal/Name Pointer] Table"):].split("\n\n")[0]
-        exported = {line.split()[-1] for line in table.splitlines()[1:] if line.strip()}
-        return exported, needed
-    dyn = subprocess.run(["readelf", "-d", "--dyn-syms", "-W", str(binary)], capture_output=True,
-                         text=True, check=True).stdout
-    needed = sorted(line.split("[")[1].rstrip("]") for line in dyn.splitlines() if "(NEEDED)" in line)
-    exported = {f[7] for f in (line.split() for line in dyn.splitlines())
-                if len(f) >= 8 and f[3] in ("FUNC", "OBJECT") and f[6] != "UND"}
-    return exported, needed
-
-
-#: The C runtime each platform's binary may import (and nothing else).
-RUNTIME = {"linux64": ["libc.so.6", "libm.so.6"], "aarch64-linux": ["libc.so.6", "libm.so.6"],
-           "win64": ["KERNEL32.dll", "msvcrt.dll"]}
-
-
 @pytest.mark.parametrize("folder", [p.folder for p in PLATFORMS])
 @pytest.mark.parametrize("model", MODELS)
 def test_each_binary_exports_only_fmi2_and_imports_only_the_c_runtime(native_fmus, model, folder,
-                                                                       tmp_path):
+                                                                       tmp_path, linkage):
     platform = next(p for p in PLATFORMS if p.folder == folder)
     name = f"binaries/{folder}/{model}{platform.suffix}"
     with zipfile.ZipFile(native_fmus[model]) as z:
@@ -117,8 +91,8 @@ def test_each_binary_exports_only_fmi2_and_imports_only_the_c_runtime(native_fmu
             assert compiler(platform) is None, f"{name} missing although its compiler is installed"
             pytest.skip(f"{folder}: {platform.compiler} not installed (apt-get install {platform.package})")
         binary = Path(z.extract(name, tmp_path))
-    exported, needed = exports_and_imports(binary, folder)
-    assert needed == RUNTIME[folder]
+    exported, needed = linkage(binary, folder)
+    assert needed == linkage.RUNTIME[folder]
     assert len(exported) == 34 and all(n.startswith("fmi2") for n in exported), exported
 
 

@@ -1,5 +1,5 @@
 """Each FMU alone under a host's command line, with an input file: ``fmpy simulate``
-(the Python FMUs) and fmusim (the Python and the native FMUs).
+(the Python FMUs) and fmusim (the Python, the native and the FMI 3.0 native FMUs).
 
 The expected trajectories are computed here with formation_fmu.core (the
 functions the FMUs wrap), stepping exactly as both hosts' co-simulation loops do:
@@ -39,9 +39,12 @@ def write_input(path, t, columns):
 @pytest.fixture(params=[pytest.param(("fmpy", "fmus"), id="fmpy"),
                         pytest.param(("fmusim", "fmus"), id="fmusim", marks=pytest.mark.slow),
                         pytest.param(("fmusim", "native_fmus"), id="fmusim-native",
+                                     marks=pytest.mark.slow),
+                        pytest.param(("fmusim", "fmi3_fmus"), id="fmusim-fmi3",
                                      marks=pytest.mark.slow)])
 def host(request):
-    """``(tool, fixture name, {model: FMU})``: fmpy with the Python FMUs, fmusim with both kinds."""
+    """``(tool, fixture name, {model: FMU})``: fmpy with the Python FMUs, fmusim with the
+    Python, the native and the FMI 3.0 native FMUs."""
     tool, kind = request.param
     if tool == "fmusim":
         request.getfixturevalue("fmusim")          # skips when fmusim is not built
@@ -54,7 +57,7 @@ def host_simulate(host, model, tmp_path, stop, inputs, start_values=()):
     write_input(tmp_path / "in.csv", t, {k: f(t) for k, f in inputs.items()})
     if tool == "fmusim":
         from formation_fmu.external.fmusim import simulate_fmu
-        env = {"PATH": "/usr/bin:/bin"} if kind == "native_fmus" else None
+        env = {"PATH": "/usr/bin:/bin"} if kind in ("native_fmus", "fmi3_fmus") else None
         res = simulate_fmu(fmus[model], stop, H, tmp_path / "in.csv", start_values, env=env,
                            timeout=300)
     else:
