@@ -82,16 +82,24 @@ def _run(paper, urls, stop, **kw):
     return run(paper, urls, stop_time=stop, hold_time=HOLD, max_age=MAX_AGE, echo=None, **kw)
 
 
-def test_plain_robot_without_the_package_interoperates(paper, tmp_path):
-    """A robot side written from the byte table (socket, struct, zlib) against the controller."""
+@pytest.mark.parametrize("keyed", [False, True], ids=["no key", "authenticated"])
+def test_plain_robot_without_the_package_interoperates(paper, tmp_path, keyed):
+    """A robot side written from the byte table (socket, struct, zlib, hmac) against the
+    controller, without and with the authentication (docs/hil.md)."""
+    from formation_fmu.hil.netlink.auth import keygen, load_key
     out = tmp_path / "plain.json"
+    key_args, key = [], None
+    if keyed:
+        keygen(tmp_path / "k.key")
+        key_args, key = ["--key", str(tmp_path / "k.key")], load_key(tmp_path / "k.key")
     with launch.children() as kids:
         kids.append(launch.Child([sys.executable, str(PLAIN_ROBOT), "--id", "1",
-                                  "--duration", "20", "--out", str(out)]))
-        res, link = _run(paper, [kids[0].url], 0.5)
+                                  "--duration", "20", "--out", str(out), *key_args]))
+        res, link = _run(paper, [kids[0].url], 0.5, key=key)
         assert kids[0].wait(10) == 0
     got = json.loads(out.read_text())
     assert got["bad"] == 0
+    assert link.report()["authenticated"] is keyed
     rep = link.report()["robots"][0]
     assert all(v == 0 for k, v in rep["faults"].items() if k not in ("stale", "lost")), rep
     sent = {round(row[1] * 1000): row[2:] for row in got["sent"]}
@@ -306,13 +314,13 @@ def test_a_run_whose_robot_was_stopped_exits_3_naming_it(paper_ssp, tmp_path):
 
 
 @contextmanager
-def _controller(paper_ssp, robot, tmp_path, after=0.0):
+def _controller(paper_ssp, robot, tmp_path, after=0.0, key=None):
     """``formation run --robots URL`` in the background from the robot's first command on
-    (*after* [s] more), SIGKILLed when the block ends."""
+    (*after* [s] more), SIGKILLed when the block ends (with ``--key`` *key*)."""
     ctl = subprocess.Popen([sys.executable, "-m", "formation_fmu.cli", "run", str(paper_ssp),
                             "--robots", robot.url, "--stop-time", "30", "--out",
-                            str(tmp_path / "out")], stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL)
+                            str(tmp_path / "out"), *(["--key", str(key)] if key else [])],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         robot.wait_for("first command", 30)
         time.sleep(after)
@@ -322,19 +330,31 @@ def _controller(paper_ssp, robot, tmp_path, after=0.0):
         ctl.wait(10)
 
 
+def _key(tmp_path, keyed, name="k.key"):
+    """(key file or None, its bytes or None)."""
+    from formation_fmu.hil.netlink.auth import keygen, load_key
+    if not keyed:
+        return None, None
+    path = keygen(tmp_path / name)
+    return path, load_key(path)
+
+
+@pytest.mark.parametrize("keyed", [False, True], ids=["no key", "authenticated"])
 def test_a_controller_killed_and_started_again_reacquires_its_robot(paper, paper_ssp, tmp_path,
-                                                                    monkeypatch):
+                                                                    monkeypatch, keyed):
     """SIGKILL the controller mid-run, start another: once the robot's own timeout passed it
     answers the new controller's HELLO and follows its session (it ignored it before: "no
-    answer within 5 s", exit 1)."""
+    answer within 5 s", exit 1); with a key the same, through a new nonce exchange."""
     monkeypatch.setenv("TMPDIR", str(tmp_path))    # what the killed controller leaves stays here
     log = tmp_path / "r.json"
+    path, key = _key(tmp_path, keyed)
     with launch.children() as kids:
-        robot = launch.robot(paper_ssp, 1, "--log", str(log))
+        robot = launch.robot(paper_ssp, 1, "--log", str(log),
+                             *(["--key", str(path)] if keyed else []))
         kids.append(robot)
-        with _controller(paper_ssp, robot, tmp_path, 0.3):
+        with _controller(paper_ssp, robot, tmp_path, 0.3, key=path):
             pass
-        res, link = _run(paper, [robot.url], 0.5, connect_timeout=5.0)    # no LinkError
+        res, link = _run(paper, [robot.url], 0.5, connect_timeout=5.0, key=key)  # no LinkError
         robot.wait_for("ended: END", 10)
         assert launch.stop(robot) == 0
     rb = link.report()["robots"][0]
@@ -366,12 +386,17 @@ def test_a_second_controller_while_the_first_lives_is_refused(paper, paper_ssp, 
     assert len(refused) == 1, rep["transitions"]
 
 
-def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path, monkeypatch):
-    """A robot process killed and started again on its port: hold, safe stop, a new session."""
+@pytest.mark.parametrize("keyed", [False, True], ids=["no key", "authenticated"])
+def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path, monkeypatch, keyed):
+    """A robot process killed and started again on its port: hold, safe stop, a new session
+    (with a key: the HELLOs the controller sends in safe stop give the new robot process its
+    nonce exchange)."""
     import threading
     monkeypatch.setenv("TMPDIR", str(tmp_path))    # what the killed robot leaves stays here
+    path, key = _key(tmp_path, keyed)
+    opts = ["--key", str(path)] if keyed else []
     with launch.children() as kids:
-        kids.append(launch.robot(paper_ssp, 1))
+        kids.append(launch.robot(paper_ssp, 1, *opts))
         url = kids[0].url
         port = url.rsplit(":", 1)[1]
 
@@ -379,12 +404,12 @@ def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path, monkeypa
             kids[0].wait_for("first command", 60)
             time.sleep(0.3)
             kids[0].proc.kill()
-            kids.append(launch.robot(paper_ssp, 1, port=int(port)))   # 1 to 4 s to start
+            kids.append(launch.robot(paper_ssp, 1, *opts, port=int(port)))   # 1 to 4 s
 
         timer = threading.Thread(target=restart)
         timer.start()
         try:
-            res, link = _run(paper, [url], 8.0, connect_timeout=10.0)
+            res, link = _run(paper, [url], 8.0, connect_timeout=10.0, key=key)
         finally:
             timer.join()
     rb = link.report()["robots"][0]
@@ -392,6 +417,61 @@ def test_robot_that_restarts_is_taken_again(paper, paper_ssp, tmp_path, monkeypa
     modes = [t["to"] for t in rb["transitions"]]      # (a late point may hold at the end)
     assert "safe_stop" in modes and "connected" in modes[modes.index("safe_stop"):]
     _check_rules(res.data, link)
+
+
+def test_a_forger_after_the_controller_died_never_moves_the_robot(paper_ssp, tmp_path,
+                                                                  monkeypatch):
+    """An authenticated robot whose controller was SIGKILLed: a forger then sends it HELLOs and
+    5 N.m commands under a wrong key, and without a tag, for 0.3 s: never answered, every
+    datagram counted (bad_tag, old_session, unauthenticated), zero torque at every tick after
+    the timeout, no transition but the timeout (before, a forger held 2 N.m for 546 ticks)."""
+    import socket
+    from formation_fmu.hil.netlink import auth as A
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    path, _ = _key(tmp_path, True)
+    log, trace = tmp_path / "r.json", tmp_path / "r.csv"
+    forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    forger.bind(("127.0.0.1", 0))
+    try:
+        with launch.children() as kids:
+            robot = launch.robot(paper_ssp, 1, "--key", str(path), "--timeout", "0.05",
+                                 "--log", str(log), "--trace", str(trace))
+            kids.append(robot)
+            with _controller(paper_ssp, robot, tmp_path, 0.3, key=path):
+                pass
+            robot.wait_for("timeout: no command", 10)
+            host, port = robot.url[len("udp://"):].rsplit(":", 1)
+            wrong = bytes(32)
+            ks = A.session_key(wrong, 1, 0xF00, 1, 1, 1)
+            for seq in range(1, 301):
+                t = seq * 1e-3
+                for data in (P.encode(P.COMMAND, 1, 0xF00, seq, 1, t, (0.0, 0.0), flags=P.HELLO,
+                                      nonce=1, key=wrong),
+                             P.encode(P.COMMAND, 1, 0xF00, seq, 1, t, (5.0, 5.0), nonce=1,
+                                      key=ks),
+                             P.encode(P.COMMAND, 1, 0xF01, seq, 1, t, (5.0, 5.0),
+                                      flags=P.HELLO if seq % 2 else 0)):
+                    forger.sendto(data, (host, int(port)))
+                time.sleep(1e-3)
+            time.sleep(0.1)
+            assert launch.stop(robot) == 0
+        forger.setblocking(False)
+        with pytest.raises(BlockingIOError):             # no HELLO of the forger answered
+            forger.recv(2048)
+    finally:
+        forger.close()
+    rep = _robot_log(log)
+    c = rep["faults"]
+    assert c["bad_tag"] > 0 and c["old_session"] > 0 and c["unauthenticated"] > 0, c
+    events = [t["event"] for t in rep["transitions"]]
+    i = next(j for j, e in enumerate(events) if e.startswith("timeout"))
+    assert events[i + 1:] == [], events                 # nothing after the timeout
+    tr = _trace(trace)
+    stopped = np.flatnonzero(tr["flags"].astype(int) & P.TIMEOUT)
+    assert len(stopped) > 0                              # it kept ticking, stopped
+    after = np.arange(stopped[0], len(tr))
+    assert np.all(tr["tau_l"][after] == 0.0) and np.all(tr["tau_r"][after] == 0.0)
+    assert np.all(tr["flags"][after].astype(int) & P.TIMEOUT)
 
 
 def test_robot_stops_by_itself_when_the_controller_dies(paper_ssp, tmp_path, monkeypatch):

@@ -8,6 +8,8 @@ tick) and the controller side (``Peer.handle``) never raise on a datagram, count
 in exactly one class, keep their queues bounded, and a robot never applies a torque beyond
 its limit.  No timing: the receive rules are driven directly, sockets only as addresses.
 """
+import hashlib
+import hmac
 import math
 import socket
 import struct
@@ -24,7 +26,8 @@ from formation_fmu.hil.netlink.peer import FAULTS, QUEUE_MAX, Peer
 from formation_fmu.hil.netlink.plan import RobotSpec
 from formation_fmu.hil.netlink.robot import RobotSide
 
-HEAD = struct.Struct("<4sBBHIIQIHHQd")
+HEAD = struct.Struct("<4sBBHIIQIHHQdQ")
+KEY = bytes(range(1, 33))
 SETTINGS = settings(max_examples=300, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
 
@@ -43,19 +46,23 @@ FLOATS = st.one_of(st.sampled_from([0.0, -0.0, math.nan, math.inf, -math.inf, 1e
 
 
 def raw(kind, robot_id, session, seq, sent_ns, echo_seq, flags, echo_ns, t, values,
-        version=P.VERSION, count=None, magic=P.MAGIC, crc=True):
-    """A datagram of any field values (no range check), its CRC right unless *crc* False."""
+        version=P.VERSION, count=None, magic=P.MAGIC, crc=True, nonce=0, tag=bytes(16),
+        key=None):
+    """A datagram of any field values (no range check), its CRC right unless *crc* False;
+    its tag *tag*, or the right one under *key*."""
     body = HEAD.pack(magic, version, kind, robot_id, session, seq, sent_ns, echo_seq, flags,
-                     len(values) if count is None else count, echo_ns, t) + \
+                     len(values) if count is None else count, echo_ns, t, nonce) + \
         struct.pack("<%dd" % len(values), *values)
-    return body + struct.pack("<I", zlib.crc32(body) ^ (0 if crc else 1))
+    body += struct.pack("<I", zlib.crc32(body) ^ (0 if crc else 1))
+    return body + (hmac.new(key, body, hashlib.sha256).digest()[:16] if key else tag)
 
 
 @st.composite
-def datagrams(draw, kind=None, robot_id=None, session=None):
+def datagrams(draw, kind=None, robot_id=None, session=None, key=None, nonce=None):
     """Datagrams with every field drawn through its extremes; mostly of the right version,
     kind, count and CRC (so the checks after those are reached), some not, some cut or
-    grown."""
+    grown; the nonce through its extremes, the tag zeros, random or (half of them, with
+    *key*) the right one under *key* with the flag AUTH."""
     k = kind if kind is not None else draw(st.sampled_from([P.STATE, P.COMMAND, P.STATE,
                                                             P.COMMAND, 0, 3, 255]))
     n = len(P.VALUES.get(k, ())) or draw(st.integers(0, 8))
@@ -64,9 +71,15 @@ def datagrams(draw, kind=None, robot_id=None, session=None):
         robot_id=robot_id if robot_id is not None else draw(U16),
         session=session if session is not None else draw(U32),
         seq=draw(U32), sent_ns=draw(U64), echo_seq=draw(U32), flags=draw(U16),
-        echo_ns=draw(U64), t=draw(FLOATS), values=values)
+        echo_ns=draw(U64), t=draw(FLOATS), values=values,
+        nonce=nonce if nonce is not None else draw(U64))
     odd = draw(st.integers(0, 19))
     extra = {}
+    if key is not None and draw(st.booleans()):
+        fields["flags"] |= P.AUTH
+        extra["key"] = key
+    elif draw(st.integers(0, 3)) == 0:
+        extra["tag"] = draw(st.binary(min_size=16, max_size=16))
     if odd == 0:
         extra["version"] = draw(U8)
     elif odd == 1:
@@ -100,8 +113,10 @@ def test_decode_takes_only_messages_in_range_and_names_every_fault(data):
         assert exc.fault in P.DECODE_FAULTS
         return
     _in_range(m)
+    assert m.flags & P.AUTH or m.tag == bytes(16)             # a tag only with AUTH
     assert P.encode(m.kind, m.robot_id, m.session, m.seq, m.sent_ns, m.t, m.values,
-                    m.echo_seq, m.echo_ns, m.flags) == bytes(data)     # and it re-encodes
+                    m.echo_seq, m.echo_ns, m.flags, nonce=m.nonce,
+                    tag=m.tag if m.flags & P.AUTH else None) == bytes(data)   # it re-encodes
 
 
 @SETTINGS
@@ -115,23 +130,31 @@ def test_decode_of_any_bytes_is_a_message_or_a_named_fault(data):
 
 @SETTINGS
 @given(st.sampled_from([P.STATE, P.COMMAND]), U16, U32, U32, U64, U32, U16, U64, FLOATS,
-       st.data())
+       U64, st.booleans(), st.data())
 def test_encode_refuses_exactly_what_decode_refuses(kind, rid, sess, seq, sent, eseq, flags,
-                                                    ens, t, data):
+                                                    ens, t, nonce, keyed, data):
     values = tuple(data.draw(st.lists(FLOATS, min_size=len(P.VALUES[kind]),
                                       max_size=len(P.VALUES[kind]))))
+    key = KEY if keyed else None
+    flags = flags & ~P.AUTH if not keyed else flags   # AUTH without a key: refused (below)
     try:
-        out = P.encode(kind, rid, sess, seq, sent, t, values, eseq, ens, flags)
+        out = P.encode(kind, rid, sess, seq, sent, t, values, eseq, ens, flags, nonce=nonce,
+                       key=key)
     except ValueError:
         with pytest.raises(P.ProtocolError):
-            P.decode(raw(kind, rid, sess, seq, sent, eseq, flags, ens, t, values))
+            P.decode(raw(kind, rid, sess, seq, sent, eseq, flags | (P.AUTH if keyed else 0),
+                         ens, t, values, nonce=nonce, key=key))
         return
-    assert P.decode(out).values == values
+    m = P.decode(out)
+    assert m.values == values and m.nonce == nonce and bool(m.flags & P.AUTH) is keyed
+    with pytest.raises(ValueError, match="AUTH without a key"):
+        P.encode(kind, 1, 1, 1, 0, 0.0, values[:0] + (0.0,) * len(values), flags=P.AUTH)
 
 
 @pytest.mark.parametrize("field, value", [
     ("robot_id", 0), ("session", 0), ("seq", 0), ("sent_ns", 2**63), ("sent_ns", 2**64 - 1),
-    ("echo_ns", 2**63), ("echo_ns", 2**64 - 1), ("flags", 0x10), ("flags", 0xFFFF),
+    ("echo_ns", 2**63), ("echo_ns", 2**64 - 1), ("flags", 0x20), ("flags", 0xFFFF),
+    ("tag", b"\x01" + bytes(15)),                           # a tag without the flag AUTH
     ("t", 1e300), ("t", -2e9), ("values", (1e300, 0.0)), ("values", (0.0, -1.5e9)),
 ])
 def test_each_field_out_of_range_is_refused(field, value):
@@ -344,6 +367,72 @@ def test_a_malformed_datagram_is_counted_once_not_also_lost(peer):
         p.handle(d, p.addr, 0, 0.0, -1.0)
     assert p.counts["bad_crc"] == 1 and p.lost == 1 and p.track.lost == 2
     assert np.sum([p.accepted, *(v for k, v in p.counts.items() if k != "lost")]) == 3
+
+
+# -- authenticated links (docs/hil.md, "Authentication") ------------------------------------
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_a_robot_with_a_key_never_fails_on_a_datagram_and_takes_only_authentic_ones(data):
+    """After a nonce exchange: any datagram, HELLOs tagged under the key and commands tagged
+    under the session key with every field through its extremes; each counted once, and no
+    command taken that does not verify under the session key."""
+    from formation_fmu.hil.netlink import auth as A
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.settimeout(5.0)
+    r = RobotSide(1, RailPlant(), step_size=1e-3, timeout=1e9, echo=None, torque_limit=5.0,
+                  key=KEY)
+    try:
+        addr = sink.getsockname()
+        r.inbox.handle(P.encode(P.COMMAND, 1, 9, 1, 1, 0.0, (0.0, 0.0), flags=P.HELLO, nonce=5,
+                                key=KEY), addr, 0.0)
+        answer = sink.recv(2048)
+        ks = A.session_key(KEY, 1, 9, 5, r.session, P.decode(answer).nonce)
+        assert A.verify(ks, answer)
+        first = r.inbox.handle(P.encode(P.COMMAND, 1, 9, 2, 2, 0.0, (1.0, 1.0), nonce=5, key=ks),
+                               addr, 0.0)
+        r.wall0 = 0.0
+        r._start(first)
+        draws = data.draw(st.lists(st.one_of(
+            datagrams(), datagrams(kind=P.COMMAND, robot_id=1, key=KEY),
+            datagrams(kind=P.COMMAND, robot_id=1, session=9, nonce=5, key=ks)),
+            min_size=1, max_size=40))
+        ticks = data.draw(st.lists(st.booleans(), min_size=len(draws), max_size=len(draws)))
+        before = r.inbox.accepted
+        for i, (d, tick) in enumerate(zip(draws, ticks)):
+            r.inbox.handle(d, addr, 0.001 * i)
+            if tick and r.running:
+                r._tick(0.001 * i)
+        authentic = sum(1 for d in draws if len(d) == P.SIZE[P.COMMAND] and A.verify(ks, d))
+        assert r.inbox.accepted - before <= authentic
+        _check_robot(r)
+    finally:
+        r.sock.close()
+        sink.close()
+
+
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(st.lists(st.one_of(datagrams(), datagrams(kind=P.STATE, robot_id=1, key=KEY),
+                          datagrams(kind=P.STATE, robot_id=1, session=3, nonce=99,
+                                    key=bytes(32))),           # K_s of (5, 77, 3, 99): below
+                min_size=1, max_size=60))
+def test_the_controller_side_with_a_key_never_fails_and_takes_only_authentic_ones(peer, data):
+    from formation_fmu.hil.netlink import auth as A
+    p = peer
+    p.nonce, p.key = 77, KEY
+    ks = A.session_key(KEY, 1, 5, 77, 3, 99)
+    for i, d in enumerate(data):                    # the third kind re-tagged under K_s
+        if len(d) == P.SIZE[P.STATE] and A.verify(bytes(32), d):
+            d = d[:-16] + P.sign(ks, d[:-16])
+        p.handle(d, p.addr, 10**9 + i, 0.001 * i, -1.0)
+        if p.accepted:
+            assert p.tx_key == ks
+    assert p.received == p.accepted + sum(v for k, v in p.counts.items() if k != "lost")
+    for m in p.queue:
+        _in_range(m)
+        assert m.flags & P.AUTH and (m.session, m.nonce) == (3, 99)
 
 
 # -- the verdict ------------------------------------------------------------------------------

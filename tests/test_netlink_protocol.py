@@ -1,5 +1,7 @@
 """The robot link's message format (formation_fmu.hil.netlink.protocol): layout, validation, sequence
 numbers, addresses; the byte table of docs/hil.md is the one the code uses."""
+import hashlib
+import hmac
 import math
 import re
 import struct
@@ -20,10 +22,12 @@ STATE = dict(robot_id=3, session=0xDEADBEEF, seq=41, sent_ns=123456789012, t=1.2
 def test_state_and_command_round_trip():
     m = P.decode(P.encode(P.STATE, **STATE))
     assert m == P.Message(P.STATE, 3, 0xDEADBEEF, 41, 123456789012, 17, P.TIMEOUT, 99, 1.25,
-                          STATE["values"])
+                          STATE["values"], 0, bytes(16))
     c = P.decode(P.encode(P.COMMAND, 2, 5, 1, 7, 0.001, (0.1, -0.2), flags=P.SAFE_STOP))
     assert (c.kind, c.values, c.flags) == (P.COMMAND, (0.1, -0.2), P.SAFE_STOP)
-    assert (P.SIZE[P.STATE], P.SIZE[P.COMMAND]) == (108, 68)
+    assert (P.SIZE[P.STATE], P.SIZE[P.COMMAND]) == (132, 92)
+    a = P.decode(P.encode(P.COMMAND, 2, 5, 1, 7, 0.0, (0.1, -0.2), nonce=2**64 - 1, key=bytes(32)))
+    assert a.flags == P.AUTH and a.nonce == 2**64 - 1 and a.tag != bytes(16)
 
 
 def _doc_table():
@@ -33,8 +37,9 @@ def _doc_table():
     rows = []
     for line in block.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if len(cells) >= 4 and re.fullmatch(r"\d+", cells[0]):
-            rows.append((int(cells[0]), cells[1], cells[2], cells[3].strip("`")))
+        if len(cells) >= 4 and re.fullmatch(r"\d+( \+ 8 x count)?", cells[0]):
+            off = int(cells[0]) if cells[0].isdigit() else cells[0]
+            rows.append((off, cells[1], cells[2], cells[3].strip("`")))
     return rows
 
 
@@ -42,20 +47,30 @@ def test_the_documented_byte_table_is_the_layout():
     """A driver written from the table alone gets every field at the right place."""
     rows = _doc_table()
     fmt = {"u8": "B", "u16": "H", "u32": "I", "u64": "Q", "f64": "d", "4 bytes": "4s"}
-    head = [r for r in rows if r[3] not in ("values", "crc")]
+    head = [r for r in rows if r[3] not in ("values", "crc", "tag")]
     assert "<" + "".join(fmt[r[2]] for r in head) == P.HEADER.format
     offset = 0
     for off, size, _, name in head:
         assert off == offset, name
         offset += int(size)
-    assert offset == P.HEADER.size == 48
+    assert offset == P.HEADER.size == 56
     names = [r[3] for r in head]
     assert names == ["magic", "version", "kind", "robot_id", "session", "seq", "sent_ns",
-                     "echo_seq", "flags", "count", "echo_ns", "t"]
-    # the message built from the table's order is what encode writes
-    body = struct.pack("<4sBBHIIQIHHQd7d", b"FMNL", 1, 1, 3, 0xDEADBEEF, 41, 123456789012, 17,
-                       P.TIMEOUT, 7, 99, 1.25, *STATE["values"])
-    assert P.encode(P.STATE, **STATE) == body + struct.pack("<I", zlib.crc32(body))
+                     "echo_seq", "flags", "count", "echo_ns", "t", "nonce"]
+    assert [r[:2] + r[3:] for r in rows[len(head):]] == [
+        (56, "8 x count", "values"), ("56 + 8 x count", "4", "crc"),
+        ("60 + 8 x count", "16", "tag")]
+    # the message built from the table's order is what encode writes, untagged and tagged
+    body = struct.pack("<4sBBHIIQIHHQdQ7d", b"FMNL", 2, 1, 3, 0xDEADBEEF, 41, 123456789012, 17,
+                       P.TIMEOUT, 7, 99, 1.25, 0, *STATE["values"])
+    body += struct.pack("<I", zlib.crc32(body))
+    assert P.encode(P.STATE, **STATE) == body + bytes(16)
+    key = bytes(range(32))
+    body = struct.pack("<4sBBHIIQIHHQdQ7d", b"FMNL", 2, 1, 3, 0xDEADBEEF, 41, 123456789012, 17,
+                       P.TIMEOUT | P.AUTH, 7, 99, 1.25, 12345, *STATE["values"])
+    body += struct.pack("<I", zlib.crc32(body))
+    tag = hmac.new(key, body, hashlib.sha256).digest()[:16]
+    assert P.encode(P.STATE, **STATE, nonce=12345, key=key) == body + tag
 
 
 def _corrupt(kind):
@@ -64,14 +79,16 @@ def _corrupt(kind):
     if kind == "bad_magic":
         b[1] = ord("X")
     elif kind == "bad_version":
-        b[4] = 2
+        b[4] = 3
     elif kind == "bad_kind":
         b[5] = 9
     elif kind == "bad_crc":
         b[60] ^= 0x10
     elif kind == "count":
         struct.pack_into("<H", b, 30, 4)
-        b[-4:] = struct.pack("<I", zlib.crc32(bytes(b[:-4])))
+        b[-20:-16] = struct.pack("<I", zlib.crc32(bytes(b[:-20])))
+    elif kind == "tag_without_auth":
+        b[-1] = 1
     return bytes(b)
 
 
@@ -82,17 +99,30 @@ def _nan_state():
 
 @pytest.mark.parametrize("data, fault", [
     (b"", "truncated"), (b"FMN", "truncated"), (b"FMNL\x01", "truncated"),
-    (P.encode(P.STATE, **STATE)[:107], "truncated"), (P.encode(P.STATE, **STATE)[:48], "truncated"),
+    (P.encode(P.STATE, **STATE)[:131], "truncated"), (P.encode(P.STATE, **STATE)[:48], "truncated"),
+    (P.encode(P.STATE, **STATE)[:108], "truncated"),          # a version-1 state's length
     (P.encode(P.STATE, **STATE) + b"\0", "oversized"), (b"x" * 2048, "bad_magic"),
     (_corrupt("bad_magic"), "bad_magic"), (_corrupt("bad_version"), "bad_version"),
     (_corrupt("bad_kind"), "bad_kind"), (_corrupt("count"), "bad_kind"),
     (_corrupt("bad_crc"), "bad_crc"), (_nan_state(), "non_finite"),
+    (_corrupt("tag_without_auth"), "out_of_range"),
     (P.encode(P.COMMAND, 1, 1, 1, 0, math.inf, (0.0, 0.0), check=False), "non_finite"),
 ])
 def test_every_bad_datagram_is_one_named_fault(data, fault):
     with pytest.raises(P.ProtocolError) as info:
         P.decode(data)
     assert info.value.fault == fault and fault in P.DECODE_FAULTS
+
+
+def test_the_old_version_is_refused_naming_both_versions():
+    """A version-1 datagram (formation-fmu before the authentication): bad_version, the message
+    naming version 1 and version 2."""
+    v1 = struct.pack("<4sBBHIIQIHHQd2d", b"FMNL", 1, 2, 1, 5, 1, 7, 0, 1, 2, 0, 0.0, 0.0, 0.0)
+    v1 += struct.pack("<I", zlib.crc32(v1))
+    with pytest.raises(P.ProtocolError) as info:
+        P.decode(v1)
+    assert info.value.fault == "bad_version"
+    assert "message version 1, this side speaks version 2" in str(info.value)
 
 
 @pytest.mark.parametrize("kw", [dict(robot_id=70000), dict(seq=-1), dict(values=(1.0,))])

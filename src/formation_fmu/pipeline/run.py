@@ -67,6 +67,8 @@ def command(args):
         raise InputError(f"--real-time {args.real_time:g}: with --robots the link paces the run "
                          "at the wall clock (factor 1); robots do not run faster")
     build_dir = Path(args.build_dir)
+    if getattr(args, "key", None) is not None and not robots:
+        raise InputError(f"--key {args.key}: only with --robots (it authenticates the robot link)")
     target = resolve_target(args.path, build_dir, echo=None if robots else print)
     if target.main_job and args.csv:
         raise InputError("--csv: the main job writes OUT/results.csv; use --out")
@@ -136,13 +138,15 @@ def _run_linked(args, system, out, csv, fmt, options, schedule):
         return summary
 
     urls = [u.strip() for u in args.robots.split(",") if u.strip()]
+    from ..hil.netlink.auth import load_key
+    key = load_key(args.key) if getattr(args, "key", None) is not None else None
     target, files = start_output(out, csv, fmt)
     try:
         result, link = run(system, urls, hold_time=args.hold_time, max_age=args.max_age,
                            bind=args.bind, connect_timeout=args.connect_timeout, keep=False,
                            on_step=schedule, spin=args.spin,
                            delay_steps=getattr(args, "delay_steps", None),
-                           latency_budget=getattr(args, "latency_budget", None),
+                           latency_budget=getattr(args, "latency_budget", None), key=key,
                            **options, **files)
     except (FMUError, HookError, Interrupted, OutputError) as exc:
         link = getattr(exc, "link", None)

@@ -1,4 +1,5 @@
-"""``formation hil robot`` and ``formation hil proxy``; ``formation run --robots`` options."""
+"""``formation hil robot``, ``formation hil proxy`` and ``formation hil keygen``; ``formation run
+--robots`` options."""
 import math
 import signal
 import sys
@@ -52,6 +53,10 @@ def add_run_options(p):
     delay.add_argument("--latency-budget", type=float, metavar="S",
                        help="[s] with --robots, instead of --delay-steps: the round trip to "
                        "tolerate; D is the smallest with D h >= S (docs/hil.md)")
+    p.add_argument("--key", metavar="FILE",
+                   help="with --robots: authenticate every datagram with this pre-shared key "
+                   "(`formation hil keygen FILE`, mode 0600; the robots' --key the same file); "
+                   "required when --bind or a robot is beyond 127.0.0.1 (docs/hil.md)")
     p.add_argument("--connect-timeout", type=float, default=10.0,
                    help="[s] wait this long for every robot to answer (default 10)")
     p.add_argument("--spin", type=float, default=0.0, metavar="S",
@@ -80,6 +85,10 @@ def add_parsers(sub):
                    "built (default: build)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a plant parameter (repeatable), e.g. --set x0=1.5")
+    p.add_argument("--key", metavar="FILE",
+                   help="authenticate every datagram with this pre-shared key (`formation hil "
+                   "keygen FILE`, mode 0600; the controller's --key the same file); required "
+                   "with a --bind beyond 127.0.0.1 (docs/hil.md, 'Authentication')")
     p.add_argument("--step-size", type=float, help="[s] one tick (default: the system's)")
     p.add_argument("--timeout", type=float, default=0.05,
                    help="[s] zero torque when no command arrived for this long (default 0.05)")
@@ -99,6 +108,20 @@ def add_parsers(sub):
                    "flags) here at exit")
     p.set_defaults(func=robot_command)
     add_proxy_parser(hs)
+    p = hs.add_parser("keygen", help="write a new pre-shared key for authenticated links: 32 "
+                      "random bytes, mode 0600 (docs/hil.md, 'Authentication')")
+    p.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
+    p.set_defaults(func=keygen_command)
+
+
+def keygen_command(args):
+    """``formation hil keygen FILE``: exit 0, 2 when FILE exists or cannot be created."""
+    from .auth import KEY_SIZE, keygen
+    keygen(args.file)
+    print(f"wrote {args.file} ({KEY_SIZE} random bytes, mode 0600): give it to every robot "
+          "(`formation hil robot --key FILE`) and to `formation run --robots ... --key FILE`; "
+          "keep it secret", flush=True)
+    return 0
 
 
 def _value(text):
@@ -147,6 +170,7 @@ def robot_command(args):
     from ...errors import FormationError, InputError
     from ...ssp.errors import SSPError
     from . import protocol as P
+    from .auth import load_key
     from .robot import FmuPlant, RobotSide, dump
 
     if not 1 <= args.id <= 65535:
@@ -154,6 +178,10 @@ def robot_command(args):
     port = args.port if args.port is not None else DEFAULT_PORT + args.id
     if not 0 <= port <= 65535:
         raise InputError(f"--port {port}: must be in 0 .. 65535")
+    if args.key is None and not P.is_loopback(args.bind):
+        raise InputError(f"--bind {args.bind}: beyond the loopback a robot needs --key FILE "
+                         "(`formation hil keygen FILE`; docs/hil.md, 'Authentication')")
+    key = load_key(args.key) if args.key is not None else None     # KeyFileError: exit 2
     try:
         rt = realtime_context(args, "formation hil robot")
     except ValueError as exc:
@@ -200,7 +228,7 @@ def robot_command(args):
         raise InputError(f"{path}: {exc}") from None       # folder it was extracted to
     try:
         robot = RobotSide(args.id, plant, (args.bind, port), h, args.timeout, spin=args.spin,
-                          torque_limit=args.torque_limit,
+                          torque_limit=args.torque_limit, key=key,
                           echo=lambda line: print(line, flush=True))   # each line as it happens
     except (ValueError, OSError) as exc:
         plant.close()
@@ -212,7 +240,8 @@ def robot_command(args):
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     host, bound = robot.address
     print(f"robot {args.id} ({name}): listening on udp://{host}:{bound}, step {h:g} s, "
-          f"timeout {args.timeout:g} s", flush=True)
+          f"timeout {args.timeout:g} s, "
+          + ("authenticated (--key)" if key is not None else "not authenticated"), flush=True)
     failure = None
     try:
         with rt:

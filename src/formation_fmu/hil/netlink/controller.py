@@ -46,6 +46,7 @@ from .plan import COMMAND_NAMES, STATE_NAMES, LinkError, RobotSpec, is_robot, pl
 from .steptimes import ENTRY, LATENCIES, READY, SENT, WAKE, StepTimes  # noqa: F401
 from ...cosim.pacing import Pacer
 from .timing import new_session, quiet_gc
+from .auth import check_key, new_nonce
 
 _is_robot = is_robot                 # its old name
 #: The link's columns per robot (``component.NAME``): the state used, the command sent,
@@ -86,6 +87,9 @@ class Link(LinkColumns):
         Keep every point's timings (``wake_ns``, ``entry_ns``, ``ready_ns``,
         ``sent_ns``, :meth:`latencies`; 32 bytes a point); without, memory does
         not grow with the run (the report's statistics are bounded either way).
+    key : bytes, optional
+        The pre-shared key (:func:`.auth.load_key`): every datagram authenticated
+        (:mod:`.auth`); required when *bind* or a robot is beyond the loopback.
 
     Memory.  As the runner's extra columns (``names``, :meth:`open`, :meth:`fill`:
     :mod:`formation_fmu.cosim.output`) the link keeps its columns of the rows not
@@ -97,9 +101,11 @@ class Link(LinkColumns):
 
     def __init__(self, specs, start_time, stop_time, step_size, hold_time=0.02, max_age=0.002,
                  bind="127.0.0.1", connect_timeout=10.0, echo=print, spin=0.0, every=1,
-                 history=True, delay_steps=1):
+                 history=True, delay_steps=1, key=None):
         _check_options(start_time, stop_time, step_size, hold_time, max_age, connect_timeout,
                        spin, delay_steps)
+        check_key(key, [bind, *(s.address[0] for s in specs)])
+        self.key = key
         self.d = delay_steps
         self.t0, self.h = start_time, step_size
         self.n = int(round((stop_time - start_time) / step_size))
@@ -108,13 +114,14 @@ class Link(LinkColumns):
         self.spin = float(spin)
         self.echo = echo
         self.session = new_session()
+        self.nonce = new_nonce()
         self.buf = bytearray(P.MAX_DATAGRAM)
         self.mv = memoryview(self.buf)
         self.peers = []
         try:
             for i, s in enumerate(specs):
                 p = Peer(s, bind, self.n + 1, i * len(COLUMNS))
-                p.session = self.session
+                p.session, p.nonce, p.key = self.session, self.nonce, key
                 self.peers.append(p)
         except LinkError:
             self.close()
@@ -343,7 +350,7 @@ def delay_for(budget, h):
 def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         output_interval=None, outputs=None, parameters=None, hold_time=0.02, max_age=0.002,
         bind="127.0.0.1", connect_timeout=10.0, csv_path=None, npy_path=None, keep=True,
-        echo=print, on_step=None, spin=0.0, delay_steps=None, latency_budget=None):
+        echo=print, on_step=None, spin=0.0, delay_steps=None, latency_budget=None, key=None):
     """Run *system* with robots on the network in place of its plants.
 
     The rows (the system's and the link's columns) go to the output files as the run
@@ -358,7 +365,7 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
     stop_time, step_size, algorithm, output_interval, outputs, parameters
         As for :class:`formation_fmu.cosim.Simulation`; outputs of a replaced
         plant are the link's columns (always recorded).
-    hold_time, max_age, bind, connect_timeout, spin, delay_steps
+    hold_time, max_age, bind, connect_timeout, spin, delay_steps, key
         See :class:`Link` (*delay_steps* default 1).
     latency_budget : float, optional
         [s] instead of *delay_steps*: the round trip to tolerate; d from it
@@ -420,7 +427,7 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
     link = Link(specs, sim.start, sim.stop, sim.h, hold_time=hold_time, max_age=max_age,
                 bind=bind, connect_timeout=connect_timeout, echo=echo, spin=spin,
                 every=sim.every, history=keep,
-                delay_steps=1 if delay_steps is None else delay_steps)
+                delay_steps=1 if delay_steps is None else delay_steps, key=key)
     link.simulation = sim             # its parameter values (sim.value), for the metrics
     done = False
     try:

@@ -3,7 +3,12 @@
 
 A datagram is *taken* (a command of the locked controller session, newer than any
 before, its torques clamped to the robot's limit), *answered* (a HELLO), or dropped and
-counted in one of :data:`DROPS`; ``received`` is their sum.  ``lost`` is not a class of
+counted in one of :data:`DROPS`; ``received`` is their sum.  With a key (:mod:`.auth`) a
+datagram is authenticated before anything else looks at its session or sequence number:
+without AUTH it is ``unauthenticated``, a command of a session with no nonce exchange here
+(an old one's, or one that never said HELLO) is ``old_session``, a tag that does not verify
+``bad_tag``; the locked session's nonce exchange is forgotten when the robot goes idle or
+follows another session, so nothing of an old session verifies again.  ``lost`` is not a class of
 datagrams: it counts the sequence numbers of the controller's commands that never
 arrived (the gaps, less the datagrams that did arrive but malformed: those are counted in
 their class).  :meth:`Inbox.handle` takes one datagram's bytes, so the rules can be
@@ -16,6 +21,7 @@ import time
 from array import array
 from collections import deque
 
+from . import auth as A
 from . import protocol as P
 from .timing import MAX_SAMPLES
 
@@ -29,9 +35,12 @@ PENDING_MAX = 1024
 #: state sent to a robot; ``foreign_session``: another controller's HELLO or command
 #: while ours is alive (not timed out); ``idle_end``: an END to a robot not running;
 #: ``early``: dated more than PENDING_MAX steps ahead of the robot's time;
-#: ``queue_full``: PENDING_MAX commands already wait.
-DROPS = P.DECODE_FAULTS + ("foreign_id", "foreign_session", "duplicate", "out_of_order",
-                           "idle_end", "early", "queue_full")
+#: ``queue_full``: PENDING_MAX commands already wait.  With a key: ``unauthenticated``
+#: (no AUTH flag), ``old_session`` (no nonce exchange of its session here), ``bad_tag``
+#: (the tag does not verify; also any tagged datagram to a robot without a key).
+DROPS = P.DECODE_FAULTS + ("foreign_id", "unauthenticated", "old_session", "bad_tag",
+                           "foreign_session", "duplicate", "out_of_order", "idle_end", "early",
+                           "queue_full")
 #: The classes of a datagram that arrived malformed (its sequence number is not trusted).
 MALFORMED = P.DECODE_FAULTS + ("foreign_id",)
 
@@ -66,6 +75,9 @@ class Inbox:
         self.rtt_ns = array("q")
         self.rtt_count = 0
         self.rtt_seen = 0                # highest echo_seq already counted
+        key = getattr(robot, "key", None)
+        self.auth = A.Exchanges(key, robot.id, robot.session) if key is not None else None
+        self.noted = []                  # senders of another message version, logged once
 
     @property
     def lost(self):
@@ -109,12 +121,21 @@ class Inbox:
             m = P.decode(data)
         except P.ProtocolError as exc:
             self.counts[exc.fault] += 1
+            if exc.fault == "bad_version" and addr not in self.noted and len(self.noted) < 16:
+                self.noted.append(addr)              # said once per sender (of the first 16)
+                robot._log(f"refused a datagram from {addr[0]}:{addr[1]}: {exc}")
             return None
         if m.robot_id != robot.id:
             self.counts["foreign_id"] += 1
             return None
         if m.kind != P.COMMAND:
             self.counts["bad_kind"] += 1
+            return None
+        auth = self.auth
+        fault = auth.check(m, data) if auth is not None else \
+            ("bad_tag" if m.flags & P.AUTH else None)     # no key here to check it with
+        if fault is not None:
+            self.counts[fault] += 1
             return None
         running = robot.running
         if m.flags & P.HELLO:
@@ -124,7 +145,8 @@ class Inbox:
             self.hellos += 1
             self.hello = (m.session, m.t)
             self.peer = addr
-            robot._send_state(m.t if not running else robot._t(), 0)
+            robot._send_state(m.t if not running else robot._t(), 0,
+                              auth.answer(m) if auth is not None else None)
             return None
         if m.flags & P.END and not running and m.session != self.ended_session:
             self.counts["idle_end"] += 1                    # a run that never started here
@@ -151,6 +173,12 @@ class Inbox:
             return None
         return start
 
+    def end_session(self):
+        """The followed session ended (END taken): idle; its nonce exchange forgotten."""
+        self.ended_session, self.ctl_session = self.ctl_session, None
+        if self.auth is not None:
+            self.auth.forget()
+
     def _refuse(self, m, addr):
         """A datagram of another controller while ours is alive: counted, and the first one of
         each such session (of the last 16) logged."""
@@ -172,6 +200,8 @@ class Inbox:
         self.skipped += len(self.pending)
         self.pending.clear()
         self.ctl_session = m.session
+        if self.auth is not None:       # only this session's exchange verifies from now on
+            self.auth.follow(m)
         self.rtt_seen = 0
         self.track.classify(m.session, m.seq)
 

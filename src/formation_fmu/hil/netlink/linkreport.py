@@ -20,7 +20,7 @@ def report(link):
             "points": dict(zip(MODES, p.points)),
             "one_way_us": p.one_way_stats()})
     return {"hold_time": link.hold_time, "max_age": link.max_age, "step_size": link.h,
-            "delay_steps": link.d,
+            "delay_steps": link.d, "authenticated": link.key is not None,
             "points": link.k + 1, "points_missed_deadline": link.missed,
             "points_late": link.late, "max_lateness": link.max_lateness,
             "robots": robots, "latency": link.times.describe()}
@@ -29,7 +29,9 @@ def report(link):
 def format_report(r, n_robots):
     """A few lines for the terminal: faults and modes per robot, the step latency."""
     from .stats import format_us
-    lines = [f"  link: {n_robots} robot(s), delay {r['delay_steps']} step(s), hold time "
+    lines = [f"  link: {n_robots} robot(s), "
+             f"{'authenticated' if r.get('authenticated') else 'not authenticated (loopback)'}, "
+             f"delay {r['delay_steps']} step(s), hold time "
              f"{r['hold_time']:g} s, max age "
              f"{r['max_age']:g} s; points {r['points']}, went on at the deadline "
              f"{r['points_missed_deadline']}, late {r['points_late']} (max "

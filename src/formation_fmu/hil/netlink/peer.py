@@ -8,6 +8,7 @@ from collections import deque
 
 import numpy as np
 
+from . import auth as A
 from . import protocol as P
 from .plan import LinkError
 from .timing import udp_socket
@@ -22,9 +23,17 @@ MODES = ("connected", "holding", "safe_stop")
 #: Fault classes the controller side counts: each drops the datagram, and a datagram
 #: received is either accepted or in exactly one of them.  "lost" is no class of datagrams:
 #: the robot's sequence numbers that never arrived (the gaps, less the datagrams that
-#: arrived malformed, :data:`MALFORMED`: those are counted in their class).
-FAULTS = P.DECODE_FAULTS + ("foreign_source", "foreign_id", "duplicate", "out_of_order",
-                            "stale", "lost")
+#: arrived malformed, :data:`MALFORMED`: those are counted in their class).  With a key
+#: (:mod:`.auth`): ``unauthenticated`` (no AUTH flag), ``bad_tag`` (the tag does not verify
+#: under this exchange's key: a forgery, or an old session's datagram; also any tagged
+#: datagram to a controller side without a key).
+FAULTS = P.DECODE_FAULTS + ("foreign_source", "foreign_id", "unauthenticated", "bad_tag",
+                            "duplicate", "out_of_order", "stale", "lost")
+#: Session keys of robot sessions kept (verified ones; a restarted robot is a new one).
+RX_KEYS_MAX = 4
+#: [s] of wall time between HELLOs to a robot in safe stop on an authenticated link: a
+#: robot that restarted knows no session key until it answered one.
+HELLO_EVERY = 0.02
 #: The classes of a datagram that arrived from the robot's address but malformed.
 MALFORMED = P.DECODE_FAULTS + ("foreign_id",)
 #: Accepted states waiting for their point, at most (the oldest then goes: ``overflow``).
@@ -68,6 +77,11 @@ class Peer:
         self.one_way = Samples(2 * n_points + 1000)
         self.one_way_block = np.zeros(TIMING_BLOCK, np.int64)
         self.n_one_way = 0                    # in the block
+        self.key = None                       # the pre-shared key (the Link's), or None
+        self.nonce = 0                        # the controller's nonce (the Link's)
+        self.tx_key = None                    # K_s of the robot session followed
+        self.rx_keys = {}                     # (robot session, its nonce) -> K_s, verified
+        self.hello_wall = -1.0
 
     @property
     def lost(self):
@@ -120,6 +134,9 @@ class Peer:
             tau, mode, flags = (0.0, 0.0), "safe_stop", P.SAFE_STOP
         if mode != self.mode:
             self._transition(t, now, mode, hold_time, S0, echo)
+        if mode == "safe_stop" and self.key is not None and now - self.hello_wall >= HELLO_EVERY:
+            self.hello_wall = now                 # a restarted robot answers it (docs/hil.md)
+            self.send(P.HELLO, t, (0.0, 0.0), time.monotonic_ns())
         self.send(flags, t if tick_t is None else tick_t, tau, time.monotonic_ns())
         self.points[MODES.index(mode)] += 1
         return tau, mode
@@ -144,7 +161,8 @@ class Peer:
         used = self.used
         msg = P.encode(P.COMMAND, self.id, self.session, self.seq, now_ns, t, P.clip(tau),
                        echo_seq=used.seq if used else 0, echo_ns=used.sent_ns if used else 0,
-                       flags=kind_flags)
+                       flags=kind_flags, nonce=self.nonce,
+                       key=self.key if kind_flags & P.HELLO else self.tx_key)
         try:
             self.sock.sendto(msg, self.addr)
             self.sent += 1
@@ -189,6 +207,11 @@ class Peer:
         if m.kind != P.STATE:
             counts["bad_kind"] += 1
             return
+        key = None
+        if self.key is not None or m.flags & P.AUTH:
+            key = self._authentic(m, data)
+            if key is None:
+                return
         track = self.track
         if m.session != track.session and m.t < limit:
             counts["stale"] += 1         # an old session's leftover: not a restart
@@ -207,6 +230,8 @@ class Peer:
                 echo(f"link: robot {self.id} ({self.spec.component}) t = {t:.3f} s: new robot "
                      f"session {m.session:#010x} (the robot restarted)")
         self.accepted += 1
+        if key is not None:
+            self.tx_key = key                 # the commands go to this robot session
         self.state, self.state_rx_ns = m, rx
         queue = self.queue
         if len(queue) >= QUEUE_MAX:
@@ -214,6 +239,40 @@ class Peer:
             self.overflow += 1
         queue.append(m)
         self.one_way_ns(rx, m.sent_ns)     # both clocks < 2**63 (decode): fits in int64
+
+    def _authentic(self, m, data):
+        """K_s of the exchange state *m* (datagram *data*) verifies under, or None (counted:
+        ``unauthenticated``, ``bad_tag``)."""
+        if self.key is None or not m.flags & P.AUTH:
+            self.counts["bad_tag" if self.key is None else "unauthenticated"] += 1
+            return None
+        ident = (m.session, m.nonce)
+        key = self.rx_keys.get(ident)
+        if key is None:
+            key = A.session_key(self.key, self.id, self.session, self.nonce, m.session, m.nonce)
+        if not A.verify(key, data):
+            self.counts["bad_tag"] += 1
+            return None
+        if ident not in self.rx_keys:
+            if len(self.rx_keys) >= RX_KEYS_MAX:
+                del self.rx_keys[next(iter(self.rx_keys))]
+            self.rx_keys[ident] = key
+        return key
+
+    def why_silent(self):
+        """What this robot's datagrams said that was wrong, for a connect error ('' if none)."""
+        c = self.counts
+        if c["bad_version"]:
+            return (f" (it sent {c['bad_version']} datagram(s) of another message version; this "
+                    f"side speaks version {P.VERSION})")
+        if c["unauthenticated"]:
+            return " (it answered without authentication: start it with --key FILE)"
+        if c["bad_tag"]:
+            return (" (its answers' tags do not verify: another key" +
+                    (", or it has one and this side not: --key FILE" if self.key is None else "")
+                    + ")")
+        return ""
+
 
 def connect(peers, t0, timeout, drain):
     """HELLO every peer (every 20 ms, simulated time *t0*) until each answered with a valid
@@ -226,9 +285,13 @@ def connect(peers, t0, timeout, drain):
     while waiting:
         now = clock()
         if now >= end:
-            names = ", ".join(f"robot {p.id} at {p.spec.url}" for p in waiting)
+            names = ", ".join(f"robot {p.id} at {p.spec.url}{p.why_silent()}" for p in waiting)
+            keyed = peers[0].key is not None
             raise LinkError(f"no answer within {timeout:g} s from {names} "
-                            "(is `formation hil robot` running there?)")
+                            "(is `formation hil robot` running there"
+                            + (", with the same --key?)" if keyed else
+                               ", without --key? a robot with a key answers only an "
+                               "authenticated controller)"))
         if now >= next_hello:
             for p in waiting:
                 p.send(P.HELLO, t0, (0.0, 0.0), time.monotonic_ns())

@@ -6,7 +6,7 @@ Two kinds of message cross the link, one per datagram, every field little-endian
 offset      size   type   field         meaning
 ==========  =====  =====  ============  =================================================
 0           4      bytes  magic         ``b"FMNL"``
-4           1      u8     version       :data:`VERSION` (1)
+4           1      u8     version       :data:`VERSION` (2; 1 had no nonce and no tag)
 5           1      u8     kind          1 state (robot -> controller), 2 command (controller -> robot)
 6           2      u16    robot_id      the robot (1 .. 65535)
 8           4      u32    session       sender's session: random, fixed for one sender process
@@ -17,17 +17,20 @@ offset      size   type   field         meaning
 30          2      u16    count         number of values: 7 (state), 2 (command)
 32          8      u64    echo_ns       that message's ``sent_ns``, as received [ns]
 40          8      f64    t             simulation time the values refer to [s]
-48          8 x n  f64    values        state: x [m], y [m], theta [rad], v [m/s], omega [rad/s],
+48          8      u64    nonce         the sender's nonce of the session (:mod:`.auth`)
+56          8 x n  f64    values        state: x [m], y [m], theta [rad], v [m/s], omega [rad/s],
                                         v_dot [m/s2], omega_dot [rad/s2];
                                         command: tau_l [N.m], tau_r [N.m]
-48 + 8n     4      u32    crc           CRC-32 (zlib, IEEE 802.3) of bytes 0 .. 47 + 8n
+56 + 8n     4      u32    crc           CRC-32 (zlib, IEEE 802.3) of bytes 0 .. 55 + 8n
+60 + 8n     16     bytes  tag           flag AUTH: HMAC-SHA256 of bytes 0 .. 59 + 8n, its first
+                                        16 bytes (:mod:`.auth`); else 16 zero bytes
 ==========  =====  =====  ============  =================================================
 
-A state is 108 bytes, a command 68.  :func:`decode` checks, in this order:
+A state is 132 bytes, a command 92.  :func:`decode` checks, in this order:
 length >= 4 and magic, version, kind and count, exact length, CRC, finite
 values, then every field's range (:data:`RANGES`: ``robot_id``, ``session`` and
 ``seq`` not 0, ``sent_ns`` and ``echo_ns`` below 2**63, only the kind's flag bits,
-``|t|`` and every ``|value|`` at most 1e9); each failure is a :class:`ProtocolError`
+``|t|`` and every ``|value|`` at most 1e9, a tag of zeros without AUTH); each failure is a :class:`ProtocolError`
 whose ``fault`` names the class counted by both sides (:data:`DECODE_FAULTS`).  A message
 that decodes has every field in range: a receiver may subtract two clocks (ns) in a
 signed 64-bit integer, and no value is beyond 1e9.  :func:`encode` refuses what
@@ -37,12 +40,13 @@ Examples
 --------
 >>> m = encode(COMMAND, robot_id=1, session=7, seq=1, sent_ns=5, t=0.0, values=(0.5, -0.5))
 >>> len(m), decode(m).values
-(68, (0.5, -0.5))
+(92, (0.5, -0.5))
 >>> decode(m[:40])
 Traceback (most recent call last):
 ...
-formation_fmu.hil.netlink.protocol.ProtocolError: truncated: 40 bytes, a command is 68
+formation_fmu.hil.netlink.protocol.ProtocolError: truncated: 40 bytes, a command is 92
 """
+import hmac
 import math
 import struct
 import zlib
@@ -51,7 +55,7 @@ from typing import NamedTuple, Tuple
 from ...errors import InputError
 
 MAGIC = b"FMNL"
-VERSION = 1
+VERSION = 2
 STATE, COMMAND = 1, 2
 #: Values of each kind, in message order, with their units.
 VALUES = {STATE: (("x", "m"), ("y", "m"), ("theta", "rad"), ("v", "m/s"), ("omega", "rad/s"),
@@ -62,11 +66,15 @@ KIND_NAMES = {STATE: "state", COMMAND: "command"}
 #: Flag bits.  Command: HELLO asks the robot for its state without starting it,
 #: SAFE_STOP marks the zero torque of the controller's safe stop, END ends the
 #: run (the robot applies zero torque).  State: TIMEOUT says the robot applies
-#: zero torque because no command arrived within its own timeout.
-HELLO, SAFE_STOP, END, TIMEOUT = 1, 2, 4, 8
-FLAGS = {"hello": HELLO, "safe_stop": SAFE_STOP, "end": END, "timeout": TIMEOUT}
+#: zero torque because no command arrived within its own timeout.  Both: AUTH says
+#: the datagram carries a tag (:mod:`.auth`).
+HELLO, SAFE_STOP, END, TIMEOUT, AUTH = 1, 2, 4, 8, 16
+FLAGS = {"hello": HELLO, "safe_stop": SAFE_STOP, "end": END, "timeout": TIMEOUT, "auth": AUTH}
 #: The flag bits each kind may carry (a state flags END once the robot took the END).
-KIND_FLAGS = {STATE: TIMEOUT | END, COMMAND: HELLO | SAFE_STOP | END}
+KIND_FLAGS = {STATE: TIMEOUT | END | AUTH, COMMAND: HELLO | SAFE_STOP | END | AUTH}
+#: [bytes] the tag at the end of every datagram (zeros without AUTH).
+TAG_SIZE = 16
+_NO_TAG = bytes(TAG_SIZE)
 #: The largest clock value [ns] of ``sent_ns`` and ``echo_ns``: a signed 64-bit integer's,
 #: so a difference of two fits in one (CLOCK_MONOTONIC reaches it after 292 years).
 MAX_NS = (1 << 63) - 1
@@ -75,13 +83,14 @@ MAX_VALUE = 1e9
 #: Every integer and float field's range as :func:`decode` checks it (docs/hil.md).
 RANGES = {"robot_id": (1, 65535), "session": (1, 2**32 - 1), "seq": (1, 2**32 - 1),
           "sent_ns": (0, MAX_NS), "echo_seq": (0, 2**32 - 1), "echo_ns": (0, MAX_NS),
-          "t": (-MAX_VALUE, MAX_VALUE), "values": (-MAX_VALUE, MAX_VALUE)}
+          "t": (-MAX_VALUE, MAX_VALUE), "nonce": (0, 2**64 - 1),
+          "values": (-MAX_VALUE, MAX_VALUE)}
 
-HEADER = struct.Struct("<4sBBHIIQIHHQd")
+HEADER = struct.Struct("<4sBBHIIQIHHQdQ")
 CRC = struct.Struct("<I")
 _BODY = {k: struct.Struct(HEADER.format + "%dd" % len(v)) for k, v in VALUES.items()}
 #: Datagram size of each kind [bytes].
-SIZE = {k: s.size + CRC.size for k, s in _BODY.items()}
+SIZE = {k: s.size + CRC.size + TAG_SIZE for k, s in _BODY.items()}
 #: Receive buffer: larger than any valid message, so an oversized one is seen as such.
 MAX_DATAGRAM = 2048
 #: Fault classes found by :func:`decode`.
@@ -109,12 +118,17 @@ class Message(NamedTuple):
     echo_ns: int
     t: float
     values: Tuple[float, ...]
+    nonce: int = 0
+    tag: bytes = _NO_TAG
 
 
 def encode(kind, robot_id, session, seq, sent_ns, t, values, echo_seq=0, echo_ns=0, flags=0,
-           check=True):
-    """One datagram of *kind* (:data:`STATE` or :data:`COMMAND`), CRC appended (*check*
+           check=True, nonce=0, key=None, tag=None):
+    """One datagram of *kind* (:data:`STATE` or :data:`COMMAND`), CRC and tag appended (*check*
     False: without the range checks, for a test's or a fuzzer's bad message).
+
+    With *key* (bytes) the flag AUTH is set and the tag is :func:`sign` under it; *tag*
+    (16 bytes) writes that tag as it is (a test's forgery); else the tag is zeros.
 
     Raises
     ------
@@ -122,25 +136,41 @@ def encode(kind, robot_id, session, seq, sent_ns, t, values, echo_seq=0, echo_ns
         a field beyond its type (e.g. ``robot_id`` > 65535, a negative ``seq``).
     ValueError
         the wrong number of values for *kind*; a field out of its range (:data:`RANGES`),
-        a flag the kind does not have, a value not finite.
+        a flag the kind does not have, a value not finite; AUTH without a key or tag.
     """
     body = _BODY[kind]
     if len(values) != len(VALUES[kind]):
         raise ValueError(f"a {KIND_NAMES[kind]} carries {len(VALUES[kind])} values, "
                          f"got {len(values)}")
+    if key is not None:
+        flags |= AUTH
+    elif check and flags & AUTH and tag is None:
+        raise ValueError(f"{KIND_NAMES[kind]}: flag AUTH without a key")
     bad = check and _out_of_range(kind, robot_id, session, seq, sent_ns, echo_seq, flags,
                                   echo_ns, t, values)
     if bad:
         raise ValueError(f"{KIND_NAMES[kind]}: {bad}")
     buf = bytearray(SIZE[kind])
     body.pack_into(buf, 0, MAGIC, VERSION, kind, robot_id, session, seq, sent_ns, echo_seq,
-                   flags, len(values), echo_ns, t, *values)
+                   flags, len(values), echo_ns, t, nonce, *values)
+    end = body.size + CRC.size
     CRC.pack_into(buf, body.size, zlib.crc32(memoryview(buf)[:body.size]))
+    if key is not None:
+        buf[end:] = sign(key, memoryview(buf)[:end])
+    elif tag is not None:
+        buf[end:] = tag
     return bytes(buf)
 
 
+def sign(key, data):
+    """The tag of *data* (bytes-like: a datagram up to its tag) under *key*: the first
+    :data:`TAG_SIZE` bytes of HMAC-SHA256 (:mod:`.auth`)."""
+    return hmac.digest(key, data, "sha256")[:TAG_SIZE]
+
+
 def decode(data):
-    """The :class:`Message` in *data* (bytes-like), or :class:`ProtocolError` naming the fault."""
+    """The :class:`Message` in *data* (bytes-like), or :class:`ProtocolError` naming the fault.
+    The tag is not checked here (that needs the key: :func:`.auth.verify`)."""
     n = len(data)
     if n < 4:
         raise ProtocolError("truncated", f"{n} bytes, shorter than the magic number")
@@ -149,7 +179,9 @@ def decode(data):
     if n < 6:
         raise ProtocolError("truncated", f"{n} bytes, shorter than the header")
     if data[4] != VERSION:
-        raise ProtocolError("bad_version", f"version {data[4]}, this side speaks {VERSION}")
+        raise ProtocolError("bad_version", f"message version {data[4]}, this side speaks "
+                            f"version {VERSION}" + (" (version 1: no authentication; update "
+                                                    "that side)" if data[4] == 1 else ""))
     kind = data[5]
     if kind not in _BODY:
         raise ProtocolError("bad_kind", f"kind {kind} unknown (1 state, 2 command)")
@@ -166,17 +198,19 @@ def decode(data):
     if fields[9] != len(VALUES[kind]):
         raise ProtocolError("bad_kind", f"count {fields[9]} for a {KIND_NAMES[kind]} "
                             f"(expected {len(VALUES[kind])})")
-    values = fields[12:]
+    values = fields[13:]
     if not all(map(math.isfinite, values)) or not math.isfinite(fields[11]):
         raise ProtocolError("non_finite", f"t = {fields[11]!r}, values {values!r}")
+    tag = bytes(data[size - TAG_SIZE:])
     if not (fields[3] and fields[4] and fields[5] and (fields[6] | fields[10]) <= MAX_NS
             and not fields[8] & ~KIND_FLAGS[kind] and abs(fields[11]) <= MAX_VALUE
-            and max(map(abs, values)) <= MAX_VALUE):         # in one test when all is well
+            and max(map(abs, values)) <= MAX_VALUE             # in one test when all is well
+            and (fields[8] & AUTH or tag == _NO_TAG)):
         raise ProtocolError("out_of_range", _out_of_range(
             kind, fields[3], fields[4], fields[5], fields[6], fields[7], fields[8], fields[10],
-            fields[11], values))
+            fields[11], values) or "a tag without the flag AUTH (16 zero bytes expected)")
     return Message(kind, fields[3], fields[4], fields[5], fields[6], fields[7], fields[8],
-                   fields[10], fields[11], values)
+                   fields[10], fields[11], values, fields[12], tag)
 
 
 def clip(values):

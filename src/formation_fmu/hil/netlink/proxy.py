@@ -312,12 +312,13 @@ class FaultProxy:
                 g[0] ^= 0x01
             return bytes(g)
         elif kind == "corrupt":
-            i = rng.randint(P.HEADER.size, len(b) - P.CRC.size - 1)
+            i = rng.randint(P.HEADER.size, len(b) - P.CRC.size - P.TAG_SIZE - 1)   # a value
             b[i] ^= 1 << rng.randint(0, 7)
         elif kind == "foreign_id":
             rid = int.from_bytes(b[6:8], "little") % 65535 + 1
             b[6:8] = rid.to_bytes(2, "little")
-            b[-4:] = P.CRC.pack(zlib.crc32(bytes(b[:-4])))
+            crc = len(b) - P.TAG_SIZE - P.CRC.size       # a valid CRC (a tag no longer fits)
+            b[crc:crc + P.CRC.size] = P.CRC.pack(zlib.crc32(bytes(b[:crc])))
         return bytes(b)
 
     def _send(self, name, sock, data, addr):

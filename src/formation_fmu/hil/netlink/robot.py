@@ -45,6 +45,7 @@ from . import protocol as P
 from .inbox import SO_TIMESTAMPNS, Inbox, age_ns as _age_ns  # noqa: F401 (their old place)
 from .plant import FmuPlant  # noqa: F401 (its old place)
 from .peer import TRANSITIONS_KEPT
+from .auth import check_key
 from .timing import new_session, quiet_gc, udp_socket
 
 #: [N.m] the default torque limit of a robot: over 4 times the largest torque of the paper's
@@ -74,10 +75,13 @@ class RobotSide:
         ``select`` (0 .. h/2; bounded: at most *spin* per tick).
     torque_limit : float
         [N.m] the largest torque applied (> 0, finite; default :data:`TORQUE_LIMIT`).
+    key : bytes, optional
+        The pre-shared key (:func:`.auth.load_key`): every datagram authenticated
+        (:mod:`.auth`; required beyond the loopback, docs/hil.md).
     """
 
     def __init__(self, robot_id, plant, bind=("127.0.0.1", 0), step_size=1e-3, timeout=0.05,
-                 echo=print, spin=0.0, torque_limit=TORQUE_LIMIT):
+                 echo=print, spin=0.0, torque_limit=TORQUE_LIMIT, key=None):
         if not 1 <= robot_id <= 65535:
             raise ValueError(f"robot id {robot_id!r} must be in 1 .. 65535")
         for name, v in (("step size", step_size), ("timeout", timeout),
@@ -92,6 +96,8 @@ class RobotSide:
         self.spin, self.torque_limit = float(spin), float(torque_limit)
         self.id, self.plant, self.h, self.timeout = robot_id, plant, step_size, timeout
         self.echo = echo
+        check_key(key, [bind[0]])
+        self.key = key
         self.sock = udp_socket(bind)
         self.address = self.sock.getsockname()
         try:                             # the kernel stamps each datagram's arrival
@@ -119,13 +125,19 @@ class RobotSide:
         self.inbox = Inbox(self)
 
     # -- messages ---------------------------------------------------------------------
-    def _send_state(self, t, flags):
+    def _send_state(self, t, flags, handshake=None):
+        """A state at *t*; with a key tagged under *handshake* (a HELLO's answer) or the
+        followed session's ``(nonce, K_s)``."""
+        hs = handshake or (self.inbox.auth.current if self.key is not None else None)
+        if self.key is not None and hs is None:
+            return                       # no session to tag it for (never while running)
         self.seq += 1
         pending = self.inbox.pending
         cmd = pending[-1] if pending else self.cmd
         msg = P.encode(P.STATE, self.id, self.session, self.seq, time.monotonic_ns(), t,
                        P.clip(self.plant.state()), echo_seq=cmd.seq if cmd else 0,
-                       echo_ns=cmd.sent_ns if cmd else 0, flags=flags)
+                       echo_ns=cmd.sent_ns if cmd else 0, flags=flags,
+                       nonce=hs[0] if hs else 0, key=hs[1] if hs else None)
         try:
             self.sock.sendto(msg, self.inbox.peer)
             self.sent += 1
@@ -237,7 +249,7 @@ class RobotSide:
                 return False
             if inbox.ended:
                 self.running = False        # idle: wait for the next controller
-                inbox.ended_session, inbox.ctl_session = inbox.ctl_session, None
+                inbox.end_session()
         return True
 
     def _due_command(self, t):
@@ -285,22 +297,26 @@ class RobotSide:
 
     def report(self):
         """Counts, transitions, round-trip statistics and tick lateness, as plain data."""
-        from .stats import describe_ns
-        inbox = self.inbox
-        return {"robot_id": self.id, "address": f"udp://{self.address[0]}:{self.address[1]}",
-                "session": self.session, "start_delay": self.start_delay, "ticks": self.ticks,
-                "ticks_late": self.late, "ticks_held": self.ticks_held,
-                "commands_late": self.commands_late, "torque_limit": self.torque_limit,
-                "max_lateness": self.max_lateness, **inbox.report(), "sent": self.sent,
-                "send_errors": self.send_errors,
-                "seq_sent": self.seq,
-                "transitions": self.transitions + list(self.last_transitions),
-                "transitions_count": self.n_transitions,
-                "round_trip": describe_ns(inbox.rtt_ns, inbox.rtt_count)}
+        return report(self)
 
     def write_trace(self, path):
         """CSV of every tick kept: t [s], tau_l, tau_r [N.m] applied, command seq, flags."""
         write_trace(self.trace, path)
+
+def report(robot):
+    """:meth:`RobotSide.report` of *robot*."""
+    from .stats import describe_ns
+    r, inbox = robot, robot.inbox
+    return {"robot_id": r.id, "address": f"udp://{r.address[0]}:{r.address[1]}",
+            "session": r.session, "authenticated": r.key is not None,
+            "start_delay": r.start_delay, "ticks": r.ticks, "ticks_late": r.late,
+            "ticks_held": r.ticks_held, "commands_late": r.commands_late,
+            "torque_limit": r.torque_limit, "max_lateness": r.max_lateness, **inbox.report(),
+            "sent": r.sent, "send_errors": r.send_errors, "seq_sent": r.seq,
+            "transitions": r.transitions + list(r.last_transitions),
+            "transitions_count": r.n_transitions,
+            "round_trip": describe_ns(inbox.rtt_ns, inbox.rtt_count)}
+
 
 def dump(report, path):
     """Write a report (plain data) as JSON."""
