@@ -222,28 +222,44 @@ def _same_rows(a, b):
 @pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
 def test_paper_system_on_fmi3_is_the_fmi2_native_run_bit_for_bit(fmi3_build, paper_native_ssp,
                                                                   algorithm):
-    """paper-fmi3.ssp (the paper's SSD and .ssv files, FMI 3.0 FMUs) through the runner: every
-    column of every row of the 20 s run the same double as paper-native.ssp's."""
+    """paper-fmi3.ssp (the paper's SSD and .ssv files, FMI 3.0 FMUs) through the runner, in
+    the compiled loop (its FMI 3.0 adapters) and the Python loop: every column of every row
+    of the 20 s run the same double as paper-native.ssp's."""
     from formation_fmu.cosim import simulate
-    lines = []
-    fmi3 = simulate(str(fmi3_build[1] / "paper-fmi3.ssp"), algorithm=algorithm, echo=lines.append)
     fmi2 = simulate(str(paper_native_ssp), algorithm=algorithm)
-    assert fmi3.shape == (20001,) and fmi3["time"][-1] == 20.0
-    _same_rows(fmi3, fmi2)
-    assert any("FMI 3.0 FMUs step in the Python loop" in line for line in lines)
+    for loop in ("compiled", "python"):
+        lines = []
+        fmi3 = simulate(str(fmi3_build[1] / "paper-fmi3.ssp"), algorithm=algorithm, loop=loop,
+                        echo=lines.append)
+        assert fmi3.shape == (20001,) and fmi3["time"][-1] == 20.0
+        _same_rows(fmi3, fmi2)
+        assert not any("notice" in line for line in lines), lines
 
 
 def test_fmi3_run_equals_fmi2_run_in_both_loops(fmi3_build, paper_native_ssp):
-    """2 s of the paper system: FMI 3.0 (Python loop, its only one) = FMI 2.0 compiled and
-    Python loops, bit for bit; parameters set by the run reach the FMI 3.0 FMUs."""
+    """2 s of the paper system: FMI 3.0 = FMI 2.0, compiled and Python loops each, bit for
+    bit; parameters set by the run reach the FMI 3.0 FMUs."""
     from formation_fmu.cosim import simulate
     ssp = str(fmi3_build[1] / "paper-fmi3.ssp")
     change = {"follower1.f_m1": 0.0, "controller2.k1": 3.0}
-    fmi3 = simulate(ssp, stop_time=2.0, parameters=change)
-    for loop in ("python", "auto"):
-        _same_rows(fmi3, simulate(str(paper_native_ssp), stop_time=2.0, parameters=change,
-                                  loop=loop))
-    assert not np.array_equal(fmi3, simulate(ssp, stop_time=2.0))
+    for loop in ("python", "compiled"):
+        _same_rows(simulate(ssp, stop_time=2.0, parameters=change, loop=loop),
+                   simulate(str(paper_native_ssp), stop_time=2.0, parameters=change, loop=loop))
+    assert not np.array_equal(simulate(ssp, stop_time=2.0, parameters=change),
+                              simulate(ssp, stop_time=2.0))
+
+
+def test_an_extension_without_the_fmi3_adapters_steps_fmi3_in_python(fmi3_build, monkeypatch):
+    """A _steploop built before the adapters: FMI 3.0 runs step in the Python loop, one notice."""
+    from formation_fmu.cosim import compiled, simulate
+    fns, why = compiled._functions()
+    monkeypatch.setattr(compiled, "_functions", lambda: ({**fns, "fmi3": None}, why))
+    lines = []
+    ssp = str(fmi3_build[1] / "paper-fmi3.ssp")
+    rows = simulate(ssp, stop_time=0.5, echo=lines.append)
+    assert "notice: FMI 3.0 FMUs step in the Python loop" in "".join(lines)
+    monkeypatch.undo()
+    _same_rows(rows, simulate(ssp, stop_time=0.5, loop="python"))
 
 
 def test_fmi3_failure_names_the_fmi3_function(fmi3_build):

@@ -12,11 +12,14 @@
  * multiply-add, so every time is the same double).
  *
  * The module's Python content is the two function addresses (and the layout version), so that
- * `import formation_fmu.cosim._steploop` says whether the compiled loop was built, and
- * format_csv, the CSV writer's formatter (formation_fmu/cosim/sinks.py).
+ * `import formation_fmu.cosim._steploop` says whether the compiled loop was built, the
+ * addresses of the two FMI 3.0 adapters (fmi3_xfer, fmi3_dostep: a module built before them
+ * has none, and FMI 3.0 runs then step in the Python loop), and format_csv, the CSV writer's
+ * formatter (formation_fmu/cosim/sinks.py).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <math.h>
@@ -29,6 +32,34 @@
 
 typedef int (*fl_dostep_fn)(void *c, double t, double h, int no_prior);
 typedef int (*fl_xfer_fn)(void *c, const unsigned int *vr, size_t n, void *values);
+
+/* An FMI 3.0 instance's call made in the FMI 2.0 shape the loop calls (formation_fmu.cosim.fmi3):
+ * the call's fn is fl_fmi3_xfer or fl_fmi3_dostep, its c an fl_fmi3 (the fmi3 function, the
+ * instance).  fmi3Get/SetFloat64 and Int32 take nValues (= nvr: scalars) after the values,
+ * fmi3DoStep four out-flags (fmi3Boolean is C's bool); the statuses are numbered alike. */
+typedef struct {
+    void *fn;
+    void *instance;
+} fl_fmi3;
+typedef int (*fl_fmi3_xfer_fn)(void *c, const unsigned int *vr, size_t nvr, void *values,
+                               size_t n_values);
+typedef int (*fl_fmi3_dostep_fn)(void *c, double t, double h, bool no_prior, bool *event,
+                                 bool *terminate, bool *early_return, double *last_time);
+
+static int fl_fmi3_xfer(void *c, const unsigned int *vr, size_t n, void *values)
+{
+    const fl_fmi3 *f = (const fl_fmi3 *)c;
+    return ((fl_fmi3_xfer_fn)f->fn)(f->instance, vr, n, values, n);
+}
+
+static int fl_fmi3_dostep(void *c, double t, double h, int no_prior)
+{
+    const fl_fmi3 *f = (const fl_fmi3 *)c;
+    bool event = false, terminate = false, early_return = false;
+    double last_time = t;
+    return ((fl_fmi3_dostep_fn)f->fn)(f->instance, t, h, no_prior != 0, &event, &terminate,
+                                      &early_return, &last_time);
+}
 
 /* One FMI call: fn(c, vr, n, buf), or fn(c, t, h, 1) for doStep (vr, n, buf unused). */
 typedef struct {
@@ -387,6 +418,8 @@ PyMODINIT_FUNC PyInit__steploop(void)
         return NULL;
     if (PyModule_AddObject(m, "jacobi", PyLong_FromVoidPtr((void *)&fl_jacobi)) < 0 ||
         PyModule_AddObject(m, "gauss_seidel", PyLong_FromVoidPtr((void *)&fl_gauss_seidel)) < 0 ||
+        PyModule_AddObject(m, "fmi3_xfer", PyLong_FromVoidPtr((void *)&fl_fmi3_xfer)) < 0 ||
+        PyModule_AddObject(m, "fmi3_dostep", PyLong_FromVoidPtr((void *)&fl_fmi3_dostep)) < 0 ||
         PyModule_AddIntConstant(m, "LAYOUT", FL_LAYOUT) < 0) {
         Py_DECREF(m);
         return NULL;

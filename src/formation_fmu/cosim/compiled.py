@@ -23,8 +23,9 @@ environment variable ``FORMATION_LOOP``, else ``"auto"``):
     the Python loop (the reference the compiled loop is tested against).
 
 A run with real-time pacing or an ``on_step`` hook steps in Python (the hook
-and the pacer act at every communication point), and so does a run with an FMI 3.0 FMU
-(a notice in the summary; :mod:`formation_fmu.cosim.fmi3`).
+and the pacer act at every communication point).  An FMI 3.0 FMU's calls go through two
+small C adapters of the loop (``fl_fmi3_xfer``, ``fl_fmi3_dostep``: the FMI 3.0 signatures
+behind the FMI 2.0 shape the loop calls, :mod:`formation_fmu.cosim.fmi3`).
 """
 import ctypes
 import importlib
@@ -45,6 +46,11 @@ _LAYOUT = 1
 class _Call(ctypes.Structure):
     _fields_ = [("fn", ctypes.c_void_p), ("c", ctypes.c_void_p), ("vr", ctypes.c_void_p),
                 ("n", ctypes.c_size_t), ("buf", ctypes.c_void_p)]
+
+
+class _Fmi3(ctypes.Structure):
+    """_steploop.c's fl_fmi3: an FMI 3.0 function and the instance it is called on."""
+    _fields_ = [("fn", ctypes.c_void_p), ("instance", ctypes.c_void_p)]
 
 
 class _Prop(ctypes.Structure):
@@ -89,8 +95,10 @@ def _functions():
     if getattr(_steploop, "LAYOUT", None) != _LAYOUT:
         return None, "formation_fmu.cosim._steploop is from another version; reinstall"
     proto = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(_Run), ctypes.c_int64, ctypes.c_int64)
+    fmi3 = getattr(_steploop, "fmi3_xfer", None), getattr(_steploop, "fmi3_dostep", None)
     return {"jacobi": proto(_steploop.jacobi),
-            "gauss-seidel": proto(_steploop.gauss_seidel)}, None
+            "gauss-seidel": proto(_steploop.gauss_seidel),
+            "fmi3": fmi3 if None not in fmi3 else None}, None
 
 
 def available():
@@ -122,13 +130,13 @@ def make_stepper(run, loop):
     python = STEPPERS[run.sim.algorithm](run)
     if loop == "python" or run.hil is not None:
         return python, None
-    if any(inst.fmi3 for inst in run.sim.instances):
-        return python, ("FMI 3.0 FMUs step in the Python loop (the compiled loop calls FMI 2.0 "
-                        "functions)")
     fns, why = _functions()
     if fns is None:
         return python, f"compiled stepping loop not available, the Python loop runs: {why}"
-    return CompiledStepper(python, fns[run.sim.algorithm]), None
+    if fns["fmi3"] is None and any(inst.fmi3 for inst in run.sim.instances):
+        return python, ("FMI 3.0 FMUs step in the Python loop: formation_fmu.cosim._steploop "
+                        "was built before its FMI 3.0 adapters; reinstall (pip install -e .)")
+    return CompiledStepper(python, fns[run.sim.algorithm], fns["fmi3"]), None
 
 
 def _addr(obj):
@@ -148,10 +156,13 @@ class CompiledStepper:
         A :class:`JacobiStepper` or :class:`GaussSeidelStepper`, prepared for its run.
     fn : ctypes function
         ``fl_jacobi`` or ``fl_gauss_seidel``.
+    fmi3 : (int, int) or None
+        The addresses of ``fl_fmi3_xfer`` and ``fl_fmi3_dostep``: an FMI 3.0 instance's calls
+        go through them (None: the run has no FMI 3.0 FMU).
     """
 
-    def __init__(self, python, fn):
-        self.python, self.fn = python, fn
+    def __init__(self, python, fn, fmi3=None):
+        self.python, self.fn, self.fmi3 = python, fn, fmi3
         run = self.run = python.run
         ex, rows = run.exchange, run.rows
         t0, h, every, last, stop = python.grid
@@ -180,8 +191,8 @@ class CompiledStepper:
         r = self.r = _Run(
             t0=t0, h=h, stop=stop, every=every, last=last, passes=run.sim.passes,
             simple=1 if run.sim.passes == 1 else 0,
-            n_inst=len(dosteps), dosteps=self._calls([(_addr(f), _addr(c), None, 0, None)
-                                                      for f, c, _ in dosteps]),
+            n_inst=len(dosteps), dosteps=self._calls([(*self._target(f, c, inst, "fmi2DoStep"),
+                                                       None, 0, None) for f, c, inst in dosteps]),
             gets=self._calls(self._xfer(gets)), n_gets=len(gets),
             sets=self._calls(self._xfer(sets)), n_sets=len(sets),
             props=self._hold(_array(_Prop, [self._prop(p) for p in props])),
@@ -199,10 +210,19 @@ class CompiledStepper:
     def _calls(self, items):
         return self._hold(_array(_Call, [_Call(*x) for x in items]))
 
-    @staticmethod
-    def _xfer(calls):
-        return [(_addr(fn), _addr(c), ctypes.addressof(vr), n, _addr(ptr))
-                for fn, c, vr, n, ptr, _, _ in calls]
+    def _target(self, fn, c, inst, fname):
+        """``(function address, first argument)`` of one call: an FMI 2.0 instance's raw
+        function on its component; an FMI 3.0 instance's fmi3 function through the C adapter
+        (:mod:`formation_fmu.cosim.fmi3`)."""
+        if not inst.fmi3:
+            return _addr(fn), _addr(c)
+        from .fmi3 import NAMES
+        pair = self._hold(_Fmi3(_addr(inst.slave._functions[NAMES[fname]]), _addr(c)))
+        return self.fmi3[fname == "fmi2DoStep"], ctypes.addressof(pair)
+
+    def _xfer(self, calls):
+        return [(*self._target(fn, c, inst, fname), ctypes.addressof(vr), n, _addr(ptr))
+                for fn, c, vr, n, ptr, inst, fname in calls]
 
     def _prop(self, prop):
         src, idx, dst = prop

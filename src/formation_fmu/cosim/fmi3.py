@@ -17,8 +17,8 @@ The runner (exchange buffers, steppers, initialization, reuse) speaks FMI 2.0: t
 * :data:`NAMES` gives the fmi3 name of each, for the messages.
 
 The status numbers of the two standards are the same (ok ... fatal; FMI 3.0 has no
-pending).  FMI 3.0 FMUs step in the Python loop: the compiled loop calls FMI 2.0
-signatures (:mod:`formation_fmu.cosim.compiled`).
+pending).  The compiled loop does the same in C (``_steploop.c``'s ``fl_fmi3_xfer`` and
+``fl_fmi3_dostep`` over the raw fmi3 functions, :mod:`formation_fmu.cosim.compiled`).
 """
 import ctypes
 from ctypes import byref
