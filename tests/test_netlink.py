@@ -291,6 +291,22 @@ def test_a_link_run_with_delay_d_is_the_offline_run_with_a_transport_delay(paper
         "follower1_delay", "follower2_delay"}
 
 
+def test_an_authenticated_link_through_an_emulated_wifi_keeps_the_rules(paper_ssp, tmp_path):
+    """compare() through a wifi proxy per robot (3 +- 2 ms, 1 % loss), both sides with a key,
+    d = 25: the link's rules hold point by point, nothing but the network's faults counted (no
+    datagram failed the authentication), the figures' summary says authenticated."""
+    from formation_fmu.hil.netlink.auth import keygen
+    from formation_fmu.hil.netlink.compare import compare
+    key = keygen(tmp_path / "k.key")
+    offline, hil, link, s = compare(paper_ssp, 1.0, work=tmp_path, delay_steps=25,
+                                    offline_path=None, profile="wifi", key_file=key)
+    assert s["authenticated"] and s["profile"] == "wifi" and link.report()["authenticated"]
+    _check_rules(hil, link)
+    for rb in link.report()["robots"]:
+        assert rb["faults"]["bad_tag"] == rb["faults"]["unauthenticated"] == 0, rb["faults"]
+        assert rb["accepted"] > 0
+
+
 def test_a_run_whose_robot_was_stopped_exits_3_naming_it(paper_ssp, tmp_path):
     """A proxy silent from 0.1 to 0.9 s of a 1 s run: robot 1 in safe stop most of the run;
     formation run --robots writes its files and exits 3 with one line naming robot 1 and

@@ -65,8 +65,12 @@ def on_robot_time(hil, link, follower):
 
 def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_age=0.002,
             work=None, rt_priority=None, cpu_controller=None, cpu_robots=None, spin=0.0,
-            delay_steps=1, offline_path=None):
+            delay_steps=1, offline_path=None, profile=None, key_file=None):
     """Run offline and through the link; return ``(offline, hil, link, summary dict)``.
+
+    *profile*: a proxy per robot with that emulated network (``formation hil proxy
+    --profile``, seeded; *loss* then adds to it); *key_file*: both sides authenticated
+    with that key (``--key``).
 
     *delay_steps*: the link's sample delay d; *offline_path*: the system run offline
     (default *system_path*; for d > 1 the system with a TransportDelay of d - 1 steps,
@@ -81,6 +85,7 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
 
     from ...cosim import Simulation
     from ..realtime import RealTime
+    from .auth import load_key
     from ...ssp.reader import read_system
     system = read_system(system_path)
     sim = Simulation(read_system(offline_path) if offline_path else system, stop_time=stop_time)
@@ -94,13 +99,15 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
         spun = rt + (["--spin", str(spin)] if spin else [])                # the robots only
         opts = (lambda i: ["--trace", str(work / f"robot{i}.csv"), *spun]) if work else \
             (lambda i: spun)
-        robots = [launch.robot(system_path, i, *opts(i)) for i in range(1, n + 1)]
+        keyed = ["--key", str(key_file)] if key_file is not None else []
+        robots = [launch.robot(system_path, i, *opts(i), *keyed) for i in range(1, n + 1)]
         kids += robots
         urls = [r.url for r in robots]
-        if loss:
-            spec = f"loss={loss}"
+        if loss or profile:
+            spec = f"loss={loss}" if loss else ""
+            net = ["--profile", profile] if profile else []
             proxies = [launch.proxy(u, "--to-robot", spec, "--to-controller", spec, "--seed",
-                                    str(seed + i), *rt) for i, u in enumerate(urls)]
+                                    str(seed + i), *net, *rt) for i, u in enumerate(urls)]
             kids += proxies
             urls = [p.url for p in proxies]
         notices = []
@@ -109,7 +116,8 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
                       who="controller side") as ctx:
             result, link = run_linked(system, urls, stop_time=stop_time, hold_time=hold_time,
                                       max_age=max_age, echo=None, spin=spin,
-                                      delay_steps=delay_steps)
+                                      delay_steps=delay_steps,
+                                      key=load_key(key_file) if key_file is not None else None)
         load1 = os.getloadavg()
         for r in robots:
             launch.stop(r)
@@ -137,7 +145,8 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
             "max_abs_diff_phi_error_t_ge_12": float(np.max(np.abs(po - ph)[late]))
             if late.any() else None}
     k, same = exact_prefix(offline, hil, link, traces if work else [None] * len(link.peers))
-    summary = {"stop_time": stop_time, "loss": loss, "hold_time": hold_time,
+    summary = {"stop_time": stop_time, "loss": loss, "profile": profile,
+               "authenticated": key_file is not None, "hold_time": hold_time,
                "delay_steps": delay_steps,
                "max_age": max_age, "offline": m_off, "hil": m_hil, "difference": diff,
                "exact_until_point": k, "exact_until_time": k * link.h,
@@ -218,12 +227,22 @@ def main(argv=None):
     ap.add_argument("--cpu-robots", type=int, metavar="K", help="pin the robots")
     ap.add_argument("--spin", type=float, default=0.0, metavar="S",
                     help="[s] bounded busy-waits of both sides (formation run/hil robot --spin)")
+    ap.add_argument("--profile", help="an emulated network between the sides: wired, wifi, "
+                    "bad-wifi (formation hil proxy --profile)")
+    ap.add_argument("--latency-budget", type=float, metavar="S",
+                    help="[s] instead of --delay-steps: D from it (docs/hil.md, 'Choosing d')")
+    ap.add_argument("--key", metavar="FILE", help="authenticate both sides with this key")
     a = ap.parse_args(argv)
     from ...build.python_fmus import ensure_built
     path = ensure_built("build", echo=None) if a.system == "paper" else a.system
+    if a.latency_budget is not None:             # d at the system's step
+        from ...ssp.reader import read_system
+        from .controller import delay_for
+        a.delay_steps = delay_for(a.latency_budget, read_system(path).experiment.step_size)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    name = a.name or (f"hil_loss{round(a.loss * 100)}_vs_offline" if a.loss else
+    name = a.name or (f"hil_{a.profile}_d{a.delay_steps}_vs_offline" if a.profile else
+                      f"hil_loss{round(a.loss * 100)}_vs_offline" if a.loss else
                       "hil_vs_offline")
     offline, hil, link, summary = compare(path, a.stop_time, a.loss, a.seed, a.hold_time,
                                           a.max_age, work=out, rt_priority=a.rt_priority,
@@ -231,11 +250,13 @@ def main(argv=None):
                                           cpu_robots=a.cpu_robots, spin=a.spin,
                                           delay_steps=a.delay_steps,
                                           offline_path=delayed_system(a.delay_steps)
-                                          if a.delay_steps > 1 else None)
+                                          if a.delay_steps > 1 else None,
+                                          profile=a.profile, key_file=a.key)
     for i in range(1, len(link.peers) + 1):
         (out / f"robot{i}.csv").unlink()
     r = summary["link"]
     title = ("paper scenario, offline and through the link at 1 kHz"
+             + (f", {a.profile}, d = {a.delay_steps}" if a.profile else "")
              + (f", {a.loss:.0%} datagrams lost each way" if a.loss else "")
              + f", max age {a.max_age * 1e3:g} ms"
              + (f", SCHED_FIFO {a.rt_priority}" if a.rt_priority is not None else "")
