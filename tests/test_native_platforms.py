@@ -8,7 +8,8 @@ recorded inputs: natively (linux64, the control: bit for bit fmpy's run), under 
 platform's libm gives glibc x86_64's results, and else within :data:`BOUND` (relative to the
 output's largest magnitude in the run); docs/native.md gives the measured figures and why
 (run with ``-s`` to see them).  A missing cross compiler, wine64 or qemu-aarch64 skips its
-platform with one line; scripts/setup-env.sh installs them on CI.
+platform with one line; scripts/setup-env.sh installs them on CI.  The FMI 3.0 FMUs' binaries
+run the same recording through replay.c as an FMI 3.0 host: bit for bit their FMI 2.0 twins'.
 """
 import os
 import shutil
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from formation_fmu.build.fmi3_description import PLATFORM_FOLDERS
 from formation_fmu.build.native_fmus import PLATFORMS
 from formation_fmu.cosim.host import Slave
 from formation_fmu.ssp.reader import read_system
@@ -95,23 +97,30 @@ def recording(paper_native_ssp, native_fmus):
     return cases
 
 
-def replay(folder, case, work):
-    """Run *case* (an instance of the recording) on *folder*'s binary; its outputs."""
+def replay(folder, case, work, fmi=2):
+    """Run *case* (an instance of the recording) on *folder*'s binary; its outputs.
+
+    *fmi* 3: *case* names an FMI 3.0 FMU (its instantiationToken for the GUID), run by
+    replay.c compiled with -DREPLAY_FMI3 on its binary in FMI 3.0's platform folder.
+    """
     fmu, guid, model, data, expected, _ = case
     cc, runner = RUNNERS[folder]
     platform = PLATFORM[folder]
-    d = work / folder / model
+    tag = folder if fmi == 2 else f"{folder}-fmi3"
+    d = work / tag / model
     if not d.is_dir():
         with zipfile.ZipFile(fmu) as z:
             z.extractall(d)
-    exe = work / folder / ("replay.exe" if folder == "win64" else "replay")
+    exe = work / tag / ("replay.exe" if folder == "win64" else "replay")
     if not exe.is_file():
         libs = [] if folder == "win64" else ["-ldl"]
         subprocess.run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(d / "sources"),
+                        *(["-DREPLAY_FMI3"] if fmi == 3 else []),
                         str(HERE / "native" / "replay.c"), "-o", str(exe), *libs],
                        check=True, capture_output=True, text=True)
-    lib = d / "binaries" / folder / f"{model}{platform.suffix}"
-    case_file, out_file = work / folder / f"{model}_{id(case)}.bin", work / folder / f"{model}_{id(case)}.out"
+    binaries = folder if fmi == 2 else PLATFORM_FOLDERS[folder]
+    lib = d / "binaries" / binaries / f"{model}{platform.suffix}"
+    case_file, out_file = work / tag / f"{model}_{id(case)}.bin", work / tag / f"{model}_{id(case)}.out"
     case_file.write_bytes(data)
     args = [exe, lib, guid, case_file, out_file]
     env = dict(os.environ)
@@ -170,3 +179,21 @@ def test_each_binary_on_the_recorded_inputs_of_the_closed_loop(recording, work, 
     assert worst <= BOUND, "\n".join(lines)
     if folder == "aarch64-linux":       # glibc's aarch64 libm: only its hypot differs (rho)
         assert differ <= {"rho"}, differ
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("folder", ["linux64", "win64", "aarch64-linux"])
+def test_each_fmi3_binary_is_its_fmi2_twin_on_the_recorded_inputs(recording, work, folder,
+                                                                   fmi3_fmus):
+    """The FMI 3.0 FMU's binary of each platform (x86_64-linux, x86_64-windows under wine64,
+    aarch64-linux under qemu), through replay.c as an FMI 3.0 host, gives the outputs of the
+    FMI 2.0 binary of that platform bit for bit: the same code behind the other interface."""
+    from fmpy import read_model_description
+    reason = missing(folder)
+    if reason:
+        pytest.skip(reason)
+    for name, case in recording.items():
+        fmu, _, model, data, expected, names = case
+        token = read_model_description(str(fmi3_fmus[model])).guid
+        fmi3 = replay(folder, (fmi3_fmus[model], token, model, data, expected, names), work, fmi=3)
+        assert np.array_equal(fmi3.view("<u8"), replay(folder, case, work).view("<u8")), name
