@@ -102,13 +102,15 @@ def test_plain_robot_without_the_package_interoperates(paper, tmp_path, keyed):
     assert link.report()["authenticated"] is keyed
     rep = link.report()["robots"][0]
     assert all(v == 0 for k, v in rep["faults"].items() if k not in ("stale", "lost")), rep
-    sent = {round(row[1] * 1000): row[2:] for row in got["sent"]}
+    sent = {}                  # ms -> the states sent for it (a tick's, and with a key the
+    for row in got["sent"]:    # answer to a HELLO the controller sent in safe stop)
+        sent.setdefault(round(row[1] * 1000), []).append(tuple(row[2:]))
     d = res.data
     k = np.rint((d["time"] - d["follower1.state_age"]) * 1000).astype(int)
     used = np.column_stack([d[f"follower1.{n}"] for n, _ in P.VALUES[P.STATE]])
     assert len(sent) > 300
     for i in range(len(d)):                 # every state used is bit for bit one it sent
-        assert tuple(used[i]) == tuple(sent[k[i]]), i
+        assert tuple(used[i]) in sent[k[i]], i
     taken = {c[0]: c for c in got["taken"]}
     sent_cmds = {round(t * 1000): (a, b) for t, a, b in zip(d["time"], d["follower1.tau_l"],
                                                             d["follower1.tau_r"])}

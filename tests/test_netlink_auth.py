@@ -79,6 +79,14 @@ class Controller:
                 return m
         return None
 
+    def drain(self):
+        """Read every datagram waiting; how many there were."""
+        n = 0
+        while select.select([self.sock], [], [], 0.05)[0]:
+            self.sock.recv(2048)
+            n += 1
+        return n
+
     def quiet(self):
         """Whether the robot sent nothing (within 50 ms)."""
         return not select.select([self.sock], [], [], 0.05)[0]
@@ -361,3 +369,42 @@ def test_sides_that_do_not_share_the_key_never_connect(robot_key, link_key, mess
         if link is not None:
             link.close()
     assert r.inbox.counts[fault] >= 1 and r.inbox.hellos == 0 and not r.running
+
+
+def test_the_old_version_is_refused_on_both_sides_naming_both_versions():
+    """A version-1 datagram: counted bad_version; the robot logs it once per sender, the
+    controller side's connect error names both versions."""
+    import struct
+    import zlib
+    v1 = struct.pack("<4sBBHIIQIHHQd2d", b"FMNL", 1, 2, 1, 5, 1, 7, 0, 1, 2, 0, 0.0, 0.0, 0.0)
+    v1 += struct.pack("<I", zlib.crc32(v1))
+    lines = []
+    r = RobotSide(1, RailPlant(), step_size=H, echo=lines.append)
+    p = Peer(RobotSpec("udp://127.0.0.1:9", ("127.0.0.1", 9), 1, "follower1"), "127.0.0.1",
+             1000, 0)
+    try:
+        for _ in range(3):
+            r.inbox.handle(v1, ("127.0.0.1", 9), 0.0)
+        assert r.inbox.counts["bad_version"] == 3 and not r.running
+        assert len(lines) == 1 and "message version 1, this side speaks version 2" in lines[0]
+        p.handle(v1[:4] + bytes([1, 1]) + v1[6:], p.addr, 0, 0.0, -1.0)
+        assert "message version 1, this side speaks version 2" in p.why_silent()
+    finally:
+        r.sock.close()
+        p.sock.close()
+
+
+def test_a_hello_of_the_followed_session_is_no_gap_and_a_copy_is_not_answered(robot):
+    """The controller in safe stop sends HELLOs in its session: they take its sequence
+    numbers, so they are no loss; a replayed one is a duplicate, not answered."""
+    r = robot
+    ctl = r.controller()
+    run_session(r, ctl, 5)
+    ctl.drain()
+    hello = ctl.hello(0.005)
+    feed(r, ctl, hello, 0.005)
+    assert ctl.drain() == 1                           # answered, its seq recorded
+    feed(r, ctl, ctl.command(0.005, (1.0, 1.0)), 0.005)
+    feed(r, ctl, hello, 0.006)                        # the same HELLO again
+    assert ctl.quiet() and r.inbox.counts["duplicate"] == 1
+    assert r.inbox.lost == 0 and r.inbox.hellos == 2

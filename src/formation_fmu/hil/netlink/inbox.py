@@ -142,6 +142,11 @@ class Inbox:
             if running and m.session != self.ctl_session and self.alive(now):
                 self._refuse(m, addr)                      # another controller, ours alive
                 return None
+            if m.session == self.ctl_session:     # our controller's (in safe stop): its seq is
+                verdict = self.track.classify(m.session, m.seq)   # no gap; a copy no answer
+                if verdict != "new":
+                    self.counts[verdict] += 1
+                    return None
             self.hellos += 1
             self.hello = (m.session, m.t)
             self.peer = addr

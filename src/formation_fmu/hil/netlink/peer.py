@@ -82,6 +82,7 @@ class Peer:
         self.tx_key = None                    # K_s of the robot session followed
         self.rx_keys = {}                     # (robot session, its nonce) -> K_s, verified
         self.hello_wall = -1.0
+        self.other_version = None             # a datagram of another version: its fault
 
     @property
     def lost(self):
@@ -200,6 +201,8 @@ class Peer:
             m = P.decode(data)
         except P.ProtocolError as exc:
             counts[exc.fault] += 1
+            if exc.fault == "bad_version":
+                self.other_version = str(exc)       # for the connect error
             return
         if m.robot_id != self.id:
             counts["foreign_id"] += 1
@@ -263,8 +266,7 @@ class Peer:
         """What this robot's datagrams said that was wrong, for a connect error ('' if none)."""
         c = self.counts
         if c["bad_version"]:
-            return (f" (it sent {c['bad_version']} datagram(s) of another message version; this "
-                    f"side speaks version {P.VERSION})")
+            return f" (it sent {c['bad_version']} datagram(s) refused: {self.other_version})"
         if c["unauthenticated"]:
             return " (it answered without authentication: start it with --key FILE)"
         if c["bad_tag"]:
