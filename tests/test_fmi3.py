@@ -108,8 +108,10 @@ def test_each_binary_exports_exactly_the_fmi3_functions_and_imports_the_c_runtim
 def test_fmpy_simulate_is_the_fmi2_run_bit_for_bit(fmi3_fmus, native_fmus, model):
     """fmpy's own simulate_fmu (its FMI 3.0 and FMI 2.0 co-simulation drivers), 2 s at 1 ms."""
     from fmpy import simulate_fmu
-    runs = [simulate_fmu(str(p), stop_time=2.0, step_size=1e-3, output_interval=1e-3,
-                         logger=lambda *a: None)
+    # no logger=: for an FMI 2.0 FMU fmpy would install it in its process-wide logger proxy,
+    # and once it is garbage collected the next FMU message of any later test crashes the
+    # process (formation_fmu.cosim.host.callbacks; seen: a segfault in test_fmu_hardening)
+    runs = [simulate_fmu(str(p), stop_time=2.0, step_size=1e-3, output_interval=1e-3)
             for p in (native_fmus[model], fmi3_fmus[model])]
     assert runs[0].dtype.names == runs[1].dtype.names and len(runs[0]) == 2001
     for name in runs[0].dtype.names:
