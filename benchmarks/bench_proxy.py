@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from formation_fmu.hil.netlink import protocol as P
 from formation_fmu.hil.netlink.proxy import Faults, FaultProxy, profile
 
 
@@ -41,7 +42,7 @@ def measure(faults, n, silent=()):
     rx.start()
     t0 = time.perf_counter()
     for i in range(n):
-        msg = bytearray(108)
+        msg = bytearray(P.SIZE[P.STATE])
         msg[:4] = b"FMNL"
         msg[5] = 2 if i else 1        # the first one "starts the run" (silent windows count)
         struct.pack_into("<I", msg, 12, i + 1)
