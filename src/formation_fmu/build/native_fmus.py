@@ -380,12 +380,10 @@ def build_native_fmu(model, out_dir, sources=None, validate=True, targets=None, 
 
 
 def built_guid(fmu_path):
-    """The guid (FMI 3.0: instantiationToken) in the modelDescription.xml of the FMU at
-    *fmu_path*; None if unreadable."""
+    """The guid in the modelDescription.xml of the FMU at *fmu_path*; None if unreadable."""
     try:
         with zipfile.ZipFile(fmu_path) as z:
-            root = ET.fromstring(z.read("modelDescription.xml"))
-            return root.get("guid") or root.get("instantiationToken")
+            return ET.fromstring(z.read("modelDescription.xml")).get("guid")
     except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
         return None
 
@@ -399,22 +397,20 @@ def built_platforms(fmu_path):
         return set()
 
 
-def ensure_native(build_dir="build", echo=print, fmi=2):
-    """``<build_dir>/fmus-native`` (*fmi* 3: ``fmus-fmi3``), its FMUs built where missing or
-    built from other sources.
+def ensure_native(build_dir="build", echo=print):
+    """``<build_dir>/fmus-native``, its FMUs built where missing or built from other sources.
 
     An FMU is current when its guid is :func:`native_guid` of the sources now (the guid
     digests every source it is made from) and it has a binary for every platform whose
     compiler is installed now.
     """
-    from .fmi3_description import PLATFORM_FOLDERS
     sources = find_sources()
-    out = Path(build_dir) / ("fmus-native" if fmi == 2 else "fmus-fmi3")
-    folders = {p.folder if fmi == 2 else PLATFORM_FOLDERS[p.folder] for p, _ in platforms(echo=None)}
-    stale = tuple(m for m in MODELS if built_guid(out / f"{m}.fmu") != native_guid(m, sources, fmi)
+    out = Path(build_dir) / "fmus-native"
+    folders = {p.folder for p, _ in platforms(echo=None)}
+    stale = tuple(m for m in MODELS if built_guid(out / f"{m}.fmu") != native_guid(m, sources)
                   or built_platforms(out / f"{m}.fmu") != folders)
     if stale:
-        build_all_native(out, sources, models=stale, echo=echo, fmi=fmi)
+        build_all_native(out, sources, models=stale, echo=echo)
     return out
 
 
