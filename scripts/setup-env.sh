@@ -65,4 +65,21 @@ if [ -n "$CROSS" ]; then
     echo "warning: missing$CROSS (no win64/aarch64 binaries); install with: sudo apt-get install --no-install-recommends$CROSS" >&2
   fi
 fi
+# tests/test_view.py and docs/make_view_screenshot.py drive Debian's chromium headless through
+# playwright with /usr/bin/chromium as its executable (playwright's own browser download cannot
+# reach its host here, and is not needed).  Bounded: 15 min at most, else one warning line and
+# the browser tests skip saying why.
+if ! command -v chromium >/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    t0=$(date +%s)
+    if timeout 300 apt-get update -qq >/dev/null 2>&1 \
+        && DEBIAN_FRONTEND=noninteractive timeout 600 apt-get install -y -qq chromium fonts-dejavu-core >/dev/null 2>&1; then
+      echo "installed chromium in $(( $(date +%s) - t0 )) s" >&2
+    else
+      echo "warning: could not install chromium (the browser tests of tests/test_view.py skip)" >&2
+    fi
+  else
+    echo "warning: chromium missing (the browser tests of tests/test_view.py skip); install it with: sudo apt-get install -y chromium" >&2
+  fi
+fi
 python -m pip install -q --upgrade pip

@@ -31,6 +31,7 @@ LAYER_TABLE = (
     (("analysis", "build"), "formation metrics, figures; building the FMUs and .ssp archives"),
     (("external",), "other tools: libcosim, ecos, fmpy's master, the python-control model"),
     (("hil",), "hardware in the loop: real-time rigs, robots over UDP"),
+    (("view",), "the live view in the browser and the replay of a run (websockets)"),
     (("pipeline",), "the run path of formation run: build, read, run, metrics, report"),
     (("studies",), "many runs: sweeps on dask, the paper's ablations, convergence"),
     (("cli", "__init__"), "the formation command; formation_fmu.simulate"),

@@ -131,6 +131,23 @@ def _cmd_run(args):
         return command(args)
 
 
+def _add_view_options(p, flag, text):
+    from .view.server import DEFAULT_PORT
+    p.add_argument(flag, dest="view", type=int, nargs="?", const=DEFAULT_PORT, metavar="PORT",
+                   **({"default": DEFAULT_PORT} if flag == "--port" else {}), help=text)
+    p.add_argument("--view-bind", default="127.0.0.1", metavar="ADDRESS",
+                   help="the view's address (default 127.0.0.1; another needs --view-remote)")
+    p.add_argument("--view-remote", action="store_true",
+                   help="allow a --view-bind that is not loopback (the page reachable from "
+                   "other machines)")
+
+
+def _cmd_view(args):
+    """``formation view RESULTS_DIR``: :func:`formation_fmu.view.replay.serve`."""
+    from .view.replay import serve
+    return serve(args.results, args.view_bind, args.view, args.view_remote, args.duration)
+
+
 def _cmd_sweep(args):
     """``formation sweep``: see :func:`formation_fmu.studies.sweep.command`."""
     from .studies.sweep import command
@@ -230,7 +247,17 @@ def main(argv=None):
                    help="pace the run to the wall clock (FACTOR 1 = real time, the default; "
                    "2 = twice as fast); the summary counts late steps (docs/hil.md)")
     add_run_options(p)
+    _add_view_options(p, "--view", "serve the run live in the browser on 127.0.0.1:PORT "
+                      "(default 8765; 0: any free port, printed): paths, poses, errors, the "
+                      "link's state (docs/running.md, 'Watching a run')")
     p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("view", help="replay a finished run (a folder `formation run` wrote: "
+                       "results.csv or .npy, summary.json) in the browser, with a time slider")
+    p.add_argument("results", metavar="RESULTS_DIR")
+    _add_view_options(p, "--port", "port on 127.0.0.1 (default 8765; 0: any free port, printed)")
+    p.add_argument("--duration", type=float, metavar="SECONDS",
+                   help="stop serving after SECONDS (default: until Ctrl-C)")
+    p.set_defaults(func=_cmd_view)
     add_hil_parsers(sub)
     p = sub.add_parser("sweep", help="Monte Carlo sweep of a scenario file on dask "
                        "(docs/results.md): runs.parquet, sweep.json, distributions.png")

@@ -71,6 +71,9 @@ class Step:
     tunables : tuple of str
         Names :meth:`tune` can change: every tunable parameter (such as the
         controllers' ``rho_d`` and ``phi_d``).
+    pacer : formation_fmu.cosim.pacing.Pacer or None
+        The run's pacing (``real_time``), to be read only: its ``late`` and
+        ``max_lateness`` so far (the live view shows them); None when not paced.
 
     Notes
     -----
@@ -87,7 +90,7 @@ class Step:
     """
 
     __slots__ = ("time", "index", "last", "_read", "_write", "_tune", "_where", "_pending",
-                 "outputs", "inputs", "tunables")
+                 "outputs", "inputs", "tunables", "pacer")
 
     def __init__(self, read, write, tune, where):
         """*read*: ``{name: (array, index)}``; *write*: ``{name: (kind, [(array, index), ...])}``;
@@ -99,6 +102,7 @@ class Step:
         self.inputs = tuple(write)
         self.tunables = tuple(tune)
         self.time, self.index, self.last = math.nan, 0, False
+        self.pacer = None
 
     def get(self, name):
         """The value of output (or recorded variable) *name* = ``"component.variable"``.

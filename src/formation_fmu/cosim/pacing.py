@@ -183,6 +183,7 @@ class Hil:
                                                        for v in inst.unit.md.modelVariables})
                      for inst in sim.instances}
             self.view = Step(read, write, tune, where)
+            self.view.pacer = self.pacer
         self.reapply = self.view._reapply if self.view is not None else None
 
     def _tuner(self, inst, var):

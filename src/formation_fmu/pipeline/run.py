@@ -63,6 +63,7 @@ def command(args):
     if args.csv and fmt != "csv":
         raise InputError(f"--csv {args.csv}: --format {fmt} writes OUT/results.{fmt}; use --out")
     robots = getattr(args, "robots", None)
+    check_view(args)
     if robots and args.real_time is not None and args.real_time != 1.0:
         raise InputError(f"--real-time {args.real_time:g}: with --robots the link paces the run "
                          "at the wall clock (factor 1); robots do not run faster")
@@ -90,12 +91,49 @@ def command(args):
             print(note)
         schedule = ScheduleHook(sf)
     csv = Path(args.csv) if args.csv else None
-    if robots:
-        summary = _run_linked(args, system, out, csv, fmt, options, schedule)
-    else:
-        summary = _run_offline(args, system, out, csv, fmt, options, schedule)
+    view = _live_view(args, system, schedule)
+    try:
+        if robots:
+            summary = _run_linked(args, system, out, csv, fmt, options, schedule, view)
+        else:
+            summary = _run_offline(args, system, out, csv, fmt, options, schedule, view)
+    finally:
+        if view is not None:
+            view.close()
     print(_written(out, fmt, summary))
     return 0
+
+
+def _live_view(args, system, schedule):
+    """``--view [PORT]``: the run's live view (:class:`formation_fmu.view.live.LiveView`), or None."""
+    if getattr(args, "view", None) is None:
+        return None
+    from ..view.live import LiveView
+    return LiveView(system, args.view_bind, args.view,
+                    factor=1.0 if getattr(args, "robots", None) else args.real_time,
+                    pairs=lambda value: _pairs(schedule, system, value),
+                    echo=lambda line: print(line, flush=True))
+
+
+def check_view(args):
+    """The view's address checked before anything runs (exit 2 for a bad one)."""
+    if getattr(args, "view", None) is not None:
+        from ..view.server import check_bind
+        check_bind(args.view_bind, args.view, args.view_remote)
+
+
+def _hooks(schedule, view):
+    """The run's ``on_step`` hook: the schedule's, the view's, both or none."""
+    if view is None:
+        return schedule
+    if schedule is None:
+        return view.hook
+
+    def both(step):
+        schedule(step)
+        view.hook(step)
+    both.__qualname__ = f"{schedule!r} + {view.hook!r}"
+    return both
 
 
 def _pairs(schedule, system, value):
@@ -107,18 +145,20 @@ def _pairs(schedule, system, value):
     return lambda time: schedule.pairs(base, time)
 
 
-def _run_offline(args, system, out, csv, fmt, options, schedule):
+def _run_offline(args, system, out, csv, fmt, options, schedule, view=None):
     """The runner's run of *system* and its report; the content of summary.json."""
     from ..cosim import Simulation
     sim = Simulation(system, **options)
+    if view is not None:
+        view.start(sim.value)
     _, summary = run_and_report(sim, out, csv_path=csv,
-                                progress=False if args.no_progress else None,
-                                real_time=args.real_time, on_step=schedule,
+                                progress=False if args.no_progress or view else None,
+                                real_time=args.real_time, on_step=_hooks(schedule, view),
                                 pairs=_pairs(schedule, system, sim.value), output_format=fmt)
     return summary
 
 
-def _run_linked(args, system, out, csv, fmt, options, schedule):
+def _run_linked(args, system, out, csv, fmt, options, schedule, view=None):
     """The robot link's run of *system* (its plants are the robots) and its report.
 
     The rows go to the output file as the run goes; ``summary.json`` adds the
@@ -144,9 +184,10 @@ def _run_linked(args, system, out, csv, fmt, options, schedule):
     try:
         result, link = run(system, urls, hold_time=args.hold_time, max_age=args.max_age,
                            bind=args.bind, connect_timeout=args.connect_timeout, keep=False,
-                           on_step=schedule, spin=args.spin,
+                           on_step=_hooks(schedule, view), spin=args.spin,
                            delay_steps=getattr(args, "delay_steps", None),
                            latency_budget=getattr(args, "latency_budget", None), key=key,
+                           **({"on_link": view.attach_link} if view is not None else {}),
                            **options, **files)
     except (FMUError, HookError, Interrupted, OutputError) as exc:
         link = getattr(exc, "link", None)

@@ -350,7 +350,8 @@ def delay_for(budget, h):
 def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
         output_interval=None, outputs=None, parameters=None, hold_time=0.02, max_age=0.002,
         bind="127.0.0.1", connect_timeout=10.0, csv_path=None, npy_path=None, keep=True,
-        echo=print, on_step=None, spin=0.0, delay_steps=None, latency_budget=None, key=None):
+        echo=print, on_step=None, spin=0.0, delay_steps=None, latency_budget=None, key=None,
+        on_link=None):
     """Run *system* with robots on the network in place of its plants.
 
     The rows (the system's and the link's columns) go to the output files as the run
@@ -382,6 +383,9 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
     echo : callable or None
     on_step : callable, optional
         Another ``on_step`` hook (e.g. a scenario's schedule), called after the link's.
+    on_link : callable, optional
+        Called with the :class:`Link` once made, before any robot is contacted (the
+        live view reads its robots through it: :mod:`formation_fmu.view.linkstate`).
 
     Returns
     -------
@@ -431,6 +435,8 @@ def run(system, robots, *, stop_time=None, step_size=None, algorithm="jacobi",
     link.simulation = sim             # its parameter values (sim.value), for the metrics
     done = False
     try:
+        if on_link is not None:
+            on_link(link)
         link.connect()
         try:
             def both(step):
