@@ -23,6 +23,8 @@ FILES = {"/": ("index.html", "text/html; charset=utf-8"),
          "/view.js": ("view.js", "text/javascript; charset=utf-8")}
 #: [s] a connection thread waits for an update before it looks whether to end.
 POLL = 0.5
+#: [s] a closing connection waits for its viewer's answer (a stuck viewer is then cut off).
+CLOSE_TIMEOUT = 1.0
 #: The default port of ``--view`` without one (0: any free port, printed).
 DEFAULT_PORT = 8765
 
@@ -85,7 +87,8 @@ class ViewServer:
         self._files = {path: (page_file(name), ctype) for path, (name, ctype) in FILES.items()}
         try:
             self.server = serve(self._handler, host, port, process_request=self._http,
-                                compression=None, max_size=2 ** 16, ping_interval=None)
+                                compression=None, max_size=2 ** 16, ping_interval=None,
+                                close_timeout=CLOSE_TIMEOUT)
         except OSError as exc:
             raise ViewError(f"--view: cannot serve on {host}:{port}: {exc.strerror or exc}") \
                 from None

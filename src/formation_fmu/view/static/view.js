@@ -166,6 +166,7 @@ function drawStatus(upto) {
     rows.push({name: name, mode: mode, label: label, fault_total: info.fault_total, faults: faults,
                silent: info.silent});
   });
+  $("robots").style.display = rows.length ? "" : "none";
   tbody.innerHTML = "";
   for (const r of rows) {
     const tr = document.createElement("tr");
