@@ -183,22 +183,30 @@ def summarize(runs):
 
 
 def figure(rows, agg, path, seconds):
+    """The p99 of every run (dots) and their median (bar): the step, and the view's hook."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    names = [n for n in agg if not n.startswith("view hook")]
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    for i, name in enumerate(names):
-        vals = [row[name]["p99"] for row in rows if row.get(name)]
-        ax.scatter([i] * len(vals), vals, color="C0", zorder=3)
-        ax.hlines(agg[name]["p99_median"], i - 0.25, i + 0.25, color="C3", lw=2, zorder=4)
-    ax.set_xticks(range(len(names)), names, fontsize=8)
-    ax.set_xlim(-0.6, len(names) - 0.4)
-    ax.set_ylim(bottom=0)
-    ax.set_ylabel("controller step p99 [us]")
-    ax.set_title(f"robot link, 1 kHz, {seconds:g} s runs: p99 per run (dots), median (bar)",
-                 fontsize=9)
-    ax.grid(axis="y", alpha=0.3)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), gridspec_kw={"width_ratios": [3, 2]})
+    for ax, names, unit, scale in (
+            (axes[0], [n for n in agg if not n.startswith("view hook")], "ms", 1e-3),
+            (axes[1], [n for n in agg if n.startswith("view hook")], "us", 1.0)):
+        for i, name in enumerate(names):
+            vals = [row[name]["p99"] * scale for row in rows if row.get(name)]
+            ax.scatter([i] * len(vals), vals, color="C0", zorder=3)
+            ax.hlines(agg[name]["p99_median"] * scale, i - 0.25, i + 0.25, color="C3", lw=2,
+                      zorder=4)
+        ax.set_xticks(range(len(names)), [n.replace("view hook alone, ", "hook, ")
+                                          for n in names], fontsize=8)
+        ax.set_xlim(-0.6, len(names) - 0.4)
+        ax.set_ylim(bottom=0)
+        ax.grid(axis="y", alpha=0.3)
+        ax.set_ylabel(f"p99 [{unit}]")
+    axes[0].set_title("controller step (robot link, 1 kHz)", fontsize=9)
+    axes[1].set_title("the view's on_step hook alone", fontsize=9)
+    loads = [row["load_average_before"][0] for row in rows]
+    fig.suptitle(f"{len(rows)} runs of {seconds:g} s: p99 per run (dots), median (bar); "
+                 f"load average {min(loads):.0f} .. {max(loads):.0f} on 2 CPUs", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -211,7 +219,12 @@ def main(argv=None):
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     ap.add_argument("--out", help="write the figures (JSON) here")
     ap.add_argument("--figure", help="draw the p99s (PNG) here")
+    ap.add_argument("--replot", metavar="JSON", help="only draw --figure from a --out file")
     args = ap.parse_args(argv)
+    if args.replot:
+        saved = json.loads(Path(args.replot).read_text())
+        figure(saved["runs"], saved["summary"], args.figure, saved["seconds"])
+        return
     from formation_fmu.ssp.reader import read_system
     system = read_system(args.ssp)
     viewer = Viewer(args.chromium)

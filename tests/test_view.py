@@ -7,6 +7,7 @@ the command line's errors.  In Debian's chromium, headless, driven by playwright
 a replay with its slider.  Every server binds 127.0.0.1 on a port of its own choosing
 (port 0) and is stopped; every child process is stopped.
 """
+import http.client
 import json
 import os
 import re
@@ -111,7 +112,7 @@ def _ws_handshake(port):
     s = socket.socket()
     s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
     s.connect(("127.0.0.1", port))
-    s.sendall(b"GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n"
+    s.sendall(f"GET /ws HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n".encode() + b"Upgrade: websocket\r\n"
               b"Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
               b"Sec-WebSocket-Version: 13\r\n\r\n")
     return s
@@ -193,6 +194,29 @@ def test_page_files_and_not_found():
         with pytest.raises(HTTPError) as e:
             urllib.request.urlopen(server.url + "etc/passwd", timeout=30)
         assert e.value.code == 404
+
+
+def test_other_sites_and_hosts_are_refused():
+    """Another site's page (Origin) cannot open the WebSocket; a request for another host
+    name (DNS rebinding) is refused: 403, no data."""
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+    pub = Publisher(LiveSource(Layout(PAIRS)))
+    with ViewServer(pub) as server:
+        url = f"ws://127.0.0.1:{server.port}/ws"
+        with pytest.raises(InvalidStatus) as e:
+            connect(url, origin="http://evil.example", open_timeout=30)
+        assert e.value.response.status_code == 403
+        for host in (f"evil.example:{server.port}", "127.0.0.1:1"):
+            c = http.client.HTTPConnection("127.0.0.1", server.port, timeout=30)
+            c.putrequest("GET", "/", skip_host=True)
+            c.putheader("Host", host)
+            c.endheaders()
+            r = c.getresponse()
+            assert r.status == 403 and b"<html" not in r.read()
+            c.close()
+        with connect(url, origin=f"http://localhost:{server.port}", open_timeout=30) as ws:
+            assert json.loads(ws.recv(timeout=30))["type"] == "init"
 
 
 @pytest.mark.parametrize("args, message", [

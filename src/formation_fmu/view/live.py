@@ -257,7 +257,7 @@ class LiveView:
         import numpy as np
         from ..analysis.metrics import formation_pairs
         from .model import Layout
-        from .server import ViewServer
+        from .server import ViewServer, is_loopback
         base = formation_pairs(self.system, value)
         self.hook.configure(Layout(base, robots))
         at = None
@@ -267,7 +267,8 @@ class LiveView:
                 def at(t):
                     return [(p.rho_d, p.phi_d) for p in timed(np.array([t]))]
         self.publisher = Publisher(self.hook, pairs_at=at, factor=self.factor).start()
-        self.server = ViewServer(self.publisher, self.host, self.port).start()
+        self.server = ViewServer(self.publisher, self.host, self.port,
+                                 remote=not is_loopback(self.host)).start()
         if self.echo is not None:
             self.echo(f"view: {self.server.url} (the run live; Ctrl-C stops the run)")
         return self

@@ -124,12 +124,12 @@ def serve(folder, host="127.0.0.1", port=0, allow_remote=False, duration=None, e
         the port cannot be served (exit 1).
     """
     import math
-    from .server import ViewServer, check_bind
+    from .server import ViewServer, check_bind, is_loopback
     check_bind(host, port, allow_remote)
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise InputError(f"--duration {duration!r}: a number of seconds > 0")
     feed = Replay(folder)
-    server = ViewServer(feed, host, port).start()
+    server = ViewServer(feed, host, port, remote=not is_loopback(host)).start()
     try:
         echo(f"view: {server.url} (replay of {feed.folder}, {len(feed.samples)} samples; "
              "Ctrl-C stops)", flush=True)

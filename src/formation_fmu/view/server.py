@@ -9,7 +9,10 @@ is something (:meth:`feed.next_message`), so a slow viewer gets fewer, larger up
 holds up nobody else.
 
 The address is loopback unless asked otherwise: :func:`check_bind` refuses any other
-unless ``allow_remote`` (``--view-remote``), as the robot link asks for ``--bind``.
+unless ``allow_remote`` (``--view-remote``), as the robot link asks for ``--bind``.  On
+loopback a request must name this server in its ``Host`` header and, from a browser, come
+from a page of this server (``Origin``): another site open in the viewer's browser cannot
+read the run through it (403).
 """
 import threading
 from importlib import resources
@@ -78,7 +81,7 @@ class ViewServer:
         Viewers connected now.
     """
 
-    def __init__(self, feed, host="127.0.0.1", port=0):
+    def __init__(self, feed, host="127.0.0.1", port=0, remote=False):
         from websockets.sync.server import serve
         self.feed = feed
         self.connections = 0
@@ -94,6 +97,10 @@ class ViewServer:
                 from None
         self.host, self.port = self.server.socket.getsockname()[:2]
         self.url = f"http://{self.host}:{self.port}/"
+        # loopback: only requests addressed to this server (no DNS rebinding) and pages
+        # served by it (no other site's page reads the run through the viewer's browser)
+        self.hosts = None if remote else {f"{h}:{self.port}" for h in
+                                          (self.host, "127.0.0.1", "localhost", "[::1]")}
         self._thread = threading.Thread(target=self.server.serve_forever,
                                         name="formation-view-server", daemon=True)
 
@@ -116,6 +123,12 @@ class ViewServer:
         from websockets.datastructures import Headers
         from websockets.http11 import Response
         path = request.path.split("?", 1)[0]
+        hosts, origins = request.headers.get_all("Host"), request.headers.get_all("Origin")
+        if self.hosts is not None and (len(hosts) != 1 or hosts[0] not in self.hosts
+                                       or len(origins) > 1 or any(
+                                           o.removeprefix("http://") not in self.hosts
+                                           for o in origins)):
+            return connection.respond(403, "this view answers its own pages on loopback only\n")
         if path == "/ws":
             return None                      # the WebSocket handshake goes on
         if path not in self._files:
