@@ -140,6 +140,7 @@ class ViewServer:
 
     def _handler(self, connection):
         from websockets.exceptions import ConnectionClosed
+        from websockets.protocol import State
         with self._lock:
             self.connections += 1
             self.served += 1
@@ -150,8 +151,8 @@ class ViewServer:
                 text, at = self.feed.next_message(at, POLL)
                 if text is not None:
                     connection.send(text)
-                elif self.feed.closed:
-                    return
+                elif self.feed.closed or connection.protocol.state is not State.OPEN:
+                    return                   # the feed ended, or the server closed it
         except ConnectionClosed:
             return
         finally:
