@@ -492,6 +492,89 @@ def test_a_forger_after_the_controller_died_never_moves_the_robot(paper_ssp, tmp
     assert np.all(tr["flags"][after].astype(int) & P.TIMEOUT)
 
 
+class _Relay:
+    """A UDP relay between the controller side and one robot that keeps a copy of every
+    datagram towards the robot (a capture to replay), in a thread; its own address."""
+
+    def __init__(self, robot_url):
+        import socket
+        import threading
+        host, port = robot_url[len("udp://"):].rsplit(":", 1)
+        self.robot = (host, int(port))
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind(("127.0.0.1", 0))
+        self.url = "udp://127.0.0.1:%d" % self.front.getsockname()[1]
+        self.captured, self.controller, self.done = [], None, False
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        import select
+        while not self.done:
+            for s in select.select([self.front, self.back], [], [], 0.05)[0]:
+                try:
+                    data, addr = s.recvfrom(2048)
+                    if s is self.front:
+                        self.controller = addr
+                        self.captured.append(data)
+                        self.back.sendto(data, self.robot)
+                    elif self.controller is not None:
+                        self.front.sendto(data, self.controller)
+                except OSError:                 # the controller's socket closed: ICMP
+                    pass
+
+    def replay(self, datagrams):
+        for data in datagrams:
+            self.back.sendto(data, self.robot)
+            time.sleep(2e-4)
+
+    def close(self):
+        self.done = True
+        self.thread.join(10)
+        self.front.close()
+        self.back.close()
+
+
+def test_replayed_captures_never_start_an_authenticated_robot(paper, paper_ssp, tmp_path):
+    """Two authenticated runs through a relay that captures every datagram towards the robot;
+    the first run's capture (HELLOs, commands, END) sent again after it ended, and again after
+    the second: the robot starts exactly twice (the two runs), the replays are counted
+    (old_session, bad_tag), no tick runs while it is idle between and after the runs."""
+    path, key = _key(tmp_path, True)
+    log, trace = tmp_path / "r.json", tmp_path / "r.csv"
+    with launch.children() as kids:
+        robot = launch.robot(paper_ssp, 1, "--key", str(path), "--log", str(log),
+                             "--trace", str(trace))
+        kids.append(robot)
+        relay = _Relay(robot.url)
+        try:
+            _run(paper, [relay.url], 0.3, key=key)
+            robot.wait_for("ended: END", 10)
+            first = list(relay.captured)
+            drops = udp_receive_errors()
+            relay.replay(first)                             # within the robot's idle time
+            _run(paper, [relay.url], 0.3, key=key)
+            robot.wait_for(r"ended: END", 10)
+            relay.replay(first)
+            time.sleep(0.2)
+            drops = udp_receive_errors() - drops if drops is not None else 0
+        finally:
+            relay.close()
+        assert launch.stop(robot) == 0
+    rep = _robot_log(log)
+    starts = [t for t in rep["transitions"] if "first command" in t["event"]]
+    assert len(starts) == 2, rep["transitions"]                 # the two runs, no replay
+    assert len([t for t in rep["transitions"] if t["event"].startswith("ended")]) == 2
+    c = rep["faults"]
+    commands = sum(1 for d in first if not d[28] & P.HELLO)     # each replayed twice, refused
+    assert c["old_session"] + c["bad_tag"] >= 2 * commands - drops, (c, commands, drops)
+    tr = _trace(trace)                                 # one END tick per run, nothing after
+    assert np.count_nonzero(tr["flags"].astype(int) & P.END) == 2
+    assert tr["flags"][-1] == P.END
+
+
 def test_robot_stops_by_itself_when_the_controller_dies(paper_ssp, tmp_path, monkeypatch):
     """SIGKILL the controller process: the robot commands zero torque after its timeout."""
     monkeypatch.setenv("TMPDIR", str(tmp_path))    # what the killed controller leaves stays here
