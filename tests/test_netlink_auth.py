@@ -6,6 +6,7 @@ with the times given, so nothing depends on the machine's timing; sockets only c
 robot's answers to the test's controller.  "The robot never moves": no torque but zero is
 applied and its plant stays where it was.
 """
+import importlib.util
 import os
 import re
 import select
@@ -13,6 +14,7 @@ import socket
 import stat
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -27,22 +29,11 @@ WRONG = bytes(range(2, 34))
 H = 1e-3
 
 
-class RailPlant:
-    """Moves at the sum of the torques applied; keeps every torque applied."""
-
-    def __init__(self):
-        self.s = [0.0] * 7
-        self.applied = []
-
-    def state(self):
-        return tuple(self.s)
-
-    def apply(self, tau_l, tau_r):
-        self.applied.append((tau_l, tau_r))
-        self.s[3] = tau_l + tau_r
-
-    def advance(self, h):
-        self.s[0] += self.s[3] * h
+_SPEC = importlib.util.spec_from_file_location(          # its plant without an FMU
+    "_auth_fuzz", Path(__file__).with_name("test_netlink_fuzz.py"))
+_FUZZ = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(_FUZZ)
+RailPlant = _FUZZ.RailPlant        # moves at the sum of the torques; keeps every one applied
 
 
 class Controller:
