@@ -165,6 +165,7 @@ def test_replayed_captures_never_start_an_authenticated_robot(paper, paper_ssp, 
             first = list(relay.captured)
             drops = udp_receive_errors()
             relay.replay(first)                             # within the robot's idle time
+            robot.lines.clear()                   # the next wait sees the second run's lines
             _run(paper, [relay.url], 0.3, key=key)
             robot.wait_for(r"ended: END", 10)
             relay.replay(first)
