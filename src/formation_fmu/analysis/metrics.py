@@ -11,6 +11,7 @@ chattering (:func:`chattering`) beside the errors and the settling time.
 """
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -80,6 +81,25 @@ def pose_columns(pairs):
     return list(dict.fromkeys(names))
 
 
+def _elementwise(f):
+    """*f* of :mod:`math` applied to each element of float arrays (broadcast together)."""
+    def apply(*arrays):
+        arrays = np.broadcast_arrays(*(np.asarray(a, float) for a in arrays))
+        return np.fromiter(map(f, *(a.ravel().tolist() for a in arrays)), float,
+                           arrays[0].size).reshape(arrays[0].shape)
+    return apply
+
+
+#: ``math``'s ``cos``, ``sin``, ``hypot``, ``atan2`` on arrays, element by element: the same
+#: calls as the core's scalar formulas make (the arithmetic between them is numpy's
+#: element-wise IEEE operations, as Python's on floats), so the errors of a whole run are
+#: those of the core row by row, bit for bit, at about a tenth of the time
+#: (tests/test_metrics.py).  numpy's own ``hypot`` differs from ``math.hypot`` in the last
+#: bit for about 2.5 % of the paper run's rows.
+ELEMENTWISE = SimpleNamespace(cos=_elementwise(math.cos), sin=_elementwise(math.sin),
+                              hypot=_elementwise(math.hypot), atan2=_elementwise(math.atan2))
+
+
 def formation_errors(data, pair):
     """``rho_d - rho`` [m] and ``phi_d - phi`` [rad] at every row, from the recorded poses.
 
@@ -95,14 +115,12 @@ def formation_errors(data, pair):
     (numpy.ndarray, numpy.ndarray)
         The angle error is wrapped to (-pi, pi].
     """
-    lx, ly, lth = (data[f"{pair.leader}.{v}"].tolist() for v in ("x", "y", "theta"))
-    fx, fy = (data[f"{pair.follower}.{v}"].tolist() for v in ("x", "y"))
-    rho, phi = zip(*map(formation_measures, lx, ly, lth, fx, fy))
-    rho_d = pair.rho_d if pair.rho_d_t is None else np.asarray(pair.rho_d_t)
-    phi_d = np.full(len(phi), pair.phi_d) if pair.phi_d_t is None else np.asarray(pair.phi_d_t)
-    e_rho = rho_d - np.array(rho)
-    e_phi = np.array([wrap_angle(d - p) for d, p in zip(phi_d.tolist(), phi)])
-    return e_rho, e_phi
+    lx, ly, lth = (np.asarray(data[f"{pair.leader}.{v}"], float) for v in ("x", "y", "theta"))
+    fx, fy = (np.asarray(data[f"{pair.follower}.{v}"], float) for v in ("x", "y"))
+    rho, phi = formation_measures(lx, ly, lth, fx, fy, m=ELEMENTWISE)
+    rho_d = pair.rho_d if pair.rho_d_t is None else np.asarray(pair.rho_d_t, float)
+    phi_d = pair.phi_d if pair.phi_d_t is None else np.asarray(pair.phi_d_t, float)
+    return rho_d - rho, wrap_angle(phi_d - phi, m=ELEMENTWISE)
 
 
 def settling_time(time, error, tolerance):

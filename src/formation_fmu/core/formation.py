@@ -69,17 +69,21 @@ def virtual_leader(x_l, y_l, theta_l, v_l, omega_l, D_l):
             c * (v_l + D_l * omega_l), s * (v_l + D_l * omega_l), omega_l)
 
 
-def wrap_angle(a):
-    """Angle wrapped to (-pi, pi] [rad]."""
-    return math.atan2(math.sin(a), math.cos(a))
+def wrap_angle(a, m=math):
+    """Angle wrapped to (-pi, pi] [rad].
+
+    *m* gives ``sin``, ``cos``, ``atan2`` (and ``hypot`` below): :mod:`math` for a number;
+    :data:`formation_fmu.analysis.metrics.ELEMENTWISE` for arrays, element by element.
+    """
+    return m.atan2(m.sin(a), m.cos(a))
 
 
-def formation_measures(x_l, y_l, theta_l, x_f, y_f):
+def formation_measures(x_l, y_l, theta_l, x_f, y_f, m=math):
     """Distance rho [m] and angle phi [rad] of the leader seen from the follower.
 
     ``rho = |p_l - p_f|`` and ``phi`` is the angle of ``p_l - p_f`` in the
     leader's frame, so that rho = rho_d and phi = phi_d when R_h = R_v and the
-    headings agree.
+    headings agree.  *m*: as for :func:`wrap_angle` (arrays of poses with ``ELEMENTWISE``).
 
     Examples
     --------
@@ -88,8 +92,8 @@ def formation_measures(x_l, y_l, theta_l, x_f, y_f):
     (2.0, True)
     """
     dx, dy = x_l - x_f, y_l - y_f
-    c, s = math.cos(theta_l), math.sin(theta_l)
-    return math.hypot(dx, dy), math.atan2(-s * dx + c * dy, c * dx + s * dy)
+    c, s = m.cos(theta_l), m.sin(theta_l)
+    return m.hypot(dx, dy), m.atan2(-s * dx + c * dy, c * dx + s * dy)
 
 
 def surface_terms(x_l, y_l, theta_l, v_l, omega_l, v_dot_l, omega_dot_l,
