@@ -167,7 +167,7 @@ class Instance:
         self.c = None
         self.fn = None
         #: an FMI 3.0 FMU: its functions are seen as FMI 2.0's (:mod:`formation_fmu.cosim.fmi3`)
-        self.fmi3 = unit.md.fmiVersion == "3.0"
+        self.fmi3 = unit is not None and unit.md.fmiVersion == "3.0"   # None: no FMU (tests)
 
     def function_name(self, fmi2_name):
         """The name of the FMI function the runner's *fmi2_name* call is (for messages)."""
