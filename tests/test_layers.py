@@ -192,7 +192,7 @@ OUTSIDE = (
     ("fmu_sources/<Model>/c/", "the native FMU: the C port of its core module(s) and `<Model>.c` "
      "(docs/native.md)"),
     ("fmu_sources/native_fmi/", "the native FMUs' shared FMI 2.0 layer (fmi2 headers, fmi.c, "
-     "params.c); `shortest_repr.h`, the one C formatter of doubles (also `_steploop.c`'s); "
+     "fmi_state.c, fmi_refused.c, params.c); `shortest_repr.h`, the one C formatter of doubles (also `_steploop.c`'s); "
      "the FMI 3.0 FMUs' layer over it (fmi3 headers, fmi3.c, fmi3_refused.c)"),
 )
 

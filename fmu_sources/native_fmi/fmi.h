@@ -89,6 +89,10 @@ struct Instance {
     size_t n_state;
 };
 
+/* fmi2Error for a null instance; the instance behind an fmi2Component. */
+#define CHECK_INSTANCE(c) do { if ((c) == NULL) return fmi2Error; } while (0)
+#define INSTANCE(c) ((Instance *)(c))
+
 NATIVE_INTERNAL void log_error(Instance *inst, const char *format, ...) NATIVE_PRINTF(2, 3);
 /* 1 when the one-shot warning *key* was given. */
 NATIVE_INTERNAL int warned(const Instance *inst, size_t key);

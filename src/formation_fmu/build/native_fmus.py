@@ -56,10 +56,12 @@ CORE_MODULES = {
     "LeaderTrajectory": ("LeaderTrajectory/c/trajectory",),
 }
 #: The shared FMI layer: the FMI 2.0 headers (BSD-2-Clause, as shipped by fmpy), the
-#: instance, state and log code, the parameter checks, and the leaves every module
+#: instance, state and log code (fmi.c; the FMU state in fmi_state.c, the refusals of what
+#: the models do not have in fmi_refused.c), the parameter checks, and the leaves every module
 #: includes (visibility and finiteness; Python's repr of a double, also the runner's).
 FMI_LAYER = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
-             "fmi.h", "fmi.c", "params.h", "params.c", "native.h", "shortest_repr.h")
+             "fmi.h", "fmi.c", "fmi_state.c", "fmi_refused.c", "params.h", "params.c", "native.h",
+             "shortest_repr.h")
 #: What an FMI 3.0 FMU adds to the layer: the FMI 3.0 headers (BSD-2-Clause, fmpy's copies),
 #: fmi3.c (and fmi3_refused.c, what the models do not have) over fmi.c's fmi2 functions, and
 #: their declarations without export (-DNATIVE_FMI3).
