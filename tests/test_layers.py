@@ -231,15 +231,24 @@ def test_the_docs_module_table_is_every_module_and_its_docstring():
 #: [lines] at most in a module, and in one class or function of it.
 MAX_MODULE, MAX_DEFINITION = 600, 250
 SIZED = sorted(p for root in (PACKAGE, ROOT / "fmu_sources") for p in root.rglob("*.py"))
+#: The FMI standard's headers, vendored as published (not the project's modules).
+VENDORED = {f"fmi{v}{name}.h" for v in "23"
+            for name in ("Functions", "FunctionTypes", "TypesPlatform", "PlatformTypes")}
+#: The project's own C modules: the line limit only.
+C_SIZED = sorted(p for root in (PACKAGE, ROOT / "fmu_sources", ROOT / "tests" / "native")
+                 for ext in ("*.c", "*.h") for p in root.rglob(ext) if p.name not in VENDORED)
 
 
 def _too_long(path):
-    """The module's own length and each definition longer than the limits, as readable lines."""
+    """The module's own length and each definition longer than the limits, as readable lines
+    (a C file: its length only)."""
     text = path.read_text(encoding="utf-8")
     where = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
     found = []
     if text.count("\n") > MAX_MODULE:
         found.append(f"{where}: {text.count(chr(10))} lines (at most {MAX_MODULE})")
+    if path.suffix != ".py":
+        return found
     for node in ast.walk(ast.parse(text)):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
             length = node.end_lineno - node.lineno + 1
@@ -250,8 +259,8 @@ def _too_long(path):
 
 
 def test_modules_classes_and_functions_within_the_limits():
-    assert len(SIZED) > 50              # the package and the FMU sources were found
-    assert [line for path in SIZED for line in _too_long(path)] == []
+    assert len(SIZED) > 50 and len(C_SIZED) > 15     # the package and the FMU sources found
+    assert [line for path in SIZED + C_SIZED for line in _too_long(path)] == []
 
 
 def test_the_limits_catch_a_long_module_and_a_long_function(tmp_path):
