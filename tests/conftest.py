@@ -83,6 +83,16 @@ def native_fmus(native_build):
 
 
 @pytest.fixture(scope="session")
+def delay_fmus(tmp_path_factory):
+    """The TransportDelay FMUs (``build.python_fmus.EXTRA_MODELS``, built when a system needs
+    them), freshly built in folders of their own: ``{"python": path, "native": path}``."""
+    from formation_fmu.build.native_fmus import ensure_native_model
+    from formation_fmu.build.python_fmus import ensure_model
+    return {"python": ensure_model("TransportDelay", tmp_path_factory.mktemp("delay")),
+            "native": ensure_native_model("TransportDelay", tmp_path_factory.mktemp("delay-native"))}
+
+
+@pytest.fixture(scope="session")
 def paper_native_ssp(native_build):
     """paper-native.ssp: the paper's SSD and .ssv files with the native FMUs (read only)."""
     return native_build[1] / "paper-native.ssp"

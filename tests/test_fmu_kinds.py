@@ -13,7 +13,7 @@ import pytest
 from fmpy import extract, simulate_fmu
 from fmpy.fmi1 import FMICallException
 
-from formation_fmu.build.python_fmus import MODELS, validate_fmu_file
+from formation_fmu.build.python_fmus import EXTRA_MODELS, MODELS, validate_fmu_file
 from formation_fmu.cosim.errors import ERROR
 from formation_fmu.cosim.host import Slave
 
@@ -21,10 +21,15 @@ DISCARD = 2
 _count = iter(range(10**6))
 
 
+#: The shipped models and those a system builds when it needs them (the TransportDelay).
+ALL_MODELS = MODELS + EXTRA_MODELS
+
+
 @pytest.fixture(params=("python", "native"))
 def built(request):
     """Model name -> FMU path, for the Python FMUs and then the native ones."""
-    return request.getfixturevalue("fmus" if request.param == "python" else "native_fmus")
+    fmus = request.getfixturevalue("fmus" if request.param == "python" else "native_fmus")
+    return {**fmus, "TransportDelay": request.getfixturevalue("delay_fmus")[request.param]}
 
 
 def slave(built, model, **parameters):
@@ -34,7 +39,7 @@ def slave(built, model, **parameters):
     return s
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", ALL_MODELS)
 def test_fmpy_validate_reports_no_problems(built, model):
     assert validate_fmu_file(built[model]) == []
 
@@ -49,7 +54,7 @@ def simulated(built, model, tmp_path, **kwargs):
     return simulate_fmu(extract(str(built[model]), str(tmp_path / model)), **kwargs)
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", ALL_MODELS)
 def test_fmpy_simulate_fmu_runs_each_model_as_built(built, model, tmp_path):
     res = simulated(built, model, tmp_path, stop_time=1.0)
     assert res["time"][-1] == pytest.approx(1.0)
@@ -82,8 +87,10 @@ INPUTS = {
     "RobotPlant": dict(tau_l=0.3, tau_r=0.5, f1_ext=0.01),
     "FormationController": dict(x_l=0.1, v_l=1.0, x_f=-1.0, y_f=-1.0, v_f=0.5, omega_f=0.1),
     "LeaderTrajectory": dict(v_in=0.4, omega_in=0.2),
+    "TransportDelay": dict(tau_l_in=0.7, tau_r_in=-0.2),
 }
-PARAMS = {"RobotPlant": {}, "FormationController": {}, "LeaderTrajectory": {"profile": 4}}
+PARAMS = {"RobotPlant": {}, "FormationController": {}, "LeaderTrajectory": {"profile": 4},
+          "TransportDelay": {"steps": 7, "tau_l0": 0.25}}
 
 
 def run(s, model, k0, n):
@@ -97,7 +104,7 @@ def run(s, model, k0, n):
     return rows
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", ALL_MODELS)
 def test_save_step_restore_step_is_bit_identical(built, model):
     s = slave(built, model, **PARAMS[model])
     run(s, model, 0, 100)
@@ -109,7 +116,7 @@ def test_save_step_restore_step_is_bit_identical(built, model):
     s.close()
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", ALL_MODELS)
 def test_serialized_state_restores_into_another_instance(built, model):
     s = slave(built, model, **PARAMS[model])
     run(s, model, 0, 100)
@@ -126,6 +133,7 @@ def test_serialized_state_restores_into_another_instance(built, model):
     ("RobotPlant", {"x0": 1.5, "theta0": 0.3, "v0": 0.2}, {"x": 1.5, "theta": 0.3, "v": 0.2}),
     ("LeaderTrajectory", {"x0": -2.0, "y0": 4.0, "v_ref": 0.7}, {"x": -2.0, "y": 4.0, "v": 0.7}),
     ("FormationController", {"rho_d": 3.0}, {"tau_l": 0.0, "tau_r": 0.0}),
+    ("TransportDelay", {"steps": 3, "tau_l0": 0.5, "tau_r0": -1.5}, {"tau_l": 0.5, "tau_r": -1.5}),
 ])
 def test_outputs_read_in_initialization_mode_are_the_initial_outputs(built, model, params, want):
     """FMI 2.0 hosts (fmpy's container) may read outputs between enter- and exitInitializationMode."""
@@ -162,7 +170,8 @@ def test_a_refused_set_is_an_error_naming_variable_and_value(built, name, value,
 @pytest.mark.parametrize("model,name", [("RobotPlant", "tau_l"), ("RobotPlant", "f2_ext"),
                                         ("FormationController", "x_l"),
                                         ("FormationController", "omega_f"),
-                                        ("LeaderTrajectory", "v_in")])
+                                        ("LeaderTrajectory", "v_in"),
+                                        ("TransportDelay", "tau_r_in")])
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
 def test_non_finite_input_discards_the_step_with_a_message(built, model, name, value):
     s = slave(built, model, **PARAMS[model])

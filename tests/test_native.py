@@ -19,7 +19,7 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 
-from formation_fmu.build.python_fmus import MODELS
+from formation_fmu.build.python_fmus import EXTRA_MODELS, MODELS
 from formation_fmu.build.native_fmus import NATIVE_ATTRIBUTES, PLATFORMS, compiler, platforms
 from formation_fmu.core.params import ParameterError
 from formation_fmu.cosim.host import Slave
@@ -27,6 +27,22 @@ from formation_fmu.cosim.host import Slave
 ROOT = Path(__file__).resolve().parents[1]
 _count = iter(range(10**6))
 ERROR, DISCARD = 3, 2
+
+
+#: The shipped models and the TransportDelay (built when a system needs it).
+ALL_MODELS = MODELS + EXTRA_MODELS
+
+
+@pytest.fixture
+def all_fmus(fmus, delay_fmus):
+    """Model name -> Python FMU, the TransportDelay included."""
+    return {**fmus, "TransportDelay": delay_fmus["python"]}
+
+
+@pytest.fixture
+def all_native_fmus(native_fmus, delay_fmus):
+    """Model name -> native FMU, the TransportDelay included."""
+    return {**native_fmus, "TransportDelay": delay_fmus["native"]}
 
 
 def native(native_fmus, model, **parameters):
@@ -58,9 +74,9 @@ def python_variables(model):
 
 
 # ---------------------------------------------------------------- model description, binary
-@pytest.mark.parametrize("model", MODELS)
-def test_model_descriptions_are_equal_but_for_the_implementation(fmus, native_fmus, model):
-    py, nat = md_root(fmus[model]), md_root(native_fmus[model])
+@pytest.mark.parametrize("model", ALL_MODELS)
+def test_model_descriptions_are_equal_but_for_the_implementation(all_fmus, all_native_fmus, model):
+    py, nat = md_root(all_fmus[model]), md_root(all_native_fmus[model])
     assert comparable(nat) == comparable(py)
     # what does differ
     assert nat.get("guid") != py.get("guid")
@@ -69,9 +85,9 @@ def test_model_descriptions_are_equal_but_for_the_implementation(fmus, native_fm
     assert len(nat.findall("ModelVariables/ScalarVariable")) == len(python_variables(model))
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_sources_are_listed_and_shipped(native_fmus, model):
-    with zipfile.ZipFile(native_fmus[model]) as z:
+@pytest.mark.parametrize("model", ALL_MODELS)
+def test_sources_are_listed_and_shipped(all_native_fmus, model):
+    with zipfile.ZipFile(all_native_fmus[model]) as z:
         names = set(z.namelist())
         listed = [f.get("name") for f in
                   ET.fromstring(z.read("modelDescription.xml")).findall("CoSimulation/SourceFiles/File")]
@@ -81,18 +97,20 @@ def test_sources_are_listed_and_shipped(native_fmus, model):
 
 
 @pytest.mark.parametrize("folder", [p.folder for p in PLATFORMS])
-@pytest.mark.parametrize("model", MODELS)
-def test_each_binary_exports_only_fmi2_and_imports_only_the_c_runtime(native_fmus, model, folder,
+@pytest.mark.parametrize("model", ALL_MODELS)
+def test_each_binary_exports_only_fmi2_and_imports_only_the_c_runtime(all_native_fmus, model, folder,
                                                                        tmp_path, linkage):
     platform = next(p for p in PLATFORMS if p.folder == folder)
     name = f"binaries/{folder}/{model}{platform.suffix}"
-    with zipfile.ZipFile(native_fmus[model]) as z:
+    with zipfile.ZipFile(all_native_fmus[model]) as z:
         if name not in z.namelist():
             assert compiler(platform) is None, f"{name} missing although its compiler is installed"
             pytest.skip(f"{folder}: {platform.compiler} not installed (apt-get install {platform.package})")
         binary = Path(z.extract(name, tmp_path))
     exported, needed = linkage(binary, folder)
-    assert needed == linkage.RUNTIME[folder]
+    # the C runtime and nothing else (the TransportDelay, which calls no libm function,
+    # does not import libm: the linker drops it)
+    assert set(needed) <= set(linkage.RUNTIME[folder]) and needed[0] == linkage.RUNTIME[folder][0]
     assert len(exported) == 34 and all(n.startswith("fmi2") for n in exported), exported
 
 

@@ -5,15 +5,12 @@ inputs at its start and shows, at its end, the inputs of ``steps`` communication
 before (a shift register of ``steps`` entries), the initial values until then.  No output
 depends directly on an input.  With it a Jacobi run computes what the robot link computes
 with the sample delay ``d = steps + 1``: the torque computed from the state of tick k is
-applied at tick k + d.
+applied at tick k + d.  A thin wrapper: the register is formation_fmu.core.delay.
 """
-from collections import deque
-
+from formation_fmu.core import delay
+from formation_fmu.core.delay import MAX_STEPS
 from formation_fmu.core.fmi import V, Fmi2Slave, StateError, finite_reals
 from pythonfmu.default_experiment import DefaultExperiment
-
-#: The longest delay [steps].
-MAX_STEPS = 100_000
 VARIABLES = (
     V("steps", "parameter", "", 1, "Delay in communication steps (1 .. 100000)", type="Integer"),
     V("tau_l0", "parameter", "N.m", 0.0, "Output tau_l until the first input has passed"),
@@ -35,22 +32,24 @@ class TransportDelay(Fmi2Slave):
 
     def validate(self):
         super().validate()
-        if not 1 <= self.steps <= MAX_STEPS:
-            self._refuse(f"steps = {self.steps!r} must be in 1 .. {MAX_STEPS}")
+        message = delay.check_steps(self.steps)
+        if message:
+            self._refuse(message)
 
     def start(self, start_time):
-        self._line = deque([(self.tau_l0, self.tau_r0)] * int(self.steps),
-                           maxlen=max(1, int(self.steps)))
+        # also read in initialization mode, before validate: a register of 1 .. MAX_STEPS
+        steps = min(max(1, int(self.steps)), MAX_STEPS)
+        self._line = delay.initial_line(steps, self.tau_l0, self.tau_r0)
+        self._head = 0
         self.tau_l, self.tau_r = self.tau_l0, self.tau_r0
 
     def step(self, current_time, step_size):
-        line = self._line
-        line.append((self.tau_l_in, self.tau_r_in))
-        self.tau_l, self.tau_r = line[0]
+        (self.tau_l, self.tau_r), self._head = delay.shift(self._line, self._head,
+                                                           self.tau_l_in, self.tau_r_in)
         return True
 
     def extra_state(self):
-        return {"line": [list(p) for p in self._line]}
+        return {"line": [list(p) for p in delay.ordered(self._line, self._head)]}
 
     def check_extra_state(self, extra):
         if not (isinstance(extra, dict) and set(extra) == {"line"}
@@ -60,6 +59,5 @@ class TransportDelay(Fmi2Slave):
                              f"tau_r], ...]}} with {self.steps} pairs of finite numbers")
 
     def set_extra_state(self, extra):
-        self._line = deque((float(a), float(b)) for a, b in extra["line"])
-        self._line = deque(self._line, maxlen=len(self._line))
-
+        self._line = [(float(a), float(b)) for a, b in extra["line"]]
+        self._head = 0

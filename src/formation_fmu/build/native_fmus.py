@@ -43,8 +43,9 @@ from typing import NamedTuple
 from xml.etree import ElementTree as ET
 
 from .._version import __version__
-from .python_fmus import (MODELS, _forget, _stage, build_ssps, complete_model_description, documentation_html,
-                    source_digest, validate_fmu_file)
+from .python_fmus import (EXTRA_MODELS, MODELS, _forget, _stage, build_ssps,
+                          complete_model_description, documentation_html, source_digest,
+                          validate_fmu_file)
 from ..errors import BuildError
 from ..paths import find_sources
 
@@ -54,6 +55,7 @@ CORE_MODULES = {
     "RobotPlant": ("RobotPlant/c/plant",),
     "FormationController": ("FormationController/c/formation", "RobotPlant/c/plant"),
     "LeaderTrajectory": ("LeaderTrajectory/c/trajectory",),
+    "TransportDelay": ("TransportDelay/c/delay",),
 }
 #: The shared FMI layer: the FMI 2.0 headers (BSD-2-Clause, as shipped by fmpy), the
 #: instance, state and log code (fmi.c; the FMU state in fmi_state.c, the refusals of what
@@ -316,7 +318,7 @@ def build_native_fmu(model, out_dir, sources=None, validate=True, targets=None, 
     Parameters
     ----------
     model : str
-        One of :data:`formation_fmu.build.python_fmus.MODELS`.
+        One of :data:`formation_fmu.build.python_fmus.MODELS` or ``EXTRA_MODELS``.
     out_dir : path
         Destination folder (created).
     sources : path, optional
@@ -331,8 +333,8 @@ def build_native_fmu(model, out_dir, sources=None, validate=True, targets=None, 
     """
     from ..ssp.archive import zip_entry
     from .fmi3_description import PLATFORM_FOLDERS, build_description, fmi3_model_description
-    if model not in MODELS:
-        raise BuildError(f"unknown model {model!r}; known: {', '.join(MODELS)}")
+    if model not in MODELS + EXTRA_MODELS:
+        raise BuildError(f"unknown model {model!r}; known: {', '.join(MODELS + EXTRA_MODELS)}")
     targets = platforms() if targets is None else targets
     sources = find_sources(sources)
     files = native_files(model, sources, fmi)
@@ -414,6 +416,18 @@ def ensure_native(build_dir="build", echo=print):
     if stale:
         build_all_native(out, sources, models=stale, echo=echo)
     return out
+
+
+def ensure_native_model(model, fmu_dir="build/fmus-native", echo=None):
+    """``<fmu_dir>/<model>.fmu`` native, built when missing, built from other sources or
+    without the binary of an installed compiler: :func:`ensure_native` for one model, e.g.
+    of ``EXTRA_MODELS``, which a system builds when it needs them."""
+    fmu = Path(fmu_dir) / f"{model}.fmu"
+    targets = platforms(echo)
+    if built_guid(fmu) != native_guid(model, find_sources()) or \
+            built_platforms(fmu) != {p.folder for p, _ in targets}:
+        build_native_fmu(model, fmu_dir, targets=targets)
+    return fmu
 
 
 def build_all_native(out_dir="build/fmus-native", sources=None, models=MODELS, validate=True,

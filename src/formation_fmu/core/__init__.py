@@ -15,6 +15,8 @@ formation
     Virtual follower / leader, errors, sliding surface, control law, rho and phi.
 trajectory
     Leader profiles with exact velocities and accelerations.
+delay
+    The robot link's sample delay offline: the TransportDelay's shift register.
 params
     Defaults (the paper's numbers) and range checks.
 fmi

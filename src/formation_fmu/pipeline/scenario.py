@@ -28,7 +28,7 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=Fa
     transport_delay : int
         Steps of a TransportDelay between each controller and its plant
         (:func:`formation_fmu.scenarios.model.with_transport_delay`; the robot link's
-        ``--delay-steps`` less one); Python FMUs only.
+        ``--delay-steps`` less one); with *native*, the native TransportDelay.
 
     Returns
     -------
@@ -42,9 +42,6 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=Fa
     if isinstance(transport_delay, bool) or not isinstance(transport_delay, int) or \
             not 0 <= transport_delay <= 100_000:
         raise InputError(f"--transport-delay {transport_delay!r}: whole steps in 0 .. 100000")
-    if transport_delay and native:
-        raise InputError("--transport-delay with --native: the TransportDelay FMU is Python "
-                         "only so far (docs/hil.md, 'Timing')")
     scenario = with_transport_delay(sf.scenario, transport_delay)
     files = write_ssp_folder(scenario, out_dir)      # a folder that cannot be written: first
     if fmu_dir is None and native:
@@ -52,7 +49,10 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=Fa
         fmu_dir = ensure_native(build_dir, echo)
     elif fmu_dir is None:
         fmu_dir = fmu_folder(build_dir, echo)
-    if transport_delay:
+    if transport_delay and native:
+        from ..build.native_fmus import ensure_native_model
+        ensure_native_model("TransportDelay", fmu_dir)
+    elif transport_delay:
         from ..build.python_fmus import ensure_model
         ensure_model("TransportDelay", fmu_dir)
     return files, build_ssp(scenario, out_dir, fmu_dir)
