@@ -79,6 +79,11 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(native_build, tmp_path,
     assert resumed.info["resumed"] == 5 and resumed.info["finished"] == 14
     assert _metrics(read_rows(path)) == _metrics(full.rows)
     assert [r["run"] for r in full.rows] == list(range(14))
+    nothing = []                                           # complete: nothing to run
+    done = sweep_module.sweep(PAPER, out_dir=tmp_path / "cut", resume=True,
+                              on_result=nothing.append, **options)
+    assert nothing == [] and done.info["finished"] == 14 and not done.info["interrupted"]
+    assert _metrics(read_rows(path)) == _metrics(full.rows)
 
 
 def test_rows_of_a_streamed_sweep_equal_the_fresh_runs(native_build, tmp_path):

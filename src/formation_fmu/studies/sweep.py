@@ -313,12 +313,15 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
         counts["failed"] += row["status"] != "ok"
         if on_result is not None:
             on_result(row)
+    interrupted = False
     try:
         with table:
-            _, interrupted = run_tasks(tasks(), fmus, scheduler=scheduler, workers=workers,
-                                       progress=progress, desc=f"sweep {sf.scenario.name}",
-                                       name=sf.scenario.name, label=labelled, on_result=keep,
-                                       window=window, total=runs - counts["resumed"], keep=False)
+            if counts["resumed"] < runs:            # else every run is in the table
+                _, interrupted = run_tasks(tasks(), fmus, scheduler=scheduler, workers=workers,
+                                           progress=progress, desc=f"sweep {sf.scenario.name}",
+                                           name=sf.scenario.name, label=labelled,
+                                           on_result=keep, window=window,
+                                           total=runs - counts["resumed"], keep=False)
     except OSError as exc:
         from ..errors import os_problem
         raise SweepOutputError(f"{os_problem(exc)} (writing {path}; the rows written before "

@@ -82,9 +82,13 @@ IDENTITY = b"formation.sweep"
 
 
 def identity(sf, runs, seed, varies, stop_time, t_from):
-    """What makes a sweep's runs the same runs (a resume must give the same): a JSON text."""
+    """What makes a sweep's runs the same runs (a resume must give the same): a JSON text
+    (the scenario's name and a digest of its data, so an edited file is another sweep)."""
+    import hashlib
     import json
-    return json.dumps({"scenario": str(sf.path or sf.scenario.name), "runs": runs,
+    content = hashlib.sha256(json.dumps(sf.data, sort_keys=True, default=repr).encode())
+    return json.dumps({"scenario": sf.scenario.name, "content": content.hexdigest()[:16],
+                       "runs": runs,
                        "seed": seed, "vary": [f"{v.key}={v.kind}{v.args}" for v in varies],
                        "stop_time": stop_time, "t_from": t_from}, sort_keys=True)
 
