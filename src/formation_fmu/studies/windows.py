@@ -225,14 +225,17 @@ def read_rows(path, columns=None):
 
 def columns(path, names):
     """``{name: ndarray}`` of the columns *names* of the table at *path* (strings as an
-    object array, a null float as NaN), read one column at a time."""
+    object array holding each distinct string once, a null as None; a null float as NaN),
+    read one column at a time."""
     import pyarrow.parquet as pq
     f = pq.ParquetFile(path)
     out = {}
     for name in names:
         col = f.read(columns=[name]).column(0)
-        if col.type == "string":
-            out[name] = np.array(col.to_pylist(), object)
+        if col.type == "string":            # one str object per distinct value, not per run
+            enc = col.combine_chunks().dictionary_encode()
+            values = np.array(enc.dictionary.to_pylist() + [None], object)
+            out[name] = values[enc.indices.fill_null(len(enc.dictionary)).to_numpy()]
         else:
             out[name] = col.to_numpy(zero_copy_only=False).astype(float)
     return out
