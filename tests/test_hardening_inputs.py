@@ -62,20 +62,21 @@ def _link_to_zero(d, name):
     return p
 
 
-@pytest.mark.parametrize("make, kind", [
-    (lambda d: Path("/dev/zero"), "a character device"),
-    (lambda d: _fifo(d, "x.ssp"), "a FIFO"),
-    (lambda d: _fifo(d, "f.toml"), "a FIFO"),
-    (lambda d: _fifo(d, "s.ssd"), "a FIFO"),
-    (lambda d: _link_to_zero(d, "s.ssd"), "a character device"),
-    (lambda d: _link_to_zero(d, "f.toml"), "a character device"),
-    (lambda d: _link_to_zero(d, "x.ssp"), "a character device"),
-], ids=["dev-zero", "fifo-ssp", "fifo-toml", "fifo-ssd", "link-ssd", "link-toml", "link-ssp"])
-@pytest.mark.parametrize("command", ["run", "validate"])
+_SPECIAL = [("dev-zero", lambda d: Path("/dev/zero"), "a character device"),
+            ("fifo-ssp", lambda d: _fifo(d, "x.ssp"), "a FIFO"),
+            ("fifo-toml", lambda d: _fifo(d, "f.toml"), "a FIFO"),
+            ("fifo-ssd", lambda d: _fifo(d, "s.ssd"), "a FIFO"),
+            ("link-ssd", lambda d: _link_to_zero(d, "s.ssd"), "a character device"),
+            ("link-toml", lambda d: _link_to_zero(d, "f.toml"), "a character device"),
+            ("link-ssp", lambda d: _link_to_zero(d, "x.ssp"), "a character device")]
+
+
+@pytest.mark.parametrize("command, make, kind", [
+    pytest.param(command, make, kind, id=f"{name}-{command}")
+    for command in ("run", "validate") for name, make, kind in _SPECIAL
+    if not (command == "validate" and name.endswith("toml"))])   # validate: FMUs and systems
 def test_a_device_or_fifo_is_refused_at_once(tmp_path, make, kind, command):
     path = make(tmp_path)
-    if command == "validate" and path.suffix == ".toml":
-        pytest.skip("validate takes FMUs and SSP systems")
     if command == "run":
         code, err = formation("run", path, "--no-progress", cwd=tmp_path)
         line = _one_line(err)
