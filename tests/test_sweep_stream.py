@@ -1,8 +1,12 @@
 """A sweep in bounded memory (issue 21): the draws window by window, a bounded number of runs in
 flight, the rows streamed to runs.parquet, an interrupted sweep resumed."""
+import signal
+
 import pytest
 
+from formation_fmu import cli
 from formation_fmu.scenarios.reader import builtin
+from formation_fmu.signals import Stop
 from formation_fmu.studies import sweep as sweep_module
 from formation_fmu.studies.draws import Vary, draw_runs
 from formation_fmu.studies.windows import WindowDraws, finished, read_rows
@@ -129,3 +133,45 @@ def test_the_summary_table_is_that_of_the_rows(native_build, tmp_path, capsys):
                               "finite": 4}
     out = capsys.readouterr().out
     assert "| final_rho_error [m] |" in out and "4 runs ok, 1 failed" in out
+
+
+@pytest.mark.parametrize("stop, code, text", [
+    (lambda: KeyboardInterrupt(), 130, "interrupted: "),
+    (lambda: Stop(signal.SIGTERM), 143, "interrupted by SIGTERM: "),
+])
+def test_an_interrupted_sweep_command_exits_with_its_signal_in_one_line(
+        native_build, tmp_path, capsys, monkeypatch, stop, code, text):
+    """formation sweep stopped after 3 runs: every finished row kept, the one line of the
+    error model on stderr naming the file and --resume, and the shell's code of the signal."""
+    real = sweep_module.sweep
+
+    def stopping(*args, **kwargs):
+        count = []
+
+        def on_result(row):
+            count.append(row)
+            if len(count) == 3:
+                raise stop()
+        return real(*args, on_result=on_result, fmu_dir=native_build[0], window=2, **kwargs)
+    monkeypatch.setattr(sweep_module, "sweep", stopping)
+    out = tmp_path / "out"
+    assert cli.main(["sweep", "paper", "--runs", "8", "--stop-time", "0.05", "--t-from", "0.02",
+                     "--workers", "2", "--no-progress", "--out", str(out)]) == code
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"formation sweep: {text}3 of 8 runs finished and kept in "
+                   f"{out / 'runs.parquet'} (--resume runs the others)"]
+    assert int(finished(out / "runs.parquet", 8).sum()) == 3
+
+
+def test_a_sweep_with_failed_runs_exits_1_counting_them(native_build, tmp_path, capsys,
+                                                        monkeypatch):
+    real = sweep_module.sweep
+    monkeypatch.setattr(sweep_module, "sweep",
+                        lambda *a, **k: real(*a, fmu_dir=native_build[0], **k))
+    out = tmp_path / "out"
+    code = cli.main(["sweep", "paper", "--runs", "3", "--stop-time", "0.05", "--t-from", "0.02",
+                     "--vary", "plant.m=list(10.0, -1.0, 12.0)", "--workers", "2", "--no-progress",
+                     "--out", str(out)])
+    err = capsys.readouterr().err.splitlines()
+    assert code == 1 and err[-1] == (f"formation sweep: 1 of 3 runs failed (their status and "
+                                     f"error in {out / 'runs.parquet'})"), err

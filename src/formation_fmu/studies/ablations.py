@@ -159,8 +159,9 @@ def run(groups=GROUPS, n_seeds=4, seed=0, scheduler=None, workers=None, fmu_dir=
     rows, interrupted = run_tasks(tasks, read_fmus(fmu_dir), scheduler=scheduler,
                                   workers=workers, progress=progress, desc="ablations",
                                   name="ablation")
-    if interrupted:
-        raise KeyboardInterrupt
+    if interrupted:                      # the signal that stopped it: 130 or 143
+        from ..signals import Stop
+        raise KeyboardInterrupt if interrupted == 2 else Stop(interrupted)
     out = [(c, []) for c in chosen]
     for i in sorted(rows):
         out[owner[i]][1].append(rows[i])

@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormationError
+from ..signals import by_signal, exit_code, signum_of
 from ..scenarios.reader import ScenarioFileError, from_data
 from ..scenarios.schedule import ScheduleHook
 from .draws import SweepError, Vary, apply_draw, check_runs
@@ -205,6 +206,8 @@ class SweepResult:
     info: dict
     table: Path = None
     _rows: list = None
+    #: the signal that interrupted the sweep (SIGINT, SIGTERM), None if it ran to its end
+    stop_signal: int = None
 
     @property
     def rows(self):
@@ -313,7 +316,7 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
         counts["failed"] += row["status"] != "ok"
         if on_result is not None:
             on_result(row)
-    interrupted = False
+    interrupted = None
     try:
         with table:
             if counts["resumed"] < runs:            # else every run is in the table
@@ -330,9 +333,9 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
             "vary": [f"{v.key}={v.kind}{v.args}" for v in varies] or ["followers[*].seed"],
             "scheduler": scheduler or f"LocalCluster({workers} worker processes)",
             "stop_time": stop_time, "t_from": t_from, "finished": counts["finished"],
-            "failed": counts["failed"], "interrupted": interrupted,
+            "failed": counts["failed"], "interrupted": bool(interrupted),
             "resumed": counts["resumed"], "wall_time": time.perf_counter() - t_start}
-    result = SweepResult(info, path)
+    result = SweepResult(info, path, stop_signal=interrupted or None)
     _write_outputs(result, out, sf.scenario.name)
     if echo is not None:
         if counts["finished"]:
@@ -425,9 +428,10 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
 
     Returns
     -------
-    (dict, bool)
+    (dict, int or None)
         ``{index: row}`` of the finished tasks (empty with ``keep=False``), and
-        whether it was interrupted.  A task whose future failed (KilledWorker,
+        the signal that interrupted it (SIGINT, or SIGTERM while
+        :func:`formation_fmu.signals.raising`), None if it was not.  A task whose future failed (KilledWorker,
         ...) is a row with status ``failed`` and the error.
 
     Raises
@@ -447,7 +451,7 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
     else:
         pending = iter(tasks)
     rows = {}
-    interrupted = False
+    interrupted = None
     client, cluster = connect(scheduler, workers)
     bar = None
     try:
@@ -489,8 +493,8 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
                     on_result(row)
                 if len(futures) < window:
                     submit(window - len(futures))
-        except KeyboardInterrupt:
-            interrupted = True
+        except KeyboardInterrupt as exc:       # Ctrl-C, or SIGTERM (signals.Stop)
+            interrupted = signum_of(exc)
             client.cancel(list(futures))
     finally:
         if bar is not None:
@@ -502,8 +506,10 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
 
 
 def command(args):
-    """``formation sweep FILE.toml|NAME ...``: 0 every run ok, 1 some failed, 130 interrupted
-    (the finished runs are written); bad input raises (SweepError, ScenarioFileError: 2)."""
+    """``formation sweep FILE.toml|NAME ...``: 0 every run ok; 1 some failed (a
+    FormationError counting them); 130 or 143 interrupted by SIGINT or SIGTERM (the finished
+    runs are written; SweepStopped); bad input raises (SweepError, ScenarioFileError: 2).
+    Each error reaches the user through :func:`formation_fmu.cli.run_command`."""
     from ..scenarios.reader import resolve
     sf = resolve(args.scenario)
     if sf is None:
@@ -513,6 +519,23 @@ def command(args):
                 scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time,
                 t_from=args.t_from, progress=False if args.no_progress else None,
                 build_dir=args.build_dir, resume=getattr(args, "resume", False))
-    if res.info["interrupted"]:
-        return 130
-    return 1 if res.info["failed"] else 0
+    if res.stop_signal is not None:
+        raise SweepStopped(f"interrupted{by_signal(res.stop_signal)}: {res.info['finished']} of "
+                           f"{res.info['runs']} runs finished and kept in {res.table} "
+                           "(--resume runs the others)", res.stop_signal)
+    if res.info["failed"]:
+        raise FormationError(f"{res.info['failed']} of {res.info['runs']} runs failed (their "
+                             f"status and error in {res.table})")
+    return 0
+
+
+class SweepStopped(FormationError):
+    """A sweep interrupted by SIGINT or SIGTERM: its finished runs are written (exit 130, 143).
+
+    >>> SweepStopped("interrupted", 15).exit_code
+    143
+    """
+
+    def __init__(self, message, signum):
+        super().__init__(message, exit_code=exit_code(signum))
+        self.signum = signum
