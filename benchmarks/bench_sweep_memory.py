@@ -16,8 +16,9 @@ would (its finished rows kept); its figures are those of the runs it did, and sa
 
 Printed per N: runs finished and runs per second; the client's RSS as the median
 [min, max] of its samples once 5 % of the runs (at least 200) have finished (the
-steady part), its peak, and the peak's ratio to the smallest N's peak (flat:
-<= 1.25); the workers' peak RSS beside it.  The load average is printed.
+steady part), its peak (the kernel's ``ru_maxrss`` of the process, which the 1 s samples
+can miss: the summary and the figures at the end are brief), and the peak's ratio to the
+smallest N's peak (flat: <= 1.25); the workers' peak RSS beside it.  The load average is printed.
 """
 import argparse
 import json
@@ -69,7 +70,9 @@ def child(args):
                     on_result=on_result)
         size = (Path(tmp) / "runs.parquet").stat().st_size
     stop.set()
-    print(json.dumps({"runs": args.child, "finished": res.info["finished"],
+    import resource            # the kernel's own peak of this process (KiB on Linux): what a
+    maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024   # 1 s sample can miss
+    print(json.dumps({"runs": args.child, "finished": res.info["finished"], "maxrss": maxrss,
                       "failed": res.info["failed"], "interrupted": res.info["interrupted"],
                       "wall_time": res.info["wall_time"], "table_bytes": size,
                       "samples": samples}))
@@ -113,14 +116,15 @@ def main():
         start = max(200, 0.05 * r["finished"])
         steady = [s[2] / mib for s in r["samples"] if s[1] >= start] or \
             [s[2] / mib for s in r["samples"]]
-        peak = max(s[2] for s in r["samples"]) / mib
+        peak = max(max(s[2] for s in r["samples"]), r.get("maxrss", 0)) / mib
         wpeak = max(s[3] for s in r["samples"]) / mib
         base = base or peak
         done = f"{r['finished']}" + (" (time limit)" if r["interrupted"] else "")
         at = max(r["samples"], key=lambda x: x[2])
         where.append(f"N = {r['runs']}: client peak {at[2] / mib:.1f} MiB at {at[0]:.0f} s of "
                      f"{r['wall_time']:.0f} s, {at[1]} runs finished; the last sample "
-                     f"{r['samples'][-1][2] / mib:.1f} MiB at {r['samples'][-1][0]:.0f} s")
+                     f"{r['samples'][-1][2] / mib:.1f} MiB at {r['samples'][-1][0]:.0f} s; "
+                     f"the kernel's peak (ru_maxrss) {r.get('maxrss', 0) / mib:.1f} MiB")
         print(f"| {r['runs']} | {done} | {r['finished'] / r['wall_time']:.0f} "
               f"| {statistics.median(steady):.1f} [{min(steady):.1f}, {max(steady):.1f}] "
               f"| {peak:.1f} | {peak / base:.2f} | {wpeak:.1f} "
