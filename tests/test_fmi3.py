@@ -119,29 +119,6 @@ def test_fmpy_simulate_is_the_fmi2_run_bit_for_bit(fmi3_fmus, native_fmus, model
     assert any(np.ptp(runs[1][n]) > 0 for n in runs[1].dtype.names[1:])   # something moves
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("model", MODELS)
-def test_fmpy_compiles_the_sources_of_an_fmu_without_binary(fmi3_fmus, model, tmp_path):
-    """fmpy.build.build_platform_binary reads sources/buildDescription.xml (the C files and
-    NATIVE_FMI3) and builds binaries/x86_64-linux; its results are the shipped binary's."""
-    from pathlib import Path
-
-    from fmpy import extract, simulate_fmu
-    from fmpy.build import build_platform_binary
-    unzipped = Path(extract(str(fmi3_fmus[model]), unzipdir=str(tmp_path / "fmu")))
-    shutil.rmtree(unzipped / "binaries")
-    (tmp_path / "cmake").mkdir()
-    build_platform_binary(unzipped, build_dir=tmp_path / "cmake")
-    assert (unzipped / "binaries" / "x86_64-linux" / f"{model}.so").is_file()
-    start = {"LeaderTrajectory": {"profile": 3}, "RobotPlant": {"v0": 0.5},
-             "FormationController": {"v_l": 1.0, "x_f": -1.0}}[model]
-    theirs = simulate_fmu(str(unzipped), stop_time=0.5, step_size=1e-3, start_values=start)
-    ours = simulate_fmu(str(fmi3_fmus[model]), stop_time=0.5, step_size=1e-3, start_values=start)
-    assert len(theirs) == 501
-    for name in ours.dtype.names:
-        np.testing.assert_allclose(theirs[name], ours[name], rtol=1e-12, atol=0, err_msg=name)
-
-
 class _Slave:
     """An FMI 3.0 instance through fmpy's FMU3Slave, its messages kept."""
 

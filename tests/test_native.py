@@ -160,20 +160,26 @@ def test_a_missing_cross_compiler_is_one_line_and_the_other_binaries_are_built(t
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("fmi, folder", [(2, "linux64"), (3, "x86_64-linux")])
 @pytest.mark.parametrize("model", MODELS)
-def test_fmpy_compiles_the_sources_of_an_fmu_without_binary(native_fmus, model, tmp_path):
-    """fmpy.build.build_platform_binary (fmpy 0.3.32's compile_platform_binary) on the sources."""
+def test_fmpy_compiles_the_sources_of_an_fmu_without_binary(request, model, fmi, folder,
+                                                            tmp_path):
+    """fmpy.build.build_platform_binary (fmpy 0.3.32's compile_platform_binary) on the sources
+    of the FMI 2.0 and the FMI 3.0 FMU (the latter's C files and NATIVE_FMI3 read from
+    sources/buildDescription.xml); its binary's results are the shipped binary's."""
     from fmpy import extract
     from fmpy.build import build_platform_binary
-    unzipped = Path(extract(str(native_fmus[model]), unzipdir=str(tmp_path / "fmu")))
+    fmu = (request.getfixturevalue("native_fmus")[model] if fmi == 2
+           else request.getfixturevalue("fmi3_build")[0] / f"{model}.fmu")
+    unzipped = Path(extract(str(fmu), unzipdir=str(tmp_path / "fmu")))
     shutil.rmtree(unzipped / "binaries")
     (tmp_path / "cmake").mkdir()
     build_platform_binary(unzipped, build_dir=tmp_path / "cmake")
-    assert (unzipped / "binaries" / "linux64" / f"{model}.so").is_file()
+    assert (unzipped / "binaries" / folder / f"{model}.so").is_file()
     start = {"LeaderTrajectory": {"profile": 3}, "RobotPlant": {"v0": 0.5},
              "FormationController": {"v_l": 1.0, "x_f": -1.0}}[model]
     theirs = simulate_fmu(str(unzipped), stop_time=0.5, step_size=1e-3, start_values=start)
-    ours = simulate_fmu(str(native_fmus[model]), stop_time=0.5, step_size=1e-3, start_values=start)
+    ours = simulate_fmu(str(fmu), stop_time=0.5, step_size=1e-3, start_values=start)
     assert len(theirs) == 501
     for name in ours.dtype.names:
         np.testing.assert_allclose(theirs[name], ours[name], rtol=1e-12, atol=0, err_msg=name)
