@@ -401,31 +401,31 @@ def built_platforms(fmu_path):
         return set()
 
 
-def ensure_native(build_dir="build", echo=print):
-    """``<build_dir>/fmus-native``, its FMUs built where missing or built from other sources.
+def _current(fmu, model, sources, folders):
+    """Whether *fmu* is current: its guid is :func:`native_guid` of the *sources* now (the
+    guid digests every source it is made from) and it has a binary in each of *folders*
+    (the platforms whose compiler is installed now)."""
+    return built_guid(fmu) == native_guid(model, sources) and built_platforms(fmu) == folders
 
-    An FMU is current when its guid is :func:`native_guid` of the sources now (the guid
-    digests every source it is made from) and it has a binary for every platform whose
-    compiler is installed now.
-    """
+
+def ensure_native(build_dir="build", echo=print):
+    """``<build_dir>/fmus-native``, its FMUs built where missing or not :func:`_current`."""
     sources = find_sources()
     out = Path(build_dir) / "fmus-native"
     folders = {p.folder for p, _ in platforms(echo=None)}
-    stale = tuple(m for m in MODELS if built_guid(out / f"{m}.fmu") != native_guid(m, sources)
-                  or built_platforms(out / f"{m}.fmu") != folders)
+    stale = tuple(m for m in MODELS if not _current(out / f"{m}.fmu", m, sources, folders))
     if stale:
         build_all_native(out, sources, models=stale, echo=echo)
     return out
 
 
 def ensure_native_model(model, fmu_dir="build/fmus-native", echo=None):
-    """``<fmu_dir>/<model>.fmu`` native, built when missing, built from other sources or
-    without the binary of an installed compiler: :func:`ensure_native` for one model, e.g.
-    of ``EXTRA_MODELS``, which a system builds when it needs them."""
+    """``<fmu_dir>/<model>.fmu`` native, built when missing or not :func:`_current`:
+    :func:`ensure_native` for one model, e.g. of ``EXTRA_MODELS``, which a system builds
+    when it needs them."""
     fmu = Path(fmu_dir) / f"{model}.fmu"
     targets = platforms(echo)
-    if built_guid(fmu) != native_guid(model, find_sources()) or \
-            built_platforms(fmu) != {p.folder for p, _ in targets}:
+    if not _current(fmu, model, find_sources(), {p.folder for p, _ in targets}):
         build_native_fmu(model, fmu_dir, targets=targets)
     return fmu
 
