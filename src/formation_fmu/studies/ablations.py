@@ -160,8 +160,10 @@ def run(groups=GROUPS, n_seeds=4, seed=0, scheduler=None, workers=None, fmu_dir=
                                   workers=workers, progress=progress, desc="ablations",
                                   name="ablation")
     if interrupted:                      # the signal that stopped it: 130 or 143
+        import signal
+
         from ..signals import Stop
-        raise KeyboardInterrupt if interrupted == 2 else Stop(interrupted)
+        raise KeyboardInterrupt if interrupted == signal.SIGINT else Stop(interrupted)
     out = [(c, []) for c in chosen]
     for i in sorted(rows):
         out[owner[i]][1].append(rows[i])
