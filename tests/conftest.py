@@ -86,10 +86,9 @@ def native_fmus(native_build):
 def delay_fmus(tmp_path_factory):
     """The TransportDelay FMUs (``build.python_fmus.EXTRA_MODELS``, built when a system needs
     them), freshly built in folders of their own: ``{"python": path, "native": path}``."""
-    from formation_fmu.build.native_fmus import ensure_native_model
-    from formation_fmu.build.python_fmus import ensure_model
-    return {"python": ensure_model("TransportDelay", tmp_path_factory.mktemp("delay")),
-            "native": ensure_native_model("TransportDelay", tmp_path_factory.mktemp("delay-native"))}
+    from formation_fmu.build.targets import ensure_kind_model
+    return {kind: ensure_kind_model("TransportDelay", tmp_path_factory.mktemp(f"delay-{kind}"), kind)
+            for kind in ("python", "native")}
 
 
 @pytest.fixture(scope="session")

@@ -1,7 +1,7 @@
 """The TransportDelay, the robot link's sample delay offline (docs/hil.md, 'Timing'):
 core.delay, the Python and the native FMU alike, and the paper's system with the delay
 written by ``formation write-ssp --transport-delay D`` (with and without ``--native``) on the
-runner, libcosim and ecos.
+runner, libcosim and ecos, and as the delay study and the link's comparison run it.
 
 What both FMU kinds share with the other models (validation, fmpy, FMU state, initial
 outputs, non-finite inputs) is in tests/test_fmu_kinds.py.
@@ -116,26 +116,27 @@ def test_the_native_fmu_refuses_a_corrupt_register_in_a_serialized_state(delay_f
 @pytest.fixture(scope="module")
 def delayed(fmus, native_fmus, delay_fmus, tmp_path_factory):
     """``{kind: paper_delay2.ssp}`` written by ``formation write-ssp paper DIR
-    --transport-delay 2`` (and ``--native``) from copies of the session's FMUs."""
+    --transport-delay 2`` (and ``--native``) from copies of the session's FMUs; "build": the
+    folder."""
+    from formation_fmu.build.targets import KINDS
     from formation_fmu.cli import main
     build = tmp_path_factory.mktemp("delayed")
-    for folder, models in (("fmus", fmus), ("fmus-native", native_fmus)):
-        (build / folder).mkdir()
-        for p in models.values():
-            shutil.copy(p, build / folder)
-    shutil.copy(delay_fmus["python"], build / "fmus")
-    shutil.copy(delay_fmus["native"], build / "fmus-native")
+    for kind, models in (("python", fmus), ("native", native_fmus)):
+        (build / KINDS[kind][0]).mkdir()
+        for p in (*models.values(), delay_fmus[kind]):
+            shutil.copy(p, build / KINDS[kind][0])
     out = {}
     for kind, flags in (("python", []), ("native", ["--native"])):
         assert main(["write-ssp", "paper", str(build / kind), "--transport-delay", str(D),
                      "--build-dir", str(build), *flags]) == 0
         out[kind] = build / kind / f"paper_delay{D}.ssp"
+    out["build"] = build
     return out
 
 
 @pytest.fixture(scope="module")
 def delayed_runs(delayed):
-    return {kind: simulate(ssp, echo=None) for kind, ssp in delayed.items()}
+    return {kind: simulate(delayed[kind], echo=None) for kind in ("python", "native")}
 
 
 def test_write_ssp_native_with_a_delay_holds_the_native_transport_delay(delayed, delay_fmus,
@@ -168,6 +169,40 @@ def test_the_native_delayed_paper_system_equals_the_python_one_bit_for_bit(delay
             late, ctl = nat[f"follower{i}_delay.{t}"], nat[f"controller{i}.{t}"]
             np.testing.assert_array_equal(late[D:], ctl[:-D])
             assert np.all(late[:D] == 0.0) and np.any(ctl[:-D] != ctl[D:])
+
+
+def _same_rows(a, b):
+    assert a.dtype == b.dtype and a.shape == b.shape
+    for name in a.dtype.names:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_the_delay_study_and_the_link_comparison_run_the_written_system_on_either_kind(
+        delayed, delayed_runs, delay_fmus):
+    """studies.delay (``python -m formation_fmu.studies.delay [--native]``, 2 s): each kind's
+    run is that of the system ``formation write-ssp --transport-delay`` wrote, bit for bit,
+    and the robots' poses are the same on both kinds; ``compare.delayed_system`` (the link's
+    offline run, ``--native``) is that system."""
+    from formation_fmu.hil.netlink.compare import delayed_system
+    from formation_fmu.studies.delay import run_delays
+    build, runs = delayed["build"], {}
+    for kind in ("python", "native"):
+        native = kind == "native"
+        (data, _, system, _), = run_delays((D,), build, stop_time=2.0, native=native).values()
+        assert system.components["follower1_delay"].model == "TransportDelay"
+        _same_rows(data, delayed_runs[kind][:2001])
+        runs[kind] = data
+        with zipfile.ZipFile(delayed_system(D + 1, build, native=native)) as z, \
+                zipfile.ZipFile(delayed[kind]) as written:
+            assert z.read("resources/TransportDelay.fmu") == delay_fmus[kind].read_bytes()
+            assert sorted(z.namelist()) == sorted(written.namelist())
+            for name in z.namelist():
+                assert z.read(name) == written.read(name), name
+    poses = [n for n in runs["python"].dtype.names if n.endswith((".x", ".y", ".theta"))]
+    assert len(poses) == 9
+    for n in poses:
+        np.testing.assert_array_equal(runs["python"][n], runs["native"][n], err_msg=n)
+    assert np.ptp(runs["native"]["follower1.x"]) > 0
 
 
 @pytest.mark.slow

@@ -384,12 +384,14 @@ def build_native_fmu(model, out_dir, sources=None, validate=True, targets=None, 
 
 
 def built_guid(fmu_path):
-    """The guid in the modelDescription.xml of the FMU at *fmu_path*; None if unreadable."""
+    """The guid in the modelDescription.xml of the FMU at *fmu_path* (FMI 3.0: its
+    instantiationToken); None if unreadable."""
     try:
         with zipfile.ZipFile(fmu_path) as z:
-            return ET.fromstring(z.read("modelDescription.xml")).get("guid")
+            root = ET.fromstring(z.read("modelDescription.xml"))
     except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
         return None
+    return root.get("guid") or root.get("instantiationToken")
 
 
 def built_platforms(fmu_path):
@@ -401,32 +403,39 @@ def built_platforms(fmu_path):
         return set()
 
 
-def _current(fmu, model, sources, folders):
+def _current(fmu, model, sources, targets, fmi=2):
     """Whether *fmu* is current: its guid is :func:`native_guid` of the *sources* now (the
-    guid digests every source it is made from) and it has a binary in each of *folders*
-    (the platforms whose compiler is installed now)."""
-    return built_guid(fmu) == native_guid(model, sources) and built_platforms(fmu) == folders
+    guid digests every source it is made from) and it has a binary for each of *targets*
+    (the platforms whose compiler is installed now; FMI 3.0's folder names for *fmi* 3)."""
+    from .fmi3_description import PLATFORM_FOLDERS
+    folders = {PLATFORM_FOLDERS[p.folder] if fmi == 3 else p.folder for p, _ in targets}
+    return built_guid(fmu) == native_guid(model, sources, fmi) and built_platforms(fmu) == folders
 
 
-def ensure_native(build_dir="build", echo=print):
-    """``<build_dir>/fmus-native``, its FMUs built where missing or not :func:`_current`."""
+#: The folder of each FMI version's native FMUs in a build directory (``formation build --native``).
+FOLDERS = {2: "fmus-native", 3: "fmus-fmi3"}
+
+
+def ensure_native(build_dir="build", echo=print, fmi=2):
+    """``<build_dir>/fmus-native`` (*fmi* 3: ``fmus-fmi3``), its FMUs built where missing or
+    not :func:`_current`."""
     sources = find_sources()
-    out = Path(build_dir) / "fmus-native"
-    folders = {p.folder for p, _ in platforms(echo=None)}
-    stale = tuple(m for m in MODELS if not _current(out / f"{m}.fmu", m, sources, folders))
+    out = Path(build_dir) / FOLDERS[fmi]
+    targets = platforms(echo=None)
+    stale = tuple(m for m in MODELS if not _current(out / f"{m}.fmu", m, sources, targets, fmi))
     if stale:
-        build_all_native(out, sources, models=stale, echo=echo)
+        build_all_native(out, sources, models=stale, echo=echo, fmi=fmi)
     return out
 
 
-def ensure_native_model(model, fmu_dir="build/fmus-native", echo=None):
-    """``<fmu_dir>/<model>.fmu`` native, built when missing or not :func:`_current`:
-    :func:`ensure_native` for one model, e.g. of ``EXTRA_MODELS``, which a system builds
-    when it needs them."""
+def ensure_native_model(model, fmu_dir="build/fmus-native", echo=None, fmi=2):
+    """``<fmu_dir>/<model>.fmu`` native (*fmi* 3: FMI 3.0), built when missing or not
+    :func:`_current`: :func:`ensure_native` for one model, e.g. of ``EXTRA_MODELS``, which a
+    system builds when it needs them."""
     fmu = Path(fmu_dir) / f"{model}.fmu"
     targets = platforms(echo)
-    if not _current(fmu, model, find_sources(), {p.folder for p, _ in targets}):
-        build_native_fmu(model, fmu_dir, targets=targets)
+    if not _current(fmu, model, find_sources(), targets, fmi):
+        build_native_fmu(model, fmu_dir, targets=targets, fmi=fmi)
     return fmu
 
 

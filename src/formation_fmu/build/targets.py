@@ -1,7 +1,10 @@
 """What a command's ``PATH|FILE.toml|NAME|paper`` names: the system to read, built when needed.
 
 ``formation run``, ``formation run --robots`` and ``formation hil robot``
-take the same argument; this module is the one place that says what it is.
+take the same argument; this module is the one place that says what it is.  Also the FMU
+kinds of a build directory (:data:`KINDS`) and the paper's system with the robot link's
+sample delay offline (:func:`delayed_paper`), as ``formation write-ssp``, the delay study and
+the link's comparison write it.
 """
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +17,48 @@ def fmu_folder(build_dir="build", echo=None):
     """``<build_dir>/fmus``, with the three FMUs built there when missing or stale."""
     ensure_built(build_dir, echo=echo)
     return Path(build_dir) / "fmus"
+
+
+#: The FMU kinds: their folder in a build directory and their .ssp files' suffix
+#: (``formation build``, ``formation build --native``: docs/native.md).
+KINDS = {"python": ("fmus", ""), "native": ("fmus-native", "-native"), "fmi3": ("fmus-fmi3", "-fmi3")}
+
+
+def kind_folder(kind="python", build_dir="build", echo=None):
+    """``<build_dir>/<folder of kind>`` (:data:`KINDS`), its three FMUs built there when
+    missing or stale."""
+    if kind == "python":
+        return fmu_folder(build_dir, echo)
+    from .native_fmus import ensure_native
+    return ensure_native(build_dir, echo, fmi=3 if kind == "fmi3" else 2)
+
+
+def ensure_kind_model(model, fmu_dir, kind="python", echo=None):
+    """``<fmu_dir>/<model>.fmu`` of *kind*, built when missing or stale: a model of
+    ``EXTRA_MODELS`` (the TransportDelay), which a system builds when it needs it."""
+    if kind == "python":
+        from .python_fmus import ensure_model
+        return ensure_model(model, fmu_dir)
+    from .native_fmus import ensure_native_model
+    return ensure_native_model(model, fmu_dir, echo, fmi=3 if kind == "fmi3" else 2)
+
+
+def delayed_paper(steps, build_dir="build", kind="python", echo=None):
+    """``<build_dir>/ssp/paper_delay<steps><suffix>.ssp``: the paper's system with a
+    TransportDelay of *steps* communication steps between each controller and its plant
+    (:func:`formation_fmu.scenarios.model.with_transport_delay`; the robot link's
+    ``--delay-steps`` less one; *steps* 0: ``paper<suffix>.ssp``), on the FMUs of *kind*
+    (:data:`KINDS`), built when missing or stale."""
+    from ..scenarios.model import with_transport_delay
+    from ..scenarios.shipped import PAPER
+    from ..ssp.archive import build_ssp
+    if kind not in KINDS:
+        raise ValueError(f"FMU kind {kind!r}; known: {', '.join(KINDS)}")
+    fmus = kind_folder(kind, build_dir, echo)
+    if steps:
+        ensure_kind_model("TransportDelay", fmus, kind, echo)
+    scenario = with_transport_delay(PAPER, steps)
+    return build_ssp(scenario, Path(build_dir) / "ssp", fmus, name=scenario.name + KINDS[kind][1])
 
 
 def is_main_job(text):

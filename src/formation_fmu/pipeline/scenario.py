@@ -6,7 +6,7 @@ these; so do the sweeps (:mod:`formation_fmu.studies.sweep`) and the ablations
 """
 from pathlib import Path
 
-from ..build.targets import fmu_folder
+from ..build.targets import ensure_kind_model, fmu_folder, kind_folder
 from ..scenarios.schedule import ScheduleHook
 
 
@@ -44,17 +44,11 @@ def write_ssp(sf, out_dir, fmu_dir=None, build_dir="build", echo=None, native=Fa
         raise InputError(f"--transport-delay {transport_delay!r}: whole steps in 0 .. 100000")
     scenario = with_transport_delay(sf.scenario, transport_delay)
     files = write_ssp_folder(scenario, out_dir)      # a folder that cannot be written: first
-    if fmu_dir is None and native:
-        from ..build.native_fmus import ensure_native
-        fmu_dir = ensure_native(build_dir, echo)
-    elif fmu_dir is None:
-        fmu_dir = fmu_folder(build_dir, echo)
-    if transport_delay and native:
-        from ..build.native_fmus import ensure_native_model
-        ensure_native_model("TransportDelay", fmu_dir)
-    elif transport_delay:
-        from ..build.python_fmus import ensure_model
-        ensure_model("TransportDelay", fmu_dir)
+    kind = "native" if native else "python"
+    if fmu_dir is None:
+        fmu_dir = kind_folder(kind, build_dir, echo)
+    if transport_delay:
+        ensure_kind_model("TransportDelay", fmu_dir, kind)
     return files, build_ssp(scenario, out_dir, fmu_dir)
 
 

@@ -3,7 +3,8 @@ delay of D communication steps between each controller and its plant (the link's
 ``--delay-steps D + 1``; docs/hil.md, "Timing"), the formation errors against D.
 
 ``python -m formation_fmu.studies.delay --out docs/results`` writes ``delay.png`` and
-``delay.json`` (docs/results.md, "The robot link's sample delay").
+``delay.json`` (docs/results.md, "The robot link's sample delay"); ``--native`` runs the
+native FMUs, with the same table and figure.
 """
 import argparse
 import json
@@ -13,22 +14,18 @@ from pathlib import Path
 DELAYS_MS = (0, 1, 2, 5, 10, 20)
 
 
-def run_delays(delays=DELAYS_MS, build_dir="build", stop_time=20.0):
-    """``{D: (data, metrics)}``: the paper's scenario with a TransportDelay of D steps."""
+def run_delays(delays=DELAYS_MS, build_dir="build", stop_time=20.0, native=False):
+    """``{D: (data, metrics, system, value)}``: the paper's scenario with a TransportDelay of
+    D steps (:func:`formation_fmu.build.targets.delayed_paper`), on the Python FMUs or, with
+    *native*, on the native ones (the same robots' poses bit for bit:
+    tests/test_transport_delay.py)."""
     from ..analysis.metrics import formation_metrics, formation_pairs
-    from ..build.python_fmus import ensure_built, ensure_model
+    from ..build.targets import delayed_paper
     from ..cosim import Simulation
-    from ..scenarios.model import with_transport_delay
-    from ..scenarios.shipped import PAPER
-    from ..ssp.archive import build_ssp
     from ..ssp.reader import read_system
-    ensure_built(build_dir, echo=None)
-    fmus = Path(build_dir) / "fmus"
-    ensure_model("TransportDelay", fmus)
     out = {}
     for d in delays:
-        system = read_system(build_ssp(with_transport_delay(PAPER, d), Path(build_dir) / "ssp",
-                                       fmus))
+        system = read_system(delayed_paper(d, build_dir, "native" if native else "python"))
         sim = Simulation(system, stop_time=stop_time)
         data = sim.run(progress=False).data
         out[d] = (data, formation_metrics(data, formation_pairs(system, sim.value)), system,
@@ -77,8 +74,11 @@ def main(argv=None):
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="docs/results", help="folder of delay.png and delay.json")
     ap.add_argument("--build-dir", default="build")
+    ap.add_argument("--native", action="store_true",
+                    help="the native C FMUs (<build-dir>/fmus-native, built when missing or "
+                    "stale): the same table and figure")
     a = ap.parse_args(argv)
-    runs = run_delays(build_dir=a.build_dir)
+    runs = run_delays(build_dir=a.build_dir, native=a.native)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     plot(runs, out / "delay.png")

@@ -159,17 +159,12 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
     return offline, hil, link, summary
 
 
-def delayed_system(delay_steps, build_dir="build"):
-    """The paper's system with a TransportDelay of ``delay_steps - 1`` steps (built): the
-    offline run of the link's sample delay *delay_steps*."""
-    from ...build.python_fmus import ensure_built, ensure_model
-    from ...scenarios.model import with_transport_delay
-    from ...scenarios.shipped import PAPER
-    from ...ssp.archive import build_ssp
-    ensure_built(build_dir, echo=None)
-    fmus = Path(build_dir) / "fmus"
-    ensure_model("TransportDelay", fmus)
-    return build_ssp(with_transport_delay(PAPER, delay_steps - 1), Path(build_dir) / "ssp", fmus)
+def delayed_system(delay_steps, build_dir="build", native=False):
+    """The paper's system with a TransportDelay of ``delay_steps - 1`` steps (built;
+    *native*: on the native FMUs): the offline run of the link's sample delay *delay_steps*
+    (:func:`formation_fmu.build.targets.delayed_paper`)."""
+    from ...build.targets import delayed_paper
+    return delayed_paper(delay_steps - 1, build_dir, "native" if native else "python")
 
 
 def plot(offline, hil, pairs, path, title):
@@ -232,9 +227,13 @@ def main(argv=None):
     ap.add_argument("--latency-budget", type=float, metavar="S",
                     help="[s] instead of --delay-steps: D from it (docs/hil.md, 'Choosing d')")
     ap.add_argument("--key", metavar="FILE", help="authenticate both sides with this key")
+    ap.add_argument("--native", action="store_true", help="the native C FMUs: the paper's "
+                    "system (build/ssp/paper-native.ssp) and the offline one with the "
+                    "TransportDelay (built when missing or stale)")
     a = ap.parse_args(argv)
-    from ...build.python_fmus import ensure_built
-    path = ensure_built("build", echo=None) if a.system == "paper" else a.system
+    from ...build.targets import delayed_paper
+    path = delayed_paper(0, "build", "native" if a.native else "python") \
+        if a.system == "paper" else a.system
     if a.latency_budget is not None:             # d at the system's step
         from ...ssp.reader import read_system
         from .controller import delay_for
@@ -249,7 +248,8 @@ def main(argv=None):
                                           cpu_controller=a.cpu_controller,
                                           cpu_robots=a.cpu_robots, spin=a.spin,
                                           delay_steps=a.delay_steps,
-                                          offline_path=delayed_system(a.delay_steps)
+                                          offline_path=delayed_system(
+                                              a.delay_steps, native=a.native)
                                           if a.delay_steps > 1 else None,
                                           profile=a.profile, key_file=a.key)
     for i in range(1, len(link.peers) + 1):
