@@ -360,7 +360,7 @@ def console(argv=None):
     the library removes it (pythonfmu's build folder, seen after SIGTERM), and
     this removes it too.  Only for the program: a process that calls
     :func:`main` itself keeps its FMUs' extracted folders (see
-    :func:`formation_fmu.cosim.host.extracted`).
+    :func:`formation_fmu.cosim.loader.extracted`).
     """
     import multiprocessing.util
     import shutil
@@ -376,7 +376,7 @@ def console(argv=None):
     try:
         return main(argv)
     finally:
-        from .cosim.host import remove_extractions
+        from .cosim.loader import remove_extractions
         for signum in (signal.SIGINT, signal.SIGTERM):      # the clean-up is not cut short
             signal.signal(signum, signal.SIG_IGN)
         remove_extractions()

@@ -18,8 +18,10 @@ Otherwise nothing is read or written: the cache is an optimisation, never a
 requirement, and never a reason to fail.
 
 An entry is a pickle read back by an unpickler that builds only the classes of
-:data:`ALLOWED` (fmpy's model-description classes and plain containers): a file
-put there by someone else cannot run code.  Its header holds the format, the
+:data:`ALLOWED` (plain containers) and of this module (:class:`Plain`,
+:class:`PlainDescription`: a model description as fmpy read it, its fields copied by
+:func:`plain`, so that reading an entry needs neither fmpy nor attrs): a file put
+there by someone else cannot run code.  Its header holds the format, the
 package's and fmpy's versions, the kind and the digest; an entry that does not
 match, does not unpickle or is cut short is ignored (and replaced when the file is
 read again).  Entries are written to a temporary file and renamed into place (a
@@ -29,13 +31,15 @@ the least recently used removed first.
 import io
 import os
 import pickle
+import re
 import stat
+import sys
 from pathlib import Path
 
 from ._version import __version__
 
-#: The entries' layout; bump when a payload changes.
-FORMAT = 1
+#: The entries' layout; bump when a payload changes (2: plain model descriptions).
+FORMAT = 2
 #: Most entries kept in the folder (the least recently used removed beyond it).
 MAX_ENTRIES = 512
 #: Largest entry read or written (bytes).
@@ -46,7 +50,82 @@ _MAGIC = b"formation-fmu cache\n"
 ALLOWED = frozenset({("builtins", n) for n in ("set", "frozenset", "float", "int", "complex",
                                                  "list", "dict", "tuple", "str", "bytes",
                                                  "bool")})
-_ALLOWED_MODULES = ("fmpy.model_description",)
+_ALLOWED_MODULES = (__name__,)
+
+
+class Plain:
+    """One object of fmpy's model description (``ModelVariable``, ``CoSimulation``, ...) as
+    plain attributes: every field of fmpy's class, under its name, with the value fmpy read
+    (:func:`plain`).  ``kind`` is the name of fmpy's class."""
+
+    def __init__(self, kind):
+        self.kind = kind
+
+    def __repr__(self):
+        name = getattr(self, "name", None) or getattr(self, "modelName", None)
+        return f"<{self.kind} {name!r}>" if name else f"<{self.kind}>"
+
+
+class PlainDescription(Plain):
+    """fmpy's ``ModelDescription`` as :class:`Plain`, with its properties."""
+
+    @property
+    def guid(self):
+        return self.instantiationToken
+
+    @guid.setter
+    def guid(self, value):
+        self.instantiationToken = value
+
+    @property
+    def fmiMajorVersion(self):
+        return int(self.fmiVersion.split(".")[0])
+
+    @property
+    def modelIdentifier(self):
+        ids = [i.modelIdentifier for i in (self.modelExchange, self.coSimulation,
+                                           self.scheduledExecution) if i]
+        if not ids:
+            raise Exception("Model description does not define any model identifiers.")
+        if not all(ids[0] == i for i in ids):
+            raise Exception("Model description defines different model identifiers.")
+        return ids[0]
+
+
+def plain(md):
+    """fmpy's ModelDescription *md* as :class:`PlainDescription`: every object of it a
+    :class:`Plain` with its fields (attrs' ``__attrs_attrs__``), the same values, shared
+    objects shared (a variable and an output's ``variable`` stay one object)."""
+    memo = {}
+
+    def copy(x):
+        if x is None or isinstance(x, (str, int, float, complex, bytes)):
+            return x
+        if isinstance(x, type) and (x.__module__, x.__name__) in ALLOWED:
+            return x                    # a variable's Python type (float, int, bool, str)
+        if id(x) in memo:
+            return memo[id(x)]
+        if isinstance(x, list):
+            out = memo[id(x)] = []
+            out.extend(copy(e) for e in x)
+            return out
+        if isinstance(x, tuple):
+            return tuple(copy(e) for e in x)
+        if isinstance(x, dict):
+            out = memo[id(x)] = {}
+            out.update((copy(k), copy(v)) for k, v in x.items())
+            return out
+        if isinstance(x, (set, frozenset)):
+            return type(x)(copy(e) for e in x)
+        fields = getattr(type(x), "__attrs_attrs__", None)
+        if fields is None:
+            raise TypeError(f"{type(x).__name__} in a model description: not copied")
+        kind = type(x).__name__
+        out = memo[id(x)] = (PlainDescription if kind == "ModelDescription" else Plain)(kind)
+        for f in fields:
+            setattr(out, f.name, copy(getattr(x, f.name)))
+        return out
+    return copy(md)
 
 
 def folder():
@@ -72,9 +151,18 @@ def folder():
 
 
 def _versions():
+    """The package's and fmpy's versions (fmpy's read from its ``__init__.py`` when fmpy is not
+    imported: the entries hold what fmpy read, and a run from the cache need not import it)."""
+    version = None
     try:
-        import fmpy           # the payloads are fmpy's objects: fmpy is imported to read them
-        version = fmpy.__version__
+        if "fmpy" in sys.modules:
+            version = sys.modules["fmpy"].__version__
+        else:
+            import importlib.util
+            spec = importlib.util.find_spec("fmpy")
+            text = Path(spec.origin).read_text(encoding="utf-8") if spec and spec.origin else ""
+            m = re.search(r"""^__version__\s*=\s*['"]([^'"]+)['"]""", text, re.M)
+            version = m.group(1) if m else None
     except Exception:
         version = None
     return __version__, version

@@ -15,7 +15,8 @@
  * `import formation_fmu.cosim._steploop` says whether the compiled loop was built, the
  * addresses of the two FMI 3.0 adapters (fmi3_xfer, fmi3_dostep: a module built before them
  * has none, and FMI 3.0 runs then step in the Python loop), and format_csv, the CSV writer's
- * formatter (formation_fmu/cosim/sinks.py).
+ * formatter (formation_fmu/cosim/sinks.py); and log_proxy, set_log_target: the FMI 2.0 logger
+ * the runner's own loader gives its FMUs (formation_fmu/cosim/loader.py).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -23,6 +24,8 @@
 #include <stddef.h>
 #include <stdint.h>
 #include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "shortest_repr.h"
@@ -397,6 +400,34 @@ static PyObject *fl_py_shortest(PyObject *self, PyObject *arg)
     Py_RETURN_NONE;
 }
 
+/* The FMI 2.0 logger callback is variadic (the message is a printf format), which ctypes cannot
+ * receive: fl_log_proxy formats the message and hands the text to the non-variadic callback set
+ * by fl_set_log_target (a ctypes function of formation_fmu/cosim/loader.py), as fmpy's
+ * logging.c does for fmpy (the same 2048-byte buffer), but with a target of its own, so that
+ * fmpy's proxy, which keeps one target per process, is not shared. */
+#define FL_MAX_MESSAGE_LENGTH 2048
+typedef void (*fl_logger_fn)(void *env, const char *instance, int status, const char *category,
+                             const char *message);
+static fl_logger_fn fl_log_target = NULL;
+
+static void fl_log_proxy(void *env, const char *instance, int status, const char *category,
+                         const char *message, ...)
+{
+    char buffer[FL_MAX_MESSAGE_LENGTH];
+    va_list args;
+    if (fl_log_target == NULL)
+        return;
+    va_start(args, message);
+    vsnprintf(buffer, FL_MAX_MESSAGE_LENGTH, message ? message : "", args);
+    va_end(args);
+    fl_log_target(env, instance, status, category, buffer);
+}
+
+static void fl_set_log_target(fl_logger_fn target)
+{
+    fl_log_target = target;
+}
+
 static PyMethodDef fl_methods[] = {
     {"format_csv", fl_format_csv, METH_VARARGS,
      "format_csv(buffer, width) -> bytes: CSV lines of `width` doubles, each as repr writes it."},
@@ -420,6 +451,8 @@ PyMODINIT_FUNC PyInit__steploop(void)
         PyModule_AddObject(m, "gauss_seidel", PyLong_FromVoidPtr((void *)&fl_gauss_seidel)) < 0 ||
         PyModule_AddObject(m, "fmi3_xfer", PyLong_FromVoidPtr((void *)&fl_fmi3_xfer)) < 0 ||
         PyModule_AddObject(m, "fmi3_dostep", PyLong_FromVoidPtr((void *)&fl_fmi3_dostep)) < 0 ||
+        PyModule_AddObject(m, "log_proxy", PyLong_FromVoidPtr((void *)&fl_log_proxy)) < 0 ||
+        PyModule_AddObject(m, "set_log_target", PyLong_FromVoidPtr((void *)&fl_set_log_target)) < 0 ||
         PyModule_AddIntConstant(m, "LAYOUT", FL_LAYOUT) < 0) {
         Py_DECREF(m);
         return NULL;

@@ -11,14 +11,10 @@ Example (needs a built FMU)::
     s.initialize(start_time=0.0, parameters={"x0": 1.0})
     s.get("x")        # 1.0
 """
-import atexit
 import ctypes
 import os
-import shutil
 import sys
-import tempfile
 from ctypes import byref
-from pathlib import Path
 
 from fmpy import read_model_description
 from fmpy.fmi1 import calloc, free
@@ -26,35 +22,16 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.logging import addLoggerProxy
 
-STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+from .loader import (STATUS, _log, extracted, fmi3_logger, message_log,  # noqa: F401
+                     remove_extractions)
 
 _calloc = fmi2CallbackAllocateMemoryTYPE(calloc)     # fmpy's own libc wrappers
 _free = fmi2CallbackFreeMemoryTYPE(free)
 
 # fmpy's variadic logger proxy keeps one Python logger per process (the last one
 # installed wins), so one logger serves every instance and files each message
-# under its instance name.
-_logs = {}
-
-
-def _log(component, name, status, category, message):
-    try:
-        key = name.decode("utf-8", "replace") if name else ""
-        text = message.decode("utf-8", "replace") if message else ""
-        _logs.setdefault(key, []).append((status, text))
-    except Exception:            # never let an exception cross the C boundary
-        pass
-
-
-def fmi3_logger(instance_name):
-    """An FMI 3.0 log callback (fmpy's ``FMU3Slave.instantiate(logMessage=...)``) filing each
-    message under *instance_name*, as :func:`_log` does for FMI 2.0 (the FMI 3.0 callback
-    is not variadic and names no instance: one per instance)."""
-    def log(environment, status, category, message):
-        _log(None, instance_name.encode("utf-8"), status, category, message)
-    return log
-
-
+# under its instance name (formation_fmu.cosim.loader, where the runner's own loader
+# files them too).
 _callbacks = fmi2CallbackFunctions()
 _callbacks.logger = fmi2CallbackLoggerTYPE(_log)
 _callbacks.allocateMemory = _calloc
@@ -123,61 +100,6 @@ class FMU2SlaveCached(FMU2Slave):
         FMU2SlaveCached._loaded[key] = (address, dict(self._functions))
 
 
-_EXTRACTED = {}          # sha256 of an .fmu file -> its extracted folder (for the process)
-_EXTRACT_ROOT = []
-
-
-def extracted(path, display=None, digest=None):
-    """The folder an .fmu is extracted to: one per content, kept until the process ends.
-
-    pythonfmu FMUs import their bundled modules into the host interpreter by
-    name; a module stays in ``sys.modules`` after its instance is freed and
-    later instances of any FMU bundling the same name import its submodules
-    from the folder it was first loaded from.  Removing that folder after a run
-    makes the next run fail (seen: ``cannot import name 'trajectory'``), and
-    extracting again for every instance loads one more copy of the FMU's shared
-    library each time.  So extractions are cached by content and removed at exit.
-
-    The archive is checked and extracted by :func:`formation_fmu.zipsafe.extract`
-    (confined, bounded in size and compression ratio).
-
-    *digest*, the file's :func:`formation_fmu.zipsafe.digest` if the caller has it
-    already, saves hashing the file again.
-
-    Raises ValueError (:class:`formation_fmu.zipsafe.ArchiveError` for an unsafe,
-    too large or corrupt archive) naming the file (as *display*, default its
-    path) when it cannot be extracted.
-    """
-    from .. import zipsafe
-    try:
-        key = digest or zipsafe.digest(path)
-    except OSError as exc:
-        raise ValueError(f"{display or path}: cannot read the FMU: {exc.strerror or exc}") from None
-    if key not in _EXTRACTED or not os.path.isdir(_EXTRACTED[key]):
-        if not _EXTRACT_ROOT:
-            _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="formation_fmus_"))
-            atexit.register(remove_extractions)
-        dest = tempfile.mkdtemp(prefix=Path(path).stem + "_", dir=_EXTRACT_ROOT[0])
-        try:
-            zipsafe.extract(path, dest, display)
-        except zipsafe.ArchiveError:
-            shutil.rmtree(dest, ignore_errors=True)
-            raise
-        except OSError as exc:
-            shutil.rmtree(dest, ignore_errors=True)
-            raise ValueError(f"{display or path}: cannot extract the FMU: {exc}") from None
-        _EXTRACTED[key] = dest
-    return _EXTRACTED[key]
-
-
-def remove_extractions():
-    """Delete the extracted FMU folders (at exit; the FMUs must not be used after it)."""
-    for root in _EXTRACT_ROOT:
-        shutil.rmtree(root, ignore_errors=True)
-    _EXTRACT_ROOT.clear()
-    _EXTRACTED.clear()
-
-
 def callbacks():
     """The process-wide fmi2CallbackFunctions to pass to ``instantiate``.
 
@@ -187,15 +109,6 @@ def callbacks():
     FMU instance in this package therefore uses this one struct.
     """
     return _callbacks
-
-
-def message_log(instance_name):
-    """A fresh list that receives (status, text) for every message of *instance_name*.
-
-    status is the fmi2Status number (see :data:`STATUS`).
-    """
-    log = _logs[instance_name] = []
-    return log
 
 
 class Slave:

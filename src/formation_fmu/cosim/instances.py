@@ -79,11 +79,12 @@ class Unit:
             if key is not None:
                 zipsafe.check_file(path, display)      # before fmpy reads anything of it
             from fmpy import read_model_description
-            self.md = read_model_description(str(path))
+            md = read_model_description(str(path))
         except zipsafe.ArchiveError as exc:
             raise SetupError(str(exc)) from None
         except Exception as exc:       # fmpy raises plain Exceptions on bad files
             raise SetupError(f"{display}: not a readable FMU: {exc}") from None
+        self.md = diskcache.plain(md)          # as the disk cache keeps it: no fmpy class
         if self.md.fmiVersion not in ("2.0", "3.0") or self.md.coSimulation is None:
             raise SetupError(f"{display}: FMI {self.md.fmiVersion} FMU without co-simulation; "
                              "the runner needs FMI 2.0 or 3.0 co-simulation FMUs")
@@ -145,12 +146,23 @@ class Unit:
 
 
 def extracted(path, display=None, digest=None):
-    """The folder the .fmu is extracted to, shared for the process (see fmuhost.extracted)."""
-    from .host import extracted as shared_extraction
+    """The folder the .fmu is extracted to, shared for the process (see loader.extracted)."""
+    from .loader import extracted as shared_extraction
     try:
         return shared_extraction(path, display, digest)
     except ValueError as exc:
         raise SetupError(str(exc)) from None
+
+
+def fmi2_callbacks():
+    """The process-wide ``fmi2CallbackFunctions`` :meth:`Instance.instantiate` is given: the
+    own loader's where it loads FMI 2.0 FMUs (:func:`formation_fmu.cosim.loader.available`),
+    else those of fmpy's logger proxy (:func:`formation_fmu.cosim.host.callbacks`)."""
+    from . import loader
+    if loader.available():
+        return loader.callbacks()
+    from .host import callbacks
+    return callbacks()
 
 
 class Instance:
@@ -177,13 +189,20 @@ class Instance:
         return NAMES.get(fmi2_name, fmi2_name)
 
     def instantiate(self, callbacks):
-        from .host import FMU2SlaveCached, fmi3_logger
+        """Load the library and ``fmi2Instantiate`` with *callbacks* (:func:`fmi2_callbacks`):
+        False when the FMU gives no instance; SetupError when its library does not load.
+        An FMI 2.0 FMU's library is loaded by :class:`formation_fmu.cosim.loader.Library`
+        where it is available, else by fmpy (as an FMI 3.0 FMU's)."""
+        from . import loader
         md = self.unit.md
         try:
             if self.fmi3:
                 from fmpy.fmi3 import FMU3Slave
                 cls = FMU3Slave
+            elif loader.available():
+                cls = loader.Library
             else:
+                from .host import FMU2SlaveCached
                 cls = FMU2SlaveCached
             self.slave = cls(guid=md.guid, unzipDirectory=self.unit.unzipdir,
                              modelIdentifier=md.coSimulation.modelIdentifier,
@@ -195,7 +214,8 @@ class Instance:
             if self.fmi3:
                 from .fmi3 import fmi2_view
                 self.fn = fmi2_view(self.slave._functions)
-                self.slave.instantiate(loggingOn=True, logMessage=fmi3_logger(self.name))
+                self.slave.instantiate(loggingOn=True,
+                                       logMessage=loader.fmi3_logger(self.name))
             else:
                 self.fn = self.slave._functions
                 self.slave.instantiate(callbacks=callbacks, loggingOn=True)

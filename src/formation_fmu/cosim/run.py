@@ -73,12 +73,13 @@ class Run:
         self.interrupt = StopFlag()
         self.completed = False          # every step done (the instances may be parked)
 
-    # FMU log messages: one process-wide logger (fmpy's proxy is global), see fmuhost
+    # FMU log messages: one process-wide logger (fmpy's proxy is global), see cosim.loader
     def _callbacks(self):
-        from .host import callbacks, message_log
+        from .instances import fmi2_callbacks
+        from .loader import message_log
         for inst in self.sim.instances:
             self.messages[inst.name] = message_log(inst.name)
-        return callbacks()
+        return fmi2_callbacks()
 
     def fail(self, inst, function, status):
         """The FMUError of *status* from *function* of *inst* at the current time (marks it failed)."""

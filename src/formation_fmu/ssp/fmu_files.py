@@ -65,7 +65,8 @@ _CHECKED = {}
 
 
 def model_description(fmu, where, report, cache, src=None):
-    """``(md, digest)``: fmpy's ModelDescription of *fmu* (cached) or None (reported), and
+    """``(md, digest)``: fmpy's ModelDescription of *fmu* (as :func:`formation_fmu.diskcache.plain`
+    copies it; cached) or None (reported), and
     the SHA-256 of the .fmu file (None for a folder, or when it cannot be read).
 
     The FMU archive is checked first (:mod:`formation_fmu.zipsafe`; inside an
@@ -124,14 +125,15 @@ def model_description(fmu, where, report, cache, src=None):
 
 
 def _read(fmu, display, budget):
-    """The model description of *fmu* (an .fmu or a folder), parsed safely, then by fmpy."""
+    """The model description of *fmu* (an .fmu or a folder), parsed safely, then by fmpy
+    (:func:`formation_fmu.diskcache.plain`)."""
     from fmpy import read_model_description
     if Path(fmu).is_dir():
         data = (Path(fmu) / "modelDescription.xml").read_bytes()
     else:
         data = zipsafe.read(fmu, "modelDescription.xml", display, budget, MAX_XML_BYTES)
     parse_xml(data, zipsafe.member(display, "modelDescription.xml"))
-    return read_model_description(str(fmu), validate=False)
+    return diskcache.plain(read_model_description(str(fmu), validate=False))
 
 
 #: FMI 3.0 types the runner moves -> the FMI 2.0 names the package uses (same C types).
