@@ -34,4 +34,18 @@ STEPLOOP = Extension("formation_fmu.cosim._steploop", ["src/formation_fmu/cosim/
                      # no fused multiply-add: every time t0 + k h is the Python loop's double
                      extra_compile_args=["-O2", "-ffp-contract=off"])
 
-setup(cmdclass={"build_py": BuildPyWithFmuSources}, ext_modules=[STEPLOOP])
+# The formation errors of a run (formation_fmu.analysis.metrics.formation_errors): the C port of
+# core/formation.py, the native FormationController's (one copy), with math's hypot and atan2.
+ERRORS = Extension("formation_fmu.analysis._errors", ["src/formation_fmu/analysis/_errors.c"],
+                   include_dirs=["fmu_sources/FormationController/c", "fmu_sources/RobotPlant/c",
+                                 "fmu_sources/native_fmi"],
+                   depends=["fmu_sources/FormationController/c/formation.c",
+                            "fmu_sources/FormationController/c/formation.h",
+                            "fmu_sources/RobotPlant/c/plant.c", "fmu_sources/RobotPlant/c/plant.h"],
+                   optional=True,
+                   # math.sin and math.cos call C's sin and cos: no sincos merged in, no fused
+                   # multiply-add (the core's operations one by one)
+                   extra_compile_args=["-O2", "-ffp-contract=off", "-fno-builtin-sin",
+                                       "-fno-builtin-cos"])
+
+setup(cmdclass={"build_py": BuildPyWithFmuSources}, ext_modules=[STEPLOOP, ERRORS])

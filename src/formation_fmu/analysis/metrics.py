@@ -9,7 +9,10 @@ controller shows at ``t_(k+1)`` what it measured at ``t_k``).  For sweep tables
 and ablations, :func:`run_metrics` gives one flat dict per run, with the torque
 chattering (:func:`chattering`) beside the errors and the settling time.
 """
+import functools
+import importlib
 import math
+import sys
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -100,8 +103,32 @@ ELEMENTWISE = SimpleNamespace(cos=_elementwise(math.cos), sin=_elementwise(math.
                               hypot=_elementwise(math.hypot), atan2=_elementwise(math.atan2))
 
 
+#: CPython versions whose ``math.hypot`` the compiled errors compute (``_errors.c``'s
+#: ``py_hypot``: 3.10 and 3.11's algorithm; 3.12 changed it).
+COMPILED_HYPOT_OF = ((3, 10), (3, 11))
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled():
+    """``formation_fmu.analysis._errors.errors``, or None: not built, or another Python's hypot."""
+    if sys.version_info[:2] not in COMPILED_HYPOT_OF:
+        return None
+    try:        # a compiled module: no .py file for the layer check to read
+        return importlib.import_module(f"{__package__}._errors").errors
+    except ImportError:
+        return None
+
+
 def formation_errors(data, pair):
     """``rho_d - rho`` [m] and ``phi_d - phi`` [rad] at every row, from the recorded poses.
+
+    The core's :func:`~formation_fmu.core.formation.formation_measures` and
+    :func:`~formation_fmu.core.formation.wrap_angle` on the columns, with
+    :data:`ELEMENTWISE`; where the package's C extension is built (``_errors.c``: the
+    native FormationController's C port of those functions with ``math``'s hypot and
+    atan2, :data:`COMPILED_HYPOT_OF`), by it, the same bits at about a quarter of the time,
+    for runs whose values are finite and at most 1e300 in size (others as before: math's
+    errors, numpy's warnings; tests/test_metrics.py).
 
     Parameters
     ----------
@@ -117,9 +144,18 @@ def formation_errors(data, pair):
     """
     lx, ly, lth = (np.asarray(data[f"{pair.leader}.{v}"], float) for v in ("x", "y", "theta"))
     fx, fy = (np.asarray(data[f"{pair.follower}.{v}"], float) for v in ("x", "y"))
-    rho, phi = formation_measures(lx, ly, lth, fx, fy, m=ELEMENTWISE)
     rho_d = pair.rho_d if pair.rho_d_t is None else np.asarray(pair.rho_d_t, float)
     phi_d = pair.phi_d if pair.phi_d_t is None else np.asarray(pair.phi_d_t, float)
+    compiled = _compiled()
+    if compiled is not None:
+        shape = np.broadcast_shapes(*(np.shape(a) for a in (lx, ly, lth, fx, fy, rho_d, phi_d)))
+        cols = [np.ascontiguousarray(np.broadcast_to(a, shape)).ravel() if np.ndim(a)
+                else float(a) for a in (lx, ly, lth, fx, fy, rho_d, phi_d)]
+        if all(np.ndim(c) for c in cols[:5]):
+            e_rho, e_phi = np.empty(shape), np.empty(shape)
+            if compiled(*cols, e_rho.reshape(-1), e_phi.reshape(-1)):
+                return e_rho, e_phi
+    rho, phi = formation_measures(lx, ly, lth, fx, fy, m=ELEMENTWISE)
     return rho_d - rho, wrap_angle(phi_d - phi, m=ELEMENTWISE)
 
 
