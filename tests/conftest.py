@@ -85,10 +85,23 @@ def native_fmus(native_build):
 @pytest.fixture(scope="session")
 def delay_fmus(tmp_path_factory):
     """The TransportDelay FMUs (``build.python_fmus.EXTRA_MODELS``, built when a system needs
-    them), freshly built in folders of their own: ``{"python": path, "native": path}``."""
+    them), freshly built in folders of their own: ``{"python": path, "native": path,
+    "fmi3": path}`` (fmi3: the native FMU for FMI 3.0)."""
     from formation_fmu.build.targets import ensure_kind_model
     return {kind: ensure_kind_model("TransportDelay", tmp_path_factory.mktemp(f"delay-{kind}"), kind)
-            for kind in ("python", "native")}
+            for kind in ("python", "native", "fmi3")}
+
+
+@pytest.fixture(scope="session")
+def all_native_fmus(native_fmus, delay_fmus):
+    """Model name -> native (FMI 2.0) FMU, the TransportDelay included."""
+    return {**native_fmus, "TransportDelay": delay_fmus["native"]}
+
+
+@pytest.fixture(scope="session")
+def all_fmi3_fmus(fmi3_fmus, delay_fmus):
+    """Model name -> FMI 3.0 FMU, the TransportDelay included."""
+    return {**fmi3_fmus, "TransportDelay": delay_fmus["fmi3"]}
 
 
 @pytest.fixture(scope="session")

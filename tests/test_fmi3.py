@@ -17,8 +17,11 @@ import pytest
 
 from formation_fmu.build.fmi3_description import PLATFORM_FOLDERS
 from formation_fmu.build.native_fmus import PLATFORMS, compiler, platforms
-from formation_fmu.build.python_fmus import MODELS
+from formation_fmu.build.python_fmus import EXTRA_MODELS, MODELS
 from formation_fmu.paths import find_sources
+
+#: The shipped models and the TransportDelay (built when a system needs it).
+ALL_MODELS = MODELS + EXTRA_MODELS
 
 
 def _md(path):
@@ -26,32 +29,33 @@ def _md(path):
     return read_model_description(str(path))
 
 
-def test_platform_folders_are_fmi3s(fmi3_fmus):
+def test_platform_folders_are_fmi3s(all_fmi3_fmus):
     """binaries/<FMI 3.0 tuple>/ for every platform whose compiler is installed, nothing else."""
     want = {f"binaries/{PLATFORM_FOLDERS[p.folder]}/{{m}}{p.suffix}" for p, _ in platforms(echo=None)}
     assert "binaries/x86_64-linux/{m}.so" in want
-    for model, path in fmi3_fmus.items():
+    assert set(all_fmi3_fmus) == set(ALL_MODELS)
+    for model, path in all_fmi3_fmus.items():
         with zipfile.ZipFile(path) as z:
             got = {n for n in z.namelist() if n.startswith("binaries/")}
         assert got == {w.format(m=model) for w in want}, model
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_fmpy_validates(fmi3_fmus, model):
+@pytest.mark.parametrize("model", ALL_MODELS)
+def test_fmpy_validates(all_fmi3_fmus, model):
     from fmpy.validation import validate_fmu
-    assert validate_fmu(str(fmi3_fmus[model])) == []
-    assert _md(fmi3_fmus[model]).fmiVersion == "3.0"
+    assert validate_fmu(str(all_fmi3_fmus[model])) == []
+    assert _md(all_fmi3_fmus[model]).fmiVersion == "3.0"
 
 
 _TYPE = {"Real": "Float64", "Integer": "Int32"}
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_same_variable_table_experiment_and_documentation(fmi3_fmus, native_fmus, model):
+@pytest.mark.parametrize("model", ALL_MODELS)
+def test_same_variable_table_experiment_and_documentation(all_fmi3_fmus, all_native_fmus, model):
     """Every FMI 2.0 variable with its type's FMI 3.0 name and the same attributes, plus the
     independent variable time; the same outputs and dependencies, default experiment, and
     documentation (but the line naming the build)."""
-    md2, md3 = _md(native_fmus[model]), _md(fmi3_fmus[model])
+    md2, md3 = _md(all_native_fmus[model]), _md(all_fmi3_fmus[model])
     v3 = {v.name: v for v in md3.modelVariables}
     time = v3.pop("time")
     assert (time.causality, time.unit, time.valueReference) == ("independent", "s",
@@ -70,12 +74,12 @@ def test_same_variable_table_experiment_and_documentation(fmi3_fmus, native_fmus
         assert getattr(md3.defaultExperiment, attr) == getattr(md2.defaultExperiment, attr)
     assert md3.coSimulation.modelIdentifier == md2.coSimulation.modelIdentifier == model
     docs = []
-    for path in (native_fmus[model], fmi3_fmus[model]):
+    for path in (all_native_fmus[model], all_fmi3_fmus[model]):
         with zipfile.ZipFile(path) as z:
             text = z.read("documentation/index.html").decode()
         docs.append(re.sub(r"<p>Built by formation-fmu .*?</p>", "", text))
     assert docs[0] == docs[1] and "<table>" in docs[0]
-    with zipfile.ZipFile(fmi3_fmus[model]) as z:
+    with zipfile.ZipFile(all_fmi3_fmus[model]) as z:
         assert "native, FMI 3.0" in z.read("documentation/index.html").decode()
         build = z.read("sources/buildDescription.xml").decode()
     assert f'modelIdentifier="{model}"' in build and "NATIVE_FMI3" in build
@@ -87,13 +91,13 @@ def _fmi3_exports():
 
 
 @pytest.mark.parametrize("platform", PLATFORMS, ids=[p.folder for p in PLATFORMS])
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", ALL_MODELS)
 def test_each_binary_exports_exactly_the_fmi3_functions_and_imports_the_c_runtime(
-        fmi3_fmus, model, platform, tmp_path, linkage):
+        all_fmi3_fmus, model, platform, tmp_path, linkage):
     """The 75 functions fmi3Functions.h declares, nothing else (fmi.c's fmi2 functions stay
     internal); the C runtime only."""
     name = f"binaries/{PLATFORM_FOLDERS[platform.folder]}/{model}{platform.suffix}"
-    with zipfile.ZipFile(fmi3_fmus[model]) as z:
+    with zipfile.ZipFile(all_fmi3_fmus[model]) as z:
         if name not in z.namelist():
             assert compiler(platform) is None, f"{name} missing although its compiler is installed"
             pytest.skip(f"{name}: {platform.compiler} not installed")
@@ -101,7 +105,10 @@ def test_each_binary_exports_exactly_the_fmi3_functions_and_imports_the_c_runtim
     exported, needed = linkage(binary, platform.folder)
     assert len(_fmi3_exports()) == 75
     assert exported == _fmi3_exports()
-    assert needed == linkage.RUNTIME[platform.folder]
+    # the TransportDelay calls no libm function: the linker drops libm (as in FMI 2.0)
+    runtime = [lib for lib in linkage.RUNTIME[platform.folder]
+               if not (model == "TransportDelay" and lib.startswith("libm."))]
+    assert needed == runtime
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -39,12 +39,6 @@ def all_fmus(fmus, delay_fmus):
     return {**fmus, "TransportDelay": delay_fmus["python"]}
 
 
-@pytest.fixture
-def all_native_fmus(native_fmus, delay_fmus):
-    """Model name -> native FMU, the TransportDelay included."""
-    return {**native_fmus, "TransportDelay": delay_fmus["native"]}
-
-
 def native(native_fmus, model, **parameters):
     """A fresh, initialized native instance with a unique name."""
     s = Slave(native_fmus[model], f"n{model}_{next(_count)}")

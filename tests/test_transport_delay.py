@@ -1,7 +1,8 @@
 """The TransportDelay, the robot link's sample delay offline (docs/hil.md, 'Timing'):
 core.delay, the Python and the native FMU alike, and the paper's system with the delay
 written by ``formation write-ssp --transport-delay D`` (with and without ``--native``) on the
-runner, libcosim and ecos, and as the delay study and the link's comparison run it.
+runner, libcosim and ecos; the same system on the FMI 3.0 FMUs, and as the delay study and
+the link's comparison run it.
 
 What both FMU kinds share with the other models (validation, fmpy, FMU state, initial
 outputs, non-finite inputs) is in tests/test_fmu_kinds.py.
@@ -114,14 +115,15 @@ def test_the_native_fmu_refuses_a_corrupt_register_in_a_serialized_state(delay_f
 
 # ---------------------------------------------------------------- the delayed paper system
 @pytest.fixture(scope="module")
-def delayed(fmus, native_fmus, delay_fmus, tmp_path_factory):
+def delayed(fmus, native_fmus, fmi3_fmus, delay_fmus, tmp_path_factory):
     """``{kind: paper_delay2.ssp}`` written by ``formation write-ssp paper DIR
-    --transport-delay 2`` (and ``--native``) from copies of the session's FMUs; "build": the
-    folder."""
-    from formation_fmu.build.targets import KINDS
+    --transport-delay 2`` (and ``--native``) from copies of the session's FMUs; "fmi3" by
+    :func:`formation_fmu.build.targets.delayed_paper` (``formation write-ssp`` writes no
+    FMI 3.0 .ssp: ``formation build --native`` writes paper-fmi3.ssp); "build": the folder."""
+    from formation_fmu.build.targets import KINDS, delayed_paper
     from formation_fmu.cli import main
     build = tmp_path_factory.mktemp("delayed")
-    for kind, models in (("python", fmus), ("native", native_fmus)):
+    for kind, models in (("python", fmus), ("native", native_fmus), ("fmi3", fmi3_fmus)):
         (build / KINDS[kind][0]).mkdir()
         for p in (*models.values(), delay_fmus[kind]):
             shutil.copy(p, build / KINDS[kind][0])
@@ -130,13 +132,15 @@ def delayed(fmus, native_fmus, delay_fmus, tmp_path_factory):
         assert main(["write-ssp", "paper", str(build / kind), "--transport-delay", str(D),
                      "--build-dir", str(build), *flags]) == 0
         out[kind] = build / kind / f"paper_delay{D}.ssp"
+    out["fmi3"] = delayed_paper(D, build, "fmi3")
+    assert out["fmi3"] == build / "ssp" / f"paper_delay{D}-fmi3.ssp"
     out["build"] = build
     return out
 
 
 @pytest.fixture(scope="module")
 def delayed_runs(delayed):
-    return {kind: simulate(delayed[kind], echo=None) for kind in ("python", "native")}
+    return {kind: simulate(delayed[kind], echo=None) for kind in ("python", "native", "fmi3")}
 
 
 def test_write_ssp_native_with_a_delay_holds_the_native_transport_delay(delayed, delay_fmus,
@@ -175,6 +179,25 @@ def _same_rows(a, b):
     assert a.dtype == b.dtype and a.shape == b.shape
     for name in a.dtype.names:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_the_fmi3_delayed_paper_system_equals_the_fmi2_native_one_bit_for_bit(delayed,
+                                                                             delayed_runs,
+                                                                             delay_fmus):
+    """paper_delay2-fmi3.ssp (the FMI 3.0 FMUs, their TransportDelay among them) through the
+    runner: every column of every row of the 20 s run the same double as the FMI 2.0 native
+    system's, in the compiled loop; 2 s of it in the Python loop."""
+    with zipfile.ZipFile(delayed["fmi3"]) as z:
+        assert z.read("resources/TransportDelay.fmu") == delay_fmus["fmi3"].read_bytes()
+        assert z.read("resources/RobotPlant.fmu") == (delayed["build"] / "fmus-fmi3" /
+                                                      "RobotPlant.fmu").read_bytes()
+    nat, fmi3 = delayed_runs["native"], delayed_runs["fmi3"]
+    assert len(fmi3) == 20001 and "follower1_delay.tau_l" in fmi3.dtype.names
+    _same_rows(fmi3, nat)
+    lines = []
+    _same_rows(simulate(delayed["fmi3"], stop_time=2.0, loop="python", echo=lines.append),
+               nat[:2001])
+    assert not any("notice" in line for line in lines), lines
 
 
 def test_the_delay_study_and_the_link_comparison_run_the_written_system_on_either_kind(
