@@ -2,7 +2,8 @@
 """Whole processes on paper-native.ssp: the runner's two entry points against ecos's process (issue 21).
 
 Usage: python benchmarks/bench_startup.py [--rounds 9] [--ssp build/ssp/paper-native.ssp]
-                                          [--cases simulate,run,ecos] [--modes cached,cold]
+                                          [--cases simulate,run,run-nofig,ecos]
+                                          [--modes cached,cold]
                                           [--against SRC]
        python benchmarks/bench_startup.py --parts 7
 
@@ -13,11 +14,13 @@ from ``os.wait4``: the child and whatever it waited for) and its peak RSS:
   (every output kept in memory, nothing written);
 * ``run``: ``formation run SSP --out TMP --no-progress`` (the CSV, summary.json and the
   report's figures, as a user runs it);
+* ``run-nofig``: the same with ``--no-figures`` (the CSV, summary.json, the table);
 * ``ecos``: ``python -c`` with ecospy's ``EcosSimulation(step_size=1e-3, ssp_path=SSP)``,
   ``init(parameter_set=NAME)``, ``step_until(20)``, ``terminate``, ``free`` (ecos's
   whole process, nothing recorded, as docs/performance.md measures ecos elsewhere).
 
-``--against SRC`` adds ``simulate@base`` and ``run@base``: the same with ``PYTHONPATH=SRC``
+``--against SRC`` adds ``simulate@base`` and ``run@base`` (not ``run-nofig``: a version
+before the flag has none): the same with ``PYTHONPATH=SRC``
 (another version of the package, e.g. main before a change: ``git worktree add --detach
 /tmp/base COMMIT`` with its ``cosim/_steploop`` built or copied, then ``--against
 /tmp/base/src``).
@@ -51,7 +54,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("simulate", "run", "ecos")
+CASES = ("simulate", "run", "run-nofig", "ecos")
 MODES = ("cached", "cold")
 
 
@@ -60,9 +63,10 @@ def _argv(case, ssp, out, stop):
     if case == "simulate":
         return [sys.executable, "-c",
                 f"import formation_fmu; formation_fmu.simulate({str(ssp)!r})"]
-    if case == "run":
+    if case in ("run", "run-nofig"):
         script = Path(sys.executable).with_name("formation")    # the console script
-        return [sys.executable, str(script), "run", str(ssp), "--out", str(out), "--no-progress"]
+        return [sys.executable, str(script), "run", str(ssp), "--out", str(out), "--no-progress",
+                *(["--no-figures"] if case == "run-nofig" else [])]
     if case == "ecos":
         return [sys.executable, "-c",
                 "from ecospy import EcosSimulation\n"
@@ -94,7 +98,7 @@ def measure(case, mode, ssp, scratch, stop, against=None):
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         raise SystemExit(f"{case} ({mode}) failed, rc {proc.returncode}:\n{err.decode()[-3000:]}")
-    if case == "run" and not (out / "results.csv").is_file():
+    if case.startswith("run") and not (out / "results.csv").is_file():
         raise SystemExit("formation run wrote no results.csv")
     shutil.rmtree(out, ignore_errors=True)
     for key in ("PYTHONPYCACHEPREFIX", "FORMATION_CACHE_DIR"):
@@ -104,9 +108,9 @@ def measure(case, mode, ssp, scratch, stop, against=None):
 
 
 #: The imports of ``--parts``, in this order (each after the ones before it): what
-#: ``formation_fmu.simulate`` imports, the third-party packages first.
-PARTS = ("numpy", "zipfile", "lxml.etree", "attrs", "fmpy", "formation_fmu.ssp.reader",
-         "formation_fmu.cosim")
+#: ``formation_fmu.simulate`` imports, the third-party packages first (fmpy and attrs not,
+#: with the descriptions from the disk cache: formation_fmu.cosim.loader).
+PARTS = ("numpy", "zipfile", "lxml.etree", "formation_fmu.ssp.reader", "formation_fmu.cosim")
 
 #: The child of ``--parts`` (``python -c``: nothing imported before it but what it needs).
 CHILD_PARTS = """
@@ -133,7 +137,9 @@ del res, sim, system
 gc.collect()
 out["the result freed"] = t() - t0
 out["total to here"] = t()
-print(json.dumps({k: 1000 * v for k, v in out.items()}))
+out = {k: 1000 * v for k, v in out.items()}
+out["fmpy or attrs imported (1: yes)"] = float(any(m in sys.modules for m in ("fmpy", "attrs")))
+print(json.dumps(out))
 """
 
 
@@ -188,7 +194,8 @@ def main():
     cases = [c for c in args.cases.split(",") if c]
     if args.against:
         cases = [c for c in cases if c != "ecos"] + [
-            f"{c}@base" for c in cases if c != "ecos"] + (["ecos"] if "ecos" in cases else [])
+            f"{c}@base" for c in cases if c in ("simulate", "run")] + (
+            ["ecos"] if "ecos" in cases else [])
     modes = [m for m in args.modes.split(",") if m]
     pairs = [(m, c) for m in modes for c in cases]
     scratch = tempfile.mkdtemp(prefix="bench_startup_")

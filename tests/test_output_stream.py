@@ -20,9 +20,10 @@ import pytest
 
 from formation_fmu.cosim import Interrupted, SetupError, Simulation, simulate
 from formation_fmu.cosim.output import CHUNK_ROWS
-from formation_fmu.cosim.rowfile import RowFile
+from formation_fmu.cosim.rowfile import MemoryRows, RowFile
 from formation_fmu.analysis.metrics import (FormationScan, formation_metrics, formation_pairs,
                                    pose_columns, scan_rows)
+from formation_fmu.pipeline import jobs
 from formation_fmu.pipeline.jobs import run_system
 from formation_fmu.ssp.reader import read_system
 
@@ -125,7 +126,7 @@ def test_report_from_npy_equals_report_from_csv(reports):
     assert json.loads((dn / "summary.json").read_text())["followers"] == sn["followers"]
     for fig in ("fig1_trajectories.png", "fig2_errors.png"):
         assert (dc / fig).read_bytes() == (dn / fig).read_bytes(), fig
-    assert rc._data is None and rn._data is None        # the pipeline kept no rows
+    assert rc.kept and rn.kept          # 13 s fit in KEEP_BYTES: the report took them from memory
 
 
 @pytest.mark.slow
@@ -229,3 +230,62 @@ def test_extra_columns_go_to_every_sink_after_the_recorded_ones(native_system, k
     assert_same_rows(res.data[names], plain)
     assert np.array_equal(res.data["extra.row"], np.arange(len(plain)))
     assert np.array_equal(res.data["extra.hook_time"], plain["time"]) and not cols.seen
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_rows_in_memory_give_the_files_blocks(native_system, kept, tmp_path, fmt):
+    """MemoryRows: block for block the arrays the run's file gives, bit for bit, and so the
+    same metrics and figure rows from a block-by-block scan (blocks of 999 rows: three)."""
+    path = tmp_path / f"r.{fmt}"
+    res = Simulation(native_system, stop_time=2.5).run(progress=False, keep=False,
+                                                       **{f"{fmt}_path": path})
+    memory, file = MemoryRows(kept.data), res.rows
+    assert memory.names == file.names and len(memory) == len(file) == 2501
+    columns = ["time", "leader.x", "follower1.theta"]
+    pairs_ = list(zip(memory.blocks(columns, size=999), file.blocks(columns, size=999)))
+    assert len(pairs_) == 3
+    for a, b in pairs_:
+        assert_same_rows(a, b)
+    with pytest.raises(KeyError, match="no column 'nothing'"):
+        next(memory.blocks(["nothing"]))
+    pairs = formation_pairs(native_system, Simulation(native_system).value)
+    (m1, p1), (m2, p2) = (scan_rows(r, pairs, t_from=1.0, block_rows=999) for r in (memory, file))
+    assert m1 and m1 == m2
+    assert_same_rows(p1, p2)
+
+
+def test_the_report_from_memory_equals_the_report_from_the_file(native_system, tmp_path,
+                                                                 monkeypatch):
+    """``formation run``'s report of a run that fits in KEEP_BYTES (rows taken from memory)
+    and of the same run read back from its CSV (KEEP_BYTES 0): summary.json's metrics and
+    both figures byte for byte."""
+    runs = {}
+    for keep in (jobs.KEEP_BYTES, 0):
+        monkeypatch.setattr(jobs, "KEEP_BYTES", keep)
+        d = tmp_path / f"keep{keep}"
+        res, summary = run_system(native_system, d, echo=None, progress=False, stop_time=2.5)
+        runs[keep] = (d, res, summary)
+    (d1, r1, s1), (d2, r2, s2) = runs.values()
+    assert r1.kept and not r2.kept and r2._data is None
+    assert s1["followers"] and s1["followers"] == s2["followers"]
+    for fig in ("fig1_trajectories.png", "fig2_errors.png"):
+        assert (d1 / fig).read_bytes() == (d2 / fig).read_bytes(), fig
+
+
+def test_formation_run_no_figures(paper_native_ssp, tmp_path, capsys):
+    """``formation run --no-figures``: the rows, summary.json and the table, no figures; the
+    metrics those of the run with figures."""
+    from formation_fmu.cli import main
+    out = {}
+    for flag in ([], ["--no-figures"]):
+        d = tmp_path / ("plain" if not flag else "no_figures")
+        assert main(["run", str(paper_native_ssp), "--out", str(d), "--no-progress",
+                     "--stop-time", "2.5", *flag]) == 0
+        out[bool(flag)] = d, capsys.readouterr().out
+    (d1, text1), (d2, text2) = out[False], out[True]
+    assert (d2 / "results.csv").read_bytes() == (d1 / "results.csv").read_bytes()
+    assert not list(d2.glob("*.png")) and len(list(d1.glob("*.png"))) == 2
+    assert (json.loads((d2 / "summary.json").read_text())["followers"]
+            == json.loads((d1 / "summary.json").read_text())["followers"])
+    assert "follower1" in text2 and "(results.csv, summary.json)" in text2
+    assert "fig1_trajectories.png" in text1

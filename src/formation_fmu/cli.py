@@ -241,6 +241,10 @@ def main(argv=None):
                    "as the run goes, read back by the report")
     p.add_argument("--out", help="output folder (default: results/<system name>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-figures", action="store_true",
+                   help="write the rows, summary.json and the table but not the report's "
+                   "figures (fig1_trajectories.png, fig2_errors.png: most of the command's "
+                   "time; docs/performance.md)")
     p.add_argument("--build-dir", default="build", help="where the FMUs are built for 'paper' "
                    "and scenario files (default: build)")
     p.add_argument("--real-time", type=float, nargs="?", const=1.0, metavar="FACTOR",
@@ -362,7 +366,6 @@ def console(argv=None):
     :func:`main` itself keeps its FMUs' extracted folders (see
     :func:`formation_fmu.cosim.loader.extracted`).
     """
-    import multiprocessing.util
     import shutil
     import signal
     import tempfile
@@ -370,6 +373,7 @@ def console(argv=None):
     # sweep's workers are forked from) outside the root; multiprocessing removes it at exit,
     # after the root is gone
     if {"sweep", "ablations"} & set(sys.argv[1:] if argv is None else argv):
+        import multiprocessing.util     # only these commands: 10-20 ms of every other's start
         multiprocessing.util.get_temp_dir()
     root = tempfile.mkdtemp(prefix="formation_")
     tempfile.tempdir = os.environ["TMPDIR"] = root

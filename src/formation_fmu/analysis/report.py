@@ -311,7 +311,7 @@ def format_table(metrics):
     return "\n".join(lines)
 
 
-def write_report(out_dir, result, pairs, metrics, echo=print, plot_data=None):
+def write_report(out_dir, result, pairs, metrics, echo=print, plot_data=None, figures=True):
     """Figures, summary.json and the table of a run of a formation system.
 
     Parameters
@@ -327,6 +327,8 @@ def write_report(out_dir, result, pairs, metrics, echo=print, plot_data=None):
     plot_data : numpy.ndarray, optional
         The rows the figures draw (default ``result.data``): every row, or
         for a long run every k-th (:func:`formation_fmu.analysis.metrics.scan_rows`).
+    figures : bool
+        Draw the figures (default; ``formation run --no-figures``: not).
 
     Returns
     -------
@@ -337,7 +339,7 @@ def write_report(out_dir, result, pairs, metrics, echo=print, plot_data=None):
     out.mkdir(parents=True, exist_ok=True)
     summary = summary_dict(result.summary, metrics)
     write_summary(out, summary)
-    if metrics:
+    if metrics and figures:
         for draw, name in zip((plot_trajectories, plot_errors), FIGURE_FILES):
             with complete_file(out / name) as tmp:
                 draw(result.data if plot_data is None else plot_data, pairs, tmp)

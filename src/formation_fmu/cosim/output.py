@@ -38,6 +38,12 @@ from .instances import TYPES
 CHUNK_ROWS = 1000
 
 
+def row_count(sim):
+    """The rows a run of *sim* (a planned Simulation) records: ``t0``, every ``every``-th step
+    and the last one."""
+    return sim.n // sim.every + 1 + (1 if sim.n % sim.every else 0)
+
+
 class Rows:
     """One chunk of result rows, and how a row is taken from the exchange's buffers.
 
@@ -64,7 +70,7 @@ class Rows:
 
     def __init__(self, sim, capacity=CHUNK_ROWS + 1):
         self.names = ["time"] + [f"{c}.{v}" for c, v in sim.recorded]
-        self.count = sim.n // sim.every + 1 + (1 if sim.n % sim.every else 0)
+        self.count = row_count(sim)
         self.data = np.zeros((min(capacity, self.count), len(self.names)))
         self.row = self.done = self.total = 0
         # per type: (columns of the row, indices into that type's output buffer)

@@ -7,6 +7,7 @@ with ``keep=False`` reads its ``data`` back from here.  Both formats of
 :mod:`formation_fmu.cosim.sinks`: a CSV (parsed by ``numpy.loadtxt``, which
 reads every float the CSV holds back to the same float) and a .npy file
 (its header read by ``numpy.load(mmap_mode="r")``, its rows block by block).
+:class:`MemoryRows` gives the same blocks from rows a run kept in memory.
 """
 import csv
 import itertools
@@ -18,6 +19,34 @@ from .sinks import NPY_MAGIC
 
 #: Rows per block when a file is read back.
 BLOCK_ROWS = 1 << 15
+
+
+class MemoryRows:
+    """Rows a run kept in memory (a structured float64 array) seen as their :class:`RowFile`:
+    the same names, length and :meth:`blocks`, block for block the arrays the file gives
+    (its numbers are the kept doubles, written as ``repr`` writes them), so what is
+    computed block by block from them is what the file would give, without reading it."""
+
+    def __init__(self, data):
+        self.data = data
+        self.names = list(data.dtype.names)
+
+    def __len__(self):
+        return len(self.data)
+
+    def blocks(self, columns=None, size=BLOCK_ROWS):
+        """As :meth:`RowFile.blocks`: structured arrays of *columns*, *size* rows each."""
+        columns = list(self.names if columns is None else columns)
+        missing = [c for c in columns if c not in self.names]
+        if missing:
+            raise KeyError(f"the run's rows: no column {missing[0]!r}")
+        dtype = np.dtype([(c, np.float64) for c in columns])
+        for a in range(0, len(self.data), size):
+            part = self.data[a:a + size]
+            out = np.empty(len(part), dtype)
+            for c in columns:
+                out[c] = part[c]
+            yield out
 
 
 class RowFile:

@@ -102,6 +102,8 @@ class RunResult:
 
     def __init__(self, data, summary, rows=None):
         self._data, self.summary, self.rows = data, summary, rows
+        #: the rows were kept in memory by the run (``keep=True``), not read back from ``rows``
+        self.kept = data is not None
 
     @property
     def data(self):

@@ -18,6 +18,8 @@ is left after a stop belongs to this run.
 from pathlib import Path
 
 from ..build.python_fmus import ensure_built
+from ..cosim.output import row_count
+from ..cosim.rowfile import MemoryRows
 from ..cosim import FMUError, HookError, Interrupted, OutputError, Simulation
 from ..analysis.metrics import formation_pairs, measurable, scan_rows
 from ..analysis.report import FIGURE_FILES, SUMMARY_FILE, summary_dict, write_report, write_summary
@@ -160,8 +162,16 @@ def write_failure_summary(out_dir, summary):
         pass
 
 
+#: Rows of a run up to this many bytes (rows x columns x 8) are kept in memory besides the
+#: output file, and the report takes them from there instead of reading the file back
+#: (the same blocks: :class:`formation_fmu.cosim.rowfile.MemoryRows`); beyond it the report
+#: reads the file block by block.  The paper's 20 s run is 8 MB; at most twice the bound is
+#: held at once (the chunks and the array made of them), whatever the run's length.
+KEEP_BYTES = 16 * 2**20
+
+
 def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_time=None,
-                   on_step=None, pairs=None, output_format="csv"):
+                   on_step=None, pairs=None, output_format="csv", figures=True):
     """Run *sim* and write its report: the stages after loading, each stopped cleanly.
 
     Parameters
@@ -174,11 +184,14 @@ def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_
     pairs : callable, optional
         ``pairs(time)`` -> the formation pairs with their desired values at
         the rows at *time* (default: the system's, see :func:`report_run`).
+    figures : bool
+        Draw the report's figures (default); summary.json and the table either way.
 
-    The rows are not kept in memory: they go to the output file, and the
-    report reads back what it needs from there, block by block
-    (:func:`formation_fmu.analysis.metrics.scan_rows`), so memory stays bounded
-    however long the run; the returned result's ``rows`` is that file.
+    The rows go to the output file; the report reads back what it needs from
+    there, block by block (:func:`formation_fmu.analysis.metrics.scan_rows`), so
+    memory stays bounded however long the run; a run of up to :data:`KEEP_BYTES`
+    keeps its rows in memory too, and the report takes the same blocks from there.
+    The returned result's ``rows`` is the file.
 
     Returns
     -------
@@ -197,7 +210,8 @@ def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_
     out = Path(out_dir)
     path, files = start_output(out, csv_path, output_format)
     try:
-        result = sim.run(progress=progress, real_time=real_time, on_step=on_step, keep=False,
+        keep = row_count(sim) * (1 + len(sim.recorded)) * 8 <= KEEP_BYTES
+        result = sim.run(progress=progress, real_time=real_time, on_step=on_step, keep=keep,
                          **files)
     except (FMUError, HookError, Interrupted, OutputError) as exc:
         if exc.summary is not None:
@@ -206,7 +220,7 @@ def run_and_report(sim, out_dir, csv_path=None, progress=None, echo=print, real_
     try:
         if echo is not None:
             echo(result.summary.format())
-        return result, report_run(sim, result, out, echo=echo, pairs=pairs)
+        return result, report_run(sim, result, out, echo=echo, pairs=pairs, figures=figures)
     except OSError as exc:
         raise ReportError(exc, kept_files(path, out)) from None
     except KeyboardInterrupt as exc:
@@ -225,7 +239,7 @@ def kept_files(path, out):
             if p.exists()]
 
 
-def report_run(sim, result, out_dir, echo=print, pairs=None, system=None):
+def report_run(sim, result, out_dir, echo=print, pairs=None, system=None, figures=True):
     """The formation metrics of a finished run and its report (figures, summary.json, table).
 
     Parameters
@@ -234,7 +248,8 @@ def report_run(sim, result, out_dir, echo=print, pairs=None, system=None):
         The run's system and the parameter values it used.
     result : formation_fmu.cosim.RunResult
         Its rows are read back from ``result.rows`` (the output file) when
-        there is one, else taken from ``result.data``.
+        there is one, else taken from ``result.data``; rows the run kept in memory
+        besides the file are taken from there, block for block as the file gives them.
     out_dir : path
     echo : callable or None
     pairs : callable, optional
@@ -244,6 +259,8 @@ def report_run(sim, result, out_dir, echo=print, pairs=None, system=None):
     system : formation_fmu.ssp.model.System, optional
         The system whose controllers' connections give the pairs (default
         ``sim.system``; a robot-link run's whole system, its plants included).
+    figures : bool
+        Draw the figures (default).
 
     Returns
     -------
@@ -251,9 +268,13 @@ def report_run(sim, result, out_dir, echo=print, pairs=None, system=None):
         The content of summary.json.
     """
     base = formation_pairs(system if system is not None else sim.system, sim.value)
-    rows = result.rows if result.rows is not None else result.data
+    if result.rows is None:
+        rows = result.data
+    else:
+        rows = MemoryRows(result.data) if result.kept else result.rows
     metrics, plot = {}, None
     if measurable(rows, base):
         metrics, plot = scan_rows(rows, base, pairs)
     drawn = (pairs or (lambda time: base))(plot["time"]) if plot is not None else base
-    return write_report(out_dir, result, drawn, metrics, echo=echo, plot_data=plot)
+    return write_report(out_dir, result, drawn, metrics, echo=echo, plot_data=plot,
+                        figures=figures)

@@ -45,9 +45,10 @@ def results_folder(name, suffix="", echo=print):
     return Path("results") / f"{safe}{suffix}"
 
 
-def _written(out, fmt, summary):
+def _written(out, fmt, summary, figures=True):
     return (f"wrote {out}/ (results.{fmt}, summary.json"
-            + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] else "") + ")")
+            + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] and figures
+               else "") + ")")
 
 
 def command(args):
@@ -100,7 +101,7 @@ def command(args):
     finally:
         if view is not None:
             view.close()
-    print(_written(out, fmt, summary))
+    print(_written(out, fmt, summary, not getattr(args, "no_figures", False)))
     return 0
 
 
@@ -154,7 +155,8 @@ def _run_offline(args, system, out, csv, fmt, options, schedule, view=None):
     _, summary = run_and_report(sim, out, csv_path=csv,
                                 progress=False if args.no_progress or view else None,
                                 real_time=args.real_time, on_step=_hooks(schedule, view),
-                                pairs=_pairs(schedule, system, sim.value), output_format=fmt)
+                                pairs=_pairs(schedule, system, sim.value), output_format=fmt,
+                                figures=not getattr(args, "no_figures", False))
     return summary
 
 
@@ -204,7 +206,8 @@ def _run_linked(args, system, out, csv, fmt, options, schedule, view=None):
     print(link.format())
     try:
         summary = report_run(link.simulation, result, out,
-                             pairs=_pairs(schedule, system, link.simulation.value), system=system)
+                             pairs=_pairs(schedule, system, link.simulation.value), system=system,
+                             figures=not getattr(args, "no_figures", False))
         summary = with_link(summary, link)
         summary["link"]["verdict"] = judged = verdict(summary)
         write_summary(out, summary)
