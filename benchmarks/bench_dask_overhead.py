@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from formation_fmu.studies import sweep, sweep_cluster  # noqa: E402
+from formation_fmu.studies import draws, sweep, sweep_cluster  # noqa: E402
 from formation_fmu.scenarios.reader import builtin  # noqa: E402
 from formation_fmu.build.targets import fmu_folder  # noqa: E402
 
@@ -82,7 +82,7 @@ def main(argv=None):
     ap.add_argument("--build-dir", default=str(ROOT / "build"))
     args = ap.parse_args(argv)
     sf = builtin("paper")
-    datas = [sweep.apply_draw(sf.data, d) for d in sweep.draw_runs(sf.data, args.runs, [], 0)]
+    datas = [draws.apply_draw(sf.data, d) for d in draws.draw_runs(sf.data, args.runs, [], 0)]
     fmus = sweep.read_fmus(fmu_folder(args.build_dir))
     got = {"dask defaults": [], "CLUSTER_CONFIG": []}
     loads = []

@@ -139,10 +139,10 @@ def test_scenario_runs_equal_fresh_scenario_runs(fmu_dir, native_build, tmp_path
 
 
 def test_a_sweep_workers_rows_are_those_of_fresh_runs(native_build):
-    """studies.sweep.run_one with the worker's kept instances (the default) and with fresh
+    """studies.sweep_runs.run_one with the worker's kept instances (the default) and with fresh
     ones: every metric of every run equal, also across a failed run (a refused value)."""
     from formation_fmu.scenarios.reader import builtin
-    from formation_fmu.studies import sweep
+    from formation_fmu.studies import sweep_runs
     from formation_fmu.studies.draws import Vary, apply_draw, draw_runs
     data = builtin("paper").data
     draws = draw_runs(data, 4, [Vary.parse("followers[0].seed=uniform(1, 1000)"),
@@ -150,9 +150,9 @@ def test_a_sweep_workers_rows_are_those_of_fresh_runs(native_build):
     fmus = {p.stem: p for p in native_build[0].glob("*.fmu")}
     rows = {}
     for reuse in (True, False):
-        rows[reuse] = [sweep.run_one(i, apply_draw(data, d), fmus, stop_time=1.0, t_from=0.5,
-                                     reuse=reuse) for i, d in enumerate(draws)]
-    kept = [r for r in sweep._RUNS.values()]
+        rows[reuse] = [sweep_runs.run_one(i, apply_draw(data, d), fmus, stop_time=1.0,
+                                          t_from=0.5, reuse=reuse) for i, d in enumerate(draws)]
+    kept = [r for r in sweep_runs._RUNS.values()]
     assert kept and sum(r._kept[k].resets for r in kept for k in r._kept) > 0
     for a, b in zip(rows[True], rows[False]):
         a = {k: v for k, v in a.items() if k != "wall_time"}

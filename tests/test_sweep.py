@@ -72,6 +72,29 @@ def test_set_path_creates_tables_and_checks_indices():
     assert data["controller"]["p1"] == 2.0          # a copy
 
 
+def test_apply_draw_is_a_copy_with_the_values_and_leaves_the_data():
+    """A run's data: what a deep copy with the values set would be, the file's data unchanged
+    (the copy shares only the tables and lists no drawn key path goes through)."""
+    import copy
+    data = builtin("paper").data
+    before = copy.deepcopy(data)
+    varies = [Vary.parse(v) for v in (
+        "followers[0].x0=uniform(-1, 1)", "followers[1].seed=uniform(1, 1000)",
+        "controller.p1=list(1.0, 0.5)", "disturbance.f_m1=uniform(0, 1)",
+        "leader.v_ref=uniform(0.1, 1)", "experiment.stop_time=list(1.0, 2.0)")]
+    for draw in draw_runs(data, 20, varies, 3) + draw_runs(data, 3, [], 1):
+        want = copy.deepcopy(data)
+        for key, value in draw.items():
+            set_path(want, key, value)
+        got = apply_draw(data, draw)
+        assert got == want and data == before
+        assert got["followers"] is not data["followers"] and got["followers"][1] is not \
+            data["followers"][1]
+    with pytest.raises(SweepError, match=r"followers\[5\] does not exist"):
+        apply_draw(data, {"followers[5].x0": 1.0})
+    assert data == before
+
+
 def test_a_failing_run_is_a_row_with_its_error(fmu_dir):
     """Run in this process: a value the controller refuses (p1 < 0)."""
     data = apply_draw(builtin("paper").data, {"controller.p1": -1.0})

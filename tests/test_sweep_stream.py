@@ -30,7 +30,10 @@ def test_window_draws_are_draw_runs(varies, runs, take):
     assert WindowDraws(PAPER.data, runs, varies, 12).take(runs)[1] != want
 
 
-def test_at_most_window_runs_are_in_flight(native_fmus):
+@pytest.mark.parametrize("window, batch", [(3, None), (8, 4)])
+def test_at_most_window_runs_are_in_flight(native_fmus, window, batch):
+    """Runs taken from the tasks and not finished: never more than the window, with one run
+    per dask task or batches of 4."""
     fmus = {m: p.read_bytes() for m, p in native_fmus.items()}
     taken, seen = [], []
 
@@ -42,10 +45,47 @@ def test_at_most_window_runs_are_in_flight(native_fmus):
     def on_result(row):
         seen.append(len(taken) - (len(seen) + 1))       # submitted and not finished
     rows, interrupted = sweep_module.run_tasks(tasks(), fmus, workers=2, progress=False,
-                                               on_result=on_result, window=3, total=24,
-                                               keep=False)
+                                               on_result=on_result, window=window, total=24,
+                                               keep=False, batch=batch)
     assert not interrupted and rows == {} and len(seen) == 24 and len(taken) == 24
-    assert max(seen) <= 3 - 1 and max(seen) >= 1
+    assert max(seen) <= window - 1 and max(seen) >= 1
+
+
+def test_batched_runs_give_the_rows_of_one_run_per_task(native_build, tmp_path, monkeypatch):
+    """Several runs per dask task (batches of 7, and sized by the runs' wall time) and one run
+    per task: the same table, run by run and bit for bit, a failed run (p1 = -1 refused) a row
+    with its error in each."""
+    import numpy as np
+    options = dict(runs=40, varies=["controller.p1=list(1.0, 0.5, -1.0, 2.0, 0.7)",
+                                    "followers[1].seed=uniform(1, 1000)"], seed=4,
+                   stop_time=0.05, t_from=0.02, fmu_dir=native_build[0], workers=2,
+                   progress=False, echo=None)
+    from formation_fmu.studies import sweep_runs
+    size, sizes = sweep_runs.Batches.size, []             # the runs per task submitted
+    monkeypatch.setattr(sweep_runs.Batches, "size",
+                        property(lambda self: sizes.append(size.fget(self)) or sizes[-1]))
+    tables = {}
+    for b in (1, 7, None):
+        sizes.clear()
+        tables[b] = sweep_module.sweep(PAPER, out_dir=tmp_path / str(b), batch=b, **options).rows
+        assert set(sizes) == {b} if b else max(sizes) > 7
+    one = tables[1]
+    assert [r["run"] for r in one] == list(range(40))
+    assert [r["status"] for r in one].count("failed") == 8
+    assert all("p1" in r["error"] for r in one if r["status"] == "failed")
+    for b in (7, None):
+        assert _metrics(tables[b]) == _metrics(one)
+        for a, c in zip(tables[b], one):              # the floats' bits too (-0.0, NaN kinds)
+            floats = [k for k, v in a.items() if isinstance(v, float) and k != "wall_time"]
+            assert np.array_equal(np.array([a[k] for k in floats]).view(np.int64),
+                                  np.array([c[k] for k in floats]).view(np.int64))
+
+
+@pytest.mark.parametrize("batch", [0, -2, 1.5, True])
+def test_a_batch_that_is_no_whole_number_of_runs_is_refused(native_fmus, batch):
+    from formation_fmu.studies.draws import SweepError
+    with pytest.raises(SweepError, match=f"batch {batch!r}: need at least one run per task"):
+        sweep_module.run_tasks([], {}, workers=1, batch=batch)
 
 
 def _metrics(rows):

@@ -17,7 +17,6 @@ refuses (a negative gain) is that run's failure, not the sweep's.
 The draws are made up front in run order from the sweep's seed, so the same
 seed gives the same parameter sets.
 """
-import copy
 import math
 import re
 import tomllib
@@ -264,8 +263,32 @@ def draw_runs(data, runs, varies, seed):
 
 
 def apply_draw(data, draw):
-    """A deep copy of scenario *data* with the drawn values set."""
-    out = copy.deepcopy(data)
+    """A copy of scenario *data* with the drawn values set; *data* is not changed.
+
+    The tables and lists on the drawn key paths are copies, everything else is *data*'s
+    own (a sweep's run copies a few small tables, not the whole file: neither the run
+    nor *data* is changed afterwards)."""
+    out = dict(data)
+    fresh = {id(out)}                       # the containers that are this copy's own
+
+    def own(container, at, kind):
+        item = container[at]
+        if isinstance(item, kind) and id(item) not in fresh:
+            item = container[at] = kind(item)
+            fresh.add(id(item))
+        return item
     for key, value in draw.items():
+        steps, node = parse_path(key), out
+        for i, (name, index) in enumerate(steps[:-1] if steps[-1][1] is None else steps):
+            if not isinstance(node, dict) or name not in node:
+                break                       # set_path makes the table or says what is wrong
+            if index is None:
+                node = own(node, name, dict)
+                continue
+            seq = own(node, name, list)
+            if not isinstance(seq, list) or index >= len(seq):
+                break
+            if i < len(steps) - 1:
+                node = own(seq, index, dict)
         set_path(out, key, value)
     return out

@@ -134,6 +134,7 @@ CLUSTER_CONFIG = {
 #: What the worker processes import before their first run: they are forked from a
 #: server process that imported these once (:func:`worker_start_method`).
 WORKER_MODULES = ["distributed", "numpy", "fmpy", "formation_fmu.studies.sweep",
+                  "formation_fmu.studies.sweep_runs",
                   "formation_fmu.studies.draws", "formation_fmu.studies.sweep_cluster",
                   "formation_fmu.studies.sweep_worker", "formation_fmu.pipeline.scenario",
                   "formation_fmu.analysis.metrics", "formation_fmu.cosim.run",
