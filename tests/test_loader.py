@@ -116,3 +116,42 @@ def test_a_run_from_the_disk_cache_imports_neither_fmpy_nor_attrs(paper_native_s
     assert "fmpy" in cold[1]                      # the first process read the FMUs with fmpy
     assert warm[1] == ""
     assert warm[0] == cold[0]
+
+
+def test_an_extraction_holds_what_a_run_on_this_machine_uses(native_fmus):
+    """The model description, this platform's binaries and the resources are extracted; the
+    sources, the documentation and the other platforms' binaries are not."""
+    import zipfile
+    fmu = native_fmus["FormationController"]
+    folder = Path(extracted(fmu))
+    with zipfile.ZipFile(fmu) as z:
+        names = [i.filename for i in z.infolist() if not i.is_dir()]
+    assert any(n.startswith("sources/") for n in names)
+    assert any(n.startswith("binaries/win64/") for n in names)
+    present = {n for n in names if (folder / n).is_file()}
+    assert present == {n for n in names if loader.needed(n)}
+    assert "modelDescription.xml" in present
+    assert any(n.startswith("binaries/linux64/") for n in present) or sys.platform != "linux"
+    assert not any(n.startswith(("sources/", "documentation/", "binaries/win64/"))
+                   for n in present)
+
+
+def test_an_entry_not_extracted_is_checked_all_the_same(tmp_path):
+    """An entry outside what is extracted that would escape the folder, or is too large,
+    refuses the archive as before."""
+    import zipfile
+
+    from formation_fmu import zipsafe
+    bad = tmp_path / "slip.fmu"
+    with zipfile.ZipFile(bad, "w") as z:
+        z.writestr("modelDescription.xml", "<fmiModelDescription/>")
+        z.writestr("sources/../../outside.c", "int x;")
+    with pytest.raises(zipsafe.ArchiveError, match="zip slip"):
+        zipsafe.extract(bad, tmp_path / "out", keep=loader.needed)
+    assert not (tmp_path / "outside.c").exists() and not (tmp_path / "out" / "modelDescription.xml").exists()
+    big = tmp_path / "big.fmu"
+    with zipfile.ZipFile(big, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", "<fmiModelDescription/>")
+        z.writestr("documentation/huge.txt", b"\0" * (4 * zipsafe.RATIO_MIN_BYTES))  # ~1000:1
+    with pytest.raises(zipsafe.ArchiveError, match="zip bomb"):
+        zipsafe.extract(big, tmp_path / "out2", keep=loader.needed)

@@ -221,8 +221,11 @@ def read(path, name, display=None, budget=None, limit=None):
             raise ArchiveError(f"corrupt entry: {exc}", member(display, name), name) from None
 
 
-def extract(path, dest, display=None, budget=None):
+def extract(path, dest, display=None, budget=None, keep=None):
     """Extract the archive *path* into the folder *dest*, after :func:`check`.
+
+    *keep*, a function of an entry's name, extracts only the entries it is true for;
+    every entry is checked either way (sizes, ratio, names: none may escape *dest*).
 
     Raises
     ------
@@ -236,13 +239,17 @@ def extract(path, dest, display=None, budget=None):
     root = dest.resolve()
     with open_zip(path, display) as zf:
         check(zf, display, budget)
-        for info in zf.infolist():
-            target = dest / info.filename
-            resolved = target.resolve()
+        infos = zf.infolist()
+        for info in infos:
+            resolved = (dest / info.filename).resolve()
             if resolved != root and root not in resolved.parents:
                 raise ArchiveError(f"entry {info.filename!r} would escape the extraction "
                                    "folder (zip slip); refusing to extract", display,
                                    info.filename)
+        for info in infos:
+            if keep is not None and not keep(info.filename):
+                continue
+            target = dest / info.filename
             if info.is_dir():
                 target.mkdir(parents=True, exist_ok=True)
                 continue

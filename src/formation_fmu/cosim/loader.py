@@ -245,7 +245,9 @@ def extracted(path, display=None, digest=None):
     library each time.  So extractions are cached by content and removed at exit.
 
     The archive is checked and extracted by :func:`formation_fmu.zipsafe.extract`
-    (confined, bounded in size and compression ratio).
+    (confined, bounded in size and compression ratio): every entry is checked, and those
+    a run of it on this machine uses are extracted (:func:`needed`: not ``sources/``,
+    ``documentation/`` nor the binaries of another platform).
 
     *digest*, the file's :func:`formation_fmu.zipsafe.digest` if the caller has it
     already, saves hashing the file again.
@@ -265,7 +267,7 @@ def extracted(path, display=None, digest=None):
             atexit.register(remove_extractions)
         dest = tempfile.mkdtemp(prefix=Path(path).stem + "_", dir=_EXTRACT_ROOT[0])
         try:
-            zipsafe.extract(path, dest, display)
+            zipsafe.extract(path, dest, display, keep=needed)
         except zipsafe.ArchiveError:
             shutil.rmtree(dest, ignore_errors=True)
             raise
@@ -274,6 +276,42 @@ def extracted(path, display=None, digest=None):
             raise ValueError(f"{display or path}: cannot extract the FMU: {exc}") from None
         _EXTRACTED[key] = dest
     return _EXTRACTED[key]
+
+
+#: The binaries folders of FMI 2.0 (fmpy's names) and FMI 3.0; those of this machine are kept.
+PLATFORM_FOLDERS = frozenset({"win32", "win64", "linux32", "linux64", "darwin32", "darwin64",
+                              "x86-windows", "x86_64-windows", "x86-linux", "x86_64-linux",
+                              "aarch64-linux", "x86_64-darwin", "aarch64-darwin"})
+
+
+@lru_cache(maxsize=None)
+def _own_platforms():
+    """The binaries folders a library of this machine may be in (FMI 2.0 as fmpy names them,
+    FMI 3.0's platform tuple; the project's FMI 2.0 FMUs put aarch64 binaries in the tuple's
+    folder too), or None when the machine is none of :data:`PLATFORM_FOLDERS`' (keep all)."""
+    machine = _platform.machine().lower()
+    arch = {"amd64": "x86_64", "x86_64": "x86_64", "aarch64": "aarch64", "arm64": "aarch64"}.get(
+        machine)
+    system = ("linux" if sys.platform.startswith("linux") else "darwin"
+              if sys.platform == "darwin" else "windows" if sys.platform.startswith("win")
+              else None)
+    if arch is None or system is None or sys.maxsize <= 2 ** 32:
+        return None
+    fmi2 = {"linux": "linux64", "darwin": "darwin64", "windows": "win64"}[system]
+    return frozenset({fmi2, f"{arch}-{system}"})
+
+
+def needed(name):
+    """Whether the FMU's entry *name* is one a run on this machine may use: anything but
+    ``sources/``, ``documentation/`` and ``binaries/<another platform>/`` (FMI 2.0, 2.3: the
+    library is loaded from ``binaries/<platform>``, the FMU is given ``resources/``)."""
+    parts = name.split("/")
+    if parts[0] in ("sources", "documentation") and len(parts) > 1:
+        return False
+    if parts[0] == "binaries" and len(parts) > 2 and parts[1] in PLATFORM_FOLDERS:
+        own = _own_platforms()
+        return own is None or parts[1] in own
+    return True
 
 
 def remove_extractions():
