@@ -65,7 +65,7 @@ def on_robot_time(hil, link, follower):
 
 def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_age=0.002,
             work=None, rt_priority=None, cpu_controller=None, cpu_robots=None, spin=0.0,
-            delay_steps=1, offline_path=None, profile=None, key_file=None):
+            delay_steps=1, offline_path=None, profile=None, key_file=None, busy=0):
     """Run offline and through the link; return ``(offline, hil, link, summary dict)``.
 
     *profile*: a proxy per robot with that emulated network (``formation hil proxy
@@ -80,7 +80,11 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
     (:mod:`formation_fmu.hil.realtime`) of the link run: the controller side (this process,
     restored afterwards), the robots (``formation hil robot --rt-priority --cpu --spin``)
     and the proxies of *loss* (the same priority and CPU: the network, not a starved
-    process, loses the datagrams)."""
+    process, loses the datagrams).
+
+    *busy*: that many busy loops at normal priority during the link run (a load made for
+    the measurement, :func:`.launch.busy`).  The summary's ``cpu_per_step_us``: the CPU
+    time (user + system) of each process over the link run, per point."""
     import os
 
     from ...cosim import Simulation
@@ -110,8 +114,11 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
                                     str(seed + i), *net, *rt) for i, u in enumerate(urls)]
             kids += proxies
             urls = [p.url for p in proxies]
+        if busy:                  # a load made for the measurement: busy loops, bounded in time
+            kids += [launch.busy(stop_time + 60) for _ in range(busy)]
         notices = []
         load0 = os.getloadavg()
+        cpu0 = cpu_seconds([None] + [c.proc.pid for c in kids])
         with RealTime(rt_priority, cpu_controller, echo=notices.append,
                       who="controller side") as ctx:
             result, link = run_linked(system, urls, stop_time=stop_time, hold_time=hold_time,
@@ -119,6 +126,7 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
                                       delay_steps=delay_steps,
                                       key=load_key(key_file) if key_file is not None else None)
         load1 = os.getloadavg()
+        cpu1 = cpu_seconds([None] + [c.proc.pid for c in kids])
         for r in robots:
             launch.stop(r)
         notices += [line for r in robots for line in r.lines if "not applied" in line
@@ -151,12 +159,39 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
                "max_age": max_age, "offline": m_off, "hil": m_hil, "difference": diff,
                "exact_until_point": k, "exact_until_time": k * link.h,
                "bit_identical_before": same, "load_average": [load0[0], load1[0]],
+               "busy_loops": busy,
+               "cpu_per_step_us": cpu_per_step(cpu0, cpu1, link.k + 1,
+                                               ["controller"] + [f"robot{i}" for i in
+                                                                 range(1, n + 1)]
+                                               + [f"proxy{i}" for i in range(1, n + 1)
+                                                  if loss or profile]),
                "real_time": {"controller": ctx.state, "robots": [
                    line for r in robots for line in r.lines if ": real-time:" in line],
                    "spin": spin, "notices": notices},
                "link": link.report()}
     link.pairs, link.aligned = pairs, aligned
     return offline, hil, link, summary
+
+
+def cpu_seconds(pids):
+    """CPU time [s] (user + system) of each process of *pids* so far (None: this one)."""
+    import os
+    import time
+    tick = os.sysconf("SC_CLK_TCK")
+    out = []
+    for pid in pids:
+        if pid is None:
+            out.append(time.process_time())
+            continue
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rpartition(")")[2].split()
+        out.append((int(fields[11]) + int(fields[12])) / tick)   # utime, stime
+    return out
+
+
+def cpu_per_step(cpu0, cpu1, points, names):
+    """``{name: CPU [us] per point}`` from two :func:`cpu_seconds` (the first names)."""
+    return {name: round((b - a) / points * 1e6, 1) for name, a, b in zip(names, cpu0, cpu1)}
 
 
 def delayed_system(delay_steps, build_dir="build", native=False):
@@ -230,6 +265,9 @@ def main(argv=None):
     ap.add_argument("--native", action="store_true", help="the native C FMUs: the paper's "
                     "system (build/ssp/paper-native.ssp) and the offline one with the "
                     "TransportDelay (built when missing or stale)")
+    ap.add_argument("--busy", type=int, default=0, metavar="N",
+                    help="N busy loops at normal priority during the link run (a load made "
+                    "for the measurement)")
     a = ap.parse_args(argv)
     from ...build.targets import delayed_paper
     path = delayed_paper(0, "build", "native" if a.native else "python") \
@@ -251,7 +289,8 @@ def main(argv=None):
                                           offline_path=delayed_system(
                                               a.delay_steps, native=a.native)
                                           if a.delay_steps > 1 else None,
-                                          profile=a.profile, key_file=a.key)
+                                          profile=a.profile, key_file=a.key, busy=a.busy)
+    summary["system"] = Path(path).name
     for i in range(1, len(link.peers) + 1):
         (out / f"robot{i}.csv").unlink()
     r = summary["link"]

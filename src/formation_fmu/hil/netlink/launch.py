@@ -22,7 +22,7 @@ class Child:
     def __init__(self, args, ready_timeout=30.0):
         self.args = list(args)
         self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, bufsize=1)
+                                     text=True, bufsize=1, start_new_session=True)
         self.lines = []
         self._partial = b""           # a line read in part (wait_for reads the descriptor)
         self.url = None
@@ -112,6 +112,21 @@ def proxy(url, *options, duration=120.0):
     """``formation hil proxy --robot URL ...`` (prints the URL the controller should use)."""
     return Child(_cli() + ["hil", "proxy", "--robot", url, "--duration", str(duration),
                            *options])
+
+
+class Busy:
+    """A busy loop at normal priority (no address): a load made for a measurement."""
+
+    def __init__(self, seconds):
+        self.args = [sys.executable, "-c", "import time\nend = time.monotonic() + "
+                     f"{float(seconds)!r}\nwhile time.monotonic() < end: pass"]
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, start_new_session=True)
+        self.lines, self.url = [], None
+
+
+def busy(seconds):
+    """A process spinning for at most *seconds* [s] (stop it with :func:`stop`)."""
+    return Busy(seconds)
 
 
 @contextmanager
