@@ -313,6 +313,43 @@ def test_late_commands_are_never_applied_out_of_order(robot):
     assert (r.ticks_held, r.commands_late) == (1, 1)
 
 
+def _arrived(age_ns=0):
+    """The ancillary data of a datagram the kernel stamped *age_ns* ago (SO_TIMESTAMPNS)."""
+    from formation_fmu.hil.netlink.inbox import SO_TIMESTAMPNS
+    import time
+    stamp = time.time_ns() - age_ns
+    return [(socket.SOL_SOCKET, SO_TIMESTAMPNS, struct.pack("@qq", *divmod(stamp, 10**9)))]
+
+
+def test_a_first_command_that_came_late_does_not_shift_every_tick(robot):
+    """The first command arrives 10 ms after it was sent (a proxy woken late), the next ones at
+    once: the ticks' grid, begun at the first one's arrival, moves earlier by those 10 ms, at
+    most 1 % of a step per tick; the ticks' times and commands are not touched (docs/hil.md,
+    "Behind the wall clock")."""
+    import time
+    r, h = robot, 1e-3
+    clock = 5 * 10**9                      # the controller's clock: this one's + 5 s
+    r.inbox.handle(P.encode(P.COMMAND, 1, 9, 1, clock, 0.0, (0.0, 0.0), flags=P.HELLO),
+                   r.sink, 0.0)
+    first = r.inbox.handle(P.encode(P.COMMAND, 1, 9, 2, time.perf_counter_ns() + clock - 10**7,
+                                    0.0, (1.0, 1.0)), r.sink, 0.0, _arrived())
+    r.wall0 = 0.0
+    r._start(first)
+    r._tick(0.0)                            # takes the time: the grid begins at the arrival
+    assert r.grid_advanced == 0.0
+    begun = r.a0
+    for j in range(1, 1201):                # each command arrives as it is sent
+        r.inbox.handle(P.encode(P.COMMAND, 1, 9, 2 + j, time.perf_counter_ns() + clock, j * h,
+                                (1.0, 1.0)), r.sink, 0.0, _arrived())
+        before = r.a0
+        r._tick(0.0)
+        assert 0.0 <= before - r.a0 <= 0.01 * h + 1e-12
+    assert r.grid_advanced == pytest.approx(begun - r.a0)
+    assert r.grid_advanced == pytest.approx(0.01, abs=2e-4)     # the stamps: microseconds
+    assert r.ticks_held == 0 and r.commands_late == 0
+    assert [round(row[0] / h) for row in r.trace] == list(range(1201))
+
+
 # -- the controller side ----------------------------------------------------------------------
 @pytest.fixture
 def peer():
@@ -367,6 +404,37 @@ def test_a_malformed_datagram_is_counted_once_not_also_lost(peer):
         p.handle(d, p.addr, 0, 0.0, -1.0)
     assert p.counts["bad_crc"] == 1 and p.lost == 1 and p.track.lost == 2
     assert np.sum([p.accepted, *(v for k, v in p.counts.items() if k != "lost")]) == 3
+
+
+class _Torques:
+    """The controller's outputs a Peer reads its torques from (Step.get)."""
+
+    def get(self, name):
+        return {"c.tau_l": 0.5, "c.tau_r": -0.5}[name]
+
+
+def test_a_command_that_can_no_longer_arrive_in_time_is_counted_not_sent(peer):
+    """Behind the wall clock (docs/hil.md, "Behind the wall clock"): the robot's newest state
+    is of tick 10, so the commands for ticks up to 10 come too late (the robot chose its
+    command of tick 10 when it sent that state): counted ``dropped``, not sent; the one for
+    tick 11 is sent.  The mode is the point's as before (connected: the state was fresh).
+    At a point in its window (no *half*) every command is sent: a driver that applies the
+    newest command whatever its date (docs/hil.md's loop) still gets them."""
+    p, h = peer, 1e-3
+    p.spec.torque = ("c.tau_l", "c.tau_r")
+    p.handle(P.encode(P.STATE, 1, 3, 1, 1, 10 * h, (0.0,) * 7), p.addr, 0, 0.0, -1.0)
+    p.fresh, p.fresh_wall = True, 0.0
+    sent = []
+    p.send = lambda flags, t, tau, now_ns: sent.append((t, tau))
+    for tick in (8, 9, 10, 11, 12):
+        tau, mode = p.command(_Torques(), 0.0, 0.0, 0.02, 0.0, None, tick * h, 0.5 * h)
+        assert (tau, mode) == ((0.5, -0.5), "connected")
+    assert p.dropped == 3 and [t for t, _ in sent] == [11 * h, 12 * h]
+    assert p.points[0] == 5
+    sent.clear()
+    for tick in (8, 9, 10):
+        p.command(_Torques(), 0.0, 0.0, 0.02, 0.0, None, tick * h, 0.0)
+    assert p.dropped == 3 and [t for t, _ in sent] == [8 * h, 9 * h, 10 * h]
 
 
 # -- authenticated links (docs/hil.md, "Authentication") ------------------------------------

@@ -266,7 +266,9 @@ def robot_command(args):
           f"clamped {report['clamped']}), faults: {faults}; round trip "
           f"{format_us(report['round_trip'])}"
           + (f"; started {report['start_delay'] * 1e3:.3f} ms after the first command arrived"
-             if report.get("start_delay") is not None else ""), flush=True)
+             if report.get("start_delay") is not None else "")
+          + (f"; grid moved {report['grid_advanced'] * 1e3:.3f} ms earlier"
+             if report.get("grid_advanced") else ""), flush=True)
     if args.log:
         dump(report, args.log)
     if args.trace:

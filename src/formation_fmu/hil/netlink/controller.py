@@ -54,6 +54,9 @@ _is_robot = is_robot                 # its old name
 COLUMNS = STATE_NAMES + ("tau_l", "tau_r", "link_mode", "state_age")
 #: The largest sample delay d [steps] (a robot queues at most 1,024 commands).
 MAX_DELAY_STEPS = 1000
+#: Points over which the robots' phase is taken (:func:`follow_phase`): the window
+#: follows it within 2 blocks (a clock that drifts, a robot restarted).
+PHASE_BLOCK = 256
 _TAU, _MODE, _AGE = COLUMNS.index("tau_l"), COLUMNS.index("link_mode"), COLUMNS.index("state_age")
 
 
@@ -135,6 +138,7 @@ class Link(LinkColumns):
         self.late = 0                             # points entered after their deadline
         self.max_lateness = 0.0
         self.S0 = None
+        self.shift = 0.0                          # [s] the window's shift: the robots' phase
         self.k = -1
         self.t_point = start_time
 
@@ -185,8 +189,10 @@ class Link(LinkColumns):
                     rec0[p.column + _MODE] = 0
                 p.points[0] += 1
         if k and not step.last:
+            now = entry * 1e-9         # behind the wall clock: entered after the deadline
+            behind = now > self.S0 + (k + 0.5 * self.d) * self.h + self.shift
             for p in peers:
-                self._command(p, step, t, entry * 1e-9)
+                self._command(p, step, t, now, behind)
         sent = clock_ns()
         raw[1] = sent
         if k:
@@ -195,13 +201,15 @@ class Link(LinkColumns):
                 if p.n_one_way >= TIMING_BLOCK // 2:
                     p.flush_one_way()
         self.t_point = t
-        if k:
-            self._wait(k, t)
+        drained = self._wait(k, t) if k else False
+        if k and self.d > 1 and k % PHASE_BLOCK == 0:
+            follow_phase(self)
         raw[2] = clock_ns()
         limit = t - self.max_age - 1e-9 * self.h
         due = t + 1e-9 * self.h
         for p in peers:
-            p.drain(t, self.max_age, self.h, self.echo, self.buf, self.mv)
+            if not drained:
+                p.drain(t, self.max_age, self.h, self.echo, self.buf, self.mv)
             q, m = p.queue, p.current
             while q and q[0].t <= due:        # the newest state for t_k (a late point goes
                 if m is not None and m is not p.used:    # through the queued states one by
@@ -233,10 +241,12 @@ class Link(LinkColumns):
                 p.points[mode] += 1
         raw[3] = clock_ns()
 
-    def _command(self, p, step, t, now):
-        """Send robot *p* its command for *t*: the controller's torque, held, or zero."""
+    def _command(self, p, step, t, now, behind=False):
+        """Send robot *p* its command for *t*: the controller's torque, held, or zero; a
+        point *behind* the wall clock does not send one the robot can no longer use."""
         tau, mode = p.command(step, t, now, self.hold_time, self.S0, self.echo,
-                              self.t0 + (self.k - 1 + self.d) * self.h)
+                              self.t0 + (self.k - 1 + self.d) * self.h,
+                              0.5 * self.h if behind else 0.0)
         rec, i = self.rec, MODES.index(mode)
         if rec is not None:
             c = p.column + _TAU
@@ -244,37 +254,8 @@ class Link(LinkColumns):
             rec[p.column + _MODE] = i
 
     def _wait(self, k, t):
-        """Until every robot's newest state is for *t* (or later), within the point's window."""
-        clock = time.perf_counter
-        h = self.h
-        earliest = self.S0 + (k - 0.5) * h     # = the pacer's target of t_k
-        deadline = self.S0 + (k + 0.5 * self.d) * h
-        now = clock()
-        if now > deadline:
-            self.late += 1
-            self.max_lateness = max(self.max_lateness, now - deadline)
-            return
-        want = t - 1e-9 * h
-        socks = [p.sock for p in self.peers]
-        due = self.S0 + k * h                # the robots send the states of t_k then
-        spin_from, spin_to = ((due - self.spin, min(deadline, due + self.spin)) if self.spin
-                              else (0.0, 0.0))  # no spin: sleep until the deadline
-        while True:
-            for p in self.peers:
-                p.drain(t, self.max_age, self.h, self.echo, self.buf, self.mv)
-            if all(p.state is not None and p.state.t >= want for p in self.peers):
-                break
-            now = clock()
-            if now >= deadline:
-                self.missed += 1
-                return
-            if now < spin_from:       # sleep until the spin window, woken by any datagram
-                select.select(socks, [], [], spin_from - now)
-            elif now >= spin_to:      # past the window: sleep until the deadline
-                select.select(socks, [], [], deadline - now)
-            # inside the window [due - spin, due + spin]: poll again (at most 2 spin per point)
-        if clock() < earliest:       # a robot ahead of the wall clock: keep the pace, as the
-            self.pacer.wait(t)       # runner's real-time runs do (S0 + (k - 1/2) h)
+        """:func:`wait_for_states` of this link."""
+        return wait_for_states(self, k, t)
 
     # -- after the run -------------------------------------------------------------------
     def end(self):
@@ -304,6 +285,69 @@ class Link(LinkColumns):
         """A few lines for the terminal (:func:`.linkreport.format_report`)."""
         from .linkreport import format_report
         return format_report(self.report(), len(self.peers))
+
+
+def wait_for_states(self, k, t):
+    """Until every robot's newest state is for *t* (or later), within the point's window
+    (:class:`Link` *self* at its point *k*).  True when it returned with every socket
+    read (nothing to drain again now)."""
+    clock = time.perf_counter
+    h = self.h
+    earliest = self.S0 + (k - 0.5) * h     # = the pacer's target of t_k
+    deadline = self.S0 + (k + 0.5 * self.d) * h + self.shift
+    now = clock()
+    if now > deadline:
+        self.late += 1
+        self.max_lateness = max(self.max_lateness, now - deadline)
+        return False
+    want = t - 1e-9 * h
+    peers = self.peers
+    socks = [p.sock for p in peers]
+    due = self.S0 + k * h                # the robots send the states of t_k then
+    spin_from, spin_to = ((due - self.spin, min(deadline, due + self.spin)) if self.spin
+                          else (0.0, 0.0))  # no spin: sleep until the deadline
+    readable = peers                     # at first every socket is read
+    phases = self.d > 1
+    while True:
+        for p in readable:
+            p.drain(t, self.max_age, self.h, self.echo, self.buf, self.mv)
+        if phases:
+            got = clock() - due
+            for p in readable:
+                if p.state is not None and p.state.t >= want and p.phase_k != k:
+                    p.phase_k = k            # the state of t_k (or newer) is here now
+                    if got < p.phase_min:
+                        p.phase_min = got
+        if all(p.state is not None and p.state.t >= want for p in peers):
+            break
+        now = clock()
+        if now >= deadline:
+            self.missed += 1
+            return False
+        if now < spin_from:       # sleep until the spin window, woken by any datagram
+            r = select.select(socks, [], [], spin_from - now)[0]
+        elif now >= spin_to:      # past the window: sleep until the deadline
+            r = select.select(socks, [], [], deadline - now)[0]
+        else:                     # inside [due - spin, due + spin]: poll (at most 2 spin)
+            r = socks
+        readable = [p for p in peers if p.sock in r]   # only those a datagram woke
+    if clock() < earliest:       # a robot ahead of the wall clock: keep the pace, as the
+        self.pacer.wait(t)       # runner's real-time runs do (S0 + (k - 1/2) h)
+        return False
+    return True
+
+
+def follow_phase(self):
+    """The window's shift of :class:`Link` *self* (d >= 2): the latest of the robots' phases, each the earliest
+    its states of a point were read after ``S0 + k h`` over the last one or two blocks
+    of :data:`PHASE_BLOCK` points; at most ``(d - 1) h / 2`` (d = 1: none)."""
+    phase = 0.0
+    for p in self.peers:
+        seen = min(p.phase_prev, p.phase_min)
+        if seen < math.inf and seen > phase:
+            phase = seen
+        p.phase_prev, p.phase_min = p.phase_min, math.inf
+    self.shift = min(phase, 0.5 * (self.d - 1) * self.h)
 
 
 def _check_options(start_time, stop_time, step_size, hold_time, max_age, connect_timeout,

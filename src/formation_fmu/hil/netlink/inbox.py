@@ -78,6 +78,8 @@ class Inbox:
         key = getattr(robot, "key", None)
         self.auth = A.Exchanges(key, robot.id, robot.session) if key is not None else None
         self.noted = []                  # senders of another message version, logged once
+        self.lead_min = math.inf         # [s] least (arrival - sent_ns) of a command so far
+        self.lead_anchor = None          # [s] the same of the command the ticks' grid began at
 
     @property
     def lost(self):
@@ -208,6 +210,7 @@ class Inbox:
         if self.auth is not None:       # only this session's exchange verifies from now on
             self.auth.follow(m)
         self.rtt_seen = 0
+        self.lead_min, self.lead_anchor = math.inf, None    # another controller's clock
         self.track.classify(m.session, m.seq)
 
     def _take(self, m, addr, now, anc):
@@ -228,10 +231,14 @@ class Inbox:
             self.clamped += 1
             m = m._replace(values=tuple(math.copysign(min(abs(v), limit), v)
                                         for v in m.values))
-        if self.starting:
-            age = age_ns(anc)
-            if age is not None:
-                self.arrived[m.seq] = time.perf_counter() - age * 1e-9
+        age = age_ns(anc)
+        if age is not None:              # (arrival - sent_ns): the clocks' offset + latency
+            arrival = time.perf_counter() - age * 1e-9
+            lead = arrival - m.sent_ns * 1e-9
+            if lead < self.lead_min:
+                self.lead_min = lead
+            if self.starting:
+                self.arrived[m.seq] = (arrival, lead)
         self.accepted += 1
         self.cmd_wall, self.peer = now, addr
         pending.append(m)
@@ -270,7 +277,7 @@ class Inbox:
                 self.skipped += 1
         arrival = None
         if self.starting:
-            arrival = self.arrived.get(pending[0].seq)
+            arrival, self.lead_anchor = self.arrived.get(pending[0].seq, (None, None))
             self.starting = False
             self.arrived.clear()
         return pending[0].t, arrival
@@ -281,6 +288,23 @@ class Inbox:
                 "clamped": self.clamped, "skipped": self.skipped, "recv_errors": self.recv_errors,
                 "faults": {**self.counts, "lost": self.lost},
                 "seq_first": self.track.first, "seq_last": self.track.last}
+
+
+def advance_grid(self, most):
+    """[s] to move the ticks' grid of the robot of :class:`Inbox` *self* earlier now, at
+    most *most*: the grid began at its first command's arrival, and a command that took
+    less time to arrive since (a smaller ``arrival - sent_ns``: the same clock offset,
+    less latency) shows that the first one came late; the grid then moves towards where
+    the fastest one would have put it, so that a first datagram delayed (a proxy or a
+    robot woken late) does not shift every tick of the run.  0 without the kernel's
+    arrival stamps."""
+    if self.lead_anchor is None:
+        return 0.0
+    step = min(self.lead_anchor - self.lead_min, most)
+    if step <= 0.0:
+        return 0.0
+    self.lead_anchor -= step
+    return step
 
 
 def age_ns(ancillary):

@@ -13,6 +13,7 @@ def report(link):
             "robot_id": p.id, "url": p.spec.url, "component": p.spec.component,
             "received": p.received, "accepted": p.accepted, "used": p.n_used,
             "skipped": p.skipped, "overflow": p.overflow, "sent": p.sent,
+            "commands_dropped": p.dropped,
             "send_errors": p.send_errors, "recv_errors": p.recv_errors, "seq_first": p.track.first,
             "seq_last": p.track.last, "seq_sent": p.seq,
             "faults": counts, "transitions": p.transitions,
@@ -23,6 +24,7 @@ def report(link):
             "delay_steps": link.d, "authenticated": link.key is not None,
             "points": link.k + 1, "points_missed_deadline": link.missed,
             "points_late": link.late, "max_lateness": link.max_lateness,
+            "window_shift": link.shift,
             "robots": robots, "latency": link.times.describe()}
 
 
@@ -41,7 +43,9 @@ def format_report(r, n_robots):
         modes = ", ".join(f"{k} {v}" for k, v in rb["points"].items())
         lines.append(f"  robot {rb['robot_id']} ({rb['component']}, {rb['url']}): "
                      f"received {rb['received']}, used {rb['accepted']}; faults: {faults}; "
-                     f"points {modes}; transitions {rb['transitions_count']}")
+                     f"points {modes}; transitions {rb['transitions_count']}"
+                     + (f"; commands too late to send {rb['commands_dropped']}"
+                        if rb.get("commands_dropped") else ""))
     if "step" in r["latency"]:
         lines.append("  controller step (receive, set, doStep, get, send): "
                      + format_us(r["latency"]["step"]))

@@ -57,6 +57,9 @@ class Peer:
         self.counts = dict.fromkeys(FAULTS, 0)
         self.received = self.accepted = self.sent = self.send_errors = self.recv_errors = 0
         self.n_used = self.skipped = self.overflow = 0  # accepted: used, superseded, pushed out
+        self.dropped = 0             # commands not sent: their tick had passed on the robot
+        self.phase_k = -1            # the point whose state was last seen arriving
+        self.phase_min = self.phase_prev = math.inf   # [s] earliest arrival after S0 + k h
         self.state = None            # newest accepted Message
         self.queue = deque()         # accepted, not yet used (t ascending; QUEUE_MAX)
         self.current = None          # the state of this point
@@ -120,11 +123,17 @@ class Peer:
         self.flush_one_way()
         return self.one_way.describe()
 
-    def command(self, step, t, now, hold_time, S0, echo, tick_t=None):
+    def command(self, step, t, now, hold_time, S0, echo, tick_t=None, half=0.0):
         """Send the command of the point *t* (dated *tick_t*, the tick it is for; default
         *t*): the controller's torque (the inputs of the point before were fresh), the last
         such torque held for *hold_time* [s] of wall time since the last fresh state, else
-        zero with SAFE_STOP.  Returns ``(tau, mode)``."""
+        zero with SAFE_STOP.  Returns ``(tau, mode)``.
+
+        With *half* (half a step; given when the point is behind the wall clock) a command
+        that can no longer arrive in time is not sent but counted (``dropped``): the robot
+        sent a state of its tick *tick_t* or later (newer than ``tick_t - half``), so it has
+        chosen that tick's command already and would count it late (docs/hil.md, "Behind
+        the wall clock")."""
         if self.fresh:                # still the previous point's: the inputs tau came from
             tau = (step.get(self.spec.torque[0]), step.get(self.spec.torque[1]))
             self.good = tau
@@ -138,7 +147,12 @@ class Peer:
         if mode == "safe_stop" and self.key is not None and now - self.hello_wall >= HELLO_EVERY:
             self.hello_wall = now                 # a restarted robot answers it (docs/hil.md)
             self.send(P.HELLO, t, (0.0, 0.0), time.monotonic_ns())
-        self.send(flags, t if tick_t is None else tick_t, tau, time.monotonic_ns())
+        if tick_t is None:
+            self.send(flags, t, tau, time.monotonic_ns())
+        elif half and self.state is not None and self.state.t > tick_t - half:
+            self.dropped += 1
+        else:
+            self.send(flags, tick_t, tau, time.monotonic_ns())
         self.points[MODES.index(mode)] += 1
         return tau, mode
 

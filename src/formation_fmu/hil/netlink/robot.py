@@ -42,12 +42,15 @@ import time
 from collections import deque
 
 from . import protocol as P
-from .inbox import SO_TIMESTAMPNS, Inbox, age_ns as _age_ns  # noqa: F401 (their old place)
+from .inbox import SO_TIMESTAMPNS, Inbox, advance_grid, age_ns as _age_ns  # noqa: F401 (their old place)
 from .plant import FmuPlant  # noqa: F401 (its old place)
 from .peer import TRANSITIONS_KEPT
 from .auth import check_key
 from .timing import new_session, quiet_gc, udp_socket
 
+#: The most the ticks' grid moves earlier per tick, in steps (:func:`.inbox.advance_grid`):
+#: 1 % of h, so a 5 ms correction takes 500 ticks, each tick 10 us earlier than the last.
+GRID_RATE = 0.01
 #: [N.m] the default torque limit of a robot: over 4 times the largest torque of the paper's
 #: run (1.16 N.m); a command beyond it is applied clamped to it (docs/hil.md).
 TORQUE_LIMIT = 5.0
@@ -71,8 +74,8 @@ class RobotSide:
     echo : callable or None
         Called with one line per transition (default print).
     spin : float
-        [s] before each tick spent spinning on the clock instead of sleeping in
-        ``select`` (0 .. h/2; bounded: at most *spin* per tick).
+        [s] before each tick spent spinning on the clock instead of sleeping
+        (0 .. h/2; bounded: at most *spin* per tick).
     torque_limit : float
         [N.m] the largest torque applied (> 0, finite; default :data:`TORQUE_LIMIT`).
     key : bytes, optional
@@ -106,6 +109,7 @@ class RobotSide:
         except (TypeError, OSError):
             self._stamps = 0
         self.start_delay = None          # [s] from its arrival to the robot taking it
+        self.grid_advanced = 0.0         # [s] the ticks' grid moved earlier (Inbox.advance_grid)
         self.session = new_session()
         self.seq = 0
         self.buf = bytearray(P.MAX_DATAGRAM)
@@ -223,6 +227,10 @@ class RobotSide:
         inbox = self.inbox
         if inbox.rebase and inbox.pending:
             self._take_time()
+        step = advance_grid(inbox, GRID_RATE * self.h)
+        if step:                         # a little earlier each tick: no burst of ticks
+            self.a0 -= step
+            self.grid_advanced += step
         self.ticks += 1
         flags = 0
         t = self._t()
@@ -269,23 +277,18 @@ class RobotSide:
             self.ticks_held += 1
 
     def _wait(self, target):
-        """Until *target*: without :attr:`spin` sleep in select() and read what arrives (the
-        tick may be the timer slack late, well inside the half step the link allows); with
-        it sleep until *spin* before and spin on the clock (bounded: at most *spin* < h per
-        tick, never a loop that holds the CPU)."""
+        """Until *target*, asleep: the tick reads the socket (an arriving command wakes
+        nobody: one wake-up per tick, the least CPU per tick, and a cheaper ``sendto`` for
+        the sender; the round trip is measured to the kernel's arrival stamp all the same);
+        with :attr:`spin` sleep until *spin* before and spin on the clock for the rest
+        (bounded: at most *spin* <= h/2 per tick, never a loop that holds the CPU)."""
         clock = time.perf_counter
-        now = clock()
-        if self.spin:                    # a rig: sleep, then spin; the tick reads the socket
-            if target - now > self.spin:     # (a command is then no wake-up of this process:
-                time.sleep(target - now - self.spin)   # cheaper for the sender, too)
+        left = target - clock() - self.spin
+        if left > 0:
+            time.sleep(left)
+        if self.spin:
             while clock() < target:
                 pass
-            return
-        while now < target:
-            r, _, _ = select.select([self.sock], [], [], target - now)
-            if r:                        # read early, so the tick finds little to do
-                self._drain(clock())
-            now = clock()
 
     def serve(self, duration=None, once=False):
         """:meth:`run` (no cyclic garbage collection meanwhile), then close the socket."""
@@ -309,7 +312,7 @@ def report(robot):
     r, inbox = robot, robot.inbox
     return {"robot_id": r.id, "address": f"udp://{r.address[0]}:{r.address[1]}",
             "session": r.session, "authenticated": r.key is not None,
-            "start_delay": r.start_delay, "ticks": r.ticks, "ticks_late": r.late,
+            "start_delay": r.start_delay, "grid_advanced": r.grid_advanced, "ticks": r.ticks, "ticks_late": r.late,
             "ticks_held": r.ticks_held, "commands_late": r.commands_late,
             "torque_limit": r.torque_limit, "max_lateness": r.max_lateness, **inbox.report(),
             "sent": r.sent, "send_errors": r.send_errors, "seq_sent": r.seq,
