@@ -36,7 +36,9 @@ In two modes:
 
 ``--parts N``: where a fresh ``simulate`` process's CPU time goes (byte-code and the
 description cache warm): the interpreter's start, each import (in order, each after the
-ones before it), reading, planning, the run, freeing; median over N processes.
+ones before it), reading, planning, the run, freeing, the exit (the whole process's CPU
+time from ``os.wait4`` less the child's own count at its last line); median over N
+processes.
 
 Every round runs every (mode, case) once, the order alternating from round to round
 (forward, then backward); the ratio is runner / ecos in the same round and mode,
@@ -149,10 +151,21 @@ def parts(ssp, processes, scratch):
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     runs = []
     for i in range(processes + 1):              # the first fills the caches
-        out = subprocess.run([sys.executable, "-c", CHILD_PARTS, str(ssp), *PARTS], env=env,
-                             capture_output=True, text=True, timeout=600, cwd=ROOT, check=True)
+        proc = subprocess.Popen([sys.executable, "-c", CHILD_PARTS, str(ssp), *PARTS], env=env,
+                                stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        text = proc.stdout.read()
+        _, status, ru = os.wait4(proc.pid, 0)
+        if os.waitstatus_to_exitcode(status) != 0:
+            raise SystemExit(f"--parts child failed: {text[-2000:]}")
         if i:
-            runs.append(__import__("json").loads(out.stdout.strip().splitlines()[-1]))
+            run = __import__("json").loads(text.strip().splitlines()[-1])
+            whole = 1000 * (ru.ru_utime + ru.ru_stime)
+            flag = run.pop("fmpy or attrs imported (1: yes)")
+            run["exit (atexit: the extracted folders removed; the interpreter's finalization)"] = (
+                whole - run["total to here"])
+            run["the whole process (os.wait4)"] = whole
+            run["fmpy or attrs imported (1: yes)"] = flag
+            runs.append(run)
     print(f"CPU time [ms] of each part in a fresh process, {processes} processes, median "
           f"[min, max]; load average {_load()}\n")
     print("| part | CPU [ms] |")
