@@ -4,6 +4,7 @@ instances against fresh ones, beside the bound 2 / (stepping loop of one run).
 
 Usage: python benchmarks/bench_reuse.py [--runs 1000] [--rounds 2] [--workers 2]
                                         [--stop-time 20] [--fmu-dir build/fmus-native]
+                                        [--batch N]
 
 Each round, in this order (reversed every other round):
 
@@ -16,7 +17,9 @@ Each round, in this order (reversed every other round):
 * ``reuse``: :func:`formation_fmu.studies.sweep.run_tasks` of N runs (followers' seeds
   drawn as ``formation sweep`` draws them) on a LocalCluster of W one-thread workers,
   each worker keeping its FMU instances between runs
-  (:class:`formation_fmu.pipeline.scenario.ScenarioRuns`, ``fmi2Reset``);
+  (:class:`formation_fmu.pipeline.scenario.ScenarioRuns`, ``fmi2Reset``), the runs sent
+  several per dask task as a sweep sends them (``--batch N``: N per task; 1 as before the
+  batches);
 * ``fresh``: the same N runs with ``reuse=False``: each run writes and reads its .ssp
   and instantiates its FMUs, as before issue 21.
 
@@ -54,11 +57,13 @@ def loop_time(data, fmu_dir, stop, n=10):
     sf = from_data(data)
     pairs = [Pair(f.name, f.controller, f.follows, f.rho_d, f.phi_d) for f in sf.followers]
     runs = ScenarioRuns()
-    times, metrics, cpu = [], [], []
+    times, metrics, cpu, around = [], [], [], []
     try:
         for _ in range(n + 1):
             c0 = time.process_time()
+            t0 = time.perf_counter()
             res = runs.run(sf, fmu_dir, stop_time=stop, outputs=needed_outputs(pairs))
+            around.append(time.perf_counter() - t0 - res.summary.step_wall_time)
             times.append(res.summary.step_wall_time)
             t0 = time.perf_counter()
             run_metrics(res.data, pairs, 0.6 * stop)
@@ -67,7 +72,7 @@ def loop_time(data, fmu_dir, stop, n=10):
     finally:
         runs.close()
     med = statistics.median
-    return med(times[1:]), med(metrics[1:]), med(cpu[1:])
+    return med(times[1:]), med(metrics[1:]), med(cpu[1:]), med(around[1:])
 
 
 def _cpu():
@@ -83,7 +88,7 @@ def _cpu():
     return total
 
 
-def sweep_once(data, draws, fmus, workers, stop, reuse):
+def sweep_once(data, draws, fmus, workers, stop, reuse, batch=None):
     """(runs per second from the first result to the last, runs per second of the whole
     run_tasks call with the cluster's start and close, the rows, CPU time per run of
     every process from the first result to the last)."""
@@ -98,7 +103,7 @@ def sweep_once(data, draws, fmus, workers, stop, reuse):
             cpu.append(_cpu())
     t0 = time.perf_counter()
     rows, interrupted = run_tasks(tasks, fmus, workers=workers, progress=False,
-                                  on_result=on_result)
+                                  on_result=on_result, batch=batch)
     t1 = time.perf_counter()
     if interrupted or len(rows) != len(tasks):
         raise SystemExit("the sweep was interrupted")
@@ -116,6 +121,7 @@ def main():
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--stop-time", type=float, default=20.0)
     ap.add_argument("--fmu-dir", default=str(ROOT / "build/fmus-native"))
+    ap.add_argument("--batch", type=int, help="runs per dask task (default: as a sweep sends them)")
     args = ap.parse_args()
     from formation_fmu.scenarios.reader import builtin
     from formation_fmu.studies.draws import draw_runs
@@ -123,7 +129,7 @@ def main():
     data = builtin("paper").data
     draws = draw_runs(data, args.runs, [], seed=0)
     fmus = read_fmus(args.fmu_dir)
-    res = {"loop": [], "metrics": [], "cpu": [], "reuse": [], "fresh": []}
+    res = {"loop": [], "metrics": [], "cpu": [], "around": [], "reuse": [], "fresh": []}
     whole = {"reuse": [], "fresh": []}
     cpu = {"reuse": [], "fresh": []}
     print(f"load average before: {_load()}", flush=True)
@@ -132,15 +138,18 @@ def main():
         rows = {}
         for mode in order:
             if mode == "loop":
-                loop, metrics, run_cpu = loop_time(data, Path(args.fmu_dir), args.stop_time)
+                loop, metrics, run_cpu, around = loop_time(data, Path(args.fmu_dir),
+                                                           args.stop_time)
                 res["loop"].append(loop)
                 res["metrics"].append(metrics)
                 res["cpu"].append(run_cpu)
+                res["around"].append(around)
                 print(f"  round {r + 1} loop: {1000 * loop:.1f} ms, metrics {1000 * metrics:.1f} "
                       f"ms (load {_load()})", flush=True)
                 continue
             steady, overall, rows[mode], per_run = sweep_once(data, draws, fmus, args.workers,
-                                                              args.stop_time, mode == "reuse")
+                                                              args.stop_time, mode == "reuse",
+                                                              args.batch)
             res[mode].append(steady)
             whole[mode].append(overall)
             cpu[mode].append(per_run)
@@ -175,6 +184,8 @@ def main():
     print(f"the metrics of one run (in this process, after the run): "
           f"{fmt([1000 * t for t in res['metrics']])} ms; {args.workers} / (stepping loop + "
           f"metrics) = {fmt(with_metrics)} runs per second")
+    print(f"the run around its stepping loop (reset, parameters, set-up, the result array; "
+          f"wall time): {fmt([1000 * t for t in res['around']])} ms")
 
 
 if __name__ == "__main__":

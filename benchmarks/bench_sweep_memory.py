@@ -4,7 +4,7 @@ client, the LocalCluster's scheduler and its nannies live in it) for 10^4, 10^5 
 
 Usage: python benchmarks/bench_sweep_memory.py [--runs 10000 100000 1000000] [--stop-time 0.05]
                                                [--max-seconds 1200] [--workers 2]
-                                               [--fmu-dir build/fmus-native]
+                                               [--fmu-dir build/fmus-native] [--batch N]
 
 Each N runs in a child process of its own (nothing left over from another N):
 ``studies.sweep.sweep(paper, N, stop_time=0.05, t_from=0.02)`` on native FMUs, 2
@@ -13,6 +13,8 @@ rows streamed to a ``runs.parquet`` in a temporary folder.  A thread samples the
 of the child (psutil) and of its worker processes once a second, with the count of
 finished runs.  A sweep not done after ``--max-seconds`` is interrupted as Ctrl-C
 would (its finished rows kept); its figures are those of the runs it did, and say so.
+The runs go several per dask task as a sweep sends them (``--batch N``: N per task;
+``--batch 1``: one per task, as before the batches).
 
 Printed per N: runs finished and runs per second; the client's RSS as the median
 [min, max] of its samples once 5 % of the runs (at least 200) have finished (the
@@ -67,7 +69,7 @@ def child(args):
         res = sweep(builtin("paper"), args.child, seed=0, out_dir=tmp, workers=args.workers,
                     stop_time=args.stop_time, t_from=args.stop_time * 0.4,
                     fmu_dir=Path(args.fmu_dir), progress=False, echo=None,
-                    on_result=on_result)
+                    on_result=on_result, batch=args.batch)
         size = (Path(tmp) / "runs.parquet").stat().st_size
     stop.set()
     import resource            # the kernel's own peak of this process (KiB on Linux): what a
@@ -85,6 +87,7 @@ def main():
     ap.add_argument("--max-seconds", type=float, default=1200.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--fmu-dir", default=str(ROOT / "build/fmus-native"))
+    ap.add_argument("--batch", type=int, help="runs per dask task (default: as a sweep sends them)")
     ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -94,7 +97,8 @@ def main():
     for n in args.runs:
         out = subprocess.run([sys.executable, __file__, "--child", str(n), "--stop-time",
                               str(args.stop_time), "--max-seconds", str(args.max_seconds),
-                              "--workers", str(args.workers), "--fmu-dir", args.fmu_dir],
+                              "--workers", str(args.workers), "--fmu-dir", args.fmu_dir]
+                             + (["--batch", str(args.batch)] if args.batch else []),
                              capture_output=True, text=True)
         if out.returncode != 0:
             raise SystemExit(f"N = {n}: exit {out.returncode}\n{out.stderr[-3000:]}")
@@ -107,7 +111,8 @@ def main():
     mib = 2 ** 20
     base = None
     where = []
-    print(f"paper scenario, {args.stop_time:g} s per run, native FMUs, {args.workers} workers; "
+    print(f"paper scenario, {args.stop_time:g} s per run, native FMUs, {args.workers} workers, "
+          f"{args.batch or 'batches of'} runs per dask task{'' if args.batch else ' by wall time'}; "
           "RSS in MiB, median [min, max] of the samples once 5 % of the runs had finished\n")
     print("| runs asked | runs finished | runs/s | client process RSS (steady) | client peak "
           "| peak / first N's | worker peak | runs.parquet |")
