@@ -168,6 +168,8 @@ def compare(system_path, stop_time=20.0, loss=0.0, seed=1, hold_time=0.02, max_a
                "real_time": {"controller": ctx.state, "robots": [
                    line for r in robots for line in r.lines if ": real-time:" in line],
                    "spin": spin, "notices": notices},
+               "robot_lines": [line for r in robots for line in r.lines
+                               if line.startswith("robot ")],
                "link": link.report()}
     link.pairs, link.aligned = pairs, aligned
     return offline, hil, link, summary
@@ -236,8 +238,42 @@ def plot(offline, hil, pairs, path, title):
     return Path(path)
 
 
+def table_row(summary):
+    """One row of docs/hil.md's table of runs at normal priority from a :func:`compare`
+    summary (its JSON): network and d, load average, busy loops, points late, commands too
+    late to send, points held and stopped, the worse follower's max errors for t >= 12 s,
+    their largest difference from the offline run, met or not, and the verdict of
+    ``formation run --robots`` (:func:`.verdict.verdict`) with the largest share of a robot's
+    points in hold or safe stop."""
+    r, hil, diff = summary["link"], summary["hil"], summary["difference"]
+    worst = max(hil.values(), key=lambda m: m["max_rho_error"])
+    off = [max(v[f"max_abs_diff_{q}_error_t_ge_12"] for v in diff.values()) for q in ("rho",
+                                                                                      "phi")]
+    held = " / ".join(f"{rb['points']['holding']:,}, {rb['points']['safe_stop']:,}"
+                      for rb in r["robots"])
+    dropped = sum(rb.get("commands_dropped", 0) for rb in r["robots"])
+    met = all(m["requirement_met"] for m in hil.values())
+    from .verdict import verdict
+    v = verdict({"link": r, "followers": hil})
+    share = max(rb["degraded_share"] for rb in v["robots"])
+    load = summary["load_average"]
+    return (f"| `{summary['profile']}`, d = {summary['delay_steps']} | {load[0]:.1f}-{load[1]:.1f}"
+            f" | {summary.get('busy_loops', 0)} | {r['points_late']:,} ({r['max_lateness'] * 1e3:.0f}"
+            f" ms) | {dropped:,} | {held} | {worst['max_rho_error']:.1e}, "
+            f"{max(m['max_phi_error'] for m in hil.values()):.1e} | {off[0]:.1e}, {off[1]:.1e} | "
+            f"{'met' if met else 'not met'} | {'ok' if v['ok'] else 'exit 3'} ({share:.1%}) |")
+
+
 def main(argv=None):
-    """``python -m formation_fmu.hil.netlink.compare [--out DIR] [--loss P] [--stop-time S]``."""
+    """``python -m formation_fmu.hil.netlink.compare [--out DIR] [--loss P] [--stop-time S]``;
+    ``--rows FILE.json ...`` prints :func:`table_row` of each."""
+    if argv is None:
+        import sys
+        argv = sys.argv[1:]
+    if argv[:1] == ["--rows"]:
+        for f in argv[1:]:
+            print(table_row(json.loads(Path(f).read_text())))
+        return 0
     ap = argparse.ArgumentParser(prog="python -m formation_fmu.hil.netlink.compare",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--system", default="paper", help="a system (default: the paper's, built)")

@@ -139,6 +139,7 @@ class Link(LinkColumns):
         self.max_lateness = 0.0
         self.S0 = None
         self.shift = 0.0                          # [s] the window's shift: the robots' phase
+        self.batch = self.d // 4 if self.d >= 8 else 1   # points per wake-up (d >= 8)
         self.k = -1
         self.t_point = start_time
 
@@ -178,6 +179,8 @@ class Link(LinkColumns):
             self.S0 = entry * 1e-9
             self.pacer = Pacer(1.0, self.t0 + 0.5 * self.h)   # t_k's target S0 + (k - 1/2) h
             self.pacer.wall0 = self.pacer.wall_end = self.S0
+            for p in peers:                   # the robots' phase: arrivals after S0 + k h
+                p.S0, p.t0 = self.S0, self.t0
             rec0 = self._slot(0)
             for p, tau in zip(peers, self.tau0):
                 p.good = tau
@@ -290,7 +293,9 @@ class Link(LinkColumns):
 def wait_for_states(self, k, t):
     """Until every robot's newest state is for *t* (or later), within the point's window
     (:class:`Link` *self* at its point *k*).  True when it returned with every socket
-    read (nothing to drain again now)."""
+    read (nothing to drain again now).  With ``batch`` b >= 2 (d >= 8) it first sleeps,
+    woken by no datagram, until the states of points k .. k + b - 1 are due (docs/hil.md,
+    "Batched waits"), then waits woken by the states as for d < 8."""
     clock = time.perf_counter
     h = self.h
     earliest = self.S0 + (k - 0.5) * h     # = the pacer's target of t_k
@@ -307,23 +312,23 @@ def wait_for_states(self, k, t):
     spin_from, spin_to = ((due - self.spin, min(deadline, due + self.spin)) if self.spin
                           else (0.0, 0.0))  # no spin: sleep until the deadline
     readable = peers                     # at first every socket is read
-    phases = self.d > 1
+    slept = self.batch < 2 or bool(self.spin)
     while True:
         for p in readable:
             p.drain(t, self.max_age, self.h, self.echo, self.buf, self.mv)
-        if phases:
-            got = clock() - due
-            for p in readable:
-                if p.state is not None and p.state.t >= want and p.phase_k != k:
-                    p.phase_k = k            # the state of t_k (or newer) is here now
-                    if got < p.phase_min:
-                        p.phase_min = got
         if all(p.state is not None and p.state.t >= want for p in peers):
             break
         now = clock()
         if now >= deadline:
             self.missed += 1
             return False
+        if not slept:             # batched: asleep (no wake-up per datagram) until the
+            slept = True          # states of this point and the next batch - 1 are due
+            wake = min(deadline, due + self.shift + (self.batch - 0.5) * h)
+            if wake > now:
+                time.sleep(wake - now)
+            readable = peers
+            continue
         if now < spin_from:       # sleep until the spin window, woken by any datagram
             r = select.select(socks, [], [], spin_from - now)[0]
         elif now >= spin_to:      # past the window: sleep until the deadline
@@ -339,7 +344,7 @@ def wait_for_states(self, k, t):
 
 def follow_phase(self):
     """The window's shift of :class:`Link` *self* (d >= 2): the latest of the robots' phases, each the earliest
-    its states of a point were read after ``S0 + k h`` over the last one or two blocks
+    its states of a point arrived (the kernel's stamp) after ``S0 + k h`` over the last one or two blocks
     of :data:`PHASE_BLOCK` points; at most ``(d - 1) h / 2`` (d = 1: none)."""
     phase = 0.0
     for p in self.peers:

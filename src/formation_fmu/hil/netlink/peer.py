@@ -11,6 +11,7 @@ import numpy as np
 from . import auth as A
 from . import protocol as P
 from .plan import LinkError
+from .inbox import SO_TIMESTAMPNS, age_ns
 from .timing import udp_socket
 
 #: Transitions kept per robot in full: the first ones and the last ones (all are counted).
@@ -58,8 +59,14 @@ class Peer:
         self.received = self.accepted = self.sent = self.send_errors = self.recv_errors = 0
         self.n_used = self.skipped = self.overflow = 0  # accepted: used, superseded, pushed out
         self.dropped = 0             # commands not sent: their tick had passed on the robot
-        self.phase_k = -1            # the point whose state was last seen arriving
         self.phase_min = self.phase_prev = math.inf   # [s] earliest arrival after S0 + k h
+        self.S0, self.t0 = None, 0.0  # the link's (its first command's wall time, t_0)
+        self._arrival = None          # [s] perf_counter: the datagram being handled arrived
+        try:                          # the kernel stamps each datagram's arrival
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self._stamps = socket.CMSG_SPACE(16)
+        except (TypeError, OSError):
+            self._stamps = 0
         self.state = None            # newest accepted Message
         self.queue = deque()         # accepted, not yet used (t ascending; QUEUE_MAX)
         self.current = None          # the state of this point
@@ -188,11 +195,14 @@ class Peer:
     def drain(self, t, max_age, h, echo, buf, mv):
         """Read every datagram waiting (:meth:`handle`); *buf*, *mv*: a receive buffer shared
         by the peers.  *t* [s] the point, *max_age* [s], *h* [s] the step."""
-        sock, handle = self.sock, self.handle
+        sock, handle, stamps = self.sock, self.handle, self._stamps
         limit = t - max_age - 1e-9 * h
         while True:
             try:
-                n, addr = sock.recvfrom_into(buf)
+                if stamps:           # with the kernel's arrival stamp (the robots' phase)
+                    n, anc, _, addr = sock.recvmsg_into([buf], stamps)
+                else:
+                    n, addr = sock.recvfrom_into(buf)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:          # e.g. ICMP port unreachable reported on the socket
@@ -200,6 +210,8 @@ class Peer:
                 if self.recv_errors % 1000 == 0:
                     return           # never spin on a socket that keeps failing
                 continue
+            age = age_ns(anc) if stamps else None
+            self._arrival = time.perf_counter() - (age or 0) * 1e-9
             handle(mv[:n], addr, time.monotonic_ns(), t, limit, echo)
 
     def handle(self, data, addr, rx, t, limit, echo=None):
@@ -226,7 +238,7 @@ class Peer:
             return
         key = None
         if self.key is not None or m.flags & P.AUTH:
-            key = self._authentic(m, data)
+            key = authentic(self, m, data)
             if key is None:
                 return
         track = self.track
@@ -250,31 +262,16 @@ class Peer:
         if key is not None:
             self.tx_key = key                 # the commands go to this robot session
         self.state, self.state_rx_ns = m, rx
+        if self.S0 is not None and self._arrival is not None:
+            phase = self._arrival - self.S0 - (m.t - self.t0)   # after its point's S0 + k h
+            if phase < self.phase_min:
+                self.phase_min = phase
         queue = self.queue
         if len(queue) >= QUEUE_MAX:
             queue.popleft()
             self.overflow += 1
         queue.append(m)
         self.one_way_ns(rx, m.sent_ns)     # both clocks < 2**63 (decode): fits in int64
-
-    def _authentic(self, m, data):
-        """K_s of the exchange state *m* (datagram *data*) verifies under, or None (counted:
-        ``unauthenticated``, ``bad_tag``)."""
-        if self.key is None or not m.flags & P.AUTH:
-            self.counts["bad_tag" if self.key is None else "unauthenticated"] += 1
-            return None
-        ident = (m.session, m.nonce)
-        key = self.rx_keys.get(ident)
-        if key is None:
-            key = A.session_key(self.key, self.id, self.session, self.nonce, m.session, m.nonce)
-        if not A.verify(key, data):
-            self.counts["bad_tag"] += 1
-            return None
-        if ident not in self.rx_keys:
-            if len(self.rx_keys) >= RX_KEYS_MAX:
-                del self.rx_keys[next(iter(self.rx_keys))]
-            self.rx_keys[ident] = key
-        return key
 
     def why_silent(self):
         """What this robot's datagrams said that was wrong, for a connect error ('' if none)."""
@@ -288,6 +285,26 @@ class Peer:
                     (", or it has one and this side not: --key FILE" if self.key is None else "")
                     + ")")
         return ""
+
+
+def authentic(self, m, data):
+    """K_s of the exchange the state *m* of :class:`Peer` *self* (datagram *data*) verifies under, or None (counted:
+    ``unauthenticated``, ``bad_tag``)."""
+    if self.key is None or not m.flags & P.AUTH:
+        self.counts["bad_tag" if self.key is None else "unauthenticated"] += 1
+        return None
+    ident = (m.session, m.nonce)
+    key = self.rx_keys.get(ident)
+    if key is None:
+        key = A.session_key(self.key, self.id, self.session, self.nonce, m.session, m.nonce)
+    if not A.verify(key, data):
+        self.counts["bad_tag"] += 1
+        return None
+    if ident not in self.rx_keys:
+        if len(self.rx_keys) >= RX_KEYS_MAX:
+            del self.rx_keys[next(iter(self.rx_keys))]
+        self.rx_keys[ident] = key
+    return key
 
 
 def connect(peers, t0, timeout, drain):
