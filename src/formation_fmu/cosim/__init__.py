@@ -1,8 +1,10 @@
 """Fixed-step co-simulation runner for SSP 1.0 systems of FMI 2.0 and 3.0 co-simulation FMUs.
 
-Built on fmpy's :class:`fmpy.fmi2.FMU2Slave` (FMI 3.0: :class:`fmpy.fmi3.FMU3Slave`,
-seen in FMI 2.0's terms by :mod:`formation_fmu.cosim.fmi3`): fmpy loads each FMU's shared
-library and instantiates it; the stepping loop then calls the raw
+An FMI 2.0 FMU's shared library is loaded and instantiated by the runner's own ctypes
+loader (:mod:`formation_fmu.cosim.loader`, the library fmpy's :class:`fmpy.fmi2.FMU2Slave`
+would load, with fmpy's types; fmpy's ``FMU2Slave`` where the compiled extension is
+missing), an FMI 3.0 FMU's by :class:`fmpy.fmi3.FMU3Slave` (seen in FMI 2.0's terms by
+:mod:`formation_fmu.cosim.fmi3`); the stepping loop then calls the raw
 ``fmi2DoStep``, ``fmi2GetReal`` and ``fmi2SetReal`` functions with value
 reference and value arrays allocated once, so that a step costs one ``doStep``,
 one ``get`` and one ``set`` call per FMU (per variable type in use) and a
@@ -22,8 +24,10 @@ errors
     SetupError, FMUError, Interrupted, the FMI status codes.
 parameters
     ``component.variable`` names, parameter values, the time grid.
-fmus
-    Unit (one FMU file) and Instance (one component: fmpy slave, life cycle).
+instances
+    Unit (one FMU file) and Instance (one component: its library, life cycle).
+loader
+    The FMI 2.0 library loaded with ctypes, the FMUs' messages, the extracted folders.
 graph
     Strongly connected components, stepping order, feedthrough passes.
 simulation
