@@ -278,16 +278,18 @@ def test_the_sample_delay_applies_each_torque_d_ticks_after_its_state(paper, pap
     assert log["ticks_held"] >= int(np.sum(run_ticks & ~own)) - 1 and log["clamped"] == 0
 
 
-def test_a_link_run_with_delay_d_is_the_offline_run_with_a_transport_delay(paper_ssp, tmp_path):
-    """The link with --delay-steps 3 against the paper's system with a TransportDelay of 2
+@pytest.mark.parametrize("d", [3, 10])
+def test_a_link_run_with_delay_d_is_the_offline_run_with_a_transport_delay(paper_ssp, tmp_path, d):
+    """The link with --delay-steps d against the paper's system with a TransportDelay of d - 1
     steps (the written .ssp): bit for bit up to the first point where a message was late
     (at normal priority on a loaded machine that may be the first point; measured figures:
-    docs/hil.md)."""
+    docs/hil.md); d = 10 with the batched waits (docs/hil.md, "Behind the wall clock")."""
     from formation_fmu.hil.netlink.compare import compare, delayed_system
-    offline, hil, link, s = compare(paper_ssp, 1.0, work=tmp_path, delay_steps=3,
-                                    offline_path=delayed_system(3, tmp_path / "build"))
+    offline, hil, link, s = compare(paper_ssp, 1.0, work=tmp_path, delay_steps=d,
+                                    offline_path=delayed_system(d, tmp_path / "build"))
+    assert link.batch == (1 if d < 8 else d // 4)
     assert s["bit_identical_before"] and s["exact_until_point"] >= 1, s["exact_until_point"]
-    assert {c.name for c in read_system(delayed_system(3, tmp_path / "build")).components.values()} >= {
+    assert {c.name for c in read_system(delayed_system(d, tmp_path / "build")).components.values()} >= {
         "follower1_delay", "follower2_delay"}
 
 
