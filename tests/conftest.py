@@ -5,6 +5,7 @@ The session ends normally: the FMUs' wrapper library exits cleanly
 """
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from pathlib import Path
@@ -13,6 +14,19 @@ import numpy as np
 import pytest
 
 from formation_fmu.build.python_fmus import MODELS, build_all
+
+
+def pytest_configure(config):
+    """Children get Ctrl-C as at a terminal, also when the suite itself was started in the background.
+
+    A shell starts a background job (``cmd &``, ``nohup``) with SIGINT ignored, and every child
+    inherits that: a ``formation run`` sent SIGINT by the signal tests would then, rightly, ignore
+    it and run to its end. A handler (unlike SIG_IGN) is reset to the default at ``exec``, so
+    Python's own handler here gives every child the disposition a user's terminal gives it.
+    """
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 ROOT = Path(__file__).resolve().parents[1]
 
