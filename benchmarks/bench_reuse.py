@@ -76,25 +76,26 @@ def loop_time(data, fmu_dir, stop, n=10):
 
 
 def _cpu():
-    """CPU time [s] of this process and every process below it (the cluster's workers)."""
+    """CPU time [s] of this process (the client, the scheduler, the nannies) and of every
+    process below it (the cluster's workers): ``(this, below)``."""
     import psutil
     me = psutil.Process()
-    total = sum(me.cpu_times()[:2])
+    below = 0.0
     for c in me.children(recursive=True):
         try:
-            total += sum(c.cpu_times()[:2])
+            below += sum(c.cpu_times()[:2])
         except psutil.Error:
             pass
-    return total
+    return sum(me.cpu_times()[:2]), below
 
 
 def sweep_once(data, draws, fmus, workers, stop, reuse, batch=None):
     """(runs per second from the first result to the last, runs per second of the whole
-    run_tasks call with the cluster's start and close, the rows, CPU time per run of
-    every process from the first result to the last)."""
-    from formation_fmu.studies.draws import apply_draw
+    run_tasks call with the cluster's start and close, the rows, CPU time per run from the
+    first result to the last: [this process's, the workers'])."""
     from formation_fmu.studies.sweep import run_tasks
-    tasks = [{"data": apply_draw(data, d), "stop_time": stop, "reuse": reuse} for d in draws]
+    # as a sweep sends them: each run's draw, the scenario's data once (base)
+    tasks = [{"draw": d, "stop_time": stop, "reuse": reuse} for d in draws]
     stamps, cpu = [], []
 
     def on_result(row):
@@ -103,7 +104,7 @@ def sweep_once(data, draws, fmus, workers, stop, reuse, batch=None):
             cpu.append(_cpu())
     t0 = time.perf_counter()
     rows, interrupted = run_tasks(tasks, fmus, workers=workers, progress=False,
-                                  on_result=on_result, batch=batch)
+                                  on_result=on_result, batch=batch, base=data)
     t1 = time.perf_counter()
     if interrupted or len(rows) != len(tasks):
         raise SystemExit("the sweep was interrupted")
@@ -111,7 +112,7 @@ def sweep_once(data, draws, fmus, workers, stop, reuse, batch=None):
     if failed:
         raise SystemExit(f"{len(failed)} runs failed: {failed[0]['error']}")
     return ((len(stamps) - 1) / (stamps[-1] - stamps[0]), len(tasks) / (t1 - t0), rows,
-            (cpu[-1] - cpu[0]) / (len(stamps) - 1))
+            [(b - a) / (len(stamps) - 1) for a, b in zip(cpu[0], cpu[-1])])
 
 
 def main():
@@ -180,7 +181,10 @@ def main():
     print(f"\nCPU time per run [ms]: in this process (kept instances: reset, parameters, "
           f"the stepping loop, the result, the metrics) {fmt([1000 * t for t in res['cpu']])}; "
           f"in the sweep (every process, first to last result) reuse "
-          f"{fmt([1000 * t for t in cpu['reuse']])}, fresh {fmt([1000 * t for t in cpu['fresh']])}")
+          f"{fmt([1000 * sum(t) for t in cpu['reuse']])}, fresh "
+          f"{fmt([1000 * sum(t) for t in cpu['fresh']])}; of it the client's process (client, "
+          f"scheduler, nannies) reuse {fmt([1000 * t[0] for t in cpu['reuse']])}, the workers "
+          f"{fmt([1000 * t[1] for t in cpu['reuse']])}")
     print(f"the metrics of one run (in this process, after the run): "
           f"{fmt([1000 * t for t in res['metrics']])} ms; {args.workers} / (stepping loop + "
           f"metrics) = {fmt(with_metrics)} runs per second")
