@@ -2,7 +2,7 @@
 """Whole processes on paper-native.ssp: the runner's two entry points against ecos's process (issue 21).
 
 Usage: python benchmarks/bench_startup.py [--rounds 9] [--ssp build/ssp/paper-native.ssp]
-                                          [--cases simulate,simulate-quiet,run,run-nofig,ecos]
+                                          [--cases simulate,simulate-spin,run,run-nofig,ecos]
                                           [--modes cached,cold]
                                           [--against SRC]
        python benchmarks/bench_startup.py --parts 7
@@ -12,10 +12,10 @@ from ``os.wait4``: the child and whatever it waited for) and its peak RSS:
 
 * ``simulate``: ``python -c "import formation_fmu; formation_fmu.simulate(SSP)"``
   (every output kept in memory, nothing written);
-* ``simulate-quiet``: the same with ``OPENBLAS_THREAD_TIMEOUT=4`` in the environment, as
-  the ``formation`` program sets it for itself (``formation_fmu.cli.OPENBLAS_QUIET``) and a
-  user may for a program that imports the package (which does not set it): numpy's
-  OpenBLAS worker threads then do not busy-wait ~0.1 s after numpy's import;
+* ``simulate-spin``: the same with ``OPENBLAS_THREAD_TIMEOUT=28`` in the environment,
+  OpenBLAS's own default, which the package otherwise replaces by 20
+  (``formation_fmu.OPENBLAS_QUIET``): numpy's OpenBLAS worker threads then busy-wait
+  ~0.1 s after numpy's import, as before the package set it;
 * ``run``: ``formation run SSP --out TMP --no-progress`` (the CSV, summary.json and the
   report's figures, as a user runs it);
 * ``run-nofig``: the same with ``--no-figures`` (the CSV, summary.json, the table);
@@ -60,13 +60,13 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("simulate", "simulate-quiet", "run", "run-nofig", "ecos")
+CASES = ("simulate", "simulate-spin", "run", "run-nofig", "ecos")
 MODES = ("cached", "cold")
 
 
 def _argv(case, ssp, out, stop):
     case = case.removesuffix("@base")
-    if case in ("simulate", "simulate-quiet"):
+    if case in ("simulate", "simulate-spin"):
         return [sys.executable, "-c",
                 f"import formation_fmu; formation_fmu.simulate({str(ssp)!r})"]
     if case in ("run", "run-nofig"):
@@ -89,8 +89,8 @@ def measure(case, mode, ssp, scratch, stop, against=None):
            if k not in ("PYTHONDONTWRITEBYTECODE", "PYTHONPYCACHEPREFIX", "FORMATION_CACHE_DIR")}
     env["PYTHONPATH"] = str(against if case.endswith("@base") else ROOT / "src")
     env.pop("OPENBLAS_THREAD_TIMEOUT", None)
-    if case == "simulate-quiet":
-        env["OPENBLAS_THREAD_TIMEOUT"] = "4"
+    if case == "simulate-spin":
+        env["OPENBLAS_THREAD_TIMEOUT"] = "28"
     if mode == "cold":
         env["PYTHONDONTWRITEBYTECODE"] = "1"
         env["PYTHONPYCACHEPREFIX"] = tempfile.mkdtemp(prefix="pyc_", dir=scratch)

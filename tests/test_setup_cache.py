@@ -9,8 +9,11 @@ and each .ssd/.ssv file found valid against its schema
 reported as on a first reading; and that unchanged bytes are really served from
 the cache (counted calls), so the tests of change have something to catch.
 """
+import os
 import re
 import shutil
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -267,3 +270,35 @@ def test_the_wrapper_puts_its_folder_on_sys_path_once(fmus, model):
         s.freeInstance()
         s.freeLibrary()
     assert sum(os.path.samefile(p, resources) for p in sys.path if os.path.isdir(p)) == 1
+
+
+# --- OpenBLAS's idle spin (formation_fmu.OPENBLAS_QUIET, docs/performance.md "Whole processes")
+
+_REPORT = ("import hashlib, os, sys; {before}import formation_fmu; "
+           "r = formation_fmu.simulate(sys.argv[1], stop_time=0.2); "
+           "print(os.environ.get('OPENBLAS_THREAD_TIMEOUT'), hashlib.sha256(r.tobytes()).hexdigest())")
+
+
+def _report(ssp, set_by_user=None, numpy_first=False):
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_THREAD_TIMEOUT"}
+    if set_by_user is not None:
+        env["OPENBLAS_THREAD_TIMEOUT"] = set_by_user
+    code = _REPORT.format(before="import numpy; " if numpy_first else "")
+    out = subprocess.run([sys.executable, "-c", code, str(ssp)], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
+def test_the_package_shortens_openblass_idle_spin_and_nothing_else(paper_native_ssp):
+    """Importing the package sets OPENBLAS_THREAD_TIMEOUT=20 where the user set nothing; a
+    user's value (28, OpenBLAS's own default) is kept; a program that imported numpy first is
+    left alone (its OpenBLAS has read its environment already); the rows are the same bit for
+    bit whatever the value."""
+    quiet, spin, numpy_first = (_report(paper_native_ssp), _report(paper_native_ssp, "28"),
+                                _report(paper_native_ssp, numpy_first=True))
+    assert quiet[0] == "20"
+    assert spin[0] == "28"
+    assert numpy_first[0] == "None"
+    assert quiet[1] == spin[1] == numpy_first[1]
+

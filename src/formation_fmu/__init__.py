@@ -19,7 +19,22 @@ metrics, report
 pipeline
     The main job (``formation run paper``): build, read, run, metrics, report.
 """
+import os as _os
+import sys as _sys
+
 from ._version import __version__  # noqa: F401
+
+#: Set at the package's import, unless the user set it or numpy is already imported (and
+#: inherited by the processes it starts): numpy's OpenBLAS starts a worker thread per core
+#: when numpy is imported, and each busy-waits 2^28 cycles (OpenBLAS's default, about 0.1 s)
+#: for work before it sleeps, some 60 ms of CPU of every process that imports numpy and
+#: never multiplies a matrix, as the runner does not.  With 2^20 (about 0.4 ms) an idle
+#: thread sleeps almost at once and back-to-back BLAS calls still find it awake.  The
+#: threads, their number and every result stay as they are (docs/performance.md, "Whole
+#: processes"); ``OPENBLAS_THREAD_TIMEOUT=28`` in the environment keeps OpenBLAS's default.
+OPENBLAS_QUIET = ("OPENBLAS_THREAD_TIMEOUT", "20")
+if "numpy" not in _sys.modules:
+    _os.environ.setdefault(*OPENBLAS_QUIET)
 
 __all__ = ["simulate"]
 

@@ -180,7 +180,7 @@ def _cmd_export_container(args):
 
 def main(argv=None):
     # the robot link's options and commands (formation_fmu.hil imports the runner and numpy:
-    # only once a command is parsed, after console() set OPENBLAS_THREAD_TIMEOUT)
+    # here, not when formation_fmu.cli is imported)
     from .hil.netlink.cli import add_parsers as add_hil_parsers
     from .hil.netlink.cli import add_run_options
     parser = argparse.ArgumentParser(prog="formation", description=__doc__)
@@ -356,15 +356,6 @@ def run_command(command, func, *args):
         return exit_code(signum)
 
 
-#: Set for the ``formation`` program's process (and its children) unless the user set it:
-#: numpy's OpenBLAS starts a worker thread per core when numpy is imported, and each
-#: busy-waits about 2^28 cycles (some 0.1 s) for work before it sleeps, about 60 ms of CPU
-#: of every command (docs/performance.md, "Whole processes"); with 2^4 a thread without work
-#: sleeps at once.  The threads, their number and every result stay as they are; only an
-#: idle thread's spin is shorter.  Not set by the package for a program that imports it.
-OPENBLAS_QUIET = ("OPENBLAS_THREAD_TIMEOUT", "4")
-
-
 def console(argv=None):
     """The ``formation`` program: :func:`main` with every temporary folder under one root.
 
@@ -379,7 +370,6 @@ def console(argv=None):
     import shutil
     import signal
     import tempfile
-    os.environ.setdefault(*OPENBLAS_QUIET)
     # the commands on dask: multiprocessing's own folder (the socket of the forkserver the
     # sweep's workers are forked from) outside the root; multiprocessing removes it at exit,
     # after the root is gone
