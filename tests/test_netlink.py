@@ -240,7 +240,17 @@ def test_faults_through_the_proxy(paper, paper_ssp, tmp_path, name):
             assert any(e.startswith("timeout") for e in events)
             assert any(e.startswith("commanded: commands again") for e in events)
         if name.startswith("loss") or name == "bursts":
-            assert rb["faults"]["lost"] > 0 and robot["faults"]["lost"] > 0
+            # the robot sends a state every tick: the proxy's losses always fall among them
+            assert rb["faults"]["lost"] > 0, (rb["faults"], ctl_in["injected"])
+            # the controller sends only the commands the robot can still use: one behind its
+            # deadline all along (starved: 3 of 1,500 sent) may send fewer than the seeded
+            # proxy lets through before its first loss (faults go by datagram count), and the
+            # robot then rightly counts none (test_netlink_fuzz, "...no gap for the robot");
+            # whenever the proxy lost a command between its first and last, the robot counts
+            # it (the bounds above)
+            gone = _expect(rob_in, GONE, *rob_seen)[0]
+            assert robot["faults"]["lost"] > 0 or (gone == 0 and rb["commands_dropped"] > 0), \
+                (robot["faults"], rob_seen, rob_in["injected"], rb["commands_dropped"])
             assert rb["points"]["connected"] > 0
 
 

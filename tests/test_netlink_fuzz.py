@@ -24,6 +24,7 @@ from formation_fmu.hil.netlink import protocol as P
 from formation_fmu.hil.netlink.inbox import DROPS, PENDING_MAX
 from formation_fmu.hil.netlink.peer import FAULTS, QUEUE_MAX, Peer
 from formation_fmu.hil.netlink.plan import RobotSpec
+from formation_fmu.hil.netlink.proxy import FaultProxy, Faults
 from formation_fmu.hil.netlink.robot import RobotSide
 
 HEAD = struct.Struct("<4sBBHIIQIHHQdQ")
@@ -435,6 +436,76 @@ def test_a_command_that_can_no_longer_arrive_in_time_is_counted_not_sent(peer):
     for tick in (8, 9, 10):
         p.command(_Torques(), 0.0, 0.0, 0.02, 0.0, None, tick * h, 0.0)
     assert p.dropped == 3 and [t for t, _ in sent] == [8 * h, 9 * h, 10 * h]
+
+
+
+class _Capture:
+    """A socket that keeps what is sent to it (a link's datagrams without the network)."""
+
+    def __init__(self):
+        self.datagrams = []
+
+    def sendto(self, data, addr):
+        self.datagrams.append(bytes(data))
+
+
+def _link_through_lossy_proxy(peer, robot, behind_from, points=1500):
+    """A controller side (*peer*, delay 1 step) and a robot side (*robot*) through a proxy
+    losing 1 % of the commands (seed 2, test_netlink's "loss 1 %"), with no sockets and no
+    clock: at point k the robot's newest state is of tick k - 1, from point *behind_from* on
+    of tick k (the controller behind its deadline).  Returns the proxy's report."""
+    p, r, h = peer, robot, 1e-3
+    p.spec.torque = ("c.tau_l", "c.tau_r")
+    proxy = FaultProxy(("127.0.0.1", 9), to_robot=Faults(loss=0.01), seed=2)
+    for s in (proxy.front, proxy.back, proxy.stranger):
+        s.close()
+    proxy.back, proxy.controller = _Capture(), ("127.0.0.1", 10)
+    sock, p.sock = p.sock, _Capture()
+    try:
+        for k in range(1, points + 1):
+            behind = k >= behind_from
+            p.handle(P.encode(P.STATE, 1, 3, k, k, (k if behind else k - 1) * h, (0.0,) * 7),
+                     p.addr, 0, 0.0, -1.0)
+            p.fresh, p.fresh_wall = True, 0.0
+            p.command(_Torques(), k * h, 0.0, 0.02, 0.0, None, k * h, 0.5 * h if behind else 0.0)
+            for d in p.sock.datagrams:
+                proxy._handle("to_robot", d, 0.0)
+            p.sock.datagrams.clear()
+            for d in proxy.back.datagrams:
+                first = r.inbox.handle(d, r.sink, 0.0)
+                if first is not None:
+                    r._start(first)
+            proxy.back.datagrams.clear()
+            if r.running:
+                r._tick(0.0)
+    finally:
+        p.sock = sock
+    return proxy.report()["to_robot"]
+
+
+def test_the_robot_counts_lost_exactly_the_commands_lost_not_those_never_sent(peer, robot):
+    """The robot counts exactly the commands the proxy lost between the first and the last it
+    received; a controller that keeps up for 1,500 points sends enough for this seed's
+    proxy to lose some.  Behind its deadline it sends only the commands the robot can still
+    use (next test): then few, maybe none lost (test_netlink: "robot lost > 0" failed so)."""
+    rep = _link_through_lossy_proxy(peer, robot, behind_from=math.inf)
+    report = robot.report()
+    window = range(report["seq_first"], report["seq_last"] + 1)
+    lost_seqs = [s for s in rep["seqs"].get("loss", []) if s in window]
+    assert peer.dropped == 0 and peer.seq == 1500 and rep["datagrams"] == 1500
+    assert len(lost_seqs) > 0 and report["faults"]["lost"] == len(lost_seqs)
+    assert report["accepted"] + len(lost_seqs) == len(window)
+
+
+def test_commands_a_late_controller_drops_are_no_gap_for_the_robot(peer, robot):
+    """(See the test before.)  Behind from point 100: 1,401 commands dropped, 99 sent with
+    sequence numbers 1 .. 99, every one received: no loss counted, none lost by the proxy."""
+    rep = _link_through_lossy_proxy(peer, robot, behind_from=100)
+    report = robot.report()
+    assert peer.dropped == 1401 and peer.seq == 99 and rep["datagrams"] == 99
+    assert rep["injected"] == {} and robot.ticks == 1500
+    assert (report["seq_first"], report["seq_last"], report["accepted"]) == (1, 99, 99)
+    assert report["faults"]["lost"] == 0
 
 
 # -- authenticated links (docs/hil.md, "Authentication") ------------------------------------
