@@ -61,6 +61,8 @@ def test_batched_runs_give_the_rows_of_one_run_per_task(native_build, tmp_path, 
                    stop_time=0.05, t_from=0.02, fmu_dir=native_build[0], workers=2,
                    progress=False, echo=None)
     from formation_fmu.studies import sweep_runs
+    # sized by wall time: as large as the window allows, however long the runs take here
+    monkeypatch.setattr(sweep_runs, "BATCH_SECONDS", 1e9)
     size, sizes = sweep_runs.Batches.size, []             # the runs per task submitted
     monkeypatch.setattr(sweep_runs.Batches, "size",
                         property(lambda self: sizes.append(size.fget(self)) or sizes[-1]))
@@ -79,6 +81,34 @@ def test_batched_runs_give_the_rows_of_one_run_per_task(native_build, tmp_path, 
             floats = [k for k, v in a.items() if isinstance(v, float) and k != "wall_time"]
             assert np.array_equal(np.array([a[k] for k in floats]).view(np.int64),
                                   np.array([c[k] for k in floats]).view(np.int64))
+
+
+def test_batches_are_sized_by_the_runs_wall_time():
+    """One run per task until one has finished, then about BATCH_SECONDS of runs, at most
+    MAX_BATCH and window / (2 threads); a given batch whatever the runs take."""
+    from formation_fmu.studies.sweep_runs import BATCH_SECONDS, MAX_BATCH, Batches
+    sizes = Batches(None, 256, 2)
+    assert sizes.size == 1
+    sizes.seen({"wall_time": BATCH_SECONDS / 8})             # (powers of 2: exact)
+    sizes.seen({"status": "failed", "worker": ""})           # a lost task's row: no time
+    assert sizes.size == 8
+    sizes.seen({"wall_time": 0.0})
+    assert sizes.size == 16                                   # the mean: BATCH_SECONDS / 16
+    sizes.seen({"wall_time": BATCH_SECONDS / 4})
+    assert sizes.size == 8                                    # the mean: BATCH_SECONDS / 8
+    assert Batches(None, 10**6, 2).size == 1
+    fast = Batches(None, 10**6, 1)
+    fast.seen({"wall_time": 1e-7})
+    assert fast.size == MAX_BATCH
+    narrow = Batches(None, 8, 2)
+    narrow.seen({"wall_time": 1e-7})
+    assert narrow.size == 2
+    slow = Batches(None, 256, 2)
+    slow.seen({"wall_time": 10 * BATCH_SECONDS})
+    assert slow.size == 1
+    fixed = Batches(5, 8, 2)
+    fixed.seen({"wall_time": 1e-7})
+    assert fixed.size == 5
 
 
 @pytest.mark.parametrize("batch", [0, -2, 1.5, True])
