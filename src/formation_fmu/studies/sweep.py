@@ -33,7 +33,8 @@ that died more often than the scheduler allows) is a row with its parameters
 and its error; it neither stops nor loses the others.  Ctrl-C (or SIGTERM) cancels
 what has not finished and keeps the rows that have; the same command with
 ``--resume`` runs only the runs the table does not hold.  The client's memory does
-not grow with N (benchmarks/bench_sweep_memory.py).
+not grow with N while the runs run; the summary and the histograms at the end read whole
+columns of the table (benchmarks/bench_sweep_memory.py, docs/performance.md).
 """
 import json
 import math
