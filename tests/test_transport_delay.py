@@ -120,13 +120,14 @@ def delayed(fmus, native_fmus, fmi3_fmus, delay_fmus, tmp_path_factory):
     --transport-delay 2`` (and ``--native``) from copies of the session's FMUs; "fmi3" by
     :func:`formation_fmu.build.targets.delayed_paper` (``formation write-ssp`` writes no
     FMI 3.0 .ssp: ``formation build --native`` writes paper-fmi3.ssp); "build": the folder."""
-    from formation_fmu.build.targets import KINDS, delayed_paper
+    from formation_fmu.build.targets import delayed_paper
+    from formation_fmu.paths import KINDS
     from formation_fmu.cli import main
     build = tmp_path_factory.mktemp("delayed")
     for kind, models in (("python", fmus), ("native", native_fmus), ("fmi3", fmi3_fmus)):
-        (build / KINDS[kind][0]).mkdir()
+        (build / KINDS[kind].folder).mkdir()
         for p in (*models.values(), delay_fmus[kind]):
-            shutil.copy(p, build / KINDS[kind][0])
+            shutil.copy(p, build / KINDS[kind].folder)
     out = {}
     for kind, flags in (("python", []), ("native", ["--native"])):
         assert main(["write-ssp", "paper", str(build / kind), "--transport-delay", str(D),

@@ -6,11 +6,12 @@ import sys
 
 def _cmd_build(args):
     from .build.python_fmus import build_all
-    build_all(f"{args.out}/fmus", ssp_dir=f"{args.out}/ssp")
+    from .paths import KINDS
+    build_all(f"{args.out}/{KINDS['python'].folder}", ssp_dir=f"{args.out}/ssp")
     if args.native:
         from .build.native_fmus import build_all_native
-        build_all_native(f"{args.out}/fmus-native", ssp_dir=f"{args.out}/ssp")
-        build_all_native(f"{args.out}/fmus-fmi3", ssp_dir=f"{args.out}/ssp", fmi=3)
+        for kind in (KINDS["native"], KINDS["fmi3"]):
+            build_all_native(f"{args.out}/{kind.folder}", ssp_dir=f"{args.out}/ssp", fmi=kind.fmi)
     return 0
 
 

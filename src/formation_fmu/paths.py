@@ -1,6 +1,8 @@
-"""Where the package's own files are: the core package and the FMU sources."""
+"""Where the package's own files are: the core package, the FMU sources, the FMU kinds' folders
+in a build directory."""
 import re
 from pathlib import Path
+from typing import NamedTuple, Optional
 
 from .errors import BuildError
 
@@ -53,3 +55,21 @@ def folder_name(name):
     """
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).lstrip(".")[:MAX_FOLDER_NAME]
     return safe or "system"
+
+
+class Kind(NamedTuple):
+    """An FMU kind: its folder in a build directory, its .ssp files' suffix and, for the native
+    FMUs, their FMI version (None: the pythonfmu FMUs)."""
+    folder: str
+    suffix: str
+    fmi: Optional[int]
+
+
+#: The FMU kinds (``formation build``, ``formation build --native``: docs/native.md).
+KINDS = {"python": Kind("fmus", "", None), "native": Kind("fmus-native", "-native", 2),
+         "fmi3": Kind("fmus-fmi3", "-fmi3", 3)}
+
+
+def native_kind(fmi):
+    """The :class:`Kind` of the native FMUs of FMI version *fmi* (2 or 3)."""
+    return next(k for k in KINDS.values() if k.fmi == fmi)

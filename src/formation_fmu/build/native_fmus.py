@@ -47,7 +47,7 @@ from .python_fmus import (EXTRA_MODELS, MODELS, _forget, _stage, build_ssps,
                           complete_model_description, documentation_html, source_digest,
                           validate_fmu_file)
 from ..errors import BuildError
-from ..paths import find_sources
+from ..paths import find_sources, native_kind
 
 #: C modules (``.h`` + ``.c``, relative to fmu_sources/) each model's binary is made of,
 #: besides the FMI layer and its wrapper ``<Model>/c/<Model>.c``.
@@ -412,15 +412,11 @@ def _current(fmu, model, sources, targets, fmi=2):
     return built_guid(fmu) == native_guid(model, sources, fmi) and built_platforms(fmu) == folders
 
 
-#: The folder of each FMI version's native FMUs in a build directory (``formation build --native``).
-FOLDERS = {2: "fmus-native", 3: "fmus-fmi3"}
-
-
 def ensure_native(build_dir="build", echo=print, fmi=2):
     """``<build_dir>/fmus-native`` (*fmi* 3: ``fmus-fmi3``), its FMUs built where missing or
     not :func:`_current`."""
     sources = find_sources()
-    out = Path(build_dir) / FOLDERS[fmi]
+    out = Path(build_dir) / native_kind(fmi).folder
     targets = platforms(echo=None)
     stale = tuple(m for m in MODELS if not _current(out / f"{m}.fmu", m, sources, targets, fmi))
     if stale:
@@ -458,5 +454,5 @@ def build_all_native(out_dir="build/fmus-native", sources=None, models=MODELS, v
             echo(f"built {p}")
         paths.append(p)
     if ssp_dir is not None:
-        paths += build_ssps(out_dir, ssp_dir, models, "-native" if fmi == 2 else "-fmi3", echo)
+        paths += build_ssps(out_dir, ssp_dir, models, native_kind(fmi).suffix, echo)
     return paths

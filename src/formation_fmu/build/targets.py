@@ -1,27 +1,24 @@
 """What a command's ``PATH|FILE.toml|NAME|paper`` names: the system to read, built when needed.
 
 ``formation run``, ``formation run --robots`` and ``formation hil robot``
-take the same argument; this module is the one place that says what it is.  Also the FMU
-kinds of a build directory (:data:`KINDS`) and the paper's system with the robot link's
-sample delay offline (:func:`delayed_paper`), as ``formation write-ssp``, the delay study and
+take the same argument; this module is the one place that says what it is.  Also the
+folder of each FMU kind in a build directory, built there (:func:`kind_folder`; the kinds:
+:data:`formation_fmu.paths.KINDS`) and the paper's system with the robot link's sample delay
+offline (:func:`delayed_paper`), as ``formation write-ssp``, the delay study and
 the link's comparison write it.
 """
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
+from ..paths import KINDS
 from .python_fmus import ensure_built
 
 
 def fmu_folder(build_dir="build", echo=None):
     """``<build_dir>/fmus``, with the three FMUs built there when missing or stale."""
     ensure_built(build_dir, echo=echo)
-    return Path(build_dir) / "fmus"
-
-
-#: The FMU kinds: their folder in a build directory and their .ssp files' suffix
-#: (``formation build``, ``formation build --native``: docs/native.md).
-KINDS = {"python": ("fmus", ""), "native": ("fmus-native", "-native"), "fmi3": ("fmus-fmi3", "-fmi3")}
+    return Path(build_dir) / KINDS["python"].folder
 
 
 def kind_folder(kind="python", build_dir="build", echo=None):
@@ -30,7 +27,7 @@ def kind_folder(kind="python", build_dir="build", echo=None):
     if kind == "python":
         return fmu_folder(build_dir, echo)
     from .native_fmus import ensure_native
-    return ensure_native(build_dir, echo, fmi=3 if kind == "fmi3" else 2)
+    return ensure_native(build_dir, echo, fmi=KINDS[kind].fmi)
 
 
 def ensure_kind_model(model, fmu_dir, kind="python", echo=None):
@@ -40,7 +37,7 @@ def ensure_kind_model(model, fmu_dir, kind="python", echo=None):
         from .python_fmus import ensure_model
         return ensure_model(model, fmu_dir)
     from .native_fmus import ensure_native_model
-    return ensure_native_model(model, fmu_dir, echo, fmi=3 if kind == "fmi3" else 2)
+    return ensure_native_model(model, fmu_dir, echo, fmi=KINDS[kind].fmi)
 
 
 def delayed_paper(steps, build_dir="build", kind="python", echo=None):
@@ -58,7 +55,7 @@ def delayed_paper(steps, build_dir="build", kind="python", echo=None):
     if steps:
         ensure_kind_model("TransportDelay", fmus, kind, echo)
     scenario = with_transport_delay(PAPER, steps)
-    return build_ssp(scenario, Path(build_dir) / "ssp", fmus, name=scenario.name + KINDS[kind][1])
+    return build_ssp(scenario, Path(build_dir) / "ssp", fmus, name=scenario.name + KINDS[kind].suffix)
 
 
 def is_main_job(text):
