@@ -45,6 +45,11 @@ def results_folder(name, suffix="", echo=print):
     return Path("results") / f"{safe}{suffix}"
 
 
+def _figures(args):
+    """Whether the run's report draws its figures (not with ``--no-figures``)."""
+    return not getattr(args, "no_figures", False)
+
+
 def _written(out, fmt, summary, figures=True):
     return (f"wrote {out}/ (results.{fmt}, summary.json"
             + (", fig1_trajectories.png, fig2_errors.png" if summary["followers"] and figures
@@ -101,7 +106,7 @@ def command(args):
     finally:
         if view is not None:
             view.close()
-    print(_written(out, fmt, summary, not getattr(args, "no_figures", False)))
+    print(_written(out, fmt, summary, _figures(args)))
     return 0
 
 
@@ -156,7 +161,7 @@ def _run_offline(args, system, out, csv, fmt, options, schedule, view=None):
                                 progress=False if args.no_progress or view else None,
                                 real_time=args.real_time, on_step=_hooks(schedule, view),
                                 pairs=_pairs(schedule, system, sim.value), output_format=fmt,
-                                figures=not getattr(args, "no_figures", False))
+                                figures=_figures(args))
     return summary
 
 
@@ -207,7 +212,7 @@ def _run_linked(args, system, out, csv, fmt, options, schedule, view=None):
     try:
         summary = report_run(link.simulation, result, out,
                              pairs=_pairs(schedule, system, link.simulation.value), system=system,
-                             figures=not getattr(args, "no_figures", False))
+                             figures=_figures(args))
         summary = with_link(summary, link)
         summary["link"]["verdict"] = judged = verdict(summary)
         write_summary(out, summary)
