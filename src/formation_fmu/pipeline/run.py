@@ -222,6 +222,6 @@ def _run_linked(args, system, out, csv, fmt, options, schedule, view=None):
     print(f"  {failed}" if failed else "  verdict: every robot met the requirement, in hold or "
           f"safe stop at most {judged['max_degraded']:.0%} of the points")
     if failed:
-        print(_written(out, fmt, summary))
+        print(_written(out, fmt, summary, _figures(args)))
         raise VerdictError(failed)
     return summary
