@@ -11,9 +11,6 @@ Example (needs a built FMU)::
     s.initialize(start_time=0.0, parameters={"x0": 1.0})
     s.get("x")        # 1.0
 """
-import ctypes
-import os
-import sys
 from ctypes import byref
 
 from fmpy import read_model_description
@@ -22,8 +19,8 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.logging import addLoggerProxy
 
-from .loader import (STATUS, _log, extracted, fmi3_logger, message_log,  # noqa: F401
-                     remove_extractions)
+from .loader import (STATUS, LoadedFunctions, _log, extracted, fmi3_logger,  # noqa: F401
+                     message_log, remove_extractions, sys_path_kept)
 
 _calloc = fmi2CallbackAllocateMemoryTYPE(calloc)     # fmpy's own libc wrappers
 _free = fmi2CallbackFreeMemoryTYPE(free)
@@ -66,28 +63,19 @@ class FMU2SlaveCached(FMU2Slave):
     """
 
     _table = None
-    #: ``{(library file, device, inode, size, mtime): (address of fmi2DoStep, {name: ctypes
-    #: function})}``: the typed functions of a library file, taken again while it is loaded
-    #: at the same address.
-    _loaded = {}
+    #: the typed functions of a library file, taken again while it is loaded at the same address
+    _loaded = LoadedFunctions()
 
     def instantiate(self, *args, **kwargs):
-        before = list(sys.path)
-        try:
+        with sys_path_kept():
             return super().instantiate(*args, **kwargs)
-        finally:
-            if sys.path[1:] == before and sys.path[0] in before:
-                del sys.path[0]
 
     def _loadFunctions(self):
+        self._functions.update(FMU2SlaveCached._loaded.functions(self.dll, self.dll._name,
+                                                                 self._typed_functions))
+
+    def _typed_functions(self):
         table = FMU2SlaveCached._table
-        st = os.stat(self.dll._name)
-        key = (self.dll._name, st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
-        address = ctypes.cast(self.dll.fmi2DoStep, ctypes.c_void_p).value
-        loaded = FMU2SlaveCached._loaded.get(key)
-        if loaded is not None and loaded[0] == address:    # the same library, still there
-            self._functions.update(loaded[1])
-            return
         if table is None:
             super()._loadFunctions()
             FMU2SlaveCached._table = {name: (f.argnames, f.argtypes, f.restype)
@@ -97,7 +85,7 @@ class FMU2SlaveCached(FMU2Slave):
                 f = getattr(self.dll, name)
                 f.argnames, f.argtypes, f.restype = argnames, argtypes, restype
                 self._functions[name] = f
-        FMU2SlaveCached._loaded[key] = (address, dict(self._functions))
+        return dict(self._functions)
 
 
 def callbacks():

@@ -24,6 +24,7 @@ import platform as _platform
 import shutil
 import sys
 import tempfile
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 
@@ -156,17 +157,54 @@ def callbacks():
     return _native()[0]
 
 
+@contextmanager
+def sys_path_kept():
+    """Keep ``sys.path`` from growing by an ``fmi2Instantiate`` of an FMU built by upstream
+    pythonfmu: its wrapper inserts the FMU's ``resources`` folder at the front at every call
+    and never removes it; when the folder was on ``sys.path`` already, the copy just put in
+    front is taken out again (the first instance of a folder keeps its entry).  For
+    :meth:`Library.instantiate` and fmpy's (:class:`formation_fmu.cosim.host.FMU2SlaveCached`)."""
+    before = list(sys.path)
+    try:
+        yield
+    finally:
+        if sys.path[1:] == before and sys.path[0] in before:
+            del sys.path[0]
+
+
+class LoadedFunctions:
+    """The typed functions of each library file, taken again for another instance while the
+    file, unchanged, is loaded at the same address (its ``fmi2DoStep`` where it was: instances
+    of one FMU share one loaded library); one store per loader (:class:`Library`, fmpy's
+    :class:`formation_fmu.cosim.host.FMU2SlaveCached`), whose tables differ."""
+
+    def __init__(self):
+        #: ``{(library file, device, inode, size, mtime): (address of fmi2DoStep, functions)}``
+        self._loaded = {}
+
+    def functions(self, dll, path, load):
+        """``{name: ctypes function}`` of *dll* (loaded from *path*): those taken before, or
+        ``load()``'s, kept for the next instance."""
+        st = os.stat(path)
+        key = (path, st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+        address = ctypes.cast(dll.fmi2DoStep, ctypes.c_void_p).value
+        loaded = self._loaded.get(key)
+        if loaded is not None and loaded[0] == address:     # the same library, still there
+            return dict(loaded[1])
+        functions = load()
+        self._loaded[key] = (address, dict(functions))
+        return functions
+
+
 class Library:
     """One FMI 2.0 co-simulation instance's library: what the runner used of fmpy's ``FMU2Slave``.
 
     ``_functions`` (the runner's ``Instance.fn``) holds the functions of :data:`SIGNATURES`,
     typed; ``component`` the instance after :meth:`instantiate`.  The typed functions of a
-    library file loaded at the same address already (instances of one FMU share the loaded
-    library) are taken again, as :class:`formation_fmu.cosim.host.FMU2SlaveCached` does.
+    library file loaded at the same address already are taken again (:class:`LoadedFunctions`).
     """
 
-    #: ``{(library file, device, inode, size, mtime): (address of fmi2DoStep, functions)}``
-    _loaded = {}
+    _loaded = LoadedFunctions()
 
     def __init__(self, guid, unzipDirectory, modelIdentifier, instanceName):
         self.guid, self.unzipDirectory = guid, unzipDirectory
@@ -186,40 +224,33 @@ class Library:
             raise Exception(f"Failed to load shared library {path}. {exc}") from None
         finally:
             os.chdir(work_dir)
-        st = os.stat(path)
-        key = (path, st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
-        address = ctypes.cast(self.dll.fmi2DoStep, ctypes.c_void_p).value
-        loaded = Library._loaded.get(key)
-        if loaded is not None and loaded[0] == address:     # the same library, still there
-            self._functions = dict(loaded[1])
-            return
+        self._functions = Library._loaded.functions(self.dll, path,
+                                                    lambda: self._typed_functions(path))
+
+    def _typed_functions(self, path):
+        """The functions of :data:`SIGNATURES`, typed; an Exception naming those of
+        :data:`REQUIRED` the library lacks."""
         missing = sorted(n for n in REQUIRED if not hasattr(self.dll, n))
         if missing:
             raise Exception(f"{path} lacks {', '.join(missing)}")
-        self._functions = {}
+        functions = {}
         for name, (restype, argtypes) in SIGNATURES.items():
             f = getattr(self.dll, name)
             f.restype, f.argtypes = restype, argtypes
-            self._functions[name] = f
-        Library._loaded[key] = (address, dict(self._functions))
+            functions[name] = f
+        return functions
 
     def instantiate(self, callbacks, loggingOn=False, visible=False):
         """``fmi2Instantiate`` as fmpy calls it; an Exception when it gives no instance.
 
-        ``sys.path`` is kept from growing as by ``FMU2SlaveCached.instantiate``: the
-        ``resources`` folder upstream pythonfmu's wrapper puts in front at every call is taken
-        out again when it was on ``sys.path`` already."""
+        ``sys.path`` is kept from growing (:func:`sys_path_kept`)."""
         self.callbacks = callbacks
         resources = Path(self.unzipDirectory, "resources").as_uri()
-        before = list(sys.path)
-        try:
+        with sys_path_kept():
             self.component = self._functions["fmi2Instantiate"](
                 self.instanceName.encode("utf-8"), 1, self.guid.encode("utf-8"),
                 resources.encode("utf-8"), ctypes.byref(callbacks), int(bool(visible)),
                 int(bool(loggingOn)))
-        finally:
-            if sys.path[1:] == before and sys.path[0] in before:
-                del sys.path[0]
         if self.component is None:
             raise Exception("Failed to instantiate model")
 
