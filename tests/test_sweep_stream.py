@@ -186,7 +186,7 @@ def test_resume_refuses_the_table_of_another_sweep(native_build, tmp_path):
 
 
 def test_the_summary_table_is_that_of_the_rows(native_build, tmp_path, capsys):
-    """sweep.json's summary (read from runs.parquet column by column) against the rows: min,
+    """sweep.json's summary (read from runs.parquet row group by row group) against the rows: min,
     median and max of each worst.* metric over the runs that are ok; a failed run left out."""
     import json
 
@@ -203,6 +203,128 @@ def test_the_summary_table_is_that_of_the_rows(native_build, tmp_path, capsys):
                               "finite": 4}
     out = capsys.readouterr().out
     assert "| final_rho_error [m] |" in out and "4 runs ok, 1 failed" in out
+
+
+def _table(path, runs, group, rng):
+    """A sweep's table of *runs* rows in row groups of *group* (written as a sweep writes
+    it, the runs out of order): a tenth failed (no metrics), and among the metrics of the
+    others infinite, NaN, null, zero and tiny to large values; returns the rows written."""
+    import numpy as np
+    import pyarrow as pa
+
+    from formation_fmu.studies.windows import SUMMARY, RowsFile
+    keys = [f"worst.{m}" for m in SUMMARY]
+    rows = []
+    with RowsFile(path, [("run", pa.int64()), ("status", pa.string()), ("error", pa.string())]
+                  + [(k, pa.float64()) for k in keys]) as table:
+        table.group = group
+        for i in rng.permutation(runs):
+            row = {"run": int(i), "status": "ok"}
+            if rng.random() < 0.1:
+                row.update(status="failed", error="x")
+            else:
+                for k in keys:
+                    u = rng.random()
+                    row[k] = (np.inf if u < 0.05 else np.nan if u < 0.1 else None if u < 0.12
+                              else 0.0 if u < 0.15 else float(np.exp(rng.normal(-8, 3))))
+                row[keys[0]] = np.inf if rng.random() < 0.2 else float(rng.uniform(1, 9))
+            table.write(row)
+            rows.append(row)
+    return rows
+
+
+@pytest.fixture
+def row_group_reads(monkeypatch):
+    """The tables read from a Parquet file while the test runs: ``[(rows, columns)]``; a
+    read of a whole file or column (ParquetFile.read, iter_batches, read_table) fails."""
+    import pyarrow.parquet as pq
+    reads, read_row_group = [], pq.ParquetFile.read_row_group
+
+    def recorded(self, i, columns=None, **kw):
+        t = read_row_group(self, i, columns=columns, **kw)
+        reads.append((t.num_rows, tuple(t.column_names)))
+        return t
+
+    def whole(*a, **kw):
+        raise AssertionError("a whole column read")
+    monkeypatch.setattr(pq.ParquetFile, "read_row_group", recorded)
+    for name in ("read", "iter_batches"):
+        monkeypatch.setattr(pq.ParquetFile, name, whole)
+    monkeypatch.setattr(pq, "read_table", whole)
+    return reads
+
+
+@pytest.mark.parametrize("runs", [1, 9, 60, 700])
+def test_summary_and_histograms_from_row_groups_are_numpys_over_the_whole_columns(
+        tmp_path, runs, monkeypatch, row_group_reads):
+    """The summary table and the histograms' bars, computed from runs.parquet a row group of
+    7 rows at a time, against numpy over the whole columns of the rows written (the bins as
+    the histograms ask for them: equal bins of the settled runs' settling times, 24 bins of
+    equal ratio of each final error's positive values); every read one row group of the
+    columns needed."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from formation_fmu.studies import sweep_table
+    from formation_fmu.studies.windows import SUMMARY, summary
+    rows = _table(tmp_path / "runs.parquet", runs, 7, np.random.default_rng(runs))
+    ok = [r for r in rows if r["status"] == "ok"]
+
+    def column(key):
+        v = np.array([np.nan if r[key] is None else r[key] for r in ok], float)
+        return v[np.isfinite(v)]
+    table = summary(tmp_path / "runs.parquet")
+    assert (table["ok"], table["failed"]) == (len(ok), len(rows) - len(ok))
+    for m in SUMMARY:
+        v = column(f"worst.{m}")
+        assert table[f"worst.{m}"] == ({"min": v.min(), "median": np.median(v), "max": v.max(),
+                                        "finite": len(v)} if len(v) else None), m
+    assert all(n <= 7 and set(c) <= {"status", *(f"worst.{m}" for m in SUMMARY)}
+               for n, c in row_group_reads)
+    row_group_reads.clear()
+
+    kept, close = [], plt.close
+    monkeypatch.setattr(plt, "close", kept.append)          # the figure stays to be read
+    sweep_table.plot_table(tmp_path / "runs.parquet", tmp_path / "d.png", "paper")
+    assert row_group_reads and all(n <= 7 and set(c) <= set(sweep_table.PLOTTED)
+                                   for n, c in row_group_reads)
+    fig = kept[-1]
+    try:
+        settle, final = fig.axes
+        expect = []
+        v = column("worst.settling_time")
+        if len(v):
+            expect.append(np.histogram(v, bins=min(30, max(5, len(v) // 3))))
+        assert settle.get_title() == (f"{len(v)} settled, {len(ok) - len(v)} not, "
+                                      f"{len(rows) - len(ok)} failed")
+        for key in ("worst.final_rho_error", "worst.final_phi_error"):
+            v = column(key)
+            v = v[v > 0]
+            if len(v):
+                expect.append(np.histogram(v, np.logspace(np.log10(v.min()),
+                                                          np.log10(v.max()) + 1e-9, 25)))
+        drawn = [(np.array([p.get_height() for p in c]), np.array([p.get_x() for p in c]))
+                 for ax in fig.axes for c in ax.containers]
+        assert len(drawn) == len(expect)
+        for (heights, xs), (counts, edges) in zip(drawn, expect):
+            assert heights.tolist() == counts.tolist() and np.allclose(xs, edges[:-1])
+    finally:
+        close(fig)
+
+
+def test_a_pass_over_the_table_holds_one_row_group(tmp_path, row_group_reads):
+    """The end of a sweep of 2,000 runs in row groups of 10 reads 200 row groups of at most
+    10 rows each pass (one counting pass and one per metric for the summary; two for the
+    histograms), whatever the number of runs."""
+    import numpy as np
+
+    from formation_fmu.studies import sweep_table
+    from formation_fmu.studies.windows import SUMMARY, summary
+    _table(tmp_path / "runs.parquet", 2000, 10, np.random.default_rng(0))
+    summary(tmp_path / "runs.parquet")
+    sweep_table.plot_table(tmp_path / "runs.parquet", tmp_path / "d.png", "paper")
+    assert len(row_group_reads) == 200 * (1 + len(SUMMARY) + 2)
+    assert max(n for n, _ in row_group_reads) == 10
 
 
 @pytest.mark.parametrize("stop, code, text", [

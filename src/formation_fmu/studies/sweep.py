@@ -33,8 +33,9 @@ that died more often than the scheduler allows) is a row with its parameters
 and its error; it neither stops nor loses the others.  Ctrl-C (or SIGTERM) cancels
 what has not finished and keeps the rows that have; the same command with
 ``--resume`` runs only the runs the table does not hold.  The client's memory does
-not grow with N while the runs run; the summary and the histograms at the end read whole
-columns of the table (benchmarks/bench_sweep_memory.py, docs/performance.md).
+not grow with N while the runs run; the summary and the histograms at the end are read
+from the table a row group at a time, the summary's medians gathering one float column
+(8 MB per 10^6 runs) (benchmarks/bench_sweep_memory.py, docs/performance.md).
 """
 import json
 import math
@@ -50,14 +51,12 @@ from ..scenarios.reader import ScenarioFileError, from_data
 from .draws import SweepError, Vary, apply_draw, check_runs
 from .sweep_cluster import check_scheduler, resolve_workers
 from .sweep_runs import expected_cost, run_one, run_tasks  # noqa: F401 (the sweep's API)
-from .sweep_table import plot_distributions
-from .windows import (RowsFile, WindowDraws, columns, earlier, finished, identity, read_rows,
-                      summary, summary_lines, table_columns)
+from .sweep_table import plot_table
+from .windows import (RowsFile, WindowDraws, count_failed, earlier, finished, identity,
+                      read_rows, summary, summary_lines, table_columns)
 
 #: Runs drawn at a time (their draws and scenario data live until the run finishes).
 TAKE = 256
-#: The table's columns the histograms read.
-PLOTTED = ["status", "worst.settling_time", "worst.final_rho_error", "worst.final_phi_error"]
 
 
 class SweepOutputError(FormationError):
@@ -182,7 +181,7 @@ def sweep(sf, runs, varies=(), seed=0, out_dir=None, scheduler=None, workers=Non
     done = finished(path, runs) if resume else np.zeros(runs, bool)
     counts = {"finished": int(done.sum()), "failed": 0, "resumed": int(done.sum())}
     if resume and counts["finished"]:
-        counts["failed"] = int((columns(path, ["status"])["status"] != "ok").sum())
+        counts["failed"] = count_failed(path)
     try:
         table = RowsFile(path, schema, ident, resume=resume)
     except OSError as exc:
@@ -253,9 +252,8 @@ def _write_outputs(result, out, name):
         result.info["table"] = result.table.name
         result.info["summary"] = summary(result.table)
         (out / "sweep.json").write_text(json.dumps(result.info, indent=2) + "\n")
-        plotted = columns(result.table, PLOTTED)
-        if len(plotted["status"]):
-            plot_distributions(plotted, out / "distributions.png", name)
+        if result.info["summary"]["ok"] + result.info["summary"]["failed"]:
+            plot_table(result.table, out / "distributions.png", name)
     except OSError as exc:
         from ..errors import os_problem
         raise SweepOutputError(f"{os_problem(exc)} (writing the sweep's results; every "

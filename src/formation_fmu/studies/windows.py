@@ -18,9 +18,11 @@
   and SIGTERM) leaves a complete file.  A process killed outright (SIGKILL, power loss)
   leaves no footer: the rows of that invocation are lost (an earlier file of a resume is
   replaced only when the new one is complete).
-* :func:`summary` and :func:`columns` read the table column by column (one column of
-  10^6 runs is 8 MB): the summary table and the histograms come from the file, not from
-  rows kept in memory.
+* :func:`row_groups` reads the table a row group at a time (:attr:`RowsFile.group` rows),
+  only the columns asked for: :func:`summary` (the summary table) and the histograms
+  (:mod:`.sweep_table`) come from the file in passes over its row groups, not from rows
+  or whole columns kept in memory; what grows with the runs is the one float column a
+  median needs (8 MB per 10^6 runs).
 """
 import copy
 import os
@@ -96,14 +98,15 @@ def identity(sf, runs, seed, varies, stop_time, t_from):
 def finished(path, runs):
     """A bool array of *runs*: True for the runs the ``runs.parquet`` at *path* holds
     (all False if there is none); a run number outside [0, runs) is a SweepError."""
-    import pyarrow.parquet as pq
     done = np.zeros(runs, bool)
     if not Path(path).is_file():
         return done
-    held = pq.read_table(path, columns=["run"]).column("run").to_numpy()
-    if len(held) and (held.min() < 0 or held.max() >= runs):
-        raise SweepError(f"{path}: holds run {int(held.max())}, not a run of --runs {runs}")
-    done[held] = True
+    for group in row_groups(path, ["run"]):
+        held = group["run"].astype(np.int64)
+        if len(held) and (held.min() < 0 or held.max() >= runs):
+            bad = held.max() if held.max() >= runs else held.min()
+            raise SweepError(f"{path}: holds run {int(bad)}, not a run of --runs {runs}")
+        done[held] = True
     return done
 
 
@@ -223,22 +226,30 @@ def read_rows(path, columns=None):
     return table.to_pylist()
 
 
-def columns(path, names):
-    """``{name: ndarray}`` of the columns *names* of the table at *path* (strings as an
-    object array holding each distinct string once, a null as None; a null float as NaN),
-    read one column at a time."""
+def _values(column):
+    """One column of a row group as an ndarray: strings as an object array holding each
+    distinct string once (a null as None), numbers as floats (a null as NaN)."""
+    if column.type == "string":
+        enc = column.combine_chunks().dictionary_encode()
+        values = np.array(enc.dictionary.to_pylist() + [None], object)
+        return values[enc.indices.fill_null(len(enc.dictionary)).to_numpy()]
+    return column.to_numpy(zero_copy_only=False).astype(float)
+
+
+def row_groups(path, names):
+    """``{name: ndarray}`` of the columns *names* of the table at *path*, one row group at
+    a time (as :func:`_values` gives them): what a pass over the table holds is one row
+    group of these columns, whatever the number of runs."""
     import pyarrow.parquet as pq
-    f = pq.ParquetFile(path)
-    out = {}
-    for name in names:
-        col = f.read(columns=[name]).column(0)
-        if col.type == "string":            # one str object per distinct value, not per run
-            enc = col.combine_chunks().dictionary_encode()
-            values = np.array(enc.dictionary.to_pylist() + [None], object)
-            out[name] = values[enc.indices.fill_null(len(enc.dictionary)).to_numpy()]
-        else:
-            out[name] = col.to_numpy(zero_copy_only=False).astype(float)
-    return out
+    with pq.ParquetFile(path) as f:
+        for i in range(f.num_row_groups):
+            group = f.read_row_group(i, columns=list(names))
+            yield {name: _values(group.column(name)) for name in names}
+
+
+def count_failed(path):
+    """The runs of the table at *path* whose status is not ``ok``."""
+    return sum(int((g["status"] != "ok").sum()) for g in row_groups(path, ["status"]))
 
 
 #: The metrics of the summary table (worst over the formation).
@@ -249,16 +260,35 @@ SUMMARY = {"settling_time": "s", "final_rho_error": "m", "final_phi_error": "rad
 def summary(path):
     """The summary table of a sweep from its file: ``{"ok": n, "failed": n, "worst.<m>":
     {"min", "median", "max", "finite"}}`` over the runs with status ok (NaN-free values;
-    None when there is none)."""
-    status = columns(path, ["status"])["status"]
-    ok = status == "ok"
-    out = {"ok": int(ok.sum()), "failed": int(len(status) - ok.sum())}
-    for m in SUMMARY:
-        key = f"worst.{m}"
-        v = columns(path, [key])[key][ok]
-        v = v[np.isfinite(v)]
-        out[key] = ({"min": float(v.min()), "median": float(np.median(v)),
-                     "max": float(v.max()), "finite": int(len(v))} if len(v) else None)
+    None when there is none).
+
+    Read in passes over the row groups (:func:`row_groups`): one counts the runs and
+    each metric's finite values, then one per metric gathers its finite values into an
+    array of that length, whose min, max and median (numpy's, the array partitioned in
+    place) are those of the whole column's values."""
+    keys = [f"worst.{m}" for m in SUMMARY]
+    total = ok_runs = 0
+    finite = dict.fromkeys(keys, 0)
+    for g in row_groups(path, ["status", *keys]):
+        ok = g["status"] == "ok"
+        total += len(ok)
+        ok_runs += int(ok.sum())
+        for key in keys:
+            finite[key] += int(np.isfinite(g[key][ok]).sum())
+    out = {"ok": ok_runs, "failed": total - ok_runs}
+    for key in keys:
+        if not finite[key]:
+            out[key] = None
+            continue
+        v, n = np.empty(finite[key]), 0
+        for g in row_groups(path, ["status", key]):
+            x = g[key][g["status"] == "ok"]
+            x = x[np.isfinite(x)]
+            v[n:n + len(x)] = x
+            n += len(x)
+        lo, hi = float(v.min()), float(v.max())
+        out[key] = {"min": lo, "median": float(np.median(v, overwrite_input=True)),  # reorders v
+                    "max": hi, "finite": n}
     return out
 
 
