@@ -30,6 +30,45 @@ def pytest_configure(config):
 
 ROOT = Path(__file__).resolve().parents[1]
 
+
+def _pin_hypothesis_constants():
+    """Hypothesis draws the same examples whatever ran before: its pool of local constants is
+    the project's own sources, not whatever modules the process has loaded.
+
+    Hypothesis (6.131 on) also draws the literal constants of every "local" module in
+    ``sys.modules`` at the time of a draw (now and then, instead of a random value), so which
+    examples a derandomized test saw depended on the tests run before it in the process: the
+    tiny FMUs test_master_tiny writes to a temporary folder (1e300 in MtRamp.py), the FMUs'
+    extracted copies, the modules a test file imports. The pool is fixed here: the constants of
+    src/formation_fmu and fmu_sources, read from the files in sorted order (plant.py's 9e15 is
+    an edge the fuzz tests should try), kept in sorted sets as Hypothesis keeps its own (a
+    plain set's order of strings changes with PYTHONHASHSEED).
+    """
+    from hypothesis.internal.conjecture import providers
+    if not hasattr(providers, "_get_local_constants"):
+        return                                  # a Hypothesis without local constants
+    from hypothesis.internal.constants_ast import Constants, _constants_from_source
+    from sortedcontainers import SortedSet
+
+    pool = []
+
+    def local_constants():
+        if not pool:
+            found = Constants()
+            for path in sorted([*(ROOT / "src" / "formation_fmu").rglob("*.py"),
+                                *(ROOT / "fmu_sources").rglob("*.py")]):
+                found |= _constants_from_source(path.read_bytes(), limit=True)
+            pool.append(Constants(integers=SortedSet(found.integers),
+                                  floats=SortedSet(found.floats),
+                                  bytes=SortedSet(found.bytes),
+                                  strings=SortedSet(found.strings)))
+        return pool[0]
+
+    providers._get_local_constants = local_constants
+
+
+_pin_hypothesis_constants()
+
 # The model-description cache on disk (formation_fmu.diskcache): the session's own folder,
 # empty at its start (not the user's ~/.cache), inherited by the processes tests start.
 os.environ["FORMATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="formation_cache_")

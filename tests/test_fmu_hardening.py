@@ -13,7 +13,8 @@ instance exactly as it was.  FMU level: the built FMUs through fmpy.
   the instance keeping its previous state;
 * fuzz (hypothesis): random finite and non-finite inputs, parameters, step
   sizes and states: never a crash; either OK with finite outputs, or not OK
-  with a message naming the variable.
+  with a message naming the variable (or, for a restored state, its time if that is
+  beyond the disturbance's sample range).
 """
 import copy
 import importlib.util
@@ -229,6 +230,30 @@ def test_a_non_finite_input_in_a_state_is_accepted_and_refused_at_the_step():
     assert s.do_step(5e-3, 1e-3) is False and "input tau_l = nan" in errors(s)[-1]
 
 
+def test_a_state_beyond_the_sample_range_is_restored_and_its_step_refused_naming_the_time():
+    """A time the plant can reach but not step from (t / h_d >= 9e15) is a state of its own.
+
+    The step ending there is taken, so getFMUstate gives that time and setFMUstate takes
+    it back; the next doStep is refused naming the time, as it is in the instance saved.
+    """
+    t0 = 9e12 - 0.5                                    # t0 / h_d just below 9e15
+    s = CLASSES["RobotPlant"](instance_name=f"RobotPlant_{next(_count)}")
+    s.setup_experiment(t0)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    assert s.do_step(t0, 1.0) and s.time == 9e12 + 0.5
+    saved = json.loads(snapshot(s))
+    r = instance("RobotPlant")
+    r._set_fmu_state(saved)
+    assert snapshot(r) == snapshot(s)
+    message = ("t = 9000000000000.5 s is beyond the disturbance's sample range "
+               "(|t / h_d| >= 9e15)")
+    for x in (s, r):
+        before = snapshot(x)
+        assert x.do_step(x.time, 1e-3) is False and message in errors(x)[-1]
+        assert snapshot(x) == before
+
+
 @pytest.mark.parametrize("model,key,value,message", [
     ("LeaderTrajectory", ("extra", "t0"), "0", 'must be {"t0": a finite number}'),
     ("LeaderTrajectory", ("values", _index("LeaderTrajectory", "profile")), 7,
@@ -430,4 +455,7 @@ def test_fuzz_states(data):
         assert "state" in str(exc) and errors(s)
         return
     ok = s.do_step(s.time, 1e-3)
-    _check_outcome(s, ok, INPUTS["RobotPlant"] + ("state became non-finite",))
+    names = INPUTS["RobotPlant"] + ("state became non-finite",)
+    if not abs(s.time / s.h_d) < plant.SAMPLE_RANGE:       # no step starts from that time
+        names += (f"t = {s.time!r} s is beyond the disturbance's sample range",)
+    _check_outcome(s, ok, names)
