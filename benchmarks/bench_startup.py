@@ -17,7 +17,7 @@ from ``os.wait4``: the child and whatever it waited for) and its peak RSS:
   (``formation_fmu.OPENBLAS_QUIET``): numpy's OpenBLAS worker threads then busy-wait
   ~0.1 s after numpy's import, as before the package set it;
 * ``run``: ``formation run SSP --out TMP --no-progress`` (the CSV, summary.json and the
-  report's figures, as a user runs it);
+  report's figures, as a user runs it: the console script's lines, :data:`CONSOLE_SCRIPT`);
 * ``run-nofig``: the same with ``--no-figures`` (the CSV, summary.json, the table);
 * ``ecos``: ``python -c`` with ecospy's ``EcosSimulation(step_size=1e-3, ssp_path=SSP)``,
   ``init(parameter_set=NAME)``, ``step_until(20)``, ``terminate``, ``free`` (ecos's
@@ -34,6 +34,12 @@ In two modes:
 * ``cached``: byte-code written and used (``PYTHONDONTWRITEBYTECODE`` removed, one
   unmeasured run of each case first), the runner's model-description cache on disk
   warm (``FORMATION_CACHE_DIR``, a folder of this benchmark's, filled by that run);
+* ``nowrite``: byte-code not written (``PYTHONDONTWRITEBYTECODE=1``) and none for the
+  package: its sources are a fresh copy without ``__pycache__`` for each process, so every
+  module of the package is compiled from source, while the standard library and the
+  installed packages keep the byte-code their installation wrote (pip compiles at install;
+  a Docker image with ``PYTHONDONTWRITEBYTECODE=1``, a source checkout or an editable
+  install run this way); the description cache warm, as in ``cached``;
 * ``cold``: no byte-code (``PYTHONDONTWRITEBYTECODE=1`` and a fresh, empty
   ``PYTHONPYCACHEPREFIX``, so every module, the standard library's too, is compiled
   from source) and a fresh, empty ``FORMATION_CACHE_DIR``: a first process.
@@ -61,7 +67,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ("simulate", "simulate-spin", "run", "run-nofig", "ecos")
-MODES = ("cached", "cold")
+MODES = ("cached", "nowrite", "cold")
 
 
 def _argv(case, ssp, out, stop):
@@ -70,9 +76,11 @@ def _argv(case, ssp, out, stop):
         return [sys.executable, "-c",
                 f"import formation_fmu; formation_fmu.simulate({str(ssp)!r})"]
     if case in ("run", "run-nofig"):
-        script = Path(sys.executable).with_name("formation")    # the console script
-        return [sys.executable, str(script), "run", str(ssp), "--out", str(out), "--no-progress",
-                *(["--no-figures"] if case == "run-nofig" else [])]
+        # the console script's lines (``formation``, pyproject.toml [project.scripts]), for
+        # whichever version PYTHONPATH gives: program() since it ends the process at once,
+        # console() before
+        return [sys.executable, "-c", CONSOLE_SCRIPT, "run", str(ssp), "--out", str(out),
+                "--no-progress", *(["--no-figures"] if case == "run-nofig" else [])]
     if case == "ecos":
         return [sys.executable, "-c",
                 "from ecospy import EcosSimulation\n"
@@ -83,11 +91,29 @@ def _argv(case, ssp, out, stop):
     raise SystemExit(f"unknown case {case}")
 
 
+#: What the ``formation`` console script runs (pip writes ``sys.exit(program())``).
+CONSOLE_SCRIPT = ("import sys\nimport formation_fmu.cli as cli\nsys.argv[0] = 'formation'\n"
+                  "sys.exit(cli.program() if hasattr(cli, 'program') else cli.console())\n")
+
+
+def _sources(case, against, scratch, mode):
+    """The package's folder on PYTHONPATH: SRC of ``--against`` for an ``@base`` case, else
+    this checkout's; ``nowrite``: a copy of it without any ``__pycache__`` (so every module of
+    the package is compiled from source), made before the process starts."""
+    src = Path(against) if case.endswith("@base") else ROOT / "src"
+    if mode != "nowrite":
+        return src
+    copy = Path(tempfile.mkdtemp(prefix="src_", dir=scratch))
+    shutil.copytree(src / "formation_fmu", copy / "formation_fmu",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    return copy
+
+
 def measure(case, mode, ssp, scratch, stop, against=None):
     """(CPU seconds, wall seconds, peak RSS MB) of one fresh process."""
     env = {k: v for k, v in os.environ.items()
            if k not in ("PYTHONDONTWRITEBYTECODE", "PYTHONPYCACHEPREFIX", "FORMATION_CACHE_DIR")}
-    env["PYTHONPATH"] = str(against if case.endswith("@base") else ROOT / "src")
+    env["PYTHONPATH"] = str(_sources(case, against, scratch, mode))
     env.pop("OPENBLAS_THREAD_TIMEOUT", None)
     if case == "simulate-spin":
         env["OPENBLAS_THREAD_TIMEOUT"] = "28"
@@ -95,6 +121,9 @@ def measure(case, mode, ssp, scratch, stop, against=None):
         env["PYTHONDONTWRITEBYTECODE"] = "1"
         env["PYTHONPYCACHEPREFIX"] = tempfile.mkdtemp(prefix="pyc_", dir=scratch)
         env["FORMATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="desc_", dir=scratch)
+    elif mode == "nowrite":
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
+        env["FORMATION_CACHE_DIR"] = str(Path(scratch) / "desc_warm")
     else:
         env["FORMATION_CACHE_DIR"] = str(Path(scratch) / "desc_warm")
     out = Path(tempfile.mkdtemp(prefix="out_", dir=scratch))
@@ -113,6 +142,8 @@ def measure(case, mode, ssp, scratch, stop, against=None):
     for key in ("PYTHONPYCACHEPREFIX", "FORMATION_CACHE_DIR"):
         if mode == "cold":
             shutil.rmtree(env[key], ignore_errors=True)
+    if mode == "nowrite":
+        shutil.rmtree(env["PYTHONPATH"], ignore_errors=True)
     return ru.ru_utime + ru.ru_stime, wall, ru.ru_maxrss / 1024
 
 
@@ -222,7 +253,7 @@ def main():
     try:
         print(f"load average before: {_load()}", flush=True)
         for m, c in pairs:                   # byte-code and the description cache written
-            if m == "cached":
+            if m in ("cached", "nowrite"):
                 measure(c, m, ssp, scratch, args.stop, args.against)
         res = {p: [] for p in pairs}
         for r in range(args.rounds):

@@ -223,7 +223,7 @@ static inline char *repr_layout(char *o, int negative, uint64_t c, int p)
         *o++ = '0';
     } else {                                 /* 12.5 */
         int k = n - decpt;
-        uint64_t high = repr_div_p10(c, k);
+        uint64_t high = c / REPR_P10[k];    /* one division: a loop of k would be a chain */
         repr_digits(o + decpt, high, decpt);
         o[decpt] = '.';
         repr_digits(o + n + 1, c - high * REPR_P10[k], k);

@@ -389,5 +389,39 @@ def console(argv=None):
         shutil.rmtree(root, ignore_errors=True)
 
 
+def program():
+    """The ``formation`` console script: :func:`console`, and the process ends as soon as the
+    command has: non-daemon threads joined, the ``atexit`` handlers run (the extracted FMUs
+    removed, dask's and multiprocessing's clean-up), stdout and stderr flushed, then
+    ``os._exit`` with the command's status.
+
+    What this leaves out is the interpreter's finalization: freeing every module and object
+    one by one, 30-90 ms of a ``formation run`` process's CPU time (docs/performance.md,
+    "Whole processes") that changes nothing a command wrote (its files are closed when it
+    returns).  As at a normal exit, a failed flush (a closed pipe) ends with status 120.
+    A ``SystemExit`` (argparse's ``--help``, a usage error) ends the usual way.
+
+    The collector of reference cycles runs once per 50,000 allocations instead of 700 (its
+    first generation; the others as Python sets them): the start of a command allocates
+    some 10^5 objects that live until it ends, and collecting them 60 times was 15 ms.
+    """
+    import atexit
+    import gc
+    import threading
+    gc.set_threshold(50_000)    # a collection per 50,000 allocations, not 700: 15 ms of the start
+    code = console()
+    main_thread = threading.main_thread()
+    for thread in threading.enumerate():
+        if thread is not main_thread and not thread.daemon:
+            thread.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:       # noqa: BLE001  (as Python's exit: status 120)
+            code = code or 120
+    os._exit(0 if code is None else code if isinstance(code, int) else 1)
+
+
 if __name__ == "__main__":
-    sys.exit(console())
+    program()

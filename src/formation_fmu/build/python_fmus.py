@@ -30,7 +30,10 @@ from xml.etree import ElementTree as ET
 
 # Import the installed pythonfmu before any FMU runs in this process: an FMU
 # puts its bundled copy of pythonfmu (without binaries) on sys.path, and a
-# build that picked that copy up would make an FMU with no binaries.
+# build that picked that copy up would make an FMU with no binaries.  (The
+# runner does the same before it loads a pythonfmu FMU:
+# formation_fmu.cosim.loader.installed_pythonfmu_first; this module is imported
+# only by what builds.)
 import pythonfmu.builder  # noqa: F401  (imported for its side effect on sys.modules)
 
 from .._version import __version__

@@ -12,11 +12,11 @@ from pathlib import Path
 from typing import Optional
 
 from ..paths import KINDS
-from .python_fmus import ensure_built
 
 
 def fmu_folder(build_dir="build", echo=None):
     """``<build_dir>/fmus``, with the three FMUs built there when missing or stale."""
+    from .python_fmus import ensure_built   # pythonfmu (15-40 ms): not for a run of an .ssp file
     ensure_built(build_dir, echo=echo)
     return Path(build_dir) / KINDS["python"].folder
 
@@ -98,7 +98,11 @@ def resolve_target(text, build_dir="build", echo=None):
         The FMUs could not be built.
     """
     if is_main_job(text):
+        from .python_fmus import ensure_built
         return Target(ensure_built(build_dir, echo=echo), None, True)
+    from ..inputs import exists
+    if Path(text).suffix != ".toml" and exists(text):
+        return Target(text)     # what resolve() says of it, without the scenario reader's import
     from ..scenarios.reader import resolve
     sf = resolve(text)
     if sf is None:

@@ -195,6 +195,7 @@ class Instance:
         where it is available, else by fmpy (as an FMI 3.0 FMU's)."""
         from . import loader
         md = self.unit.md
+        loader.installed_pythonfmu_first(self.unit.unzipdir)
         try:
             if self.fmi3:
                 from fmpy.fmi3 import FMU3Slave

@@ -259,6 +259,26 @@ class Library:
         _native()[1](self.dll._handle)
 
 
+def installed_pythonfmu_first(unzipdir):
+    """Import the installed ``pythonfmu`` before an FMU made with it is loaded (its
+    ``resources/slavemodule.txt``), when no ``pythonfmu`` is imported yet.
+
+    Such an FMU imports ``pythonfmu`` into this interpreter from its own ``resources``
+    folder, a copy without the builder's binaries; once in ``sys.modules`` that copy
+    would be the one a later build in the same process takes, making FMUs without
+    binaries (:func:`formation_fmu.build.python_fmus.build_all` refuses them).  Done
+    here, where such an FMU is about to run, so that a process that runs only native
+    FMUs does not import pythonfmu (15-40 ms of its start).
+    """
+    if "pythonfmu" in sys.modules:
+        return
+    if os.path.isfile(os.path.join(unzipdir, "resources", "slavemodule.txt")):
+        try:
+            import pythonfmu  # noqa: F401  (imported for its place in sys.modules)
+        except ImportError:     # not installed: the FMU's own copy is the only one
+            pass
+
+
 # -- the extracted folders ---------------------------------------------------------------------
 _EXTRACTED = {}          # sha256 of an .fmu file -> its extracted folder (for the process)
 _EXTRACT_ROOT = []

@@ -17,7 +17,6 @@ is left after a stop belongs to this run.
 """
 from pathlib import Path
 
-from ..build.python_fmus import ensure_built
 from ..cosim.output import row_count
 from ..cosim.rowfile import MemoryRows
 from ..cosim import FMUError, HookError, Interrupted, OutputError, Simulation
@@ -95,6 +94,7 @@ def run_paper(out_dir="results/paper", build_dir="build", progress=None, echo=pr
     (RunResult, dict)
         The run and the content of summary.json.
     """
+    from ..build.python_fmus import ensure_built     # pythonfmu: only where the FMUs are built
     ssp = ensure_built(build_dir, echo=echo)
     system = read_system(ssp)
     return run_system(system, out_dir, progress=progress, echo=echo, real_time=real_time,

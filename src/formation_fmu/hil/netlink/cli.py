@@ -5,7 +5,8 @@ import signal
 import sys
 from pathlib import Path
 
-from .robot import TORQUE_LIMIT
+from .protocol import TORQUE_LIMIT
+
 
 DEFAULT_PORT = 47000          #: robot N listens on DEFAULT_PORT + N unless --port is given
 

@@ -46,7 +46,6 @@ Traceback (most recent call last):
 ...
 formation_fmu.hil.netlink.protocol.ProtocolError: truncated: 40 bytes, a command is 92
 """
-import hmac
 import math
 import struct
 import zlib
@@ -80,6 +79,10 @@ _NO_TAG = bytes(TAG_SIZE)
 MAX_NS = (1 << 63) - 1
 #: The largest ``|t|`` [s] and ``|value|`` (SI units) a message may carry.
 MAX_VALUE = 1e9
+#: [N.m] the largest torque a robot applies (``formation hil robot --torque-limit``,
+#: :class:`.robot.RobotSide`): over 4 times the largest torque of the paper's run (1.16 N.m);
+#: a command's torque beyond it is applied clamped to it (docs/hil.md).
+TORQUE_LIMIT = 5.0
 #: Every integer and float field's range as :func:`decode` checks it (docs/hil.md).
 RANGES = {"robot_id": (1, 65535), "session": (1, 2**32 - 1), "seq": (1, 2**32 - 1),
           "sent_ns": (0, MAX_NS), "echo_seq": (0, 2**32 - 1), "echo_ns": (0, MAX_NS),
@@ -165,7 +168,16 @@ def encode(kind, robot_id, session, seq, sent_ns, t, values, echo_seq=0, echo_ns
 def sign(key, data):
     """The tag of *data* (bytes-like: a datagram up to its tag) under *key*: the first
     :data:`TAG_SIZE` bytes of HMAC-SHA256 (:mod:`.auth`)."""
-    return hmac.digest(key, data, "sha256")[:TAG_SIZE]
+    return _hmac_digest(key, data, "sha256")[:TAG_SIZE]
+
+
+def _hmac_digest(key, data, digest):
+    """:func:`hmac.digest`, imported at the first tag and then called directly (this name is
+    rebound to it): ``hmac`` loads OpenSSL, about 10 ms of a process that only parses
+    ``formation``'s options (:data:`TORQUE_LIMIT` is read from here) and never signs."""
+    global _hmac_digest
+    from hmac import digest as _hmac_digest
+    return _hmac_digest(key, data, digest)
 
 
 def decode(data):

@@ -51,9 +51,6 @@ from .timing import new_session, quiet_gc, udp_socket
 #: The most the ticks' grid moves earlier per tick, in steps (:func:`.inbox.advance_grid`):
 #: 1 % of h, so a 5 ms correction takes 500 ticks, each tick 10 us earlier than the last.
 GRID_RATE = 0.01
-#: [N.m] the default torque limit of a robot: over 4 times the largest torque of the paper's
-#: run (1.16 N.m); a command beyond it is applied clamped to it (docs/hil.md).
-TORQUE_LIMIT = 5.0
 
 
 class RobotSide:
@@ -77,14 +74,14 @@ class RobotSide:
         [s] before each tick spent spinning on the clock instead of sleeping
         (0 .. h/2; bounded: at most *spin* per tick).
     torque_limit : float
-        [N.m] the largest torque applied (> 0, finite; default :data:`TORQUE_LIMIT`).
+        [N.m] the largest torque applied (> 0, finite; default :data:`.protocol.TORQUE_LIMIT`).
     key : bytes, optional
         The pre-shared key (:func:`.auth.load_key`): every datagram authenticated
         (:mod:`.auth`; required beyond the loopback, docs/hil.md).
     """
 
     def __init__(self, robot_id, plant, bind=("127.0.0.1", 0), step_size=1e-3, timeout=0.05,
-                 echo=print, spin=0.0, torque_limit=TORQUE_LIMIT, key=None):
+                 echo=print, spin=0.0, torque_limit=P.TORQUE_LIMIT, key=None):
         if not 1 <= robot_id <= 65535:
             raise ValueError(f"robot id {robot_id!r} must be in 1 .. 65535")
         for name, v in (("step size", step_size), ("timeout", timeout),
