@@ -6,6 +6,7 @@ Usage: python benchmarks/bench_startup.py [--rounds 9] [--ssp build/ssp/paper-na
                                           [--modes cached,cold]
                                           [--against SRC]
        python benchmarks/bench_startup.py --parts 7
+       python benchmarks/bench_startup.py --run-parts 7
 
 Each case is one fresh process, from ``exec`` to exit, its CPU time (user + system,
 from ``os.wait4``: the child and whatever it waited for) and its peak RSS:
@@ -43,6 +44,10 @@ In two modes:
 * ``cold``: no byte-code (``PYTHONDONTWRITEBYTECODE=1`` and a fresh, empty
   ``PYTHONPYCACHEPREFIX``, so every module, the standard library's too, is compiled
   from source) and a fresh, empty ``FORMATION_CACHE_DIR``: a first process.
+
+``--run-parts N``: the same for ``formation run SSP --no-figures`` (the console script's
+process): its imports, reading, planning, the run with the CSV (and, of it, the CPU time of
+the formatter threads), the report, the rest of the command, the exit.
 
 ``--parts N``: where a fresh ``simulate`` process's CPU time goes (byte-code and the
 description cache warm): the interpreter's start, each import (in order, each after the
@@ -183,6 +188,99 @@ print(json.dumps(out))
 """
 
 
+#: The child of ``--run-parts``: ``formation run SSP --out OUT --no-progress --no-figures`` as
+#: the console script runs it (``cli.program``), each stage's CPU time taken around the
+#: function that does it and printed by an atexit handler (program runs them before it ends).
+CHILD_RUN_PARTS = """
+import atexit, json, sys, time
+t = time.process_time
+out = {}
+t0 = t()
+import formation_fmu.cli as cli
+import formation_fmu.pipeline.run, formation_fmu.pipeline.jobs as J
+import formation_fmu.ssp.reader as R
+import formation_fmu.cosim.simulation as S
+import formation_fmu.cosim.sinks as K
+out["start (interpreter, site, json)"] = t0
+out["imports (the command's modules, numpy among them)"] = t() - t0
+spent = {}
+
+def timed(label, f):
+    def w(*a, **k):
+        t0 = t()
+        try:
+            return f(*a, **k)
+        finally:
+            spent[label] = spent.get(label, 0.0) + t() - t0
+    return w
+
+R.read_system = timed("read_system (the .ssp, its XML, the descriptions from the cache)",
+                      R.read_system)
+S.Simulation.__init__ = timed("Simulation() (three FMUs extracted in part, planned)",
+                              S.Simulation.__init__)
+S.Simulation.run = timed("run (load, initialize, 20,000 steps, the CSV formatted and written)",
+                         S.Simulation.run)
+J.report_run = timed("report (metrics from memory, summary.json, the table)", J.report_run)
+fmt = K.compiled_format()
+cpu = []
+
+def counted(block):
+    t0 = time.thread_time()
+    try:
+        return fmt(block)
+    finally:
+        cpu.append(time.thread_time() - t0)
+
+K.compiled_format = lambda: counted
+
+def report():           # an atexit handler: program() runs them, then ends the process
+    total = t() - t0
+    out.update(spent)
+    out["  of run: the CSV's numbers formatted (formatter threads' CPU)"] = sum(cpu)
+    out["the rest of the command (argparse, checks, output lines)"] = total - sum(spent.values())
+    out["total to here"] = t()
+    print(json.dumps({k: 1000 * v for k, v in out.items()}), file=sys.stderr)
+
+
+atexit.register(report)
+sys.argv = ["formation"] + sys.argv[1:]
+t0 = t()
+cli.program()
+"""
+
+
+def run_parts(ssp, processes, scratch):
+    """``--run-parts``: where a fresh ``formation run --no-figures`` process's CPU time goes."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"),
+               FORMATION_CACHE_DIR=str(Path(scratch) / "desc_warm"))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    runs = []
+    for i in range(processes + 1):              # the first fills the caches
+        out = Path(tempfile.mkdtemp(prefix="out_", dir=scratch))
+        proc = subprocess.Popen([sys.executable, "-c", CHILD_RUN_PARTS, "run", str(ssp), "--out",
+                                 str(out), "--no-progress", "--no-figures"], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                cwd=ROOT)
+        text = proc.stderr.read()
+        _, status, ru = os.wait4(proc.pid, 0)
+        shutil.rmtree(out, ignore_errors=True)
+        if os.waitstatus_to_exitcode(status) != 0:
+            raise SystemExit(f"--run-parts child failed: {text[-2000:]}")
+        if i:
+            run = __import__("json").loads(text.strip().splitlines()[-1])
+            whole = 1000 * (ru.ru_utime + ru.ru_stime)
+            run["exit (the atexit handlers after this count, os._exit)"] = (
+                whole - run["total to here"])
+            run["the whole process (os.wait4)"] = whole
+            runs.append(run)
+    print(f"CPU time [ms] of each part of formation run --no-figures, {processes} processes, "
+          f"median [min, max]; load average {_load()}\n")
+    print("| part | CPU [ms] |")
+    print("|---|---|")
+    for k in runs[0]:
+        print(f"| {k} | {_fmt([r[k] for r in runs], 1)} |")
+
+
 def parts(ssp, processes, scratch):
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"),
                FORMATION_CACHE_DIR=str(Path(scratch) / "desc_warm"))
@@ -230,16 +328,21 @@ def main():
     ap.add_argument("--modes", default=",".join(MODES))
     ap.add_argument("--parts", type=int, metavar="N",
                     help="only the CPU time of each import and step, N fresh processes")
+    ap.add_argument("--run-parts", type=int, metavar="N",
+                    help="only the CPU time of each stage of formation run --no-figures, "
+                    "N fresh processes")
     ap.add_argument("--against", metavar="SRC",
                     help="also the cases simulate@base and run@base: the package in SRC")
     args = ap.parse_args()
     ssp = Path(args.ssp).resolve()
     if not ssp.is_file():
         raise SystemExit(f"{ssp}: not found (formation build --native)")
-    if args.parts:
+    if args.parts or args.run_parts:
         scratch = tempfile.mkdtemp(prefix="bench_startup_")
         try:
-            return parts(ssp, args.parts, scratch)
+            if args.parts:
+                return parts(ssp, args.parts, scratch)
+            return run_parts(ssp, args.run_parts, scratch)
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
     cases = [c for c in args.cases.split(",") if c]
