@@ -34,7 +34,6 @@ Examples
 True
 """
 import ctypes
-import ctypes.util
 import os
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
@@ -97,6 +96,7 @@ def check(priority, cpu):
 
 
 def _libc():
+    import ctypes.util      # subprocess with it: not for the commands that only parse options
     return ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
 
 
