@@ -176,6 +176,43 @@ def test_local_cluster_workers_see_the_sweeps_environment(tmp_path):
         ["spawn", "changed", False], ["forkserver", None, True]])
 
 
+#: Run in a fresh process: the workers' malloc settings, and the client's environment after.
+MALLOC_SCRIPT = """
+import os
+from dask.distributed import Client
+from formation_fmu.studies import sweep_cluster as S
+
+def worker_view():
+    return os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OMP_NUM_THREADS")
+
+def view():
+    with S.local_cluster(1) as cluster, Client(cluster) as client:
+        return [*client.submit(worker_view, pure=False).result(),
+                os.environ.get("MALLOC_TRIM_THRESHOLD_")]
+
+if __name__ == "__main__":
+    os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    seen = [view()]
+    os.environ["MALLOC_TRIM_THRESHOLD_"] = "131072"
+    seen.append(view())
+    print(seen)
+"""
+
+
+def test_local_cluster_workers_keep_glibcs_malloc_unless_the_user_sets_it(tmp_path):
+    """dask's MALLOC_TRIM_THRESHOLD_=65536 is not set for the sweep's own workers (nor left in
+    the client's environment by its nannies); dask's other variables are (OMP_NUM_THREADS=1),
+    and a MALLOC_TRIM_THRESHOLD_ of the user's environment reaches the workers."""
+    script = tmp_path / "malloc_env.py"
+    script.write_text(MALLOC_SCRIPT)
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_TRIM_THRESHOLD_"}
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120, env=env)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == str([[None, "1", None],
+                                                       ["131072", "1", "131072"]])
+
+
 @pytest.mark.parametrize("edit, stop_time, cost", [
     ({}, None, 20000 * 5),                                  # the file's 20 s at 1 ms, 5 FMUs
     ({}, 2.0, 2000 * 5),

@@ -84,31 +84,43 @@ def test_batched_runs_give_the_rows_of_one_run_per_task(native_build, tmp_path, 
 
 
 def test_batches_are_sized_by_the_runs_wall_time():
-    """One run per task until one has finished, then about BATCH_SECONDS of runs, at most
-    MAX_BATCH and window / (2 threads); a given batch whatever the runs take."""
+    """One run per task until a run other than a worker's first has finished, then about
+    BATCH_SECONDS of runs, at most MAX_BATCH, window / (2 threads) and, the runs' number
+    given, the runs not yet submitted / (2 threads); a given batch whatever the runs take."""
     from formation_fmu.studies.sweep_runs import BATCH_SECONDS, MAX_BATCH, Batches
     sizes = Batches(None, 256, 2)
-    assert sizes.size == 1
-    sizes.seen({"wall_time": BATCH_SECONDS / 8})             # (powers of 2: exact)
+    assert sizes.size == 1 and not sizes.known
+    sizes.seen({"wall_time": 10.0, "worker": "tcp://a"})     # each worker's first: not counted
+    sizes.seen({"wall_time": 10.0, "worker": "tcp://b"})
+    assert sizes.size == 1 and not sizes.known
+    sizes.seen({"wall_time": BATCH_SECONDS / 8, "worker": "tcp://a"})   # (powers of 2: exact)
     sizes.seen({"status": "failed", "worker": ""})           # a lost task's row: no time
-    assert sizes.size == 8
-    sizes.seen({"wall_time": 0.0})
+    assert sizes.size == 8 and sizes.known
+    sizes.seen({"wall_time": 0.0, "worker": "tcp://b"})
     assert sizes.size == 16                                   # the mean: BATCH_SECONDS / 16
-    sizes.seen({"wall_time": BATCH_SECONDS / 4})
+    sizes.seen({"wall_time": BATCH_SECONDS / 4, "worker": "tcp://a"})
     assert sizes.size == 8                                    # the mean: BATCH_SECONDS / 8
     assert Batches(None, 10**6, 2).size == 1
     fast = Batches(None, 10**6, 1)
-    fast.seen({"wall_time": 1e-7})
+    fast.seen({"wall_time": 1e-7, "worker": ""})
     assert fast.size == MAX_BATCH
     narrow = Batches(None, 8, 2)
-    narrow.seen({"wall_time": 1e-7})
+    narrow.seen({"wall_time": 1e-7, "worker": ""})
     assert narrow.size == 2
     slow = Batches(None, 256, 2)
-    slow.seen({"wall_time": 10 * BATCH_SECONDS})
+    slow.seen({"wall_time": 10 * BATCH_SECONDS, "worker": ""})
     assert slow.size == 1
-    fixed = Batches(5, 8, 2)
-    fixed.seen({"wall_time": 1e-7})
-    assert fixed.size == 5
+    ending = Batches(None, 256, 2, total=100)                 # the last batches short
+    ending.seen({"wall_time": 1e-7, "worker": ""})
+    assert ending.size == 25                                  # 100 left / (2 threads x 2)
+    ending.taken(87)
+    assert ending.size == 4                                   # 13 left: 4, 4, 4, 1
+    ending.taken(13)
+    assert ending.size == 1
+    fixed = Batches(5, 8, 2, total=6)
+    fixed.seen({"wall_time": 1e-7, "worker": ""})
+    fixed.taken(6)
+    assert fixed.size == 5 and fixed.known
 
 
 @pytest.mark.parametrize("batch", [0, -2, 1.5, True])

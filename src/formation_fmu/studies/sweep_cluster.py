@@ -128,6 +128,11 @@ CLUSTER_CONFIG = {
     # a worker gets its next run when its thread is free (no second run queued in it): no
     # run waits behind a long one in one worker while the other has nothing left
     "distributed.scheduler.worker-saturation": 1.0,
+    # glibc's default malloc in the workers: dask's MALLOC_TRIM_THRESHOLD_=65536 (set in the
+    # nannies' environment before the worker starts) also fixes the mmap threshold at 128 KiB,
+    # so that each of a run's arrays above it (its result, every 20,001-row column of the
+    # metrics) is mapped and unmapped anew: 1,367 page faults and 2-3 ms of CPU per paper run
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
 }
 
 

@@ -185,9 +185,10 @@ def run_batch(items, fmus, name="sweep", base=None):
                                                  else task)) for i, task in items]
 
 
-#: [s] a batch's wall time aimed at (:func:`run_tasks`): dask's cost per task, some
-#: milliseconds of every process's CPU, shared by the runs of the batch.
-BATCH_SECONDS = 0.25
+#: [s] a batch's wall time aimed at (:func:`run_tasks`): dask's cost per task, about 15 ms
+#: of CPU over the client's process and the worker (docs/performance.md, "Sweep runs at the
+#: stepping loop's cost"), shared by the runs of the batch.
+BATCH_SECONDS = 1.0
 #: Runs in one batch at most.
 MAX_BATCH = 64
 
@@ -196,25 +197,46 @@ class Batches:
     """How many runs go into one dask task (:func:`run_tasks`).
 
     *batch* given: that many (a whole number >= 1).  None: as many as take about
-    :data:`BATCH_SECONDS` by the mean wall time of the runs finished so far (one per
-    task until the first has finished), at most :data:`MAX_BATCH`, and at most
-    *window* / (2 threads), so that every worker thread has a batch running and one waiting.
+    :data:`BATCH_SECONDS` by the mean wall time of the runs finished so far, each
+    worker's first run left out (it pays the worker's imports, its FMUs written,
+    loaded and instantiated); one per task until such a run has finished (:attr:`known`);
+    at most :data:`MAX_BATCH`, at most *window* / (2 threads), so that every worker
+    thread has a batch running and one waiting, and, with *total* runs given, at most
+    1 / (2 threads) of the runs not yet submitted (:meth:`taken`): the last batches are
+    short, so that the workers finish together.
     """
 
-    def __init__(self, batch, window, threads):
+    def __init__(self, batch, window, threads, total=None):
         if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int)
                                   or batch < 1):
             raise SweepError(f"batch {batch!r}: need at least one run per task")
         self.fixed = batch
-        self.most = max(1, min(MAX_BATCH, window // (2 * max(1, threads))))
+        self.threads = max(1, threads)
+        self.most = max(1, min(MAX_BATCH, window // (2 * self.threads)))
         self.time, self.runs = 0.0, 0
+        self.left = total               # runs not yet submitted (None: not known)
+        self.workers = set()            # the workers whose first run has finished
 
     def seen(self, row):
-        """Count the wall time of a finished run."""
+        """Count the wall time of a finished run (not a worker's first)."""
+        worker = row.get("worker")
+        if worker and worker not in self.workers:
+            self.workers.add(worker)
+            return
         t = row.get("wall_time")
         if isinstance(t, float) and math.isfinite(t):
             self.time += t
             self.runs += 1
+
+    def taken(self, n):
+        """*n* more runs submitted."""
+        if self.left is not None:
+            self.left = max(0, self.left - n)
+
+    @property
+    def known(self):
+        """Whether the size comes from the runs' wall time yet (or is given)."""
+        return self.fixed is not None or self.runs > 0
 
     @property
     def size(self):
@@ -222,7 +244,10 @@ class Batches:
             return self.fixed
         if not self.runs:
             return 1
-        return max(1, min(self.most, int(BATCH_SECONDS / max(self.time / self.runs, 1e-6))))
+        size = max(1, min(self.most, int(BATCH_SECONDS / max(self.time / self.runs, 1e-6))))
+        if self.left is not None:
+            size = min(size, max(1, -(-self.left // (2 * self.threads))))
+        return size
 
 
 def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="runs", name="sweep",
@@ -291,7 +316,8 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
     if isinstance(tasks, list):
         costs = [expected_cost(t, base) for t in tasks]
         total = len(tasks)
-        pending = iter([(i, tasks[i]) for i in sorted(range(len(tasks)), key=lambda i: -costs[i])])
+        order = sorted(range(len(tasks)), key=lambda i: -costs[i])
+        pending = ((i, {**tasks[i], "cost": costs[i]}) for i in order)   # not parsed again
     else:
         pending = iter(tasks)
     rows = {}
@@ -304,7 +330,7 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
         threads = sum(client.nthreads().values())
         if window is None:
             window = max(16, 2 * threads * MAX_BATCH if batch is None else 4 * threads * batch)
-        sizes = Batches(batch, window, threads)
+        sizes = Batches(batch, window, threads, total)
         futures = {}                    # future -> the indices of its runs
         flying = [0]                    # runs in flight
 
@@ -312,6 +338,7 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
             taken = [t for _, t in zip(range(n), pending)]
             taken.sort(key=lambda it: -expected_cost(it[1], base))
             size = sizes.size
+            sizes.taken(len(taken))
             for k in range(0, len(taken), size):
                 part = [(i, {n: v for n, v in t.items() if n != "cost"})
                         for i, t in taken[k:k + size]]
@@ -322,8 +349,9 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
                 done.add(fut)
 
         done = as_completed()
-        # until a run has finished, one run per task and no more than the threads' share
-        submit(window if sizes.fixed is not None else min(window, 2 * max(1, threads)))
+        def limit():    # until the runs' time is known, one run per task, the threads' share
+            return window if sizes.known else min(window, 2 * max(1, threads))
+        submit(limit())
         bar = tqdm(total=total, desc=desc, unit="run", disable=(progress is False), leave=False)
         failed = 0
         try:
@@ -346,7 +374,7 @@ def run_tasks(tasks, fmus, scheduler=None, workers=None, progress=None, desc="ru
                     bar.set_postfix(failed=failed)
                     if on_result is not None:
                         on_result(row)
-                room = window - flying[0]
+                room = limit() - flying[0]
                 if room >= sizes.size or (room > 0 and not futures):
                     submit(room)
         except KeyboardInterrupt as exc:       # Ctrl-C, or SIGTERM (signals.Stop)
