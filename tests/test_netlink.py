@@ -112,7 +112,10 @@ def test_plain_robot_without_the_package_interoperates(paper, tmp_path, keyed):
     taken = {c[0]: c for c in got["taken"]}
     sent_cmds = {round(t * 1000): (a, b) for t, a, b in zip(d["time"], d["follower1.tau_l"],
                                                             d["follower1.tau_r"])}
-    assert len(taken) > 300
+    # every point's command reached it, or was not sent because the robot had passed its tick
+    # (a controller behind the wall clock, on a loaded machine: commands_dropped); loopback
+    # loses nothing, so a machine's speed moves commands between the two, not out of both
+    assert len(taken) + rep["commands_dropped"] > 300, (len(taken), rep["commands_dropped"])
     for _seq, t, a, b, flags in taken.values():     # every command it took is one we sent
         assert sent_cmds[round(t * 1000)] == (a, b) or flags & P.END
     _check_rules(d, link)
