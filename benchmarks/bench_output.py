@@ -2,6 +2,7 @@
 """The runner's output (issue 12, issue 9 item 4): no file, CSV, .npy; and peak memory of long runs.
 
 Usage: python benchmarks/bench_output.py [--rounds 5] [--stop 20] [--soak 40 400 1200]
+                                         [--formatter [REV]]
 
 Speed: the paper's system (5 FMUs, 0 to ``--stop`` s at 1 ms, Jacobi, every output at
 every step) on build/ssp/paper.ssp (pythonfmu FMUs) and build/ssp/paper-native.ssp (native
@@ -22,6 +23,15 @@ time from reading the .ssp to the returned result (files closed), medians and sp
 (min-max) over the rounds, and the ratio of the medians to ``none``.  Each round checks that
 the CSV of both formatters and the .npy file hold the same rows (SHA-256 of the rows).
 
+Formatter (``--formatter [REV]``, issue 21): ``_steploop.format_csv`` alone, in this process,
+on the values of one paper-native.ssp run (20,001 rows of 50 doubles, in chunks of
+``output.CHUNK_ROWS`` rows as ``formation run``'s CSV sink formats them): this tree's
+``_steploop.c`` and ``shortest_repr.h`` against REV's (default ``PREVIOUS_FORMATTER``, the
+exact 128-bit formatter before Schubfach's interval), both built into a temporary folder with
+setup.py's flags and called in alternation, ``--rounds`` times; ns per value, median and
+spread (min-max), CPU time of the thread.  Both outputs must be the same bytes, and those of
+``format_rows`` (``repr``).
+
 Soak (``--soak``): ``formation run paper-native.ssp --format npy --stop-time T`` for each T
 in a fresh process; its peak resident memory (VmHWM of /proc/self/status) after the report.
 """
@@ -35,10 +45,15 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_native import alternating_rounds, ensure_built  # noqa: E402
 
 MODES = ("none", "csv", "csv-repr", "npy")
+ROOT = Path(__file__).resolve().parents[1]
+PREVIOUS_FORMATTER = "3c07d56"
+FORMATTER_FILES = ("src/formation_fmu/cosim/_steploop.c", "fmu_sources/native_fmi/shortest_repr.h")
 
 
 def _child(ssp, mode, stop, folder):
@@ -99,6 +114,65 @@ def soak(ssp, stops):
         print(f"| {stop:g} | {round(stop * 1000) + 1} | {kib / 1024:.1f} | {wall:.1f} |")
 
 
+def _build_formatter(rev, folder):
+    """format_csv of _steploop.c and shortest_repr.h as of git revision *rev* (None: this
+    tree), built as a module of its own in *folder* with setup.py's flags."""
+    import importlib.machinery
+    import importlib.util
+
+    from setuptools import Distribution, Extension
+    folder.mkdir()
+    for name in FORMATTER_FILES:
+        text = ((ROOT / name).read_text() if rev is None else subprocess.run(
+            ["git", "-C", str(ROOT), "show", f"{rev}:{name}"], capture_output=True, text=True,
+            check=True).stdout)
+        (folder / Path(name).name).write_text(text)
+    ext = Extension("_steploop", [str(folder / "_steploop.c")], include_dirs=[str(folder)],
+                    extra_compile_args=["-O2", "-ffp-contract=off"])
+    cmd = Distribution({"ext_modules": [ext]}).get_command_obj("build_ext")
+    cmd.build_lib, cmd.build_temp = str(folder / "lib"), str(folder / "tmp")
+    cmd.ensure_finalized()
+    cmd.run()
+    path = cmd.get_ext_fullpath("_steploop")
+    loader = importlib.machinery.ExtensionFileLoader("_steploop", path)
+    module = importlib.util.module_from_spec(importlib.util.spec_from_loader("_steploop", loader))
+    loader.exec_module(module)
+    return module.format_csv
+
+
+def formatter(ssp, rev, rounds):
+    """ns per value of format_csv, this tree's against *rev*'s, on a run's values."""
+    import formation_fmu
+    from formation_fmu.cosim.output import CHUNK_ROWS
+    from formation_fmu.cosim.sinks import format_rows
+    rows = formation_fmu.simulate(ssp)
+    block = np.ascontiguousarray(np.column_stack([rows[n] for n in rows.dtype.names]),
+                                 dtype=np.float64)
+    with tempfile.TemporaryDirectory() as folder:
+        fns = {"this tree": _build_formatter(None, Path(folder) / "new"),
+               f"{rev}": _build_formatter(rev, Path(folder) / "old")}
+    chunks = [block[i:i + CHUNK_ROWS] for i in range(0, len(block), CHUNK_ROWS)]
+    want = format_rows(block)
+    got = {name: [] for name in fns}
+    for r in range(rounds):
+        for name in list(fns)[r % 2:] + list(fns)[:r % 2]:
+            fn = fns[name]
+            t0 = time.thread_time_ns()
+            out = [fn(c, c.shape[1]) for c in chunks]
+            got[name].append((time.thread_time_ns() - t0) / block.size)
+            if b"".join(out) != want:
+                raise SystemExit(f"format_csv of {name} differs from repr")
+    print(f"format_csv on {block.shape[0]} rows x {block.shape[1]} doubles ({len(want)} bytes) "
+          f"in chunks of {CHUNK_ROWS} rows as the CSV sink gets them, {rounds} rounds "
+          "alternating, thread CPU time\n")
+    print("| formatter | ns per value | ratio of medians |")
+    print("|---|---|---|")
+    base = statistics.median(got[rev])
+    for name, ns in got.items():
+        print(f"| {name} | {statistics.median(ns):.1f} ({min(ns):.1f}-{max(ns):.1f}) "
+              f"| {statistics.median(ns) / base:.2f} |")
+
+
 def main():
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
         return _child(sys.argv[2], sys.argv[3], float(sys.argv[4]), sys.argv[5])
@@ -109,8 +183,13 @@ def main():
                     help="only the soak: peak memory of formation run for these stop times")
     ap.add_argument("--fmus", choices=("python", "native"), nargs="+",
                     default=["python", "native"])
+    ap.add_argument("--formatter", nargs="?", const=PREVIOUS_FORMATTER, metavar="REV",
+                    help="only format_csv: ns per value against REV's formatter "
+                         f"(default {PREVIOUS_FORMATTER})")
     args = ap.parse_args()
     ssps = ensure_built()
+    if args.formatter is not None:
+        return formatter(ssps["native"], args.formatter, args.rounds)
     if args.soak is not None:
         return soak(ssps["native"], args.soak or [40.0, 400.0, 1200.0])
     print(f"{args.rounds} rounds, 0-{args.stop:g} s at 1 ms, fresh process per run\n")

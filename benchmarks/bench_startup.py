@@ -24,8 +24,9 @@ from ``os.wait4``: the child and whatever it waited for) and its peak RSS:
   ``init(parameter_set=NAME)``, ``step_until(20)``, ``terminate``, ``free`` (ecos's
   whole process, nothing recorded, as docs/performance.md measures ecos elsewhere).
 
-``--against SRC`` adds ``simulate@base`` and ``run@base`` (not ``run-nofig``: a version
-before the flag has none): the same with ``PYTHONPATH=SRC``
+``--against SRC`` adds ``simulate@base``, ``run@base`` and ``run-nofig@base`` (for each of
+them in ``--cases``; a version before ``--no-figures`` has no ``run-nofig``: leave it out
+of ``--cases``): the same with ``PYTHONPATH=SRC``
 (another version of the package, e.g. main before a change: ``git worktree add --detach
 /tmp/base COMMIT`` with its ``cosim/_steploop`` built or copied, then ``--against
 /tmp/base/src``).
@@ -332,7 +333,8 @@ def main():
                     help="only the CPU time of each stage of formation run --no-figures, "
                     "N fresh processes")
     ap.add_argument("--against", metavar="SRC",
-                    help="also the cases simulate@base and run@base: the package in SRC")
+                    help="also the cases simulate@base, run@base, run-nofig@base: the package "
+                         "in SRC")
     args = ap.parse_args()
     ssp = Path(args.ssp).resolve()
     if not ssp.is_file():
@@ -348,7 +350,7 @@ def main():
     cases = [c for c in args.cases.split(",") if c]
     if args.against:
         cases = [c for c in cases if c != "ecos"] + [
-            f"{c}@base" for c in cases if c in ("simulate", "run")] + (
+            f"{c}@base" for c in cases if c in ("simulate", "run", "run-nofig")] + (
             ["ecos"] if "ecos" in cases else [])
     modes = [m for m in args.modes.split(",") if m]
     pairs = [(m, c) for m in modes for c in cases]

@@ -3,6 +3,7 @@
 The session ends normally: the FMUs' wrapper library exits cleanly
 (native/pythonfmu-export/README.md, tests/test_clean_exit.py).
 """
+import math
 import os
 import shutil
 import signal
@@ -258,3 +259,59 @@ def linkage():
     (folder: its FMI 2.0 platform name), read with binutils; ``linkage.RUNTIME[folder]``: the
     C runtime it may import."""
     return _exports_and_imports
+
+
+def _repr_edges():
+    """Doubles where a shortest-repr formatter goes wrong if it can (shortest_repr.h's exact path,
+    after Schubfach, and its fallbacks), each with its two neighbours, and the negatives.
+
+    Every power of two (a quarter of an ulp below it, the other scale K) and the ends of the
+    exact path (2**-33 and 2**51); subnormals, 5e-324 and the largest double; the values around
+    every power of ten from 1e-12 to 1e18 (3 ulps each side), where the digits' count changes and
+    repr's layout switches (1e16, 1e-4); 17 digits with the point at 15, 16 and 17; and exact
+    ties: mantissas 2**52 + (2j + 1) 2**t in every binade of the exact path, among them the
+    doubles whose exact decimal ends in a 5 one digit past repr's (``ties``, counted with
+    Decimal), where the nearer of two shortest candidates is the even one.
+    """
+    from decimal import Decimal
+    rng = np.random.default_rng(2026_12_25)
+    parts = [2.0 ** np.arange(-1074, 1024), [2.0 ** -33, 2.0 ** 51],
+             np.arange(1, 200) * 5e-324, 2.2250738585072014e-308 - np.arange(1, 50) * 5e-324,
+             (rng.integers(1, 2 ** 52, 2000, dtype=np.uint64)).view(np.float64),
+             [1.7976931348623157e308, 1e16 - 2, 9999999999999998.0, 1e-4, 1e-5, 9.9999e-5],
+             rng.integers(10 ** 16, 10 ** 17, 3000) * 10.0 ** rng.integers(-18, 1, 3000)]
+    for k in range(-12, 19):
+        up, down = [10.0 ** k], [10.0 ** k]
+        for _ in range(3):
+            up.append(np.nextafter(up[-1], np.inf))
+            down.append(np.nextafter(down[-1], 0))
+        parts.append(up + down)
+    ties = []
+    for b in range(-33, 51):
+        for t in range(53):
+            for j in (0, 1, 3, 77):
+                m = 2 ** 52 + (2 * j + 1) * 2 ** t
+                if m < 2 ** 53:
+                    x = math.ldexp(m, b - 52)
+                    ties.append(x)
+    parts.append(ties)
+    x = np.concatenate([np.asarray(p, dtype=np.float64) for p in parts])
+    with np.errstate(over="ignore"):
+        x = np.concatenate([x, np.nextafter(x, np.inf), np.nextafter(x, -np.inf)])
+    x = np.concatenate([x, -x])
+
+    def shown(v):       # repr's significant digits
+        return repr(v).split("e")[0].lstrip("-").replace(".", "").strip("0")
+
+    exact_ties = 0
+    for v in ties:
+        digits = Decimal(v).normalize().as_tuple().digits
+        exact_ties += len(digits) == len(shown(v)) + 1 and digits[-1] == 5
+    return x, exact_ties
+
+
+@pytest.fixture(scope="session")
+def repr_edges():
+    """``(doubles, ties)``: the edge cases of :func:`_repr_edges` (numpy array) and the count of
+    exact ties among them."""
+    return _repr_edges()

@@ -51,24 +51,33 @@ def doubles(n, seed=19):
         return np.concatenate([x, np.nextafter(x, np.inf), np.nextafter(x, -np.inf)])
 
 
-@pytest.fixture(scope="module")
-def program(tmp_path_factory):
+#: The program once more with AddressSanitizer and UBSan: the text's copies in blocks of fixed
+#: size stay within the REPR_SIZE chars of each buffer (a[] and b[] are exactly that).
+SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1")
+
+
+@pytest.fixture(scope="module", params=["plain", "sanitized"])
+def program(request, tmp_path_factory):
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         pytest.skip("no C compiler (gcc) on PATH")
     d = tmp_path_factory.mktemp("repr")
     (d / "repr.c").write_text(PROGRAM)
-    subprocess.run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic",
+    flags = SANITIZE if request.param == "sanitized" else ("-O2",)
+    subprocess.run([cc, "-std=c99", *flags, "-Wall", "-Wextra", "-Werror", "-pedantic",
                     "-I", str(HEADER_DIR), str(d / "repr.c"), "-o", str(d / "repr"), "-lm"],
                    check=True, capture_output=True, text=True)
     return d / "repr"
 
 
 @pytest.mark.slow
-def test_repr_real_and_its_fallback_write_what_python_repr_writes(program):
-    x = doubles(6_000)
-    out = subprocess.run([str(program)], input=x.tobytes(), capture_output=True, check=True,
-                         timeout=120).stdout.decode().splitlines()
+def test_repr_real_and_its_fallback_write_what_python_repr_writes(program, repr_edges):
+    """Random doubles and the algorithm's edge cases (tests/conftest.py: exact ties, powers of
+    two, the layout's switches, subnormals)."""
+    x = np.concatenate([doubles(6_000), repr_edges[0]])
+    proc = subprocess.run([str(program)], input=x.tobytes(), capture_output=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr.decode()[-3000:]
+    out = proc.stdout.decode().splitlines()
     assert len(out) == len(x)
     wrong = [(v, line) for v, line in zip(x.tolist(), out) if line != f"{v!r} {v!r}"]
     assert not wrong, f"{len(wrong)} of {len(x)} differ from repr, e.g. {wrong[:3]}"

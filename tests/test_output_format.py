@@ -1,11 +1,12 @@
 """The CSV's numbers: the compiled formatter (``_steploop.format_csv``) writes what ``repr`` writes.
 
-The exact 128-bit path (2**-33 <= |x| < 2**51) and its fallback to CPython's own
-``PyOS_double_to_string`` against ``repr``, on random bit patterns (every
-magnitude), random values in the CSV's range, values with few digits, and the
-edges: powers of two and ten and their neighbours, the ends of the exact path,
-zeros, infinities, NaN, subnormals.  Then whole chunks, and the CSV written by
-the sink's thread against the CSV written without it.
+The exact path (2**-33 <= |x| < 2**51, after Schubfach) and its fallback to
+CPython's own ``PyOS_double_to_string`` against ``repr``, on random bit patterns
+(every magnitude), random values in the CSV's range, values with few digits, and
+the edges: powers of two and ten and their neighbours, the ends of the exact
+path, zeros, infinities, NaN, subnormals, and the algorithm's (tests/conftest.py's
+``repr_edges``: exact ties, the layout's switches).  Then whole chunks, and the
+CSV written by the sink's thread against the CSV written without it.
 """
 import math
 
@@ -57,12 +58,25 @@ def test_every_double_as_repr_writes_it(steploop, name, values):
     assert not bad, bad[:5]
 
 
-def test_the_exact_path_takes_the_csv_range(steploop):
-    """Every number in 2**-33 <= |x| < 2**51 goes the exact way (ties aside), not the fallback."""
-    values = _cases()["csv range"]
-    inside = values[(np.abs(values) >= 2.0 ** -33) & (np.abs(values) < 2.0 ** 51)][:20000]
+def test_the_edges_of_the_algorithm_as_repr_writes_them(steploop, repr_edges):
+    """Powers of two, the ends of the exact path, subnormals, the extremes, the neighbours of the
+    powers of ten where repr's layout switches, exact ties (tests/conftest.py): one by one and
+    as CSV rows."""
+    values, ties = repr_edges
+    assert ties >= 100 and len(values) > 100_000
+    bad = [(v, steploop.repr_double(v)) for v in values.tolist()
+           if steploop.repr_double(v) != repr(v)]
+    assert not bad, bad[:5]
+    block = values[:len(values) // 6 * 6].reshape(-1, 6)
+    assert compiled_format()(block) == format_rows(block)
+
+
+def test_the_exact_path_takes_the_csv_range(steploop, repr_edges):
+    """Every number in 2**-33 <= |x| < 2**51 goes the exact way, ties too, not the fallback."""
+    values = np.concatenate([_cases()["csv range"], repr_edges[0]])
+    inside = values[(np.abs(values) >= 2.0 ** -33) & (np.abs(values) < 2.0 ** 51)]
     fast = sum(steploop.shortest(v) is not None for v in inside.tolist())
-    assert fast >= 0.999 * len(inside) and len(inside) > 10000
+    assert fast == len(inside) and len(inside) > 100_000
     for outside in (0.0, 1e-300, math.nextafter(2.0 ** -33, 0), 2.0 ** 51, math.inf):
         assert steploop.shortest(outside) is None
 

@@ -7,13 +7,23 @@
  * shortest digits that read back to the same double, the nearest to it among those, laid out
  * as "1.0", "0.0001", "1e-05", "1e+16", "-2.5", "nan", "-inf", "-0.0".
  *
- * repr_shortest finds those digits exactly with 128-bit integers for 2^-33 <= |x| < 2^51
- * (about 1.2e-10 to 2.3e15: nearly every number the models and the runner print): x = m 2^e
- * scaled by 10^k to X = x 10^k in [1e17, 1e19) is m 5^k / 2^s exactly, and so are the bounds of
- * the interval of reals that round to x (half an ulp each side, a quarter below a power of
- * two; included when m is even, as round-half-even reads them).  The integers in that interval
- * are [lo, hi]; the shortest digits are c 10^j in it with j largest, c the nearest to X (of two
- * equally near, the even one, as dtoa rounds its last digit).
+ * repr_shortest finds those digits exactly with 64- and 128-bit integers for 2^-33 <= |x| <
+ * 2^51 (about 1.2e-10 to 2.3e15: nearly every number the models and the runner print), after
+ * Schubfach (R. Giulietti, "The Schubfach way to render doubles", 2020; written here from the
+ * paper, no code taken): x = m 2^e scaled by 10^K, K = -floor(log10 2^e) (of 3/4 2^e below a
+ * power of two), is X = m 5^K / 2^s exactly (5^K < 2^64), and the interval of reals that round
+ * to x (half an ulp each side, a quarter below a power of two) has a width in [1, 10) at that
+ * scale.  So it holds at most one multiple of ten, the shortest digits if there is one (X's
+ * floor rounded down or up to ten); else the shortest are the nearer of floor(X) and
+ * floor(X) + 1 that is in it (of two equally near, the even one, as dtoa rounds its last
+ * digit).  Both are found without a jump.
+ * repr_layout writes the digits (two 8-digit halves, two pairs at a time, no chain of
+ * divisions) and copies them into repr's layout in blocks of fixed size.
+ *
+ * On the values of a paper-native.ssp run (20,001 rows of 50, 80 % with 16-17 digits) the CSV
+ * formatter takes 23-29 ns a value where the exact 128-bit search for the largest 10^j with a
+ * multiple in the interval, which this replaced, took 56-62 (benchmarks/bench_output.py
+ * --formatter, docs/performance.md).
  *
  * repr_fast writes zero, inf, nan and that range; for any other double it returns NULL and the
  * includer falls back: _steploop.c to PyOS_double_to_string (the reference), repr_real to the
@@ -54,15 +64,6 @@ static inline int repr_ndigits(uint64_t x)
 #endif
 }
 
-/* x / 10^j, j small: divisions by the constant 10 (a multiplication each; a switch over the
- * divisors costs more in mispredicted jumps). */
-static inline uint64_t repr_div_p10(uint64_t x, int j)
-{
-    while (j-- > 0)
-        x /= 10;
-    return x;
-}
-
 #if defined(__SIZEOF_INT128__)
 #define REPR_EXACT 1
 __extension__ typedef unsigned __int128 repr_u128;
@@ -74,175 +75,170 @@ static const uint64_t REPR_P5[28] = {
     476837158203125ULL, 2384185791015625ULL, 11920928955078125ULL, 59604644775390625ULL,
     298023223876953125ULL, 1490116119384765625ULL, 7450580596923828125ULL};
 
-/* The shortest digits of |x| (2^-33 <= |x| < 2^51): *c_out (no trailing zero needed) and the
- * power of ten *p_out of its last digit (|x| ~ c 10^p).  Returns 0 when the exact path does
+/* The shortest digits of |x| (2^-33 <= |x| < 2^51): *c_out and the power of ten *p_out of its
+ * last digit (|x| = c 10^p as repr writes it, c < 10^17).  Returns 0 when the exact path does
  * not apply (the caller falls back). */
 static inline int repr_shortest(double x, uint64_t *c_out, int *p_out)
 {
-    uint64_t bits, m, lo, hi, c, step;
-    int be, e, b, f, k, s, sh, j, even;
-    repr_u128 M, Xi, Hu, Hl, L, U, unit;
+    uint64_t bits, m, p5, si, q, r, f, one, hl, hu, tens;
+    int be, e, K, s, g, irregular, ten_low, ten_high, low_in, high_in, low_nearer, pick, ten;
+    repr_u128 A;
     memcpy(&bits, &x, sizeof bits);
     be = (int)((bits >> 52) & 0x7FF);
-    if (be == 0 || be == 0x7FF)
-        return 0;                   /* zero, subnormal, inf, nan */
+    if (be < 1023 - 33 || be > 1023 + 50)
+        return 0;                   /* zero, subnormal, inf, nan, and the rest of the range */
     m = (bits & ((1ULL << 52) - 1)) | (1ULL << 52);
-    e = be - 1075;                  /* x = m 2^e */
-    b = e + 52;                     /* 2^b <= x < 2^(b+1) */
-    /* f = floor(b log10 2) (b in [-34, 57]); floor(log10 x) is f or f + 1 */
-    f = (int)((b * 78913L) >> 18);
-    k = 17 - f;
-    if (k < 0 || k > 27)
-        return 0;
-    s = -(e + k);
-    if (s < 0)
-        return 0;
-    even = (m & 1) == 0;
-    {
-        uint64_t p5 = REPR_P5[k];
-        M = (repr_u128)m * p5;      /* X = M / 2^s exactly */
-        Xi = M << 2;                /* units of 2^-(s+2) */
-        Hu = (repr_u128)p5 << 1;    /* half an ulp */
-        Hl = (m == (1ULL << 52) && be > 1) ? (repr_u128)p5 : Hu;
-    }
-    sh = s + 2;
-    if (sh >= 127 - 64)
-        return 0;
-    L = Xi - Hl;
-    U = Xi + Hu;
-    unit = (repr_u128)1 << sh;
-    if (even) {
-        lo = (uint64_t)((L + unit - 1) >> sh);
-        hi = (uint64_t)(U >> sh);
-    } else {
-        lo = (uint64_t)((L >> sh) + 1);
-        hi = (uint64_t)(((U + unit - 1) >> sh) - 1);
-    }
-    if (lo > hi || hi >= REPR_P10[19])
-        return 0;
-    /* j largest with a multiple of 10^j in [lo, hi]: 10^j <= hi - lo + 1 always has one */
-    j = repr_ndigits(hi - lo + 1) - 1;
-    {
-        uint64_t q = repr_div_p10(hi, j);
-        while (j < 18 && q / 10 * REPR_P10[j + 1] >= lo && q >= 10) {
-            q /= 10;
-            j++;
-        }
-    }
-    /* the multiples of 10^j in [lo, hi] are contiguous and X is in the interval: the nearest
-     * of them is floor(X / 10^j) or the next one */
-    step = REPR_P10[j];
-    {
-        uint64_t xq = (uint64_t)(M >> s), r, c0, near, other;
-        repr_u128 fr = M & (((repr_u128)1 << s) - 1), twice, half;
-        int near_ok, other_ok;
-        c0 = repr_div_p10(xq, j);
-        r = xq - c0 * step;             /* X / 10^j = c0 + (r + fr / 2^s) / 10^j */
-        twice = ((repr_u128)r << (s + 1)) + (fr << 1);
-        half = (repr_u128)step << s;
-        if (twice < half)
-            near = c0, other = c0 + 1;
-        else if (twice > half)
-            near = c0 + 1, other = c0;
-        else                            /* halfway: the even one, as dtoa rounds its last digit */
-            near = (c0 & 1) ? c0 + 1 : c0, other = (c0 & 1) ? c0 : c0 + 1;
-        near_ok = near * step >= lo && near * step <= hi;
-        other_ok = other * step >= lo && other * step <= hi;
-        if (!near_ok && !other_ok)
-            return 0;
-        c = near_ok ? near : other;
-    }
-    *c_out = c;
-    *p_out = j - k;
-    return 1;
+    e = be - 1075;                  /* x = m 2^e, e in [-85, -2] */
+    irregular = m == (1ULL << 52);  /* a power of two: a quarter of an ulp below */
+    /* K = -floor(log10(ulp)), of 3/4 ulp for a power of two (Schubfach's flog10pow2 and
+     * flog10threeQuartersPow2): the interval's width scaled by 10^K is in [1, 10) */
+    K = -(int)(((int64_t)e * 1262611 - (irregular ? 524031 : 0)) >> 22);
+    s = -(e + K);                   /* X = x 10^K = m 5^K / 2^s, K in [1, 26], s in [1, 59] */
+    p5 = REPR_P5[K];
+    A = (repr_u128)m * p5;
+    si = ((uint64_t)(A >> 64) << (64 - s)) | ((uint64_t)A >> s);    /* floor(X): 16-17 digits */
+    /* In units of 2^-(s+g) (g = 2 for a power of two, else 1) the ulp scaled is 2^g p5 and
+     * the interval is X - hl to X + hu, hl = p5 (half an ulp, a quarter for a power of two),
+     * hu = half an ulp; X = si + f / one.  All below 2^64: one <= 2^61, hu < 13.4 2^59. */
+    g = 1 + irregular;
+    one = 1ULL << (s + g);
+    f = ((uint64_t)A & ((1ULL << s) - 1)) << g;
+    hl = p5;
+    hu = p5 << irregular;
+    /* The ends are never integers ((2m +- 1) 5^K / 2^(s+1), (4m - 1) 5^K / 2^(s+2), s >= 1), so
+     * that they are in when m is even (round-half-even) changes nothing here. */
+    /* At most one multiple of ten is in the interval (width < 10): si - r or si - r + 10.
+     * If one is, it is the shortest (its trailing zeros go in repr_layout).  Otherwise the
+     * shortest is the integer nearest X of si and si + 1 in the interval (of two equally
+     * near, the even one, as dtoa rounds its last digit).  Both are worked out and one
+     * chosen without a jump (which one is as good as random).  hl < 5 one and
+     * hu + f < 8 one, so r <= 4 and r >= 3 are necessary and keep the products in range. */
+    q = si / 10;
+    r = si - q * 10;
+    ten_low = (r <= 4) & (r * one + f < hl);
+    ten_high = (r >= 3) & ((10 - r) * one < hu + f);
+    low_in = f < hl;
+    high_in = one < hu + f;
+    low_nearer = ((f << 1) < one) | (((f << 1) == one) & ((si & 1) == 0));
+    pick = low_in & (low_nearer | !high_in);
+    ten = ten_low | ten_high;
+    tens = 0 - (uint64_t)ten;       /* all ones when a multiple of ten is in */
+    *c_out = ((q + (uint64_t)ten_high) & tens) | ((si + (uint64_t)!pick) & ~tens);
+    *p_out = ten - K;
+    return ten_low | ten_high | low_in | high_in;     /* (neither in: cannot happen) */
 }
 #else
 #define REPR_EXACT 0
 #endif
 
-/* Exactly k decimal digits of x (leading zeros too), written backwards to end at `end`. */
-static inline void repr_digits(char *end, uint64_t x, int k)
+static const char REPR_PAIRS[201] = "00010203040506070809101112131415161718192021222324"
+                                    "25262728293031323334353637383940414243444546474849"
+                                    "50515253545556575859606162636465666768697071727374"
+                                    "75767778798081828384858687888990919293949596979899";
+
+/* The 8 decimal digits of x < 10^8 (leading zeros too) at d: four pairs, each found from x
+ * in two divisions by constants (multiplications), not a chain of eight. */
+static inline void repr_8digits(char *d, uint32_t x)
 {
-    static const char pairs[] = "00010203040506070809101112131415161718192021222324"
-                                "25262728293031323334353637383940414243444546474849"
-                                "50515253545556575859606162636465666768697071727374"
-                                "75767778798081828384858687888990919293949596979899";
-    while (k >= 2) {
-        uint64_t d = x % 100;
-        x /= 100;
-        end -= 2;
-        memcpy(end, pairs + 2 * d, 2);
-        k -= 2;
-    }
-    if (k)
-        *--end = (char)('0' + x % 10);
+    uint32_t hi = x / 10000, lo = x % 10000;
+    memcpy(d, REPR_PAIRS + 2 * (hi / 100), 2);
+    memcpy(d + 2, REPR_PAIRS + 2 * (hi % 100), 2);
+    memcpy(d + 4, REPR_PAIRS + 2 * (lo / 100), 2);
+    memcpy(d + 6, REPR_PAIRS + 2 * (lo % 100), 2);
 }
 
-/* The text of (-1)^negative c 10^p (c > 0) as repr lays it out, at o; returns its end (no
- * NUL written). */
+/* The text of (-1)^negative c 10^p (c > 0, c < 10^17 once its trailing zeros are gone) as
+ * repr lays it out, at o (REPR_SIZE chars of room); returns its end (no NUL written).  The 17
+ * digits of c (leading zeros too) and zeros after them go to a buffer; the text is copied out
+ * of it in blocks of fixed size, some reaching beyond the text's end (within REPR_SIZE). */
 static inline char *repr_layout(char *o, int negative, uint64_t c, int p)
 {
-    int n, decpt, i;
-    while (c % 10 == 0) {           /* c 10^p with no trailing zero */
-        c /= 10;
-        p++;
+    char d[48];
+    const char *s;
+    int n, decpt;
+    if (c % 10 == 0) {              /* c 10^p with no trailing zero: at most 19 of them */
+        if (c % 10000000000000000ULL == 0)
+            c /= 10000000000000000ULL, p += 16;
+        if (c % 100000000 == 0)
+            c /= 100000000, p += 8;
+        if (c % 10000 == 0)
+            c /= 10000, p += 4;
+        if (c % 100 == 0)
+            c /= 100, p += 2;
+        if (c % 10 == 0)
+            c /= 10, p += 1;
     }
     n = repr_ndigits(c);
+    {
+        uint64_t top = c / 100000000;
+        uint32_t d0 = (uint32_t)top / 100000000;
+        d[0] = (char)('0' + d0);
+        repr_8digits(d + 1, (uint32_t)top - d0 * 100000000);
+        repr_8digits(d + 9, (uint32_t)(c - top * 100000000));
+        memcpy(d + 17, "0000000000000000000000000000000", 31);
+    }
+    s = d + 17 - n;                 /* the n digits, then zeros */
     decpt = n + p;                  /* x = 0.d1 d2 ... x 10^decpt */
-    if (negative)
-        *o++ = '-';
+    *o = '-';                       /* kept when negative (no jump on the sign) */
+    o += negative;
     if (decpt <= -4 || decpt > 16) {        /* 1e-05, 1.5e+16 */
         int ex = decpt - 1, ax = ex < 0 ? -ex : ex;
-        repr_digits(o + 1 + n, c, n);       /* then the first digit moves before the point */
-        o[0] = o[1];
+        o[0] = s[0];
         if (n > 1) {
             o[1] = '.';
+            memcpy(o + 2, s + 1, 16);
             o += n + 1;
         } else {
             o += 1;
         }
-        *o++ = 'e';
-        *o++ = ex < 0 ? '-' : '+';
-        if (ax >= 100)
-            *o++ = (char)('0' + ax / 100);
-        *o++ = (char)('0' + ax / 10 % 10);
-        *o++ = (char)('0' + ax % 10);
+        o[0] = 'e';
+        o[1] = ex < 0 ? '-' : '+';
+        if (ax >= 100) {
+            o[2] = (char)('0' + ax / 100);
+            memcpy(o + 3, REPR_PAIRS + 2 * (ax % 100), 2);
+            return o + 5;
+        }
+        memcpy(o + 2, REPR_PAIRS + 2 * ax, 2);
+        return o + 4;
     } else if (decpt <= 0) {                 /* 0.00123 */
-        *o++ = '0';
-        *o++ = '.';
-        for (i = 0; i < -decpt; i++)
-            *o++ = '0';
-        repr_digits(o + n, c, n);
-        o += n;
-    } else if (decpt >= n) {                 /* 1200.0 */
-        repr_digits(o + n, c, n);
-        o += n;
-        for (i = n; i < decpt; i++)
-            *o++ = '0';
-        *o++ = '.';
-        *o++ = '0';
-    } else {                                 /* 12.5 */
-        int k = n - decpt;
-        uint64_t high = c / REPR_P10[k];    /* one division: a loop of k would be a chain */
-        repr_digits(o + decpt, high, decpt);
+        memcpy(o, "0.000", 5);
+        memcpy(o + 2 - decpt, s, 24);
+        return o + 2 - decpt + n;
+    } else if (decpt >= n) {                 /* 1200.0: the zeros after the digits */
+        memcpy(o, s, 16);
         o[decpt] = '.';
-        repr_digits(o + n + 1, c - high * REPR_P10[k], k);
-        o += n + 1;
+        o[decpt + 1] = '0';
+        return o + decpt + 2;
+    } else {                                 /* 12.5 */
+        memcpy(o, s, 16);
+        o[decpt] = '.';
+        if (decpt <= 14)                     /* the n - decpt <= 16 digits after the point */
+            memcpy(o + decpt + 1, s + decpt, 16);
+        else                                 /* 1 or 2 (and within REPR_SIZE) */
+            memcpy(o + decpt + 1, s + decpt, 2);
+        return o + n + 1;
     }
-    return o;
 }
 
 /* The repr of x at o (REPR_SIZE chars of room) and its end (no NUL), or NULL when x needs
  * the fallback (a finite non-zero x outside the exact path). */
 static inline char *repr_fast(double x, char *o)
 {
+#if REPR_EXACT
+    {
+        uint64_t c;
+        int p;
+        if (repr_shortest(fabs(x), &c, &p))    /* first: nearly every number goes this way */
+            return repr_layout(o, x < 0, c, p);
+    }
+#endif
     if (x != x) {
         memcpy(o, "nan", 3);
         return o + 3;
     }
     if (x == 0.0) {
-        if (signbit(x))
-            *o++ = '-';
+        *o = '-';
+        o += signbit(x) != 0;
         memcpy(o, "0.0", 3);
         return o + 3;
     }
@@ -252,14 +248,6 @@ static inline char *repr_fast(double x, char *o)
         memcpy(o, "inf", 3);
         return o + 3;
     }
-#if REPR_EXACT
-    {
-        uint64_t c;
-        int p;
-        if (repr_shortest(fabs(x), &c, &p))
-            return repr_layout(o, x < 0, c, p);
-    }
-#endif
     return NULL;
 }
 

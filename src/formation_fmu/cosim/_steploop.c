@@ -257,79 +257,43 @@ int fl_gauss_seidel(fl_run *r, int64_t k0, int64_t k1)
  * writes it: repr_fast of fmu_sources/native_fmi/shortest_repr.h (the formatter the native
  * FMUs' messages use too), and PyOS_double_to_string, the reference, for the doubles outside
  * its exact path.  format_csv releases the GIL while it formats (the exact path allocates
- * nothing but its raw-malloc'd text) and takes it back for each fallback only. */
+ * nothing: it writes into the bytes object, made beforehand) and takes it back for each
+ * fallback only. */
 
-typedef struct {
-    char *p;
-    size_t n, cap;
-    int fixed;          /* p is a bytes object's buffer, large enough: never reallocated */
-} fl_text;
-
-static int fl_text_reserve(fl_text *t, size_t len)
+/* The repr of x at o (REPR_SIZE chars of room) and its end (no NUL), or NULL on failure
+ * (exception set).  *released: the GIL was released by the caller (its thread state): taken
+ * again for the fallback only. */
+static char *fl_put_double(char *o, double x, PyThreadState **released)
 {
-    if (t->n + len > t->cap) {
-        if (t->fixed)
-            return 0;
-        size_t cap = t->cap ? t->cap : 4096;
-        char *p;
-        while (cap < t->n + len)
-            cap *= 2;
-        p = (char *)PyMem_RawRealloc(t->p, cap);
-        if (p == NULL)
-            return 0;
-        t->p = p;
-        t->cap = cap;
-    }
-    return 1;
-}
-
-/* Append the repr of x to t; 0 on failure (exception set).  *released: the GIL was released
- * by the caller (its thread state): taken again for the fallback only. */
-static int fl_put_double(fl_text *t, double x, PyThreadState **released)
-{
-    char *end, *s;
+    char *end = repr_fast(x, o), *s;
     size_t len;
-    int ok;
-    if (!fl_text_reserve(t, REPR_SIZE)) {
-        if (released != NULL && *released != NULL) {
-            PyEval_RestoreThread(*released);
-            *released = NULL;
-        }
-        PyErr_NoMemory();
-        return 0;
-    }
-    end = repr_fast(x, t->p + t->n);
-    if (end != NULL) {
-        t->n = (size_t)(end - t->p);
-        return 1;
-    }
+    if (end != NULL)
+        return end;
     if (released != NULL && *released != NULL)
         PyEval_RestoreThread(*released);
     s = PyOS_double_to_string(x, 'r', 0, Py_DTSF_ADD_DOT_0, NULL);
-    ok = s != NULL;
-    if (ok) {
-        len = strlen(s);
-        ok = fl_text_reserve(t, len);
-        if (ok) {
-            memcpy(t->p + t->n, s, len);
-            t->n += len;
+    if (s != NULL) {
+        len = strlen(s);            /* at most 24 (REPR_SIZE's "-2.2250738585072014e-308") */
+        if (len < REPR_SIZE) {
+            memcpy(o, s, len);
+            end = o + len;
         } else {
-            PyErr_NoMemory();
+            PyErr_Format(PyExc_SystemError, "repr of a double in %zu characters", len);
         }
         PyMem_Free(s);
     }
     if (released != NULL && *released != NULL)
-        *released = ok ? PyEval_SaveThread() : NULL;
-    return ok;
+        *released = end != NULL ? PyEval_SaveThread() : NULL;
+    return end;
 }
 
 static PyObject *fl_format_csv(PyObject *self, PyObject *args)
 {
     Py_buffer view;
-    Py_ssize_t width, count, i;
-    fl_text text = {NULL, 0, 0, 1};
+    Py_ssize_t width, count, i, column;
     PyObject *out = NULL;
     PyThreadState *ts;
+    char *o, *start;
     (void)self;
     if (!PyArg_ParseTuple(args, "y*n", &view, &width))
         return NULL;
@@ -339,29 +303,34 @@ static PyObject *fl_format_csv(PyObject *self, PyObject *args)
         goto done;
     }
     count = view.len / (Py_ssize_t)sizeof(double);
-    /* written straight into the bytes object, cut to size at the end */
+    /* written straight into the bytes object, REPR_SIZE chars and a separator for each value
+     * (no check of room per value), cut to size at the end */
     out = PyBytes_FromStringAndSize(NULL, (count + 1) * (REPR_SIZE + 1));
     if (out == NULL)
         goto done;
-    text.p = PyBytes_AS_STRING(out);
-    text.cap = (size_t)(count + 1) * (REPR_SIZE + 1);
+    start = o = PyBytes_AS_STRING(out);
     /* without the GIL (another thread steps meanwhile); taken back for a fallback */
     ts = PyEval_SaveThread();
+    column = width;
     for (i = 0; i < count; i++) {
         double x;
         memcpy(&x, (const char *)view.buf + i * sizeof(double), sizeof(double));
-        if (!fl_put_double(&text, x, &ts) || !fl_text_reserve(&text, 1)) {
+        o = fl_put_double(o, x, &ts);
+        if (o == NULL) {
             if (ts != NULL)
                 PyEval_RestoreThread(ts);
-            if (!PyErr_Occurred())
-                PyErr_NoMemory();
             Py_CLEAR(out);
             goto done;
         }
-        text.p[text.n++] = (i + 1) % width ? ',' : '\n';
+        if (--column) {         /* a count, not (i + 1) % width: a division per value */
+            *o++ = ',';
+        } else {
+            *o++ = '\n';
+            column = width;
+        }
     }
     PyEval_RestoreThread(ts);
-    _PyBytes_Resize(&out, (Py_ssize_t)text.n);
+    _PyBytes_Resize(&out, (Py_ssize_t)(o - start));
 done:
     PyBuffer_Release(&view);
     return out;
@@ -370,16 +339,13 @@ done:
 /* repr_double(x) -> str, through format_csv's path (for the tests). */
 static PyObject *fl_repr_double(PyObject *self, PyObject *arg)
 {
-    fl_text text = {NULL, 0, 0, 0};
-    PyObject *out = NULL;
+    char buf[REPR_SIZE], *end;
     double x = PyFloat_AsDouble(arg);
     (void)self;
     if (x == -1.0 && PyErr_Occurred())
         return NULL;
-    if (fl_put_double(&text, x, NULL))
-        out = PyUnicode_FromStringAndSize(text.p, (Py_ssize_t)text.n);
-    PyMem_RawFree(text.p);
-    return out;
+    end = fl_put_double(buf, x, NULL);
+    return end != NULL ? PyUnicode_FromStringAndSize(buf, (Py_ssize_t)(end - buf)) : NULL;
 }
 
 /* shortest(x) -> (c, p) or None: the exact path's digits, None where it falls back (tests). */
