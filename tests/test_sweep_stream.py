@@ -324,6 +324,32 @@ def test_summary_and_histograms_from_row_groups_are_numpys_over_the_whole_column
         close(fig)
 
 
+def test_rows_wait_at_most_a_row_group_and_are_written_in_whole_row_groups(tmp_path):
+    """RowsFile with row groups of 10 rows converted 3 at a time: while 25 rows are written
+    (resumed from a file of 7 in row groups of 2), at most 2 wait as dicts and at most 9 as
+    Arrow columns; the file holds row groups of 10, 10 and 5 rows (the last one short), the
+    rows in the order given."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from formation_fmu.studies.windows import RowsFile, read_rows
+    columns = [("run", pa.int64()), ("status", pa.string()), ("x", pa.float64())]
+    path = tmp_path / "runs.parquet"
+    with RowsFile(path, columns, "same sweep") as table:
+        table.group = 2
+        for i in range(7):
+            table.write({"run": i, "status": "ok", "x": i / 2})
+    with RowsFile(path, columns, "same sweep", resume=True) as table:
+        table.group, table.chunk = 10, 3
+        for i in range(7, 25):
+            table.write({"run": i, "status": "ok", "x": i / 2})
+            assert len(table.pending) <= 2 and sum(t.num_rows for t in table.waiting) <= 9
+    f = pq.ParquetFile(path)
+    assert [f.metadata.row_group(i).num_rows for i in range(f.num_row_groups)] == [10, 10, 5]
+    assert [r["x"] for r in read_rows(path)] == [i / 2 for i in range(25)]
+    assert pq.read_table(path).column("run").to_pylist() == list(range(25))
+
+
 def test_a_pass_over_the_table_holds_one_row_group(tmp_path, row_group_reads):
     """The end of a sweep of 2,000 runs in row groups of 10 reads 200 row groups of at most
     10 rows each pass (one counting pass and one per metric for the summary; two for the

@@ -10,7 +10,7 @@
   front in that pass, so a value the key refuses fails the sweep before any run, as
   before.
 * :class:`RowsFile` writes the rows to ``runs.parquet`` as they come, in row groups of
-  :attr:`RowsFile.group` rows, with a schema fixed at the start (``run``, the drawn
+  :attr:`RowsFile.group` rows (16,000), with a schema fixed at the start (``run``, the drawn
   keys, the status columns, the metrics; a missing value is null) and the sweep's
   identity in its metadata (scenario, runs, seed, --vary, times: :func:`identity`); on a
   resume it first checks that identity, copies the rows of the earlier file row group by
@@ -137,9 +137,19 @@ class RowsFile:
     the file's metadata.  *resume*: copy the rows of the file already at *path* first
     (read row group by row group; a SweepError if its identity or columns are not
     these), then replace it when closed.
+
+    The rows wait as dicts until :attr:`chunk` of them are there, then as Arrow columns
+    until :attr:`group` are there, which are written as one row group: the writer keeps
+    each row group's description (24 KB for the paper's 28 columns) until the file is
+    closed, which in row groups of 1,000 rows grew the client by 24 MB per 10^6 runs; in
+    row groups of 16,000 that is 1.5 MB, and what waits is at most a row group's columns
+    (about 4 MB) and a chunk of dicts.
     """
 
-    group = 1000
+    #: rows per row group
+    group = 16_000
+    #: rows converted from dicts to Arrow columns at a time
+    chunk = 1000
 
     def __init__(self, path, columns, ident="", resume=False):
         import pyarrow as pa
@@ -147,28 +157,40 @@ class RowsFile:
         self.path = Path(path)
         self.schema = pa.schema(columns, metadata={IDENTITY: ident.encode()})
         self.names = [c[0] for c in columns]
-        self.pending = []
-        self.rows = 0
+        self.pending = []               # rows as dicts
+        self.waiting = []               # Arrow tables of rows not yet written
+        self.rows = 0                   # rows written or waiting
         old = earlier(self.path, ident, self.schema.names) if resume else None
         self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.part")
-        self.writer = pq.ParquetWriter(self.tmp, self.schema)
+        # the strings dictionary-encoded, not the numbers (mostly distinct: the writer's
+        # dictionaries of 16,000 of them in each column were 12 MB of its memory)
+        self.writer = pq.ParquetWriter(self.tmp, self.schema, use_dictionary=[
+            f.name for f in self.schema if f.type == pa.string()])
         if old is not None:
             for i in range(old.num_row_groups):
-                table = old.read_row_group(i).cast(self.schema)
-                self.writer.write_table(table)
-                self.rows += table.num_rows
+                self._wait(old.read_row_group(i).cast(self.schema))
 
     def write(self, row):
         extra = set(row) - set(self.names)
         if extra:
             raise ValueError(f"row with columns the table does not have: {sorted(extra)}")
         self.pending.append(row)
-        if len(self.pending) >= self.group:
-            self.flush()
+        if len(self.pending) >= min(self.chunk, self.group):
+            self._convert()
 
-    def flush(self):
-        """Write the pending rows as one row group.  A row whose values the column types
-        refuse is written as a failed run naming why (every finished run keeps its row)."""
+    def _wait(self, table):
+        """Add *table* to the rows waiting; write each full row group of them."""
+        import pyarrow as pa
+        self.waiting.append(table)
+        self.rows += table.num_rows
+        while sum(t.num_rows for t in self.waiting) >= self.group:
+            t = pa.concat_tables(self.waiting)
+            self.writer.write_table(t.slice(0, self.group), row_group_size=self.group)
+            self.waiting = [t.slice(self.group)] if t.num_rows > self.group else []
+
+    def _convert(self):
+        """The pending rows as Arrow columns, waiting.  A row whose values the column types
+        refuse becomes a failed run naming why (every finished run keeps its row)."""
         import pyarrow as pa
         if not self.pending:
             return
@@ -189,9 +211,17 @@ class RowsFile:
                                          "error": f"the table refused this run's values "
                                                   f"({type(exc).__name__}: {exc})"[:500]}]))
             t = pa.concat_tables(parts)
-        self.writer.write_table(t)
-        self.rows += t.num_rows
         self.pending = []
+        self._wait(t)
+
+    def flush(self):
+        """Write every row given so far (the last row group may be short)."""
+        import pyarrow as pa
+        self._convert()
+        if self.waiting:
+            t = pa.concat_tables(self.waiting)
+            self.writer.write_table(t, row_group_size=self.group)
+            self.waiting = []
 
     def close(self):
         """Write what is pending, close the file and put it in place."""
