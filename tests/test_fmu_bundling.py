@@ -150,3 +150,31 @@ def test_building_after_an_fmu_ran_fails_clearly_instead_of_making_a_broken_fmu(
     assert out.returncode == 0, out.stderr
     assert "BuildError: RobotPlant: pythonfmu copied no binaries" in out.stdout
     assert not (tmp_path / "out" / "RobotPlant.fmu").exists()
+
+
+def test_the_runner_imports_the_installed_pythonfmu_before_an_fmu_made_with_it(
+        paper_ssp, paper_native_ssp, tmp_path):
+    """Through the runner the order above cannot go wrong: before it loads an FMU made with
+    pythonfmu it imports the installed pythonfmu (cosim.loader.installed_pythonfmu_first), so a
+    build later in the same process makes an FMU with its binaries; a run of native FMUs only
+    imports no pythonfmu at all (15-40 ms of a process's start, docs/performance.md)."""
+    script = tmp_path / "run_then_build.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys, zipfile
+        import formation_fmu
+        formation_fmu.simulate({str(paper_native_ssp)!r}, stop_time=0.01)
+        print("after native:", "pythonfmu" in sys.modules)
+        formation_fmu.simulate({str(paper_ssp)!r}, stop_time=0.01)   # pythonfmu FMUs ran
+        print("pythonfmu from:", sys.modules["pythonfmu"].__file__)
+        from formation_fmu.build.python_fmus import build_fmu
+        out = build_fmu("LeaderTrajectory", {str(tmp_path / 'out')!r})
+        with zipfile.ZipFile(out) as z:
+            print("binaries:", any(n.startswith("binaries/") for n in z.namelist()))
+    """))
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    lines = dict(line.split(": ", 1) for line in out.stdout.splitlines() if ": " in line)
+    assert lines["after native"] == "False"
+    installed = __import__("pythonfmu").__file__
+    assert lines["pythonfmu from"] == installed
+    assert lines["binaries"] == "True"
