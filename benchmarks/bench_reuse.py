@@ -25,7 +25,10 @@ Each round, in this order (reversed every other round):
 
 CPU time per run: every process's (this one, the cluster's workers: psutil) from the first
 result to the last, over N - 1, beside the CPU time of one run with its metrics in this
-process: what dask and the sweep add, whatever the load.
+process: what dask and the sweep add, whatever the load; and by thread (psutil): the
+client process's event-loop thread (where a LocalCluster's scheduler, nannies and the
+client's messages run) and its others, each worker's event loop (its main thread) and
+its task thread (the runs); the workers' minor page faults per run (/proc).
 
 Runs per second: (N - 1) / the wall time from the first result to the last (the
 cluster's start, the workers' first imports and its close excluded: paid once per sweep,
@@ -76,17 +79,28 @@ def loop_time(data, fmu_dir, stop, n=10):
 
 
 def _cpu():
-    """CPU time [s] of this process (the client, the scheduler, the nannies) and of every
-    process below it (the cluster's workers): ``(this, below)``."""
+    """CPU time [s]: ``(this process (the client, the scheduler, the nannies), every process
+    below it (the cluster's workers), this process's event-loop thread (dask's "IO loop":
+    scheduler, nannies and the client's messages), the main threads below (each worker's
+    event loop; the runs are in its task thread), the minor page faults below)``."""
+    import threading
+
     import psutil
     me = psutil.Process()
-    below = 0.0
+    loops = {t.native_id for t in threading.enumerate() if t.name == "IO loop"}
+    below = below_main = faults = 0.0
     for c in me.children(recursive=True):
         try:
-            below += sum(c.cpu_times()[:2])
-        except psutil.Error:
+            with open(f"/proc/{c.pid}/stat") as f:         # minflt: field 10
+                faults += int(f.read().rsplit(")", 1)[1].split()[7])
+            for t in c.threads():
+                below += t.user_time + t.system_time
+                if t.id == c.pid:
+                    below_main += t.user_time + t.system_time
+        except (psutil.Error, OSError):
             pass
-    return sum(me.cpu_times()[:2]), below
+    io_loop = sum(t.user_time + t.system_time for t in me.threads() if t.id in loops)
+    return sum(me.cpu_times()[:2]), below, io_loop, below_main, faults
 
 
 def sweep_once(data, draws, fmus, workers, stop, reuse, batch=None):
@@ -181,10 +195,16 @@ def main():
     print(f"\nCPU time per run [ms]: in this process (kept instances: reset, parameters, "
           f"the stepping loop, the result, the metrics) {fmt([1000 * t for t in res['cpu']])}; "
           f"in the sweep (every process, first to last result) reuse "
-          f"{fmt([1000 * sum(t) for t in cpu['reuse']])}, fresh "
-          f"{fmt([1000 * sum(t) for t in cpu['fresh']])}; of it the client's process (client, "
-          f"scheduler, nannies) reuse {fmt([1000 * t[0] for t in cpu['reuse']])}, the workers "
-          f"{fmt([1000 * t[1] for t in cpu['reuse']])}")
+          f"{fmt([1000 * (t[0] + t[1]) for t in cpu['reuse']])}, fresh "
+          f"{fmt([1000 * (t[0] + t[1]) for t in cpu['fresh']])}; of it the client's process "
+          f"(client, scheduler, nannies) reuse {fmt([1000 * t[0] for t in cpu['reuse']])}, the "
+          f"workers {fmt([1000 * t[1] for t in cpu['reuse']])}")
+    print(f"of the client's process (reuse): its event-loop thread (the scheduler, the nannies, "
+          f"the client's messages) {fmt([1000 * t[2] for t in cpu['reuse']])}, its other threads "
+          f"(the sweep's loop over the results) {fmt([1000 * (t[0] - t[2]) for t in cpu['reuse']])}; "
+          f"of the workers: their event loops {fmt([1000 * t[3] for t in cpu['reuse']])}, their "
+          f"task threads (the runs) {fmt([1000 * (t[1] - t[3]) for t in cpu['reuse']])}; the "
+          f"workers' minor page faults per run {fmt([t[4] for t in cpu['reuse']], 0)}")
     print(f"the metrics of one run (in this process, after the run): "
           f"{fmt([1000 * t for t in res['metrics']])} ms; {args.workers} / (stepping loop + "
           f"metrics) = {fmt(with_metrics)} runs per second")

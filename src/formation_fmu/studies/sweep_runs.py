@@ -185,9 +185,9 @@ def run_batch(items, fmus, name="sweep", base=None):
                                                  else task)) for i, task in items]
 
 
-#: [s] a batch's wall time aimed at (:func:`run_tasks`): dask's cost per task, about 15 ms
-#: of CPU over the client's process and the worker (docs/performance.md, "Sweep runs at the
-#: stepping loop's cost"), shared by the runs of the batch.
+#: [s] a batch's wall time aimed at (:func:`run_tasks`): dask's cost per task, about 12 ms
+#: of event-loop CPU in the client's process and the worker (docs/performance.md, "Where a
+#: worker's extra CPU went"), shared by the runs of the batch.
 BATCH_SECONDS = 1.0
 #: Runs in one batch at most.
 MAX_BATCH = 64
