@@ -51,6 +51,27 @@ def test_at_most_window_runs_are_in_flight(native_fmus, window, batch):
     assert max(seen) <= window - 1 and max(seen) >= 1
 
 
+def test_dask_keeps_few_sent_messages_in_a_sweep(native_fmus):
+    """dask's batched streams (the scheduler's to each worker, which carry the tasks with their
+    runs' draws, and the client's to the scheduler) keep at most 16 of their last messages,
+    not 1,000 (with 1,000 the scheduler grew by 45 MiB from 10^4 to 10^5 runs): 60 runs in
+    tasks of one run each."""
+    from dask.distributed import default_client
+    fmus = {m: p.read_bytes() for m, p in native_fmus.items()}
+    logs = []
+
+    def on_result(row):
+        client = default_client()
+        streams = [client.scheduler_comm, *client.cluster.scheduler.stream_comms.values()]
+        logs.append([(b.recent_message_log.maxlen, len(b.recent_message_log)) for b in streams])
+    rows, _ = sweep_module.run_tasks(((i, {"data": PAPER.data, "stop_time": 0.01})
+                                      for i in range(60)), fmus, workers=2, progress=False,
+                                     on_result=on_result, total=60, keep=False, batch=1)
+    assert len(logs) == 60 and all(len(streams) == 3 for streams in logs)
+    assert all(most == 16 and n <= 16 for streams in logs for most, n in streams)
+    assert max(n for streams in logs for _, n in streams) == 16     # the log is full: bounded
+
+
 def test_batched_runs_give_the_rows_of_one_run_per_task(native_build, tmp_path, monkeypatch):
     """Several runs per dask task (batches of 7, and sized by the runs' wall time) and one run
     per task: the same table, run by run and bit for bit, a failed run (p1 = -1 refused) a row

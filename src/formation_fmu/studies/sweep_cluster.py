@@ -100,15 +100,18 @@ def check_scheduler(address):
 def connect(scheduler, workers):
     """``(client, cluster)``: a Client of the sweep's own :func:`local_cluster` of *workers*
     processes (cluster None with *scheduler*: a Client of that scheduler, checked first)."""
+    import dask
     from dask.distributed import Client
     if scheduler is None:
         from .sweep_worker import WorkerTemporaryFolder
         cluster = local_cluster(workers)
-        client = Client(cluster)
+        with dask.config.set(CLIENT_CONFIG):
+            client = Client(cluster)
         client.register_plugin(WorkerTemporaryFolder())
         return client, cluster
     check_scheduler(scheduler)
-    return Client(scheduler, timeout=30), None
+    with dask.config.set(CLIENT_CONFIG):
+        return Client(scheduler, timeout=30), None
 
 
 #: dask settings of the sweep's own LocalCluster (not of a cluster given by ``--scheduler``).
@@ -133,7 +136,16 @@ CLUSTER_CONFIG = {
     # so that each of a run's arrays above it (its result, every 20,001-row column of the
     # metrics) is mapped and unmapped anew: 1,367 page faults and 2-3 ms of CPU per paper run
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # every batched stream of dask (scheduler to each worker, client to scheduler) keeps its
+    # last messages sent, 1,000 by default, for debugging: the scheduler's compute-task
+    # messages hold their tasks, with every run's draws; with 1,000 of them the scheduler grew
+    # by 45 MiB from 10^4 to 10^5 runs (docs/performance.md, "A sweep in bounded memory")
+    "distributed.admin.low-level-log-length": 16,
 }
+
+#: Set in the client's process while it connects (its own batched stream to the scheduler).
+CLIENT_CONFIG = {"distributed.admin.low-level-log-length":
+                 CLUSTER_CONFIG["distributed.admin.low-level-log-length"]}
 
 
 #: What the worker processes import before their first run: they are forked from a
