@@ -185,7 +185,7 @@ out["the result freed"] = t() - t0
 out["total to here"] = t()
 out = {k: 1000 * v for k, v in out.items()}
 out["fmpy or attrs imported (1: yes)"] = float(any(m in sys.modules for m in ("fmpy", "attrs")))
-print(json.dumps(out))
+print(json.dumps(out), file=sys.stderr)
 """
 
 
@@ -250,65 +250,59 @@ cli.program()
 """
 
 
-def run_parts(ssp, processes, scratch):
-    """``--run-parts``: where a fresh ``formation run --no-figures`` process's CPU time goes."""
+def _children(argv, processes, scratch, exit_label, out_dir=False):
+    """Run *argv* (a child that prints its parts as JSON on its last stderr line) in
+    *processes* + 1 fresh processes, the first only to fill the caches; each one's parts [ms]
+    with its exit (*exit_label*: the whole process's CPU from ``os.wait4`` less the child's
+    own count at its last line) and the whole.  *out_dir*: ``--out DIR`` appended, a fresh
+    folder each."""
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"),
                FORMATION_CACHE_DIR=str(Path(scratch) / "desc_warm"))
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     runs = []
-    for i in range(processes + 1):              # the first fills the caches
+    for i in range(processes + 1):
         out = Path(tempfile.mkdtemp(prefix="out_", dir=scratch))
-        proc = subprocess.Popen([sys.executable, "-c", CHILD_RUN_PARTS, "run", str(ssp), "--out",
-                                 str(out), "--no-progress", "--no-figures"], env=env,
+        proc = subprocess.Popen(argv + (["--out", str(out)] if out_dir else []), env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                 cwd=ROOT)
         text = proc.stderr.read()
         _, status, ru = os.wait4(proc.pid, 0)
         shutil.rmtree(out, ignore_errors=True)
         if os.waitstatus_to_exitcode(status) != 0:
-            raise SystemExit(f"--run-parts child failed: {text[-2000:]}")
+            raise SystemExit(f"the parts' child failed: {text[-2000:]}")
         if i:
             run = __import__("json").loads(text.strip().splitlines()[-1])
             whole = 1000 * (ru.ru_utime + ru.ru_stime)
-            run["exit (the atexit handlers after this count, os._exit)"] = (
-                whole - run["total to here"])
+            flags = {k: run.pop(k) for k in list(run) if k.endswith("(1: yes)")}
+            run[exit_label] = whole - run["total to here"]
             run["the whole process (os.wait4)"] = whole
+            run.update(flags)
             runs.append(run)
-    print(f"CPU time [ms] of each part of formation run --no-figures, {processes} processes, "
-          f"median [min, max]; load average {_load()}\n")
+    return runs
+
+
+def _parts_table(runs, what):
+    print(f"CPU time [ms] of each part of {what}, {len(runs)} processes, median [min, max]; "
+          f"load average {_load()}\n")
     print("| part | CPU [ms] |")
     print("|---|---|")
     for k in runs[0]:
         print(f"| {k} | {_fmt([r[k] for r in runs], 1)} |")
+
+
+def run_parts(ssp, processes, scratch):
+    """``--run-parts``: where a fresh ``formation run --no-figures`` process's CPU time goes."""
+    runs = _children([sys.executable, "-c", CHILD_RUN_PARTS, "run", str(ssp), "--no-progress",
+                      "--no-figures"], processes, scratch,
+                     "exit (the atexit handlers after this count, os._exit)", out_dir=True)
+    _parts_table(runs, "formation run --no-figures")
 
 
 def parts(ssp, processes, scratch):
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"),
-               FORMATION_CACHE_DIR=str(Path(scratch) / "desc_warm"))
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
-    runs = []
-    for i in range(processes + 1):              # the first fills the caches
-        proc = subprocess.Popen([sys.executable, "-c", CHILD_PARTS, str(ssp), *PARTS], env=env,
-                                stdout=subprocess.PIPE, text=True, cwd=ROOT)
-        text = proc.stdout.read()
-        _, status, ru = os.wait4(proc.pid, 0)
-        if os.waitstatus_to_exitcode(status) != 0:
-            raise SystemExit(f"--parts child failed: {text[-2000:]}")
-        if i:
-            run = __import__("json").loads(text.strip().splitlines()[-1])
-            whole = 1000 * (ru.ru_utime + ru.ru_stime)
-            flag = run.pop("fmpy or attrs imported (1: yes)")
-            run["exit (atexit: the extracted folders removed; the interpreter's finalization)"] = (
-                whole - run["total to here"])
-            run["the whole process (os.wait4)"] = whole
-            run["fmpy or attrs imported (1: yes)"] = flag
-            runs.append(run)
-    print(f"CPU time [ms] of each part in a fresh process, {processes} processes, median "
-          f"[min, max]; load average {_load()}\n")
-    print("| part | CPU [ms] |")
-    print("|---|---|")
-    for k in runs[0]:
-        print(f"| {k} | {_fmt([r[k] for r in runs], 1)} |")
+    """``--parts``: where a fresh ``simulate`` process's CPU time goes."""
+    runs = _children([sys.executable, "-c", CHILD_PARTS, str(ssp), *PARTS], processes, scratch,
+                     "exit (atexit: the extracted folders removed; the interpreter's finalization)")
+    _parts_table(runs, "a simulate process")
 
 
 def _fmt(values, digits=3):
