@@ -395,10 +395,11 @@ def program():
     removed, dask's and multiprocessing's clean-up), stdout and stderr flushed, then
     ``os._exit`` with the command's status.
 
-    What this leaves out is the interpreter's finalization: freeing every module and object
-    one by one, 30-90 ms of a ``formation run`` process's CPU time (docs/performance.md,
-    "Whole processes") that changes nothing a command wrote (its files are closed when it
-    returns).  As at a normal exit, a failed flush (a closed pipe) ends with status 120.
+    What this leaves out is the interpreter's finalization, every module and object freed
+    one by one, which changes nothing a command wrote (its files are closed when it
+    returns): 35-50 ms of a ``formation run --no-figures`` process's CPU time, about 0.6 s
+    of one with its figures (docs/performance.md, "Whole processes").  As at a normal exit,
+    a failed flush (a closed pipe) ends with status 120.
     A ``SystemExit`` (argparse's ``--help``, a usage error) ends the usual way.
 
     The collector of reference cycles runs once per 50,000 allocations instead of 700 (its
