@@ -110,12 +110,14 @@ def _cmd_run(args):
     (:mod:`formation_fmu.hil.realtime`); a refusal is a one-line notice on stderr.
     """
     from .errors import InputError
-    from .hil.netlink.cli import realtime_context
-    from .hil.realtime import describe
     from .pipeline.run import command
-    if (args.rt_priority is not None or args.cpu is not None) and not args.robots \
-            and args.real_time is None:
+    if args.rt_priority is None and args.cpu is None:
+        args.realtime_state = None
+        return command(args)
+    if not args.robots and args.real_time is None:
         raise InputError("--rt-priority and --cpu are for a paced run (--robots or --real-time)")
+    from .hil.netlink.options import realtime_context
+    from .hil.realtime import describe
     try:
         rt = realtime_context(args, "formation run")
     except ValueError as exc:
@@ -130,7 +132,7 @@ def _cmd_run(args):
 
 
 def _add_view_options(p, flag, text):
-    from .view.server import DEFAULT_PORT
+    from .view import DEFAULT_PORT
     p.add_argument(flag, dest="view", type=int, nargs="?", const=DEFAULT_PORT, metavar="PORT",
                    **({"default": DEFAULT_PORT} if flag == "--port" else {}), help=text)
     p.add_argument("--view-bind", default="127.0.0.1", metavar="ADDRESS",
@@ -179,24 +181,20 @@ def _cmd_export_container(args):
     return 0
 
 
-def main(argv=None):
-    # the robot link's options and commands (formation_fmu.hil imports the runner and numpy:
-    # here, not when formation_fmu.cli is imported)
-    from .hil.netlink.cli import add_parsers as add_hil_parsers
-    from .hil.netlink.cli import add_run_options
-    parser = argparse.ArgumentParser(prog="formation", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("build", help="build build/fmus/*.fmu and build/ssp/*.ssp")
+def _args_build(p):
     p.add_argument("--out", default="build", help="output folder (default: build)")
     p.add_argument("--native", action="store_true",
                    help="also build the native C FMUs: <out>/fmus-native/*.fmu, <out>/ssp/*-native.ssp "
                    "(FMI 2.0) and <out>/fmus-fmi3/*.fmu, <out>/ssp/*-fmi3.ssp (FMI 3.0)")
     p.set_defaults(func=_cmd_build)
-    p = sub.add_parser("validate", help="check FMUs (fmpy's validation) and SSP systems "
-                       "(.ssp, folder or .ssd: schema, names, types, units, bindings)")
+
+
+def _args_validate(p):
     p.add_argument("paths", nargs="+", metavar="PATH", help=".fmu, .ssp, folder or .ssd")
     p.set_defaults(func=_cmd_validate)
-    p = sub.add_parser("write-ssp", help="write SystemStructure.ssd and .ssv files of a scenario")
+
+
+def _args_write_ssp(p):
     p.add_argument("where", nargs="*", metavar="[FILE.toml|NAME] [DIR]",
                    help="a scenario file or a built-in scenario's name, and the output folder "
                    "(default: build/ssp/<name>): its .ssd and .ssv files and <name>.ssp "
@@ -212,8 +210,9 @@ def main(argv=None):
                    "offline the robot link's --delay-steps D + 1 (docs/hil.md, 'Timing'); "
                    "default 0; folder build/ssp/<name>_delayD")
     p.set_defaults(func=_cmd_write_ssp)
-    p = sub.add_parser("convergence", help="convergence study in the communication step "
-                       "(reference model, paper scenario)")
+
+
+def _args_convergence(p):
     p.add_argument("--out", default="results/convergence",
                    help="output folder (default: results/convergence)")
     p.add_argument("--steps", type=float, nargs="+", default=[10, 5, 2, 1, 0.5],
@@ -224,9 +223,9 @@ def main(argv=None):
                    help="the paper's disturbance (default: on; it is the same signal for "
                    "every step, sampled by the plants every h_d = 1 ms)")
     p.set_defaults(func=_cmd_convergence)
-    p = sub.add_parser("run", help="run an SSP system (.ssp, folder or .ssd), a scenario file "
-                       "(.toml) or a built-in scenario by name; 'paper': build what is "
-                       "missing, run the paper's scenario, write results/paper/")
+
+
+def _args_run(p):
     p.add_argument("path", metavar="PATH|FILE.toml|NAME",
                    help="the system, a scenario file, a built-in scenario (paper: the main job)")
     p.add_argument("--stop-time", type=float, help="[s] (default: the DefaultExperiment's)")
@@ -252,21 +251,23 @@ def main(argv=None):
     p.add_argument("--real-time", type=float, nargs="?", const=1.0, metavar="FACTOR",
                    help="pace the run to the wall clock (FACTOR 1 = real time, the default; "
                    "2 = twice as fast); the summary counts late steps (docs/hil.md)")
+    from .hil.netlink.options import add_run_options
     add_run_options(p)
     _add_view_options(p, "--view", "serve the run live in the browser on 127.0.0.1:PORT "
                       "(default 8765; 0: any free port, printed): paths, poses, errors, the "
                       "link's state (docs/running.md, 'Watching a run')")
     p.set_defaults(func=_cmd_run)
-    p = sub.add_parser("view", help="replay a finished run (a folder `formation run` wrote: "
-                       "results.csv or .npy, summary.json) in the browser, with a time slider")
+
+
+def _args_view(p):
     p.add_argument("results", metavar="RESULTS_DIR")
     _add_view_options(p, "--port", "port on 127.0.0.1 (default 8765; 0: any free port, printed)")
     p.add_argument("--duration", type=float, metavar="SECONDS",
                    help="stop serving after SECONDS (default: until Ctrl-C)")
     p.set_defaults(func=_cmd_view)
-    add_hil_parsers(sub)
-    p = sub.add_parser("sweep", help="Monte Carlo sweep of a scenario file on dask "
-                       "(docs/results.md): runs.parquet, sweep.json, distributions.png")
+
+
+def _args_sweep(p):
     p.add_argument("scenario", metavar="FILE.toml|NAME")
     p.add_argument("--runs", type=int, required=True, help="number of runs (1 to 10000000)")
     p.add_argument("--vary", action="append", metavar="KEY=DIST",
@@ -293,9 +294,9 @@ def main(argv=None):
     p.add_argument("--build-dir", default="build")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_sweep)
-    p = sub.add_parser("ablations", help="the paper's ablations (switching term, boundary layer, "
-                       "model mismatch, disturbance above P, circles): docs/results.md tables, "
-                       "docs/results/*.png")
+
+
+def _args_ablations(p):
     p.add_argument("--groups", nargs="+", metavar="GROUP",
                    help="switching boundary mismatch disturbance circle (default: all)")
     p.add_argument("--seeds", type=int, default=4,
@@ -309,8 +310,9 @@ def main(argv=None):
     p.add_argument("--build-dir", default="build")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_ablations)
-    p = sub.add_parser("export-container", help="the system (default: the paper's) as one "
-                       "FMI 2.0 co-simulation FMU (fmpy container)")
+
+
+def _args_export_container(p):
     p.add_argument("path", nargs="?", default="paper", metavar="PATH|paper",
                    help="the system (.ssp, folder or .ssd), or 'paper' (built when missing)")
     p.add_argument("--out", default="build/container/FormationSystem.fmu",
@@ -318,6 +320,66 @@ def main(argv=None):
     p.add_argument("--name", default="FormationSystem", help="modelName (default: FormationSystem)")
     p.add_argument("--build-dir", default="build", help="where 'paper' is built (default: build)")
     p.set_defaults(func=_cmd_export_container)
+
+
+def _args_hil(p):
+    from .hil.netlink.cli import add_parsers
+    add_parsers(p)
+
+
+#: Every command: its name, its line of ``formation --help``, the function that adds its
+#: arguments to its parser.
+COMMANDS = (
+    ("build", "build build/fmus/*.fmu and build/ssp/*.ssp",
+     _args_build),
+    ("validate", "check FMUs (fmpy's validation) and SSP systems "
+     "(.ssp, folder or .ssd: schema, names, types, units, bindings)",
+     _args_validate),
+    ("write-ssp", "write SystemStructure.ssd and .ssv files of a scenario",
+     _args_write_ssp),
+    ("convergence", "convergence study in the communication step "
+     "(reference model, paper scenario)",
+     _args_convergence),
+    ("run", "run an SSP system (.ssp, folder or .ssd), a scenario file "
+     "(.toml) or a built-in scenario by name; 'paper': build what is "
+     "missing, run the paper's scenario, write results/paper/",
+     _args_run),
+    ("view", "replay a finished run (a folder `formation run` wrote: "
+     "results.csv or .npy, summary.json) in the browser, with a time slider",
+     _args_view),
+    ("hil", "hardware in the loop over UDP: a simulated robot, a fault-injecting proxy "
+     "(docs/hil.md)",
+     _args_hil),
+    ("sweep", "Monte Carlo sweep of a scenario file on dask "
+     "(docs/results.md): runs.parquet, sweep.json, distributions.png",
+     _args_sweep),
+    ("ablations", "the paper's ablations (switching term, boundary layer, "
+     "model mismatch, disturbance above P, circles): docs/results.md tables, "
+     "docs/results/*.png",
+     _args_ablations),
+    ("export-container", "the system (default: the paper's) as one "
+     "FMI 2.0 co-simulation FMU (fmpy container)",
+     _args_export_container),
+)
+
+
+def main(argv=None):
+    """``formation COMMAND ...`` (*argv*: the words after ``formation``; default
+    ``sys.argv[1:]``): the command's exit status (:func:`run_command`).
+
+    Every command has its parser, but only the command given gets its arguments (and
+    imports what they need): every command's when none is recognised, so that ``--help``
+    and a wrong name read as always.
+    """
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = argparse.ArgumentParser(prog="formation", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    given = next((word for word in argv if not word.startswith("-")), None)
+    known = given in {name for name, _, _ in COMMANDS}
+    for name, text, add_arguments in COMMANDS:
+        p = sub.add_parser(name, help=text)
+        if name == given or not known:
+            add_arguments(p)
     args = parser.parse_args(argv)
     command = " ".join(filter(None, (args.command, getattr(args, "hil_command", None))))
     return run_command(command, args.func, args)

@@ -9,7 +9,8 @@ import zipfile
 from pathlib import Path
 
 from .errors import SSPError
-from .writer import SSD_NAME, system_files
+from .names import SSD_NAME
+from .writer import system_files
 
 #: Time stamp of every zip entry (the zip format's earliest date).
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from lxml import etree
 
 from .safexml import conforms, local_name, read_xml_digest
-from .writer import NS, SSV_TYPE
+from .names import NS, SSV_TYPE
 
 #: SSP value types (the element names of a typed value).
 TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")

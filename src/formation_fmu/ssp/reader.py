@@ -31,7 +31,7 @@ from .fmu_files import Where, model_description, resolve_fmu
 from .model import Component, Connection, Connector, Experiment, System
 from .safexml import conforms, local_name, parse_xml, read_xml_digest  # noqa: F401  (parse_xml)
 from .source import open_source, safe_extract  # noqa: F401  (safe_extract: part of the interface)
-from .writer import EXPERIMENT_ANNOTATION, NS, OSP_ANNOTATION
+from .names import EXPERIMENT_ANNOTATION, NS, OSP_ANNOTATION
 
 #: SSD connector kind -> FMI 2.0 causality it must have.
 KIND_CAUSALITY = {"input": "input", "output": "output", "parameter": "parameter",

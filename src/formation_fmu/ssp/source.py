@@ -29,7 +29,7 @@ from urllib.parse import unquote, urlparse
 from .. import zipsafe
 from ..inputs import kind, shown
 from .errors import SSPError
-from .writer import SSD_NAME
+from .names import SSD_NAME
 
 
 def safe_extract(zip_path, dest, display=None, budget=None):

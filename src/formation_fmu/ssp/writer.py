@@ -37,25 +37,8 @@ from pathlib import Path
 from lxml import etree
 
 from .errors import SSPError
-
-NS = {
-    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-    "ssb": "http://ssp-standard.org/SSP1/SystemStructureSignalDictionary",
-    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-    "ffmu": "urn:formation-fmu:ssp",
-    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
-}
-#: Annotation type of the project's experiment annotation (the step size).
-EXPERIMENT_ANNOTATION = "org.formation-fmu.experiment"
-#: Annotation type libcosim reads its fixed step from.
-OSP_ANNOTATION = "com.opensimulationplatform"
-#: Annotation type OMSimulator reads its master algorithm and step from.
-OMS_ANNOTATION = "org.openmodelica"
-SSD_NAME = "SystemStructure.ssd"
-FMU_TYPE = "application/x-fmu-sharedlibrary"
-SSV_TYPE = "application/x-ssp-parameter-set"
+from .names import (EXPERIMENT_ANNOTATION, FMU_TYPE, NS, OMS_ANNOTATION, OSP_ANNOTATION,
+                    SSD_NAME, SSV_TYPE)
 
 #: One FMU variable: kind is "parameter", "tunable", "input" or "output";
 #: type "Real", "Integer", "Boolean" or "String"; unit "" when it has none.

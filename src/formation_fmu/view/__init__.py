@@ -17,3 +17,6 @@ counts (``--robots``), and the run's time, real-time factor and lateness.
 * :mod:`.replay`: a results folder read back (:mod:`formation_fmu.cosim.rowfile`);
 * ``static/``: the page (plain JavaScript and canvas, nothing from the network).
 """
+
+#: The port of ``--view`` without one and of ``formation view`` (0: any free port, printed).
+DEFAULT_PORT = 8765

@@ -28,8 +28,6 @@ FILES = {"/": ("index.html", "text/html; charset=utf-8"),
 POLL = 0.5
 #: [s] a closing connection waits for its viewer's answer (a stuck viewer is then cut off).
 CLOSE_TIMEOUT = 1.0
-#: The default port of ``--view`` without one (0: any free port, printed).
-DEFAULT_PORT = 8765
 
 
 class ViewError(FormationError, RuntimeError):
