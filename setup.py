@@ -6,11 +6,18 @@ is in pyproject.toml.
 The compiled stepping loop (formation_fmu.cosim._steploop, plain C; also the CSV's number
 formatter) is an optional extension: without a C compiler the package installs without it
 and the runner uses its Python loop and formats the CSV with repr, the same bytes
-(docs/performance.md)."""
+(docs/performance.md).
+
+An editable install (`pip install -e .`, the README's) also writes the byte-code of the
+package's modules next to their sources, as pip does for the modules of a wheel it installs:
+a process started with PYTHONDONTWRITEBYTECODE=1 then reads it instead of compiling every
+module of the package from source (docs/performance.md, "Whole processes")."""
+import compileall
 import shutil
 from pathlib import Path
 
 from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
 from setuptools.command.build_py import build_py
 
 
@@ -24,6 +31,16 @@ class BuildPyWithFmuSources(build_py):
                 dst = Path(self.build_lib) / "formation_fmu" / name
                 shutil.copytree(src, dst, dirs_exist_ok=True,
                                 ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+
+
+class BuildExtAndByteCode(build_ext):
+    def run(self):
+        super().run()
+        if self.inplace or getattr(self, "editable_mode", False):
+            # the modules run from src/: their byte-code where the interpreter looks for it
+            # (a module edited later is compiled again, as always); a read-only tree is left
+            compileall.compile_dir(str(Path(__file__).parent / "src" / "formation_fmu"),
+                                   quiet=2)
 
 
 # The CSV's number formatter is the native FMUs' (one copy: fmu_sources/native_fmi/shortest_repr.h).
@@ -48,4 +65,5 @@ ERRORS = Extension("formation_fmu.analysis._errors", ["src/formation_fmu/analysi
                    extra_compile_args=["-O2", "-ffp-contract=off", "-fno-builtin-sin",
                                        "-fno-builtin-cos"])
 
-setup(cmdclass={"build_py": BuildPyWithFmuSources}, ext_modules=[STEPLOOP, ERRORS])
+setup(cmdclass={"build_py": BuildPyWithFmuSources, "build_ext": BuildExtAndByteCode},
+      ext_modules=[STEPLOOP, ERRORS])

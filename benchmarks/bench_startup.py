@@ -3,7 +3,7 @@
 
 Usage: python benchmarks/bench_startup.py [--rounds 9] [--ssp build/ssp/paper-native.ssp]
                                           [--cases simulate,simulate-spin,run,run-nofig,ecos]
-                                          [--modes cached,cold]
+                                          [--modes cached,nowrite,source,cold]
                                           [--against SRC]
        python benchmarks/bench_startup.py --parts 7
        python benchmarks/bench_startup.py --run-parts 7
@@ -31,17 +31,20 @@ of ``--cases``): the same with ``PYTHONPATH=SRC``
 /tmp/base COMMIT`` with its ``cosim/_steploop`` built or copied, then ``--against
 /tmp/base/src``).
 
-In two modes:
+In four modes:
 
 * ``cached``: byte-code written and used (``PYTHONDONTWRITEBYTECODE`` removed, one
   unmeasured run of each case first), the runner's model-description cache on disk
   warm (``FORMATION_CACHE_DIR``, a folder of this benchmark's, filled by that run);
-* ``nowrite``: byte-code not written (``PYTHONDONTWRITEBYTECODE=1``) and none for the
-  package: its sources are a fresh copy without ``__pycache__`` for each process, so every
-  module of the package is compiled from source, while the standard library and the
-  installed packages keep the byte-code their installation wrote (pip compiles at install;
-  a Docker image with ``PYTHONDONTWRITEBYTECODE=1``, a source checkout or an editable
-  install run this way); the description cache warm, as in ``cached``;
+* ``nowrite``: byte-code not written (``PYTHONDONTWRITEBYTECODE=1``, as this environment
+  runs) with the byte-code the installation wrote: for this checkout the package's own,
+  which ``pip install -e .`` writes (setup.py, ``BuildExtAndByteCode``, as pip does for a
+  wheel; checked fresh before the rounds), for ``--against`` a copy of SRC's sources
+  without byte-code (a version before that wrote none at install); the standard library
+  and the installed packages with theirs; the description cache warm, as in ``cached``;
+* ``source``: as ``nowrite``, but the package's sources a fresh copy without
+  ``__pycache__`` for each process, so every module of the package is compiled from source
+  (a checkout on PYTHONPATH without an install, or its modules edited since);
 * ``cold``: no byte-code (``PYTHONDONTWRITEBYTECODE=1`` and a fresh, empty
   ``PYTHONPYCACHEPREFIX``, so every module, the standard library's too, is compiled
   from source) and a fresh, empty ``FORMATION_CACHE_DIR``: a first process.
@@ -73,7 +76,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ("simulate", "simulate-spin", "run", "run-nofig", "ecos")
-MODES = ("cached", "nowrite", "cold")
+MODES = ("cached", "nowrite", "source", "cold")
 
 
 def _argv(case, ssp, out, stop):
@@ -104,15 +107,36 @@ CONSOLE_SCRIPT = ("import sys\nimport formation_fmu.cli as cli\nsys.argv[0] = 'f
 
 def _sources(case, against, scratch, mode):
     """The package's folder on PYTHONPATH: SRC of ``--against`` for an ``@base`` case, else
-    this checkout's; ``nowrite``: a copy of it without any ``__pycache__`` (so every module of
-    the package is compiled from source), made before the process starts."""
+    this checkout's; ``source`` (and ``nowrite`` of an ``@base`` case): a copy of it without
+    any ``__pycache__`` (so every module of the package is compiled from source), made before
+    the process starts."""
     src = Path(against) if case.endswith("@base") else ROOT / "src"
-    if mode != "nowrite":
+    if mode != "source" and not (mode == "nowrite" and case.endswith("@base")):
         return src
     copy = Path(tempfile.mkdtemp(prefix="src_", dir=scratch))
     shutil.copytree(src / "formation_fmu", copy / "formation_fmu",
                     ignore=shutil.ignore_patterns("__pycache__"))
     return copy
+
+
+def _stale_byte_code(package):
+    """The modules of *package* whose byte-code is missing or older than their source."""
+    import importlib.util
+    stale = []
+    for path in sorted(package.rglob("*.py")):
+        cached = Path(importlib.util.cache_from_source(str(path)))
+        try:
+            header = cached.read_bytes()[:16]
+        except OSError:
+            stale.append(path.relative_to(package))
+            continue
+        st = path.stat()
+        if int.from_bytes(header[4:8], "little") & 1:          # hash-based: checked on import
+            continue
+        if (int.from_bytes(header[8:12], "little") != int(st.st_mtime) & 0xFFFFFFFF
+                or int.from_bytes(header[12:16], "little") != st.st_size & 0xFFFFFFFF):
+            stale.append(path.relative_to(package))
+    return stale
 
 
 def measure(case, mode, ssp, scratch, stop, against=None):
@@ -127,7 +151,7 @@ def measure(case, mode, ssp, scratch, stop, against=None):
         env["PYTHONDONTWRITEBYTECODE"] = "1"
         env["PYTHONPYCACHEPREFIX"] = tempfile.mkdtemp(prefix="pyc_", dir=scratch)
         env["FORMATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="desc_", dir=scratch)
-    elif mode == "nowrite":
+    elif mode in ("nowrite", "source"):
         env["PYTHONDONTWRITEBYTECODE"] = "1"
         env["FORMATION_CACHE_DIR"] = str(Path(scratch) / "desc_warm")
     else:
@@ -148,7 +172,7 @@ def measure(case, mode, ssp, scratch, stop, against=None):
     for key in ("PYTHONPYCACHEPREFIX", "FORMATION_CACHE_DIR"):
         if mode == "cold":
             shutil.rmtree(env[key], ignore_errors=True)
-    if mode == "nowrite":
+    if Path(env["PYTHONPATH"]).parent == Path(scratch):      # a copy of the sources
         shutil.rmtree(env["PYTHONPATH"], ignore_errors=True)
     return ru.ru_utime + ru.ru_stime, wall, ru.ru_maxrss / 1024
 
@@ -347,12 +371,16 @@ def main():
             f"{c}@base" for c in cases if c in ("simulate", "run", "run-nofig")] + (
             ["ecos"] if "ecos" in cases else [])
     modes = [m for m in args.modes.split(",") if m]
+    stale = _stale_byte_code(ROOT / "src" / "formation_fmu") if "nowrite" in modes else []
+    if stale:
+        raise SystemExit(f"nowrite: {len(stale)} modules without fresh byte-code ({stale[0]}, "
+                         "...): run `pip install -e .` (it writes the package's byte-code)")
     pairs = [(m, c) for m in modes for c in cases]
     scratch = tempfile.mkdtemp(prefix="bench_startup_")
     try:
         print(f"load average before: {_load()}", flush=True)
         for m, c in pairs:                   # byte-code and the description cache written
-            if m in ("cached", "nowrite"):
+            if m != "cold":
                 measure(c, m, ssp, scratch, args.stop, args.against)
         res = {p: [] for p in pairs}
         for r in range(args.rounds):

@@ -2,6 +2,9 @@
 from a non-editable install: the wrapper library and a native FMU compile from the wheel's
 copies (the one set of FMI 2.0 headers and the repr formatter are in its fmu_sources), and the
 compiled stepping loop, which includes the same formatter, is in the wheel."""
+import importlib.util
+import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -52,3 +55,43 @@ def test_wheel_contains_the_fmu_sources_and_the_build_finds_them(tmp_path):
     assert Path(export) == site / "formation_fmu" / "pythonfmu_export"
     assert Path(library).is_file() and Path(fmu).is_file()
     assert Path(steploop).parent == site / "formation_fmu" / "cosim" and tenth == "0.1"
+
+
+@pytest.mark.slow
+def test_an_editable_install_writes_the_package_byte_code(tmp_path):
+    """``pip install -e .`` (the README's install) writes the byte-code of every module of the
+    package, as pip does for a wheel's: a process with ``PYTHONDONTWRITEBYTECODE=1`` (as this
+    environment runs) reads it and compiles none of the package's modules from source."""
+    tree = tmp_path / "tree"
+    for name in ("setup.py", "pyproject.toml", "README.md"):
+        (tree / name).parent.mkdir(parents=True, exist_ok=True)
+        (tree / name).write_bytes((ROOT / name).read_bytes())
+    for folder in ("src", "fmu_sources", "native/pythonfmu-export"):
+        shutil.copytree(ROOT / folder, tree / folder,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.egg-info"))
+    assert not list((tree / "src").rglob("*.pyc"))
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True,
+                   timeout=120)
+    python = venv / "bin" / "python"
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    out = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install",
+                          "-q", "--no-deps", "-e", str(tree)],
+                         capture_output=True, text=True, timeout=600, env=env)
+    assert out.returncode == 0, out.stderr
+    modules = sorted((tree / "src" / "formation_fmu").rglob("*.py"))
+    assert len(modules) > 100
+    missing = [p for p in modules if not Path(importlib.util.cache_from_source(str(p))).is_file()]
+    assert missing == []
+    # byte-code writing off, the installed tree first on the path (this interpreter: the
+    # installed packages): every module of the package the runner loads comes from its
+    # byte-code (-v names the file each is read from)
+    probe = subprocess.run([sys.executable, "-v", "-c", "import formation_fmu.cli, "
+                            "formation_fmu.cosim, formation_fmu.pipeline.run"],
+                           capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                           env=dict(env, PYTHONPATH=str(tree / "src")))
+    assert probe.returncode == 0, probe.stderr[-3000:]
+    loaded = [line.split()[-1].strip("'") for line in probe.stderr.splitlines()
+              if line.startswith("# code object from") and "formation_fmu" in line]
+    assert len(loaded) > 20
+    assert [p for p in loaded if not p.endswith(".pyc")] == []
