@@ -13,11 +13,13 @@ from formation_fmu import cli
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Modules of other commands than ``formation run`` of an .ssp (the SSP writer, the robot
-#: link's commands and protocol, the view's server, the rig's real-time set-up, the studies)
-#: and of what a run of native FMUs with its descriptions cached does not use.
+#: link's commands and protocol, the view's server, the rig's real-time set-up, the studies,
+#: the scenario reader) and of what a run of native FMUs with its descriptions cached does
+#: not use.
 NOT_IN_A_RUN = ("formation_fmu.ssp.writer", "formation_fmu.hil.netlink.cli",
                 "formation_fmu.hil.netlink.protocol", "formation_fmu.hil.realtime",
-                "formation_fmu.view.server", "formation_fmu.studies", "formation_fmu.scenarios",
+                "formation_fmu.view.server", "formation_fmu.studies",
+                "formation_fmu.scenarios.reader",
                 "fmpy", "pythonfmu", "matplotlib", "dask")
 
 

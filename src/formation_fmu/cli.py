@@ -56,7 +56,7 @@ def _cmd_write_ssp(args):
     """
     from .errors import InputError, os_problem
     from .pipeline.scenario import write_ssp
-    from .scenarios.reader import resolve
+    from .scenarios import resolve
     where = list(args.where)
     if len(where) > 2:
         raise InputError(f"expected [FILE.toml|NAME] [DIR], got {' '.join(where)}")

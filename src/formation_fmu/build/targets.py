@@ -100,10 +100,7 @@ def resolve_target(text, build_dir="build", echo=None):
     if is_main_job(text):
         from .python_fmus import ensure_built
         return Target(ensure_built(build_dir, echo=echo), None, True)
-    from ..inputs import exists
-    if Path(text).suffix != ".toml" and exists(text):
-        return Target(text)     # what resolve() says of it, without the scenario reader's import
-    from ..scenarios.reader import resolve
+    from ..scenarios import resolve
     sf = resolve(text)
     if sf is None:
         return Target(text)

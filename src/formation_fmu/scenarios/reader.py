@@ -47,7 +47,7 @@ from typing import Optional, Tuple
 from ..core.params import INTEGER_MAX, PAPER_F_MAX, PAPER_GAINS, PIONEER
 from ..core.plant import DEFAULT_H_D
 from ..core.trajectory import PROFILES
-from ..inputs import InputFileError, exists, read_regular, shown
+from ..inputs import InputFileError, read_regular, shown
 from ..timegrid import steps
 from .generate import chain_toml, wedge_toml  # noqa: F401  (the reader's names since 0.1)
 from .model import ComponentSpec, ExperimentSpec, Scenario, leader_follower_connections
@@ -374,15 +374,5 @@ def builtin(name):
         raise ScenarioFileError(f"no built-in scenario {name!r}; known: "
                                 f"{', '.join(builtin_names())}")
     return load(builtin_dir() / f"{name}.toml")
-
-
-def resolve(spec):
-    """A scenario given as a path to a .toml file or as a built-in name; None if neither."""
-    p = Path(spec)
-    if p.suffix == ".toml":
-        return load(p)
-    if not exists(p) and spec in builtin_names():
-        return builtin(spec)
-    return None
 
 

@@ -264,7 +264,7 @@ def command(args):
     FormationError counting them); 130 or 143 interrupted by SIGINT or SIGTERM (the finished
     runs are written; SweepStopped); bad input raises (SweepError, ScenarioFileError: 2).
     Each error reaches the user through :func:`formation_fmu.cli.run_command`."""
-    from ..scenarios.reader import resolve
+    from ..scenarios import resolve
     sf = resolve(args.scenario)
     if sf is None:
         raise SweepError(f"{args.scenario}: not a scenario file (.toml) or a built-in "
