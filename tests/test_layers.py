@@ -186,6 +186,80 @@ def test_imports_are_resolved(tmp_path, source, expected):
     assert {m for m, _ in _imports(path, "formation_fmu.ssp.mod")} == expected
 
 
+def _module_file(dotted):
+    """The source file of the package's module ``formation_fmu.x.y``, or None."""
+    p = PACKAGE.parent.joinpath(*dotted.split("."))
+    for f in (p.with_suffix(".py"), p / "__init__.py"):
+        if f.is_file():
+            return f
+    return None
+
+
+def _defined_names(path):
+    """The names *path* binds at its top level (in ``if``/``try`` blocks too), or None when it
+    cannot say (``import *``, a module ``__getattr__``)."""
+    names = set()
+
+    def walk(body):
+        for node in body:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                names.add(node.name)
+            elif isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign)):
+                for target in (node.targets if isinstance(node, ast.Assign) else [node.target]):
+                    names.update(n.id for n in ast.walk(target) if isinstance(n, ast.Name))
+            elif isinstance(node, (ast.Import, ast.ImportFrom)):
+                for a in node.names:
+                    names.add(a.asname or a.name.split(".")[0])
+            elif isinstance(node, (ast.If, ast.Try, ast.With, ast.For)):
+                walk(node.body + node.orelse + getattr(node, "finalbody", [])
+                     + [n for h in getattr(node, "handlers", []) for n in h.body])
+    walk(ast.parse(path.read_text(), str(path)).body)
+    return None if "*" in names or "__getattr__" in names else names
+
+
+def _missing_names(path, name):
+    """``from formation_fmu.X import n`` in *path* (module *name*; lazy imports too) where X does
+    not define n and has no submodule n: ``[(line, "X.n")]``."""
+    is_pkg = path.name == "__init__.py"
+    missing = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if not isinstance(node, ast.ImportFrom):
+            continue
+        if node.level:
+            base = name.split(".") if is_pkg else name.split(".")[:-1]
+            base = base[:len(base) - (node.level - 1)]
+            mod = ".".join(base + ([node.module] if node.module else []))
+        else:
+            mod = node.module or ""
+        source = _module_file(mod) if mod.split(".")[0] == "formation_fmu" else None
+        defined = _defined_names(source) if source else None
+        if defined is None:
+            continue
+        missing += [(node.lineno, f"{mod}.{a.name}") for a in node.names
+                    if a.name not in defined and not _module_file(f"{mod}.{a.name}")]
+    return missing
+
+
+@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")) + sorted(
+    (ROOT / "tests").glob("*.py")) + sorted((ROOT / "benchmarks").glob("*.py")),
+    ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_imported_name_is_defined(path):
+    """Every ``from formation_fmu... import name``, lazy ones inside functions too, names what
+    that module defines: a function moved to another module leaves no caller behind (an
+    import inside a function fails only when the function runs)."""
+    name = _module_name(path) if PACKAGE in path.parents else path.stem
+    assert _missing_names(path, name) == []
+
+
+def test_a_name_that_moved_is_found(tmp_path):
+    """The checker itself: a lazy import of a name its module no longer has is reported."""
+    path = tmp_path / "mod.py"
+    path.write_text("def f():\n    from ..scenarios.reader import ScenarioFileError, nothing_here\n"
+                    "from ..ssp import names\nfrom ..ssp.names import NS\n")
+    assert _missing_names(path, "formation_fmu.hil.mod") == [
+        (2, "formation_fmu.scenarios.reader.nothing_here")]
+
+
 #: Rows of docs/architecture.md's module table that are not modules of the package.
 OUTSIDE = (
     ("fmu_sources/<Model>/", "one FMU: `<Model>.py` (thin wrapper) and `README.md` (equations)"),

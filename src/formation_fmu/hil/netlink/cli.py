@@ -82,7 +82,8 @@ def _plants(text, build_dir):
 
     A scenario file's plants come from the file itself (nothing is written, so
     several robots can start at once); a system's from its components."""
-    from ...scenarios.reader import ScenarioFileError, resolve
+    from ...scenarios import resolve
+    from ...scenarios.reader import ScenarioFileError
     from .controller import _is_robot
     if not (text == "paper" and not Path(text).exists()):
         try:
