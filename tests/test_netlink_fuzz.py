@@ -344,7 +344,9 @@ def test_a_first_command_that_came_late_does_not_shift_every_tick(robot):
                                 (1.0, 1.0)), r.sink, 0.0, _arrived())
         before = r.a0
         r._tick(0.0)
-        assert 0.0 <= before - r.a0 <= 0.01 * h + 1e-12
+        # a0 is perf_counter's time (10^4 s and more on a machine up for hours): the
+        # difference of two such floats is exact to their spacing, not to 1e-12
+        assert 0.0 <= before - r.a0 <= 0.01 * h + 2 * math.ulp(before)
     assert r.grid_advanced == pytest.approx(begun - r.a0)
     assert r.grid_advanced == pytest.approx(0.01, abs=2e-4)     # the stamps: microseconds
     assert r.ticks_held == 0 and r.commands_late == 0
