@@ -14,13 +14,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: Modules of other commands than ``formation run`` of an .ssp (the SSP writer, the robot
 #: link's commands and protocol, the view's server, the rig's real-time set-up, the studies,
-#: the scenario reader) and of what a run of native FMUs with its descriptions cached does
-#: not use.
+#: the scenario reader) and of what a run of native FMUs with its descriptions and its system
+#: cached does not use (lxml: the archive's XML is not parsed again).
 NOT_IN_A_RUN = ("formation_fmu.ssp.writer", "formation_fmu.hil.netlink.cli",
                 "formation_fmu.hil.netlink.protocol", "formation_fmu.hil.realtime",
                 "formation_fmu.view.server", "formation_fmu.studies",
                 "formation_fmu.scenarios.reader",
-                "fmpy", "pythonfmu", "matplotlib", "dask")
+                "fmpy", "pythonfmu", "matplotlib", "dask", "lxml")
 
 
 @pytest.mark.parametrize("name", [name for name, _, _ in cli.COMMANDS])
@@ -75,5 +75,6 @@ def test_a_run_loads_only_what_it_needs(paper_native_ssp, tmp_path):
     run("first")                                    # fills the description cache
     loaded = run("second")
     assert "formation_fmu.pipeline.run" in loaded   # the probe sees the run's modules
-    assert [m for m in loaded if m.split(".")[0] in {"fmpy", "pythonfmu", "matplotlib", "dask"}
+    assert [m for m in loaded if m.split(".")[0] in {"fmpy", "pythonfmu", "matplotlib", "dask",
+                                                     "lxml"}
             or any(m == n or m.startswith(n + ".") for n in NOT_IN_A_RUN)] == []

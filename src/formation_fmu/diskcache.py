@@ -4,7 +4,8 @@ The in-process caches of set-up (docs/architecture.md, "Set-up, once per content
 end with the process; this one keeps, for the next process, what parsing a file's
 bytes gave: an FMU's model description as fmpy reads it (the runner's
 :class:`formation_fmu.cosim.instances.Unit` and the SSP reader's check,
-:mod:`formation_fmu.ssp.fmu_files`).  An entry is found by the SHA-256 of the
+:mod:`formation_fmu.ssp.fmu_files`), the XML verdicts, an .ssp archive's System
+(:mod:`formation_fmu.ssp.systemcache`).  An entry is found by the SHA-256 of the
 file's bytes (:func:`formation_fmu.zipsafe.digest`) and *kind*, never by path or
 time stamp, so a file with any byte changed is read as on a first reading; only
 successful readings are stored.

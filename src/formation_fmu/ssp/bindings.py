@@ -8,9 +8,7 @@ with a ``source`` (.ssv file, relative or ``file:``) or inline
 import math
 from dataclasses import dataclass
 
-from lxml import etree
-
-from .safexml import conforms, local_name, read_xml_digest
+from .safexml import conforms, local_name, namespace, read_xml_digest
 from .names import NS, SSV_TYPE
 
 #: SSP value types (the element names of a typed value).
@@ -32,7 +30,7 @@ def parameter_set(el, display):
     """The parameters of an ``ssv:ParameterSet`` element."""
     out = []
     for p in el.findall("ssv:Parameters/ssv:Parameter", NS):
-        value = next((c for c in p if etree.QName(c).namespace == NS["ssv"]
+        value = next((c for c in p if namespace(c) == NS["ssv"]
                       and local_name(c) in TYPES), None)
         if value is None:
             continue   # rejected by the schema already
@@ -88,7 +86,7 @@ def _from_file(b, source, where, src, display, report):
         return []
     ssv_display = src.display(path)
     tree, digest = read_xml_digest(path, ssv_display)
-    if etree.QName(tree.getroot()).localname != "ParameterSet":
+    if local_name(tree.getroot()) != "ParameterSet":
         report(f"root element is {tree.getroot().tag}, not ssv:ParameterSet",
                ssv_display, tree.getroot().sourceline)
         return []

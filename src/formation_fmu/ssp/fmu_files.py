@@ -124,6 +124,13 @@ def model_description(fmu, where, report, cache, src=None):
     return cache[key]
 
 
+def charged(digest):
+    """[bytes] what the FMU of SHA-256 *digest*, checked in this process, takes of its archive's
+    budget (its uncompressed size), or None when it was not checked here."""
+    hit = _CHECKED.get(digest)
+    return None if hit is None else hit[1]
+
+
 def _read(fmu, display, budget):
     """The model description of *fmu* (an .fmu or a folder), parsed safely, then by fmpy
     (:func:`formation_fmu.diskcache.plain`)."""

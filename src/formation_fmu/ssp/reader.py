@@ -23,13 +23,12 @@ import math
 import unicodedata
 from pathlib import Path
 
-from lxml import etree
-
+from . import systemcache
 from .bindings import TYPES, bindings, convert
 from .errors import SSPError
 from .fmu_files import Where, model_description, resolve_fmu
 from .model import Component, Connection, Connector, Experiment, System
-from .safexml import conforms, local_name, parse_xml, read_xml_digest  # noqa: F401  (parse_xml)
+from .safexml import conforms, local_name, namespace, parse_xml, read_xml_digest  # noqa: F401  (parse_xml)
 from .source import open_source, safe_extract  # noqa: F401  (safe_extract: part of the interface)
 from .names import EXPERIMENT_ANNOTATION, NS, OSP_ANNOTATION
 
@@ -65,8 +64,16 @@ def _read(path, fmu_search, report, check_fmus=True):
     src = open_source(path)
     if fmu_search is None:
         fmu_search = () if src.archive is not None else DEFAULT_FMU_SEARCH
+    # an archive read without a problem before: its System from the disk cache (systemcache;
+    # an archive carries its FMUs, fmu_search is not used for it)
+    kept = report.strict and src.archive is not None
     try:
-        return _SsdReader(src, tuple(fmu_search), report, check_fmus).read(path)
+        system = systemcache.load(path, src, check_fmus) if kept else None
+        if system is None:
+            system = _SsdReader(src, tuple(fmu_search), report, check_fmus).read(path)
+            if kept:
+                systemcache.store(system, src, check_fmus)
+        return system
     except BaseException:
         if src.archive is not None:
             src.archive.cleanup()
@@ -306,7 +313,7 @@ def _check_name(name, element, el, display, report):
 
 
 def _connector_type(c):
-    t = next((x for x in c if etree.QName(x).namespace == NS["ssc"] and local_name(x) in TYPES),
+    t = next((x for x in c if namespace(x) == NS["ssc"] and local_name(x) in TYPES),
              None)
     if t is None:
         return None, None

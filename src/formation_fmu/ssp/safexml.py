@@ -17,8 +17,6 @@ import functools
 import hashlib
 from pathlib import Path
 
-from lxml import etree
-
 from .. import diskcache
 from ..inputs import InputFileError, read_regular
 from .errors import SSPError
@@ -32,7 +30,14 @@ _PARSER = dict(resolve_entities=False, no_network=True, load_dtd=False, dtd_vali
 
 def local_name(el):
     """The tag of *el* without its namespace."""
+    from lxml import etree      # here, not at import: a system from the disk cache parses no XML
     return etree.QName(el).localname
+
+
+def namespace(el):
+    """The namespace of *el*'s tag (None without one)."""
+    from lxml import etree
+    return etree.QName(el).namespace
 
 
 #: SHA-256 of every XML text defusedxml accepted in this process (not checked again).
@@ -59,6 +64,7 @@ def parse_xml(data, display, digest=None):
             _defused(data, display)
             diskcache.store("xml", digest, True)
         _SAFE.add(digest)
+    from lxml import etree
     try:
         root = etree.fromstring(data, etree.XMLParser(**_PARSER))
     except etree.XMLSyntaxError as exc:
@@ -106,6 +112,7 @@ def read_xml_digest(path, display):
 @functools.lru_cache(maxsize=None)
 def _schema(name):
     import fmpy
+    from lxml import etree
     folder = Path(fmpy.__file__).parent / "ssp" / "schema"
     return etree.XMLSchema(etree.parse(str(folder / name)))
 

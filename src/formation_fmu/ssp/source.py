@@ -64,8 +64,8 @@ _ARCHIVES_LOCK = threading.Lock()        # runs may read systems from several th
 def _extract_archive(path, dest, display, budget):
     """Extract the .ssp *path* into *dest* (:func:`safe_extract`), or write what it extracted to.
 
-    Returns ``{resolved path of a file extracted: its SHA-256}`` (empty when the archive
-    is too large to be cached).
+    Returns ``(SHA-256 of the archive, {resolved path of a file extracted: its SHA-256})``
+    (the dict empty when the archive is too large to be cached).
     """
     try:
         key = zipsafe.digest(path)
@@ -88,10 +88,10 @@ def _extract_archive(path, dest, display, budget):
                 digests[str(target.resolve())] = digest
         except OSError as exc:
             raise SSPError(f"cannot extract: {exc.strerror or exc}", display) from None
-        return digests
+        return key, digests
     safe_extract(path, dest, display, budget)
     if budget.used > ARCHIVE_CACHE_BYTES:
-        return {}
+        return key, {}
     folders, files, digests = [], [], {}
     for root, dirs, names in os.walk(dest):
         rel = os.path.relpath(root, dest)
@@ -105,7 +105,7 @@ def _extract_archive(path, dest, display, budget):
         _ARCHIVES[key] = (folders, files, budget.used)
         while sum(v[2] for v in _ARCHIVES.values()) > ARCHIVE_CACHE_BYTES:
             _ARCHIVES.popitem(last=False)
-    return digests
+    return key, digests
 
 
 @dataclass
@@ -118,6 +118,7 @@ class Source:
     budget: zipsafe.Budget = field(default_factory=zipsafe.Budget)   # bytes the archive may use
     # {resolved path: SHA-256} of the files an archive's extraction wrote just now
     digests: dict = field(default_factory=dict)
+    sha256: str = ""          # of an archive's bytes (what it was extracted from)
 
     @functools.cached_property
     def base_resolved(self):
@@ -185,7 +186,7 @@ def open_source(path):
     tmp = tempfile.TemporaryDirectory(prefix="formation_ssp_")
     budget = zipsafe.Budget()
     try:
-        digests = _extract_archive(path, tmp.name, str(path), budget)
+        sha256, digests = _extract_archive(path, tmp.name, str(path), budget)
         ssd = Path(tmp.name) / SSD_NAME
         if not ssd.is_file():
             raise SSPError(f"archive has no {SSD_NAME} at its root", path)
@@ -193,4 +194,4 @@ def open_source(path):
         tmp.cleanup()
         raise
     return Source(ssd, Path(tmp.name), archive=tmp, label=str(path), budget=budget,
-                  digests=digests)
+                  digests=digests, sha256=sha256)
