@@ -69,6 +69,7 @@ def store(system, src, check_fmus):
 
 def _plain(system, src):
     components = []
+    sizes = {}                   # each FMU file checked, once, as the reader charged it
     for c in system.components.values():
         rel = None
         if c.fmu is not None:
@@ -76,18 +77,15 @@ def _plain(system, src):
                 rel = PurePath(c.fmu).relative_to(src.base).as_posix()
             except ValueError:
                 return None                         # not inside the extraction: not kept
+        if c.fmu_digest is not None and rel not in sizes:
+            sizes[rel] = charged(c.fmu_digest)
+            if sizes[rel] is None:
+                return None                         # not checked in this process
         components.append((c.name, c.source, rel,
                            [(k.name, k.kind, k.type, k.unit) for k in c.connectors],
                            dict(c.parameters), c.model, c.fmu_digest))
-    sizes = {}                   # each FMU file checked, once, as the reader charged it
-    for c in system.components.values():
-        if c.fmu_digest is not None and str(c.fmu) not in sizes:
-            sizes[str(c.fmu)] = charged(c.fmu_digest)
-    if None in sizes.values():
-        return None
-    sizes = list(sizes.values())
     e = system.experiment
-    return {"name": system.name, "components": components, "charged": sizes,
+    return {"name": system.name, "components": components, "charged": list(sizes.values()),
             "connections": [(x.start_element, x.start_connector, x.end_element, x.end_connector)
                             for x in system.connections],
             "experiment": (e.start_time, e.stop_time, e.step_size)}
